@@ -1,0 +1,62 @@
+"""The `granbreak` command: `granbreak run [SCENARIO] [--out DIR]`, `granbreak disc ...`."""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+
+def _run(ns) -> int:
+    from granbreak import scenario
+    from granbreak.dem import run_scenario
+    sc = scenario.load(ns.scenario)
+    out = ns.out or f"out/{sc.name}"
+    t0 = time.perf_counter()
+    res, sm, ctrl, csm = run_scenario(sc, out, progress=not ns.quiet)
+    wall = time.perf_counter() - t0
+    c = res.conservation
+    print(f"{sc.name}: {len(res.stages)} stages, {res.n_parents} breakages "
+          f"({res.n_initial} -> {res.stages[-1].n_grains} grains), wall time {wall:.1f} s")
+    print(f"  final e = {sm['final_void_ratio']:.4f}"
+          + (f" (unbreakable control {csm['final_void_ratio']:.4f})" if csm else ""))
+    print(f"  NCL slope d log e / d log sigma past yield (stage {sm['yield_stage']}): "
+          f"{sm['ncl_slope_past_yield']:.4f}; fractal dimension of final PSD: "
+          f"{sm['fractal_dimension']:.3f}")
+    print(f"  conservation: area_rel_error {c['area_rel_error']:.2e}, momentum_rel_change "
+          f"{c['momentum_rel_change']:.2e}, max_ke_increase {c['max_ke_increase']:.2e} J")
+    print(f"  outputs in {out}/")
+    return 0
+
+
+def _disc(ns) -> int:
+    from granbreak import disc_cli            # written by the core; imported only when used
+    return disc_cli.main(ns.args)
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="granbreak", description="Energy-landscape breakage of "
+                                "crushable grains in 2D DEM.")
+    sub = p.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run", help="run a DEM scenario (default: the embedded oedometer)")
+    r.add_argument("scenario", nargs="?", default=None,
+                   help="TOML file or packaged scenario name (default: oedometer)")
+    r.add_argument("--out", default=None, help="output directory (default: out/<scenario name>)")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.set_defaults(func=_run)
+    d = sub.add_parser("disc", help="single-particle (disc) breakage studies", add_help=False)
+    d.add_argument("args", nargs=argparse.REMAINDER)
+    d.set_defaults(func=_disc)
+    return p
+
+
+def main(argv=None) -> int:
+    ns = parser().parse_args(sys.argv[1:] if argv is None else argv)
+    try:
+        return ns.func(ns) or 0
+    except ValueError as err:
+        print(f"granbreak: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

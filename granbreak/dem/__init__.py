@@ -1,0 +1,11 @@
+"""The DEM layer: pymunk oedometer with particle replacement (the only place that imports pymunk).
+
+    from granbreak import scenario
+    from granbreak.dem import run_scenario
+    run_scenario(scenario.load("oedometer_small"), "out/oedometer_small")
+"""
+from granbreak.dem.oedometer import Oedometer, RunResult, StageRecord, make_material
+from granbreak.dem.run import run_scenario, summary, write_result
+
+__all__ = ["Oedometer", "RunResult", "StageRecord", "make_material", "run_scenario", "summary",
+           "write_result"]

@@ -1,0 +1,388 @@
+"""Oedometric (1D) compression of a crushable packing with particle replacement.
+
+Protocol, per log-spaced stage of vertical stress σ_v: ramp the piston stress, relax to
+quasi-static equilibrium, check every loaded breakable grain with the breakage model, replace the
+broken ones by their fragments, relax again, repeat until the stage holds with no breakage (or the
+cycle limit), then record the void ratio and the PSD.
+"""
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from granbreak import replacement
+from granbreak.records import Contact, Material
+from granbreak.dem.packing import Packing, auto_width, deposit, grain_shapes
+from granbreak.dem.world import World
+
+
+def make_material(sc) -> Material:
+    """The breakage Material of a scenario (d_ref 0 → packing d_large; weibull_m 0 → None)."""
+    m, p = sc["material"], sc["packing"]
+    seed = p["seed"] if m["seed"] < 0 else m["seed"]
+    return Material(nu=m["nu"], eps=m["eps"], b=m["b"], d_ref=m["d_ref"] or p["d_large"],
+                    lam=m["lam"], plane=m["plane"], thickness=m["thickness"],
+                    weibull_m=m["weibull_m"] or None, seed=seed, min_fragment=m["min_fragment"],
+                    d_min=m["d_min"])
+
+
+def default_model_factory(material, criterion):
+    try:
+        from granbreak import BreakageModel
+    except ImportError as err:
+        raise RuntimeError("granbreak.BreakageModel is not available; pass model_factory= to "
+                           "run a custom breakage model.") from err
+    return BreakageModel(material, criterion=criterion)
+
+
+@dataclass
+class StageRecord:
+    stage: int
+    sigma_v: float              # Pa
+    void_ratio: float
+    n_grains: int
+    n_events: int               # breakages during this stage
+    d: np.ndarray               # grain diameters [m]
+    area: np.ndarray            # grain areas [m²]
+    steps: int
+
+
+@dataclass
+class RunResult:
+    """What a run produced: stages, events, conservation figures, snapshots, packing used."""
+
+    stages: list = field(default_factory=list)
+    events: list = field(default_factory=list)        # dicts with the events.csv columns
+    conservation: dict = field(default_factory=dict)
+    snapshots: list = field(default_factory=list)     # (stage, sigma, polygons [m], gens, W, H)
+    n_initial: int = 0
+    n_fragments: int = 0
+    n_parents: int = 0
+    escaped: int = 0
+    width: float = 0.0          # m
+    packing: Packing | None = None
+    wall_time: float = 0.0
+
+
+class Oedometer:
+    """One oedometric compression run of a scenario.
+
+    model_factory(material, criterion) -> object with check_many(items) -> list[Verdict]
+    (default: granbreak.BreakageModel). packing: reuse a settled Packing (the control run uses
+    the packing of the main run).
+    """
+
+    def __init__(self, scenario, model_factory=None, packing: Packing | None = None,
+                 progress: bool | None = None, log=None):
+        self.sc = scenario
+        p, m = scenario["packing"], scenario["material"]
+        self.length = p["d_large"]                   # ℓ: internal length unit [m]
+        self.stress = scenario["loading"]["sigma_min"]   # s: internal stress unit [Pa]
+        self.thickness = m["thickness"]
+        self.material = make_material(scenario)
+        self.breakage = scenario["breakage"]["enabled"]
+        self.model = None
+        if self.breakage:
+            factory = model_factory or default_model_factory
+            self.model = factory(self.material, scenario["breakage"]["criterion"])
+        self.rng = np.random.default_rng(self.material.seed)
+        self.packing = packing
+        self.progress = scenario["output"]["progress"] if progress is None else progress
+        self.log = log or (lambda s: print(s, file=sys.stderr))
+        self.result = RunResult()
+        self.d_floor = max(0.2 * p["d_small"], m["d_min"]) / self.length
+
+    # --- units --------------------------------------------------------------------------------
+    def to_force(self, f_int):
+        """Internal force (per unit thickness) → N for the grain thickness."""
+        return f_int * self.stress * self.length * self.thickness
+
+    def eps_of(self, d_phys) -> np.ndarray:
+        """Damage thresholds of grains of diameter d (size law, Weibull scatter, d_min)."""
+        m = self.material
+        if not self.breakage:
+            return np.full(np.shape(np.atleast_1d(d_phys)), np.inf)
+        return replacement.strength(d_phys, m.eps, m.b, m.d_ref, m.weibull_m, self.rng, m.d_min)
+
+    # --- set-up -------------------------------------------------------------------------------
+    def _world(self, width, wall_height):
+        p, n = self.sc["packing"], self.sc["numerics"]
+        return World(width, wall_height, friction=p["friction"], wall_friction=p["wall_friction"],
+                     slop=n["slop"] * p["d_small"] / self.length, iterations=n["iterations"])
+
+    def _timestep(self, sigma_int, d_min_int):
+        """dt with σ dt²/(ρ d_min²) = dt_factor (ρ = 1)."""
+        return d_min_int * math.sqrt(self.sc["numerics"]["dt_factor"] / sigma_int)
+
+    def build(self):
+        p, n = self.sc["packing"], self.sc["numerics"]
+        if self.packing is None:
+            rng = np.random.default_rng(p["seed"])
+            polys = grain_shapes(rng, p["n_grains"], p["d_small"] / self.length, 1.0,
+                                 p["n_vertices_min"], p["n_vertices_max"], p["aspect_max"])
+            width = p["width"] / self.length if p["width"] > 0 else auto_width(polys)
+            dt = self._timestep(1.0, p["d_small"] / self.length)
+            self.packing = deposit(lambda h: self._world(width, h), polys, width, rng,
+                                   p["deposit_steps"], dt, n["bias"], n["damping"])
+        pk = self.packing
+        world = self._world(pk.width, pk.top * 1.5 + 5)
+        d_phys = np.array([math.sqrt(4 * replacement.polygon_mass_properties(v)[0] / math.pi)
+                           for v in pk.polygons]) * self.length
+        eps = self.eps_of(d_phys)
+        for v, x, a, e in zip(pk.polygons, pk.positions, pk.angles, eps):
+            world.add_grain(v, x, a, eps=e)
+        total_mass = world.solid_area()
+        world.add_piston(pk.top + 0.02, self.sc["loading"]["piston_mass_ratio"] * total_mass)
+        self.world = world
+        self.initial_area = math.fsum(replacement.polygon_mass_properties(g.vertices)[0]
+                                      for g in world.grains.values())
+        self.initial_mass = world.solid_area()
+        self.result.n_initial = len(world.grains)
+        self.result.width = pk.width * self.length
+        self.result.packing = pk
+
+    # --- relaxation ---------------------------------------------------------------------------
+    def _d_min(self):
+        return max(min(g.d for g in self.world.grains.values()), self.d_floor)
+
+    def set_stage_dt(self, sigma_int):
+        n = self.sc["numerics"]
+        self.world.set_timestep(self._timestep(sigma_int, self._d_min()), n["bias"], n["damping"])
+
+    def imbalance(self, sigma_int) -> float:
+        """The relaxation measure of the scenario at the present step.
+
+        kinetic: 2 KE / (M σ/ρ), the mean squared speed over the stress wave-speed scale;
+        unbalanced: mean |net contact force| on grains / mean |contact force|.
+        """
+        w = self.world
+        if self.sc["relax"]["criterion"] == "kinetic":
+            return 2 * w.kinetic_energy() / (w.solid_area() * sigma_int)
+        arb = w.arbiters()
+        if len(arb.ids) == 0:
+            return math.inf
+        ids = np.concatenate([arb.ids[:, 0], arb.ids[:, 1]])
+        f = np.concatenate([arb.impulse, -arb.impulse]) / w.dt
+        uniq, inv = np.unique(ids, return_inverse=True)
+        net = np.zeros((len(uniq), 2))
+        np.add.at(net, inv, f)
+        grain_ids = np.array(list(w.grains.keys()), dtype=np.uintp)
+        is_grain = np.isin(uniq, grain_ids)
+        mean_contact = np.mean(np.hypot(arb.impulse[:, 0], arb.impulse[:, 1])) / w.dt
+        if mean_contact <= 0:
+            return math.inf
+        # grains with no contact at all are unbalanced by definition only if they move; ignore
+        return float(np.mean(np.hypot(net[is_grain, 0], net[is_grain, 1])) / mean_contact)
+
+    def relax(self, sigma_int) -> int:
+        rx = self.sc["relax"]
+        done = 0
+        while done < rx["max_steps"]:
+            self.world.step(rx["check_every"], sigma_int)
+            done += rx["check_every"]
+            if done >= rx["min_steps"] and self.imbalance(sigma_int) < rx["tolerance"]:
+                break
+        return done
+
+    # --- contacts -----------------------------------------------------------------------------
+    def averaged_contacts(self, sigma_int):
+        """Contacts of every grain, forces averaged over `average_steps` steps, in body frames
+        and physical units: dict gid -> list[Contact]."""
+        w = self.world
+        n = self.sc["relax"]["average_steps"]
+        ids, imp, pa, pb = [], [], [], []
+        for _ in range(n):
+            w.step(1, sigma_int)
+            a = w.arbiters()
+            ids.append(a.ids)
+            imp.append(a.impulse)
+            pa.append(a.point_a)
+            pb.append(a.point_b)
+        ids = np.concatenate(ids)
+        if len(ids) == 0:
+            return {}
+        imp, pa, pb = np.concatenate(imp), np.concatenate(pa), np.concatenate(pb)
+        pairs, inv, cnt = np.unique(ids, axis=0, return_inverse=True, return_counts=True)
+        inv = inv.ravel()
+        force_a = np.zeros((len(pairs), 2))
+        np.add.at(force_a, inv, imp)
+        force_a /= n * w.dt                                 # time-averaged force on body A
+
+        def side(points):
+            mid = np.zeros((len(pairs), 2))
+            np.add.at(mid, inv, points.mean(axis=1))
+            width = np.zeros(len(pairs))
+            np.add.at(width, inv, np.hypot(*(points[:, 0] - points[:, 1]).T))
+            return mid / cnt[:, None], width / cnt
+
+        mid_a, wid_a = side(pa)
+        mid_b, wid_b = side(pb)
+        body = np.concatenate([pairs[:, 0], pairs[:, 1]])
+        force = np.concatenate([force_a, -force_a])
+        point = np.concatenate([mid_a, mid_b])
+        width = np.concatenate([wid_a, wid_b])
+        grains, pos, ang, _, _ = w.grain_state()
+        index = {g.body.id: k for k, g in enumerate(grains)}
+        k = np.array([index.get(int(b), -1) for b in body])
+        keep = k >= 0
+        k, force, point, width = k[keep], force[keep], point[keep], width[keep]
+        c, s = np.cos(ang[k]), np.sin(ang[k])
+        rel = point - pos[k]
+        # rotate by −θ into the body frame
+        pt = np.column_stack([c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]])
+        fb = np.column_stack([c * force[:, 0] + s * force[:, 1], -s * force[:, 0] + c * force[:, 1]])
+        pt *= self.length
+        fb = self.to_force(fb)
+        wd = width * self.length
+        wmin = 1e-3 * self.sc["packing"]["d_small"]
+        out: dict[int, list] = {}
+        for i in np.argsort(k, kind="stable"):
+            if not np.any(fb[i]):
+                continue
+            g = grains[k[i]]
+            out.setdefault(g.gid, []).append(
+                Contact(point=pt[i], force=fb[i], width=float(wd[i]) if wd[i] > wmin else None))
+        return out
+
+    # --- breakage -----------------------------------------------------------------------------
+    def check_and_replace(self, stage, sigma_v, sigma_int):
+        """One breakage check of all loaded breakable grains; replaces the broken ones.
+
+        Returns the number of broken grains.
+        """
+        contacts = self.averaged_contacts(sigma_int)
+        by_gid = {g.gid: g for g in self.world.grains.values()}
+        min_c = self.sc["breakage"]["min_contacts"]
+        cand = [(by_gid[gid], cs) for gid, cs in contacts.items()
+                if len(cs) >= min_c and math.isfinite(by_gid[gid].eps)]
+        if not cand:
+            return 0
+        for g, _ in cand:
+            if g.model_vertices is None:
+                g.model_vertices = g.vertices * self.length
+        verdicts = self.model.check_many([(g.model_vertices, cs, g.eps) for g, cs in cand])
+        broken = [(g, v) for (g, _), v in zip(cand, verdicts) if v.broken and len(v.fragments) > 1]
+        for g, v in broken:
+            self.replace(g, v, stage)
+        return len(broken)
+
+    def replace(self, g, verdict, stage):
+        w, res = self.world, self.result
+        b = g.body
+        pos, ang = np.array(b.position), float(b.angle)
+        vel, om = np.array(b.velocity), float(b.angular_velocity)
+        ke0 = 0.5 * b.mass * vel.dot(vel) + 0.5 * b.moment * om * om
+        p0 = b.mass * vel
+        frags = [np.asarray(f, dtype=float) / self.length for f in verdict.fragments]
+        bodies = replacement.fragment_bodies(frags, 1.0, pos, ang, vel, om)
+        total = math.fsum(fb.mass for fb in bodies)
+        scale = g.area / total                               # mass exactly conserved
+        d_phys = np.array([math.sqrt(4 * fb.area / math.pi) for fb in bodies]) * self.length
+        eps = self.eps_of(d_phys)
+        w.remove_grain(g)
+        new = []
+        for fb, e in zip(bodies, eps):
+            new.append(w.add_grain(fb.vertices, fb.position, fb.angle, fb.velocity,
+                                   fb.angular_velocity, mass=fb.mass * scale,
+                                   moment=fb.moment * scale, generation=g.generation + 1,
+                                   eps=e, parent=g.gid))
+        ke1 = sum(0.5 * n.body.mass * n.body.velocity.dot(n.body.velocity)
+                  + 0.5 * n.body.moment * n.body.angular_velocity ** 2 for n in new)
+        p1 = sum((n.body.mass * np.array(n.body.velocity) for n in new), np.zeros(2))
+        scale_p = b.mass * (np.hypot(*vel) + abs(om) * g.d)
+        cons = res.conservation
+        cons["max_ke_increase"] = max(cons.get("max_ke_increase", 0.0),
+                                      (ke1 - ke0) * self.stress * self.length ** 2 * self.thickness)
+        dp = float(np.hypot(*(p1 - p0)))
+        cons["momentum_rel_change"] = max(cons.get("momentum_rel_change", 0.0),
+                                          dp / scale_p if scale_p > 0 else (0.0 if dp == 0 else math.inf))
+        res.events.append(dict(step=w.steps, stage=stage, parent=g.gid, generation=g.generation,
+                               d=g.d * self.length, load_factor=float(verdict.load_factor),
+                               n_fragments=len(new)))
+        res.n_fragments += len(new)
+        res.n_parents += 1
+
+    # --- records ------------------------------------------------------------------------------
+    def count_escaped(self) -> int:
+        _, pos, _, _, _ = self.world.grain_state()
+        top = self.world.piston_y
+        out = (pos[:, 0] < 0) | (pos[:, 0] > self.world.width) | (pos[:, 1] < 0) | (pos[:, 1] > top)
+        return int(out.sum())
+
+    def record(self, stage, sigma_v, n_events, steps) -> StageRecord:
+        w = self.world
+        area = np.array([g.area for g in w.grains.values()]) * self.length ** 2
+        d = np.sqrt(4 * area / np.pi)
+        e = (w.box_area() - w.solid_area()) / w.solid_area()
+        return StageRecord(stage=stage, sigma_v=sigma_v, void_ratio=float(e),
+                           n_grains=len(w.grains), n_events=n_events, d=d, area=area, steps=steps)
+
+    def snapshot(self, stage, sigma_v):
+        polys, gens = self.world.world_polygons()
+        self.result.snapshots.append((stage, sigma_v, [p * self.length for p in polys], gens,
+                                      self.world.width * self.length,
+                                      self.world.piston_y * self.length))
+
+    # --- the protocol -------------------------------------------------------------------------
+    def stresses(self) -> np.ndarray:
+        ld = self.sc["loading"]
+        return np.geomspace(ld["sigma_min"], ld["sigma_max"], ld["n_stages"])
+
+    def run(self) -> RunResult:
+        import time
+        from tqdm import tqdm
+        t0 = time.perf_counter()
+        self.build()
+        ld, bk = self.sc["loading"], self.sc["breakage"]
+        sigmas = self.stresses()
+        n_snap = self.sc["output"]["snapshots"]
+        snap_at = set(np.unique(np.linspace(0, len(sigmas) - 1, n_snap).round().astype(int))) \
+            if n_snap else set()
+        label = self.sc.name + ("" if self.breakage else " (unbreakable)")
+        bar = tqdm(total=len(sigmas), desc=label, disable=not self.progress, file=sys.stderr,
+                   leave=True)
+        sigma_prev = 0.0
+        broken_total = 0
+        for stage, sigma_v in enumerate(sigmas):
+            sigma_int = sigma_v / self.stress
+            start = self.world.steps
+            self.set_stage_dt(sigma_int)
+            nr = ld["ramp_steps"]
+            for k in range(1, nr + 1):
+                self.world.step(1, sigma_prev / self.stress + (sigma_int - sigma_prev / self.stress) * k / nr)
+            self.relax(sigma_int)
+            n_events = 0
+            for cycle in range(bk["max_cycles"] if self.breakage else 0):
+                nb = self.check_and_replace(stage, sigma_v, sigma_int)
+                if nb == 0:
+                    break
+                n_events += nb
+                broken_total += nb
+                self.set_stage_dt(sigma_int)
+                self.relax(sigma_int)
+                e = (self.world.box_area() - self.world.solid_area()) / self.world.solid_area()
+                msg = (f"step {self.world.steps:8d}  stage {stage}  sigma_v {sigma_v:.3e} Pa  "
+                       f"cycle {cycle}  broken {nb:4d}  grains {len(self.world.grains):5d}  "
+                       f"e {e:.4f}")
+                (tqdm.write(msg, file=sys.stderr) if self.progress else self.log(msg))
+            rec = self.record(stage, float(sigma_v), n_events, self.world.steps - start)
+            self.result.stages.append(rec)
+            self.result.escaped = max(self.result.escaped, self.count_escaped())
+            if stage in snap_at:
+                self.snapshot(stage, float(sigma_v))
+            bar.set_postfix_str(f"σ_v={sigma_v:.2e} Pa e={rec.void_ratio:.4f} broken={broken_total}")
+            bar.update(1)
+            sigma_prev = sigma_v
+        bar.close()
+        area_now = math.fsum(replacement.polygon_mass_properties(g.vertices)[0]
+                             for g in self.world.grains.values())
+        cons = self.result.conservation
+        cons["area_rel_error"] = abs(area_now - self.initial_area) / self.initial_area
+        cons["mass_rel_error"] = abs(self.world.solid_area() - self.initial_mass) / self.initial_mass
+        cons.setdefault("momentum_rel_change", 0.0)
+        cons.setdefault("max_ke_increase", 0.0)
+        self.result.wall_time = time.perf_counter() - t0
+        return self.result

@@ -1,0 +1,244 @@
+"""The pymunk world of an oedometer: box (floor, two walls), light force-controlled piston, grains.
+
+Internal units: lengths in units of the largest grain diameter ℓ, stresses in units of a
+reference stress s, grain density 1 (mass per area). Time follows (ℓ √(ρ/s)); quasi-static
+results do not depend on it. Forces are per unit thickness: an internal force F is F·s·ℓ·t N for a
+grain of thickness t.
+
+Contact forces are arbiter impulses / dt read for all arbiters at once with `pymunk.batch`. An
+arbiter's total impulse acts on its body A, the opposite on body B.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pymunk
+import pymunk.batch as pb
+
+from granbreak.replacement import convex_pieces, polygon_mass_properties
+
+_AF = pb.ArbiterFields
+ARBITER_FIELDS = (_AF.BODY_A_ID | _AF.BODY_B_ID | _AF.TOTAL_IMPULSE | _AF.CONTACT_COUNT
+                  | _AF.POINT_A_1 | _AF.POINT_B_1 | _AF.POINT_A_2 | _AF.POINT_B_2)
+# float layout per arbiter with these fields: impulse(2), pa1(2), pb1(2), pa2(2), pb2(2)
+_N_FLOAT = 10
+_BF = pb.BodyFields
+BODY_FIELDS = _BF.BODY_ID | _BF.POSITION | _BF.ANGLE | _BF.VELOCITY | _BF.ANGULAR_VELOCITY
+BOX_GROUP = 1       # walls and piston do not collide with each other
+
+
+@dataclass
+class Grain:
+    """One grain: gid (unique, never reused), its pymunk body, vertices (k,2) in the body frame
+    (origin at the centroid, internal units), area (internal; mass = area), generation (0: initial),
+    eps (damage threshold, Pa; inf: unbreakable), parent gid (-1: initial)."""
+
+    gid: int
+    body: pymunk.Body
+    vertices: np.ndarray
+    area: float
+    generation: int = 0
+    eps: float = math.inf
+    parent: int = -1
+    model_vertices: np.ndarray | None = None      # physical-unit copy handed to the model
+    shapes: list = field(default_factory=list)
+
+    @property
+    def d(self) -> float:
+        return math.sqrt(4.0 * self.area / math.pi)
+
+
+@dataclass
+class ArbiterData:
+    """All touching arbiters of one step: ids (n,2) body A/B ids, impulse (n,2) on A,
+    point_a (n,2,2) and point_b (n,2,2) the contact points on A and on B (second = first when the
+    arbiter has one point), count (n,)."""
+
+    ids: np.ndarray
+    impulse: np.ndarray
+    point_a: np.ndarray
+    point_b: np.ndarray
+    count: np.ndarray
+
+
+class World:
+    """pymunk space holding the box, the piston and the grains.
+
+    width: box inner width; wall_height: height of the side walls; friction: grain–grain
+    coefficient; wall_friction: grain–wall/piston coefficient (pymunk multiplies the two shapes'
+    frictions, so grains carry √friction); slop: collision_slop (internal length);
+    iterations: solver iterations.
+    """
+
+    def __init__(self, width: float, wall_height: float, friction: float = 0.5,
+                 wall_friction: float = 0.0, slop: float = 0.005, iterations: int = 20):
+        self.width = float(width)
+        self.space = pymunk.Space()
+        self.space.gravity = (0.0, 0.0)
+        self.space.sleep_time_threshold = math.inf          # no sleeping
+        self.space.idle_speed_threshold = 0.0
+        self.space.collision_slop = float(slop)
+        self.space.iterations = int(iterations)
+        self.grain_friction = math.sqrt(friction)
+        self.grains: dict[int, Grain] = {}                  # body id -> grain
+        self.next_gid = 0
+        self.steps = 0
+        self.dt = 0.01
+        self.piston_force = 0.0
+        self._buf = pb.Buffer()
+        self._bbuf = pb.Buffer()
+        t = 2.0
+        sb = self.space.static_body
+        w, h = self.width, float(wall_height)
+        wf = 0.0 if self.grain_friction == 0 else wall_friction / self.grain_friction
+        self.floor = pymunk.Poly(sb, [(-t, -t), (w + t, -t), (w + t, 0), (-t, 0)])
+        self.floor.friction = self.grain_friction
+        self.left = pymunk.Poly(sb, [(-t, 0), (0, 0), (0, h), (-t, h)])
+        self.right = pymunk.Poly(sb, [(w, 0), (w + t, 0), (w + t, h), (w, h)])
+        for s in (self.left, self.right):
+            s.friction = wf
+            s.filter = pymunk.ShapeFilter(group=BOX_GROUP)
+        for s in (self.floor, self.left, self.right):
+            s.elasticity = 0.0
+        self.space.add(self.floor, self.left, self.right)
+        self.piston = None
+        self._wall_friction = wf
+
+    # --- piston -------------------------------------------------------------------------------
+    def add_piston(self, y: float, mass: float, thickness: float = 1.0):
+        """A rigid lid spanning the box at height y (its lower face), moving vertically only."""
+        body = pymunk.Body(mass, math.inf)
+        body.position = (self.width / 2, y + thickness / 2)
+        w2, t2 = self.width / 2, thickness / 2
+        shape = pymunk.Poly(body, [(-w2, -t2), (w2, -t2), (w2, t2), (-w2, t2)])
+        shape.friction = self._wall_friction
+        shape.elasticity = 0.0
+        shape.filter = pymunk.ShapeFilter(group=BOX_GROUP)
+        groove = pymunk.GrooveJoint(self.space.static_body, body, (self.width / 2, -10.0),
+                                    (self.width / 2, 1e6), (0.0, 0.0))
+        self.space.add(body, shape, groove)
+        self.piston, self.piston_shape, self.piston_half = body, shape, t2
+
+    @property
+    def piston_y(self) -> float:
+        """Height of the piston's lower face (the top of the sample)."""
+        return self.piston.position.y - self.piston_half
+
+    # --- grains -------------------------------------------------------------------------------
+    def add_grain(self, vertices, position, angle=0.0, velocity=(0.0, 0.0), angular_velocity=0.0,
+                  mass=None, moment=None, generation=0, eps=math.inf, parent=-1) -> Grain:
+        """Add a grain whose polygon `vertices` is given in its body frame (origin: centroid).
+
+        Non-convex polygons become several convex shapes on the one body. mass defaults to the
+        area (density 1), moment to the polygon's polar moment × density.
+        """
+        v = np.asarray(vertices, dtype=float)
+        area, c, j = polygon_mass_properties(v)
+        if mass is None:
+            mass = area
+        if moment is None:
+            moment = j * mass / area
+        body = pymunk.Body(float(mass), float(moment))
+        body.position = (float(position[0]), float(position[1]))
+        body.angle = float(angle)
+        body.velocity = (float(velocity[0]), float(velocity[1]))
+        body.angular_velocity = float(angular_velocity)
+        shapes = []
+        for piece in convex_pieces(v):
+            s = pymunk.Poly(body, [tuple(p) for p in piece])
+            s.friction = self.grain_friction
+            s.elasticity = 0.0
+            shapes.append(s)
+        self.space.add(body, *shapes)
+        g = Grain(gid=self.next_gid, body=body, vertices=v, area=float(mass), generation=generation,
+                  eps=float(eps), parent=parent, shapes=shapes)
+        self.next_gid += 1
+        self.grains[body.id] = g
+        return g
+
+    def remove_grain(self, g: Grain):
+        self.space.remove(g.body, *g.shapes)
+        del self.grains[g.body.id]
+
+    # --- stepping -----------------------------------------------------------------------------
+    def set_timestep(self, dt: float, bias: float, damping: float):
+        """Time step, overlap fraction corrected per step, velocity fraction lost per step."""
+        self.dt = float(dt)
+        self.space.collision_bias = (1.0 - bias) ** (1.0 / dt)
+        self.space.damping = (1.0 - damping) ** (1.0 / dt)
+
+    def step(self, n: int = 1, stress: float | None = None):
+        """n steps; stress: the piston's applied vertical stress (downward force / width)."""
+        if stress is not None:
+            self.piston_force = -float(stress) * self.width
+        piston, f, space, dt = self.piston, self.piston_force, self.space, self.dt
+        for _ in range(n):
+            if piston is not None:
+                piston.force = (0.0, f)
+            space.step(dt)
+        self.steps += n
+
+    # --- batch reads --------------------------------------------------------------------------
+    def arbiters(self) -> ArbiterData:
+        """Touching arbiters of the last step, read in one batch call."""
+        buf = self._buf
+        buf.clear()
+        pb.get_space_arbiters(self.space, ARBITER_FIELDS, buf)
+        ints = np.frombuffer(buf.int_buf(), dtype=np.uintp).reshape(-1, 3)
+        fl = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(-1, _N_FLOAT)
+        keep = ints[:, 2] > 0
+        ints, fl = ints[keep], fl[keep]
+        count = ints[:, 2].astype(int)
+        pa = np.stack([fl[:, 2:4], fl[:, 6:8]], axis=1)
+        pb_ = np.stack([fl[:, 4:6], fl[:, 8:10]], axis=1)
+        one = count == 1
+        pa[one, 1] = pa[one, 0]
+        pb_[one, 1] = pb_[one, 0]
+        return ArbiterData(ids=ints[:, :2].copy(), impulse=fl[:, 0:2].copy(), point_a=pa,
+                           point_b=pb_, count=count)
+
+    def bodies(self):
+        """(ids (n,), position (n,2), angle (n,), velocity (n,2), angular_velocity (n,)) of all
+        dynamic bodies, piston included."""
+        buf = self._bbuf
+        buf.clear()
+        pb.get_space_bodies(self.space, BODY_FIELDS, buf)
+        ids = np.frombuffer(buf.int_buf(), dtype=np.uintp).copy()
+        fl = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(-1, 6)
+        return ids, fl[:, 0:2].copy(), fl[:, 2].copy(), fl[:, 3:5].copy(), fl[:, 5].copy()
+
+    def grain_state(self):
+        """Grains in a fixed order with their batch state: (grains list, pos, angle, vel, omega)."""
+        ids, pos, ang, vel, om = self.bodies()
+        index = {int(i): k for k, i in enumerate(ids)}
+        grains = list(self.grains.values())
+        sel = np.array([index[g.body.id] for g in grains], dtype=int)
+        return grains, pos[sel], ang[sel], vel[sel], om[sel]
+
+    def kinetic_energy(self, include_piston: bool = True) -> float:
+        ke = 0.0
+        for g in self.grains.values():
+            b = g.body
+            ke += 0.5 * b.mass * b.velocity.dot(b.velocity) + 0.5 * b.moment * b.angular_velocity ** 2
+        if include_piston and self.piston is not None:
+            ke += 0.5 * self.piston.mass * self.piston.velocity.dot(self.piston.velocity)
+        return ke
+
+    def solid_area(self) -> float:
+        return math.fsum(g.area for g in self.grains.values())
+
+    def box_area(self) -> float:
+        return self.width * self.piston_y
+
+    def world_polygons(self):
+        """Grains' polygons in world coordinates (list of (k,2)) and their generations."""
+        polys, gens = [], []
+        for g in self.grains.values():
+            b = g.body
+            c, s = math.cos(b.angle), math.sin(b.angle)
+            r = np.array([[c, -s], [s, c]])
+            polys.append(g.vertices @ r.T + np.array(b.position))
+            gens.append(g.generation)
+        return polys, gens

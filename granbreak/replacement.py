@@ -1,0 +1,193 @@
+"""Particle replacement without a physics engine: fragments → rigid bodies' mass properties.
+
+A broken parent (polygon in its body frame, pose, velocity) is replaced by one rigid body per
+fragment. Each fragment body sits at the fragment's centroid, keeps the parent's orientation and
+angular velocity ω, and moves with the parent's velocity field v + ω × r. Mass is area × density
+(areas sum to the parent's), so total mass and momentum are kept, and kinetic energy is kept
+exactly (parallel-axis theorem): replacement never injects energy.
+
+Also: the strength of a fragment from the size law ε(d) = ε (d/d_ref)^(−b) with optional Weibull
+scatter, and a convex decomposition for non-convex fragments (a physics engine collides convex
+shapes only).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+from shapely.geometry import Polygon
+
+
+def polygon_area(v: np.ndarray) -> float:
+    """Signed area of an (n,2) polygon [m²] (positive when counter-clockwise)."""
+    v = np.asarray(v, dtype=float)
+    x, y = v[:, 0], v[:, 1]
+    xn, yn = np.roll(x, -1), np.roll(y, -1)
+    return 0.5 * float(np.sum(x * yn - xn * y))
+
+
+def polygon_mass_properties(v: np.ndarray) -> tuple[float, np.ndarray, float]:
+    """Area A [m²], centroid c (2,) [m] and polar second moment of area about c, J = ∫|x−c|² dA [m⁴].
+
+    Exact for a simple polygon (counter-clockwise or clockwise; the area returned is positive).
+    Multiply J by the density (mass per area) to get the moment of inertia.
+    """
+    v = np.asarray(v, dtype=float)
+    if v.ndim != 2 or v.shape[1] != 2 or len(v) < 3:
+        raise ValueError(f"A polygon must be an (n>=3, 2) array of vertices, got shape {v.shape}.")
+    o = v.mean(axis=0)                   # shift for round-off
+    x, y = (v - o).T
+    xn, yn = np.roll(x, -1), np.roll(y, -1)
+    cross = x * yn - xn * y
+    a = 0.5 * cross.sum()
+    if not (abs(a) > 0):
+        raise ValueError("Polygon has zero area.")
+    cx = ((x + xn) * cross).sum() / (6 * a)
+    cy = ((y + yn) * cross).sum() / (6 * a)
+    ixx = ((y * y + y * yn + yn * yn) * cross).sum() / 12   # ∫ y² dA about o
+    iyy = ((x * x + x * xn + xn * xn) * cross).sum() / 12   # ∫ x² dA about o
+    j = (ixx + iyy) - a * (cx * cx + cy * cy)               # parallel axis to the centroid
+    s = math.copysign(1.0, a)
+    return abs(a), np.array([cx, cy]) + o, s * j
+
+
+def equivalent_diameter(area: float | np.ndarray) -> float | np.ndarray:
+    """Area-equivalent diameter d = sqrt(4A/π) [m]."""
+    return np.sqrt(4.0 * np.asarray(area) / np.pi) if np.ndim(area) else math.sqrt(4 * area / math.pi)
+
+
+def rotation(angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s], [s, c]])
+
+
+@dataclass
+class FragmentBody:
+    """Rigid-body state of one fragment.
+
+    vertices: (k,2) polygon in the fragment's own body frame (origin at its centroid, same
+    orientation as the parent); area [m²]; mass = area × density; moment = J × density (about the
+    centroid); position (2,) world centroid; angle (parent's); velocity (2,); angular_velocity.
+    """
+
+    vertices: np.ndarray
+    area: float
+    mass: float
+    moment: float
+    position: np.ndarray
+    angle: float
+    velocity: np.ndarray
+    angular_velocity: float
+
+
+def fragment_bodies(fragments, density: float, position, angle: float, velocity,
+                    angular_velocity: float, parent_centroid=(0.0, 0.0)) -> list[FragmentBody]:
+    """Mass properties and inherited velocities of the fragments of a rigid parent.
+
+    fragments: list of (k,2) polygons in the parent's body frame; density: mass per area;
+    position, angle: the parent body's pose (world position of its body-frame origin);
+    velocity, angular_velocity: the parent's velocity at `parent_centroid` (its centre of mass in
+    the body frame) and its ω. Fragment i gets v + ω × (c_i − c) and ω.
+    """
+    if not (density > 0):
+        raise ValueError(f"density must be positive, got {density!r}.")
+    if len(fragments) == 0:
+        raise ValueError("fragment_bodies needs at least one fragment.")
+    rot = rotation(angle)
+    pos = np.asarray(position, dtype=float)
+    vel = np.asarray(velocity, dtype=float)
+    c_parent = np.asarray(parent_centroid, dtype=float)
+    out = []
+    for frag in fragments:
+        frag = np.asarray(frag, dtype=float)
+        area, c, j = polygon_mass_properties(frag)
+        r = rot @ (c - c_parent)                      # lever arm in the world frame
+        v = vel + angular_velocity * np.array([-r[1], r[0]])   # v + ω × r
+        out.append(FragmentBody(vertices=frag - c, area=area, mass=area * density,
+                                moment=j * density, position=pos + rot @ c, angle=float(angle),
+                                velocity=v, angular_velocity=float(angular_velocity)))
+    return out
+
+
+def momentum(bodies) -> np.ndarray:
+    """Total linear momentum Σ m v (2,) of FragmentBody-like records."""
+    return np.sum([b.mass * np.asarray(b.velocity) for b in bodies], axis=0)
+
+
+def kinetic_energy(bodies) -> float:
+    """Total kinetic energy Σ ½ m v² + ½ I ω² of FragmentBody-like records."""
+    return float(sum(0.5 * b.mass * float(np.dot(b.velocity, b.velocity))
+                     + 0.5 * b.moment * b.angular_velocity ** 2 for b in bodies))
+
+
+def strength(d, eps: float, b: float = 0.0, d_ref: float | None = None, weibull_m: float | None = None,
+             rng: np.random.Generator | None = None, d_min: float = 0.0) -> np.ndarray:
+    """Damage thresholds ε(d) = eps (d/d_ref)^(−b) × Weibull factor [Pa] for diameters d [m].
+
+    With weibull_m, each value is multiplied by an independent Weibull(m) factor scaled to mean 1,
+    drawn from `rng` (a seeded numpy Generator, required then). Grains with d < d_min are
+    unbreakable: their threshold is +inf.
+    """
+    d = np.atleast_1d(np.asarray(d, dtype=float))
+    if not (eps > 0):
+        raise ValueError(f"eps must be a positive stress, got {eps!r}.")
+    if np.any(~(d > 0)):
+        raise ValueError("Diameters must be positive.")
+    e = np.full(d.shape, float(eps))
+    if b > 0:
+        if not (d_ref and d_ref > 0):
+            raise ValueError("The size law with b > 0 needs a positive d_ref.")
+        e = e * (d / d_ref) ** (-b)
+    if weibull_m:
+        if rng is None:
+            raise ValueError("Weibull scatter needs a numpy Generator (rng).")
+        e = e * rng.weibull(weibull_m, size=d.shape) / math.gamma(1 + 1 / weibull_m)
+    e[d < d_min] = np.inf
+    return e
+
+
+def is_convex(v: np.ndarray, rtol: float = 1e-9) -> bool:
+    """True when the polygon equals its convex hull (within rtol of the area)."""
+    p = Polygon(v)
+    return p.convex_hull.area - p.area <= rtol * p.area
+
+
+def convex_pieces(v: np.ndarray, rtol: float = 1e-9) -> list[np.ndarray]:
+    """Split a simple polygon into convex CCW pieces whose areas sum to its area.
+
+    Constrained Delaunay triangulation, then greedy merging of neighbours while the union stays
+    convex (Hertel–Mehlhorn style). A convex polygon is returned as itself.
+    """
+    v = np.asarray(v, dtype=float)
+    poly = Polygon(v)
+    if not poly.is_valid:
+        raise ValueError(f"convex_pieces needs a simple polygon, got an invalid one: "
+                         f"{shapely.is_valid_reason(poly)}.")
+    if is_convex(v, rtol):
+        return [_ccw(v)]
+    pieces = list(shapely.get_parts(shapely.constrained_delaunay_triangles(poly)))
+    merged = True
+    while merged and len(pieces) > 1:
+        merged = False
+        for i in range(len(pieces)):
+            for j in range(i + 1, len(pieces)):
+                if pieces[i].intersection(pieces[j]).length <= 0:
+                    continue                          # not sharing an edge
+                u = shapely.union(pieces[i], pieces[j])
+                if u.geom_type == "Polygon" and u.convex_hull.area - u.area <= rtol * u.area:
+                    pieces[i] = shapely.simplify(u, 0.0)
+                    del pieces[j]
+                    merged = True
+                    break
+            if merged:
+                break
+    return [_ccw(np.asarray(p.exterior.coords)[:-1]) for p in pieces]
+
+
+def _ccw(v: np.ndarray) -> np.ndarray:
+    v = np.asarray(v, dtype=float)
+    if len(v) > 1 and np.allclose(v[0], v[-1]):
+        v = v[:-1]
+    return v if polygon_area(v) > 0 else v[::-1].copy()

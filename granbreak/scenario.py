@@ -1,0 +1,222 @@
+"""TOML scenario files: load, validate, fill defaults.
+
+A scenario is a TOML file with a few top-level keys (`name`, `description`) and the tables
+listed in `SCHEMA`. Every key has a default, so an empty file is the default scenario. An unknown
+key, a value of the wrong type or a value out of range raises `ValueError` naming the key and the
+file. Lengths are in m, stresses in Pa, densities in kg/m³.
+"""
+from __future__ import annotations
+
+import copy
+import math
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+CRITERIA = ("landscape", "hydrostatic", "von_mises", "max_principal")
+RELAX_CRITERIA = ("kinetic", "unbalanced")
+
+
+def _positive(v):
+    return v > 0
+
+
+def _nonneg(v):
+    return v >= 0
+
+
+def _fraction(v):
+    return 0 < v < 1
+
+
+def _one_of(options):
+    def check(v):
+        return v in options
+    check.__doc__ = f"one of {options}"
+    return check
+
+
+_RULE_TEXT = {_positive: "> 0", _nonneg: ">= 0", _fraction: "in (0, 1)"}
+
+# section -> key -> (type, default, check or None). A check documents its range in _RULE_TEXT or
+# its docstring. float keys accept TOML integers.
+SCHEMA: dict[str, dict[str, tuple]] = {
+    "": {
+        "name": (str, "oedometer", None),
+        "description": (str, "", None),
+    },
+    "packing": {
+        "n_grains": (int, 300, _positive),
+        "d_small": (float, 1.0e-3, _positive),          # smallest area-equivalent diameter [m]
+        "d_large": (float, 2.0e-3, _positive),          # largest [m]; d uniform in [d_small, d_large]
+        "n_vertices_min": (int, 5, lambda v: v >= 3),
+        "n_vertices_max": (int, 10, lambda v: v >= 3),
+        "aspect_max": (float, 1.5, lambda v: v >= 1),   # largest axis ratio of a grain
+        "width": (float, 0.0, _nonneg),                 # box width [m]; 0: square packing
+        "density": (float, 2650.0, _positive),          # grain density [kg/m³]
+        "friction": (float, 0.5, _nonneg),              # grain–grain and grain–floor
+        "wall_friction": (float, 0.0, _nonneg),         # grain–side wall and grain–piston
+        "seed": (int, 1, _nonneg),
+        "deposit_steps": (int, 4000, _positive),        # gravity deposition
+    },
+    "loading": {
+        "sigma_min": (float, 1.0e5, _positive),         # first stage σ_v [Pa]
+        "sigma_max": (float, 1.0e7, _positive),         # last stage σ_v [Pa]
+        "n_stages": (int, 7, lambda v: v >= 2),         # log-spaced between the two
+        "ramp_steps": (int, 300, _positive),
+        "piston_mass_ratio": (float, 1.0, _positive),   # piston mass / total grain mass
+    },
+    "relax": {
+        "criterion": (str, "unbalanced", _one_of(RELAX_CRITERIA)),
+        "tolerance": (float, 0.02, _positive),          # KE ratio or unbalanced-force ratio
+        "min_steps": (int, 200, _nonneg),
+        "max_steps": (int, 4000, _positive),
+        "check_every": (int, 20, _positive),
+        "average_steps": (int, 40, _positive),          # contact forces averaged over these
+    },
+    "numerics": {
+        "dt_factor": (float, 0.1, _positive),           # σ dt² / (ρ d_min²)
+        "slop": (float, 0.005, _positive),              # collision_slop / d_small
+        "bias": (float, 0.2, _fraction),                # overlap fraction corrected per step
+        "damping": (float, 0.02, _fraction),            # velocity fraction lost per step
+        "iterations": (int, 20, _positive),             # pymunk solver iterations
+    },
+    "material": {
+        "nu": (float, 0.2, lambda v: -1 < v < 0.5),
+        "eps": (float, 3.0e7, _positive),               # damage threshold ε at d_ref [Pa]
+        "b": (float, 0.0, _nonneg),                     # size effect ε(d) = ε (d/d_ref)^(-b)
+        "d_ref": (float, 0.0, _nonneg),                 # [m]; 0: packing d_large
+        "lam": (float, 0.75, lambda v: 0 < v <= 1),
+        "plane": (str, "stress", _one_of(("stress", "strain"))),
+        "thickness": (float, 1.0e-3, _positive),        # out-of-plane thickness [m]
+        "weibull_m": (float, 0.0, _nonneg),             # 0: no strength scatter
+        "min_fragment": (float, 0.03, lambda v: 0 <= v < 0.5),
+        "d_min": (float, 2.5e-4, _nonneg),              # fragments below: unbreakable [m]
+        "seed": (int, -1, lambda v: v >= -1),           # strength scatter seed; -1: packing seed
+    },
+    "breakage": {
+        "enabled": (bool, True, None),
+        "criterion": (str, "landscape", _one_of(CRITERIA)),
+        "max_cycles": (int, 6, _nonneg),                # break/relax cycles per stage
+        "control": (bool, False, None),                 # also run with breakage off
+        "min_contacts": (int, 2, _positive),            # grains with fewer are not checked
+    },
+    "output": {
+        "snapshots": (int, 3, _nonneg),                 # packing pictures at a few stages
+        "progress": (bool, True, None),
+    },
+}
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario: `data[section][key]` (top-level keys under section ""), `source`."""
+
+    data: dict
+    source: str
+
+    @property
+    def name(self) -> str:
+        return self.data[""]["name"]
+
+    def __getitem__(self, section: str) -> dict:
+        return self.data[section]
+
+    def as_toml_dict(self) -> dict:
+        """Plain nested dict in the layout of the TOML file (top-level keys unnested)."""
+        out = dict(self.data[""])
+        out.update({s: dict(v) for s, v in self.data.items() if s})
+        return out
+
+    def replace(self, **sections) -> "Scenario":
+        """A copy with some keys changed: replace(breakage={"enabled": False}); re-validated."""
+        raw = self.as_toml_dict()
+        for section, values in sections.items():
+            if section == "":
+                raw.update(values)
+            else:
+                raw.setdefault(section, {}).update(values)
+        return validate(raw, self.source)
+
+
+def _type_name(t) -> str:
+    return {float: "a number", int: "an integer", str: "a string", bool: "true/false"}[t]
+
+
+def _coerce(value, typ, where: str):
+    if typ is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"{where} must be {_type_name(typ)}, got {value!r}.")
+        value = float(value)
+        if not math.isfinite(value):
+            raise ValueError(f"{where} must be finite, got {value!r}.")
+        return value
+    if typ is int and (isinstance(value, bool) or not isinstance(value, int)):
+        raise ValueError(f"{where} must be {_type_name(typ)}, got {value!r}.")
+    if not isinstance(value, typ):
+        raise ValueError(f"{where} must be {_type_name(typ)}, got {value!r}.")
+    return value
+
+
+def validate(raw: dict, source: str = "<dict>") -> Scenario:
+    """Check a parsed TOML dict against SCHEMA and fill defaults; ValueError names key and file."""
+    data = {s: {k: spec[1] for k, spec in keys.items()} for s, keys in SCHEMA.items()}
+    for key, value in raw.items():
+        if key in SCHEMA and key != "":
+            if not isinstance(value, dict):
+                raise ValueError(f"{source}: [{key}] must be a table, got {value!r}.")
+            items, section = value.items(), key
+        else:
+            items, section = [(key, value)], ""
+        for k, v in items:
+            where = f"{source}: key '{k}'" + (f" in [{section}]" if section else "")
+            if k not in SCHEMA[section]:
+                known = ", ".join(SCHEMA[section])
+                raise ValueError(f"{where} is unknown; known keys: {known}.")
+            typ, _, check = SCHEMA[section][k]
+            v = _coerce(v, typ, where)
+            if check is not None and not check(v):
+                rule = _RULE_TEXT.get(check) or check.__doc__ or "in its admissible range"
+                raise ValueError(f"{where} = {v!r} is out of range (must be {rule}).")
+            data[section][k] = v
+    p, ld, rx = data["packing"], data["loading"], data["relax"]
+    pairs = [("packing", "d_small", p["d_small"] <= p["d_large"], "must be <= d_large"),
+             ("packing", "n_vertices_min", p["n_vertices_min"] <= p["n_vertices_max"],
+              "must be <= n_vertices_max"),
+             ("loading", "sigma_min", ld["sigma_min"] < ld["sigma_max"], "must be < sigma_max"),
+             ("relax", "min_steps", rx["min_steps"] <= rx["max_steps"], "must be <= max_steps")]
+    for section, key, ok, rule in pairs:
+        if not ok:
+            raise ValueError(f"{source}: key '{key}' in [{section}] = {data[section][key]!r} {rule}.")
+    return Scenario(data=data, source=str(source))
+
+
+def packaged_names() -> list[str]:
+    """Names of the scenarios shipped inside the package (granbreak/scenarios/*.toml)."""
+    root = resources.files("granbreak") / "scenarios"
+    return sorted(f.name[:-5] for f in root.iterdir() if f.name.endswith(".toml"))
+
+
+def load(path_or_name: str | Path | None = None) -> Scenario:
+    """Load a scenario from a TOML file path, or by name from the packaged scenarios.
+
+    None loads the embedded default, "oedometer".
+    """
+    if path_or_name is None:
+        path_or_name = "oedometer"
+    path = Path(path_or_name)
+    if path.is_file():
+        text, source = path.read_text(encoding="utf-8"), str(path)
+    else:
+        name = path.name[:-5] if path.name.endswith(".toml") else path.name
+        res = resources.files("granbreak") / "scenarios" / f"{name}.toml"
+        if not res.is_file():
+            raise ValueError(f"Scenario {str(path_or_name)!r} is neither a file nor a packaged "
+                             f"scenario; packaged: {', '.join(packaged_names())}.")
+        text, source = res.read_text(encoding="utf-8"), f"<packaged {name}.toml>"
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ValueError(f"{source}: not valid TOML: {err}") from None
+    return validate(copy.deepcopy(raw), source)

@@ -191,60 +191,13 @@ class Oedometer:
     def averaged_contacts(self, sigma_int):
         """Contacts of every grain, forces averaged over `average_steps` steps, in body frames
         and physical units: dict gid -> list[Contact]."""
-        w = self.world
-        n = self.sc["relax"]["average_steps"]
-        ids, imp, pa, pb = [], [], [], []
-        for _ in range(n):
-            w.step(1, sigma_int)
-            a = w.arbiters()
-            ids.append(a.ids)
-            imp.append(a.impulse)
-            pa.append(a.point_a)
-            pb.append(a.point_b)
-        ids = np.concatenate(ids)
-        if len(ids) == 0:
-            return {}
-        imp, pa, pb = np.concatenate(imp), np.concatenate(pa), np.concatenate(pb)
-        pairs, inv, cnt = np.unique(ids, axis=0, return_inverse=True, return_counts=True)
-        inv = inv.ravel()
-        force_a = np.zeros((len(pairs), 2))
-        np.add.at(force_a, inv, imp)
-        force_a /= n * w.dt                                 # time-averaged force on body A
-
-        def side(points):
-            mid = np.zeros((len(pairs), 2))
-            np.add.at(mid, inv, points.mean(axis=1))
-            width = np.zeros(len(pairs))
-            np.add.at(width, inv, np.hypot(*(points[:, 0] - points[:, 1]).T))
-            return mid / cnt[:, None], width / cnt
-
-        mid_a, wid_a = side(pa)
-        mid_b, wid_b = side(pb)
-        body = np.concatenate([pairs[:, 0], pairs[:, 1]])
-        force = np.concatenate([force_a, -force_a])
-        point = np.concatenate([mid_a, mid_b])
-        width = np.concatenate([wid_a, wid_b])
-        grains, pos, ang, _, _ = w.grain_state()
-        index = {g.body.id: k for k, g in enumerate(grains)}
-        k = np.array([index.get(int(b), -1) for b in body])
-        keep = k >= 0
-        k, force, point, width = k[keep], force[keep], point[keep], width[keep]
-        c, s = np.cos(ang[k]), np.sin(ang[k])
-        rel = point - pos[k]
-        # rotate by −θ into the body frame
-        pt = np.column_stack([c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]])
-        fb = np.column_stack([c * force[:, 0] + s * force[:, 1], -s * force[:, 0] + c * force[:, 1]])
-        pt *= self.length
-        fb = self.to_force(fb)
-        wd = width * self.length
+        raw = self.world.averaged_contacts(self.sc["relax"]["average_steps"], sigma_int)
         wmin = 1e-3 * self.sc["packing"]["d_small"]
-        out: dict[int, list] = {}
-        for i in np.argsort(k, kind="stable"):
-            if not np.any(fb[i]):
-                continue
-            g = grains[k[i]]
-            out.setdefault(g.gid, []).append(
-                Contact(point=pt[i], force=fb[i], width=float(wd[i]) if wd[i] > wmin else None))
+        out = {}
+        for gid, (pt, f, wd) in raw.items():
+            pt, f, wd = pt * self.length, self.to_force(f), wd * self.length
+            out[gid] = [Contact(point=p, force=ff, width=float(w) if w > wmin else None)
+                        for p, ff, w in zip(pt, f, wd)]
         return out
 
     # --- breakage -----------------------------------------------------------------------------

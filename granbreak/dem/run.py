@@ -41,8 +41,9 @@ def sizes_of(result: RunResult, scenario) -> np.ndarray:
 
 
 def summary(result: RunResult, scenario) -> dict:
-    """Per-stage table (the ncl.csv rows) and derived numbers: NCL slope past yield, fractal
-    dimension of the final PSD, final void ratio."""
+    """Per-stage table (the ncl.csv rows) and derived numbers: NCL slope past yield (from the
+    first stage with breakage on), fractal dimension of the final PSD (fitted over the sizes
+    finer than the initial smallest grain, d_small, where the fragments are), final void ratio."""
     sizes = sizes_of(result, scenario)
     f0 = analysis.percent_finer(result.stages[0].d, result.stages[0].area, sizes)
     d_max = scenario["packing"]["d_large"]
@@ -59,7 +60,8 @@ def summary(result: RunResult, scenario) -> dict:
     return dict(rows=rows, sizes=sizes, yield_stage=ys,
                 ncl_slope_past_yield=analysis.ncl_slope(sig, e, ys) if ys < len(rows) - 1 else float("nan"),
                 ncl_slope=analysis.ncl_slope(sig, e, 0),
-                fractal_dimension=analysis.fractal_dimension(last.d, last.area),
+                fractal_dimension=analysis.fractal_dimension(last.d, last.area,
+                                                     d_fit_max=scenario["packing"]["d_small"]),
                 final_void_ratio=float(e[-1]))
 
 

@@ -199,6 +199,64 @@ class World:
         return ArbiterData(ids=ints[:, :2].copy(), impulse=fl[:, 0:2].copy(), point_a=pa,
                            point_b=pb_, count=count)
 
+    def averaged_contacts(self, n: int, stress: float | None = None) -> dict:
+        """Step n times and average each arbiter's force over those steps (impulse sum / (n dt)).
+
+        One arbiter (one neighbour, wall or piston) is one contact: its resultant force, applied
+        at the mean of its two contact points, with a width spanning them. Returns
+        dict gid -> (points (k,2), forces (k,2), widths (k,)) in the grain's body frame
+        (internal units); forces act ON the grain.
+        """
+        ids, imp, pa, pb_ = [], [], [], []
+        for _ in range(n):
+            self.step(1, stress)
+            a = self.arbiters()
+            ids.append(a.ids)
+            imp.append(a.impulse)
+            pa.append(a.point_a)
+            pb_.append(a.point_b)
+        ids = np.concatenate(ids)
+        if len(ids) == 0:
+            return {}
+        imp, pa, pb_ = np.concatenate(imp), np.concatenate(pa), np.concatenate(pb_)
+        pairs, inv, cnt = np.unique(ids, axis=0, return_inverse=True, return_counts=True)
+        inv = inv.ravel()
+        force_a = np.zeros((len(pairs), 2))
+        np.add.at(force_a, inv, imp)
+        force_a /= n * self.dt                     # time-averaged force on body A
+
+        def side(points):
+            mid = np.zeros((len(pairs), 2))
+            np.add.at(mid, inv, points.mean(axis=1))
+            width = np.zeros(len(pairs))
+            np.add.at(width, inv, np.hypot(*(points[:, 0] - points[:, 1]).T))
+            return mid / cnt[:, None], width / cnt
+
+        mid_a, wid_a = side(pa)
+        mid_b, wid_b = side(pb_)
+        body = np.concatenate([pairs[:, 0], pairs[:, 1]])
+        force = np.concatenate([force_a, -force_a])
+        point = np.concatenate([mid_a, mid_b])
+        width = np.concatenate([wid_a, wid_b])
+        grains, pos, ang, _, _ = self.grain_state()
+        index = {g.body.id: k for k, g in enumerate(grains)}
+        k = np.array([index.get(int(b), -1) for b in body], dtype=int)
+        keep = (k >= 0) & np.any(force != 0, axis=1)
+        k, force, point, width = k[keep], force[keep], point[keep], width[keep]
+        c, s = np.cos(ang[k]), np.sin(ang[k])
+        rel = point - pos[k]
+        pt = np.column_stack([c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]])
+        fb = np.column_stack([c * force[:, 0] + s * force[:, 1], -s * force[:, 0] + c * force[:, 1]])
+        order = np.argsort(k, kind="stable")
+        k, pt, fb, width = k[order], pt[order], fb[order], width[order]
+        cuts = np.flatnonzero(np.diff(k)) + 1
+        out = {}
+        for ks, p_, f_, w_ in zip(np.split(k, cuts), np.split(pt, cuts), np.split(fb, cuts),
+                                  np.split(width, cuts)):
+            if len(ks):
+                out[grains[ks[0]].gid] = (p_, f_, w_)
+        return out
+
     def bodies(self):
         """(ids (n,), position (n,2), angle (n,), velocity (n,2), angular_velocity (n,)) of all
         dynamic bodies, piston included."""

@@ -1,0 +1,216 @@
+"""DEM layer: contact forces from pymunk arbiters, piston, replacement in the world, and the
+oedometer_small scenario end to end (conservation, breakage, NCL, PSD, reproducibility)."""
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+
+from granbreak import replacement as rp
+from granbreak import scenario
+from granbreak.dem import Oedometer, run_scenario
+from granbreak.dem.world import World
+
+
+def model_factory():
+    """The real breakage model when the core provides it, else the test stand-in."""
+    try:
+        from granbreak import BreakageModel  # noqa: F401
+        return None
+    except ImportError:
+        from fake_model import FakeBreakageModel
+        return FakeBreakageModel
+
+
+def box(a, b):
+    return np.array([[-a / 2, -b / 2], [a / 2, -b / 2], [a / 2, b / 2], [-a / 2, b / 2]])
+
+
+def test_resting_block_contact_is_its_weight():
+    """A 2×1 block on the floor under gravity g: one merged contact, force m g up, width 2."""
+    w = World(width=10.0, wall_height=5.0, friction=0.5, slop=1e-3)
+    g = w.add_grain(box(2.0, 1.0), (5.0, 0.5))
+    w.space.gravity = (0.0, -3.0)
+    w.set_timestep(0.01, bias=0.2, damping=0.02)
+    w.step(300)
+    contacts = w.averaged_contacts(50)
+    pts, f, wd = contacts[g.gid]
+    assert len(f) == 1                                   # two points, one contact
+    np.testing.assert_allclose(f[0], [0.0, 2.0 * 3.0], rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(pts[0], [0.0, -0.5], atol=2e-3)
+    assert wd[0] == pytest.approx(2.0, rel=1e-3)
+
+
+def test_contact_forces_in_body_frame_and_newton_third_law():
+    """Two blocks stacked, the upper one rotated by 90°: the force on it expressed in its frame."""
+    w = World(width=10.0, wall_height=8.0, friction=0.5, slop=1e-3)
+    low = w.add_grain(box(2.0, 1.0), (5.0, 0.5))
+    top = w.add_grain(box(1.0, 2.0), (5.0, 1.5), angle=math.pi / 2)   # a 2-wide, 1-high block
+    w.space.gravity = (0.0, -1.0)
+    w.set_timestep(0.01, bias=0.2, damping=0.02)
+    w.step(400)
+    c = w.averaged_contacts(50)
+    pts_t, f_t, _ = c[top.gid]
+    # world force (0, m g) with m = 2 rotated by −90°: (m g, 0) in the top block's frame
+    np.testing.assert_allclose(f_t[0], [2.0, 0.0], rtol=1e-5, atol=1e-4)
+    np.testing.assert_allclose(pts_t[0], [-0.5, 0.0], atol=2e-3)
+    pts_l, f_l, _ = c[low.gid]
+    assert len(f_l) == 2                                  # the floor and the top block
+    total = f_l.sum(axis=0)                               # balances the lower block's weight
+    np.testing.assert_allclose(total, [0.0, 2.0], rtol=1e-6, atol=1e-4)
+    on_low_from_top = f_l[np.argmin(np.abs(f_l[:, 1] - (-2.0)))]
+    np.testing.assert_allclose(on_low_from_top, [0.0, -2.0], rtol=1e-5, atol=1e-4)  # action = −reaction
+
+
+def test_piston_moves_vertically_and_carries_its_stress():
+    sc = scenario.load("oedometer_small").replace(
+        breakage={"enabled": False, "control": False}, packing={"n_grains": 30},
+        output={"progress": False})
+    oed = Oedometer(sc)
+    oed.build()
+    w = oed.world
+    x0 = w.piston.position.x
+    oed.set_stage_dt(1.0)
+    w.step(600, 1.0)
+    oed.relax(1.0)
+    assert w.piston.position.x == pytest.approx(x0, abs=1e-9)
+    assert w.piston.velocity.x == pytest.approx(0.0, abs=1e-9)
+    # time-averaged forces the grains exert on the piston and on the floor (walls frictionless)
+    on_piston, on_static = np.zeros(2), np.zeros(2)
+    n = 200
+    for _ in range(n):
+        w.step(1, 1.0)
+        a = w.arbiters()
+        f_a = a.impulse / w.dt                            # on body A; −f_a on body B
+        for col, sign in ((0, 1.0), (1, -1.0)):
+            on_piston += sign * f_a[a.ids[:, col] == w.piston.id].sum(axis=0) / n
+            on_static += sign * f_a[a.ids[:, col] == w.space.static_body.id].sum(axis=0) / n
+    assert on_piston[1] == pytest.approx(1.0 * w.width, rel=0.02)
+    assert on_static[1] == pytest.approx(-1.0 * w.width, rel=0.05)
+
+
+def test_replacement_in_world_conserves_mass_momentum_energy():
+    from shapely.geometry import Polygon, box as sbox
+    from granbreak.records import Verdict
+    fake = model_factory() or (lambda m, c: None)
+    sc = scenario.load("oedometer_small").replace(packing={"n_grains": 20},
+                                                  output={"progress": False})
+    oed = Oedometer(sc, model_factory=fake)
+    oed.build()
+    w = oed.world
+    g = max(w.grains.values(), key=lambda g: g.area)
+    g.body.velocity = (0.3, -0.2)
+    g.body.angular_velocity = 1.7
+    m, v, om, inertia = g.body.mass, np.array(g.body.velocity), 1.7, g.body.moment
+    poly = Polygon(g.vertices * oed.length)
+    quadrant = sbox(-1, -1, 0, 0)
+    frags = [np.asarray(poly.difference(quadrant).exterior.coords)[:-1],     # non-convex (an L)
+             np.asarray(poly.intersection(quadrant).exterior.coords)[:-1]]
+    n0, mass0 = len(w.grains), w.solid_area()
+    oed.replace(g, Verdict(broken=True, load_factor=0.5, fragments=frags), stage=0)
+    assert len(w.grains) == n0 + 1
+    assert w.solid_area() == pytest.approx(mass0, rel=1e-14)
+    new = [x for x in w.grains.values() if x.parent == g.gid]
+    assert len(new) == 2 and {len(x.shapes) > 1 for x in new} == {True, False}
+    assert sum(x.body.mass for x in new) == pytest.approx(m, rel=1e-14)
+    p_new = sum(x.body.mass * np.array(x.body.velocity) for x in new)
+    np.testing.assert_allclose(p_new, m * v, rtol=1e-12, atol=1e-15)
+    ke_new = sum(0.5 * x.body.mass * x.body.velocity.dot(x.body.velocity)
+                 + 0.5 * x.body.moment * x.body.angular_velocity ** 2 for x in new)
+    assert ke_new <= (0.5 * m * v @ v + 0.5 * inertia * om ** 2) * (1 + 1e-12)
+    assert all(x.generation == 1 for x in new)
+    ev = oed.result.events[-1]
+    assert ev["parent"] == g.gid and ev["n_fragments"] == 2 and ev["generation"] == 0
+    # the fragments tile the parent: no overlap between them, none created with neighbours
+    world_polys = [Polygon(x.vertices @ rp.rotation(x.body.angle).T + np.array(x.body.position))
+                   for x in new]
+    assert world_polys[0].intersection(world_polys[1]).area < 1e-12 * poly.area
+
+
+# --- the small scenario, end to end --------------------------------------------------------------
+@pytest.fixture(scope="module")
+def small_run(tmp_path_factory):
+    sc = scenario.load("oedometer_small")
+    out = tmp_path_factory.mktemp("small")
+    res, sm, ctrl, csm = run_scenario(sc, out, model_factory=model_factory(), progress=False)
+    return dict(sc=sc, out=out, res=res, sm=sm, ctrl=ctrl, csm=csm)
+
+
+def read_csv(path):
+    with open(path) as fh:
+        return list(csv.DictReader(fh))
+
+
+@pytest.mark.slow
+def test_small_conservation(small_run):
+    res = small_run["res"]
+    assert res.n_parents > 0, "no breakage happened"
+    assert res.conservation["area_rel_error"] < 1e-9
+    assert res.conservation["mass_rel_error"] < 1e-12
+    assert res.conservation["momentum_rel_change"] < 1e-10
+    # kinetic energy is never raised by a replacement beyond round-off (J)
+    sc = small_run["sc"]
+    ke_scale = sc["loading"]["sigma_max"] * sc["packing"]["d_large"] ** 2 * sc["material"]["thickness"]
+    assert res.conservation["max_ke_increase"] < 1e-12 * ke_scale
+    # grain count = initial + fragments − parents, stage by stage and in events.csv
+    events = read_csv(small_run["out"] / "events.csv")
+    assert len(events) == res.n_parents
+    assert res.stages[-1].n_grains == res.n_initial + sum(int(e["n_fragments"]) for e in events) - len(events)
+    ncl = read_csv(small_run["out"] / "ncl.csv")
+    cum = res.n_initial
+    for row in ncl:
+        evs = [e for e in events if e["stage"] == row["stage"]]
+        cum += sum(int(e["n_fragments"]) - 1 for e in evs)
+        assert int(row["n_grains"]) == cum and int(row["n_events"]) == len(evs)
+    assert res.escaped == 0 and small_run["ctrl"].escaped == 0
+
+
+@pytest.mark.slow
+def test_small_breakage_compresses_more_than_control(small_run):
+    e_break = small_run["sm"]["final_void_ratio"]
+    e_ctrl = small_run["csm"]["final_void_ratio"]
+    assert small_run["ctrl"].n_parents == 0
+    assert e_break < e_ctrl - 0.01
+    # both runs started from the same packing
+    assert small_run["res"].stages[0].void_ratio == pytest.approx(small_run["ctrl"].stages[0].void_ratio, abs=0.01)
+
+
+@pytest.mark.slow
+def test_small_psd_finer_and_ncl_decreasing(small_run):
+    rows = read_csv(small_run["out"] / "psd.csv")
+    stages = sorted({int(r["stage"]) for r in rows})
+    first = np.array([float(r["percent_finer"]) for r in rows if int(r["stage"]) == stages[0]])
+    last = np.array([float(r["percent_finer"]) for r in rows if int(r["stage"]) == stages[-1]])
+    assert np.all(last >= first - 1e-9) and np.any(last > first + 1.0)
+    e = np.array([float(r["void_ratio"]) for r in read_csv(small_run["out"] / "ncl.csv")])
+    # monotone within a tolerance of 0.005 in e (rearrangement noise of a 60-grain sample)
+    assert np.all(np.diff(e) < 0.005), e
+    br = [float(r["relative_breakage"]) for r in read_csv(small_run["out"] / "ncl.csv")]
+    assert br[0] == 0.0 and br[-1] > 0
+
+
+@pytest.mark.slow
+def test_small_outputs_contract(small_run):
+    out = small_run["out"]
+    for name in ("ncl.csv", "psd.csv", "events.csv", "run.json", "ncl.png", "psd.png"):
+        assert (out / name).stat().st_size > 0, name
+    assert list(read_csv(out / "ncl.csv")[0]) == ["stage", "sigma_v", "void_ratio", "n_grains",
+                                                  "n_events", "relative_breakage"]
+    assert list(read_csv(out / "psd.csv")[0]) == ["stage", "sigma_v", "d", "percent_finer"]
+    with open(out / "events.csv") as fh:
+        assert fh.readline().strip() == "step,stage,parent,generation,d,load_factor,n_fragments"
+    info = json.loads((out / "run.json").read_text())
+    assert set(info["conservation"]) >= {"area_rel_error", "momentum_rel_change", "max_ke_increase"}
+    assert info["seed"] == small_run["sc"]["packing"]["seed"] and info["versions"]["pymunk"]
+    assert info["scenario"]["name"] == "oedometer_small"
+    assert (out / "control" / "ncl.csv").exists()
+    assert list(out.glob("packing_stage*.png"))
+
+
+@pytest.mark.slow
+def test_small_same_seed_identical_csvs(small_run, tmp_path):
+    sc = small_run["sc"].replace(breakage={"control": False})
+    run_scenario(sc, tmp_path, model_factory=model_factory(), progress=False)
+    for name in ("ncl.csv", "psd.csv", "events.csv"):
+        assert (tmp_path / name).read_text() == (small_run["out"] / name).read_text(), name

@@ -1,0 +1,300 @@
+"""2D elastostatic BEM for the sub-particle stress (Eq. 4–6).
+
+Linear elements with collocation at the nodes; displacements continuous, tractions given per
+element end (so they may jump at corners and contact edges). Pure-traction problems are solved
+with a bordered system that removes the three rigid-body modes; loads are first projected onto
+the equilibrated set. Fixed contacts are zero-displacement segments (mixed problem).
+Stress is independent of the shear modulus, so μ = 1 throughout.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+import scipy.linalg as sla
+from threadpoolctl import threadpool_limits
+
+from . import kernels
+from .geometry import Boundary, Mesh, as_polygon, equivalent_diameter, mesh_boundary, points_inside
+from .records import Contact, check_nu, check_plane
+
+DEFAULT_ELEMENTS = 128
+DEFAULT_WIDTH_ELEMENTS = 2.0   # default contact width: this many mean element lengths
+CONTACT_TOL = 0.05             # contact points may lie this fraction of d_eq off the boundary
+_RULES = (kernels.GAUSS8_T, kernels.GAUSS8_W, kernels.GAUSS6_T, kernels.GAUSS6_W)
+
+
+def kernel_nu(nu: float, plane: str) -> float:
+    """ν of the plane-strain kernels: ν itself, or ν/(1+ν) in plane stress."""
+    nu, plane = check_nu(nu), check_plane(plane)
+    return nu if plane == "strain" else nu / (1.0 + nu)
+
+
+class Operator:
+    """Everything of one particle shape: its boundary mesh and the collocation matrices.
+
+    Built once per shape (a DEM grain keeps its shape) and reused for every load on it.
+    `intervals` are arc-length intervals (a, b) that get mesh nodes at their ends (contacts).
+    """
+
+    def __init__(self, vertices, nu: float = 0.25, plane: str = "stress", elements: int | None = None,
+                 intervals=()):
+        self.vertices = as_polygon(vertices)
+        self.boundary = Boundary(self.vertices)
+        self.nu = kernel_nu(nu, plane)
+        self.elements = int(elements or DEFAULT_ELEMENTS)
+        if self.elements < 3:
+            raise ValueError(f"elements must be at least 3, got {self.elements}.")
+        self.mesh: Mesh = mesh_boundary(self.boundary, self.elements, intervals)
+        with threadpool_limits(1):
+            self.H, self.G = kernels.assemble(self.mesh.nodes, self.nu, *_RULES)
+        c = self.vertices.mean(axis=0)
+        ell = self.boundary.perimeter / (2 * np.pi)
+        n = self.mesh.n
+        R = np.zeros((2 * n, 3))
+        R[0::2, 0] = 1.0
+        R[1::2, 1] = 1.0
+        R[0::2, 2] = -(self.mesh.nodes[:, 1] - c[1]) / ell
+        R[1::2, 2] = (self.mesh.nodes[:, 0] - c[0]) / ell
+        self.rigid = R
+
+    @cached_property
+    def _bordered_lu(self):
+        n2 = 2 * self.mesh.n
+        A = np.zeros((n2 + 3, n2 + 3))
+        A[:n2, :n2] = self.H
+        A[:n2, n2:] = self.rigid
+        A[n2:, :n2] = self.rigid.T
+        with threadpool_limits(1):
+            return sla.lu_factor(A, check_finite=False)
+
+    def displacement(self, traction: np.ndarray, fixed: np.ndarray | None = None):
+        """Nodal displacements (N,2) [per unit μ] and the full element-end tractions (N,2,2).
+
+        traction: (N,2,2) prescribed element-end tractions [Pa]; fixed: boolean (N,) of elements with
+        zero displacement (their tractions are unknowns). Without fixed elements the rigid-body
+        modes are removed (the loads should be equilibrated).
+        """
+        n = self.mesh.n
+        t = np.asarray(traction, dtype=float).reshape(n, 2, 2)
+        if fixed is None or not np.any(fixed):
+            b = np.concatenate([self.G @ t.reshape(-1), np.zeros(3)])
+            with threadpool_limits(1):
+                u = sla.lu_solve(self._bordered_lu, b, check_finite=False)[: 2 * n]
+            return u.reshape(n, 2), t
+        return self._mixed(t, np.asarray(fixed, dtype=bool))
+
+    def _mixed(self, t, fixed):
+        n = self.mesh.n
+        t = t.copy()
+        t[fixed] = 0.0
+        fixed_node = np.zeros(n, dtype=bool)
+        fixed_node[fixed] = True
+        fixed_node[np.roll(fixed, 1)] = True       # end node of each fixed element
+        A = self.H.copy()
+        Gr = self.G.reshape(2 * n, n, 2, 2)
+        for j in np.flatnonzero(fixed_node):
+            col = np.zeros((2 * n, 2))
+            for e, a in ((j, 0), ((j - 1) % n, 1)):
+                if fixed[e]:
+                    col += Gr[:, e, a, :]
+            A[:, 2 * j: 2 * j + 2] = -col
+        b = self.G @ t.reshape(-1)
+        with threadpool_limits(1):
+            x = np.linalg.solve(A, b).reshape(n, 2)
+        u = np.where(fixed_node[:, None], 0.0, x)
+        for j in np.flatnonzero(fixed_node):
+            if fixed[j]:
+                t[j, 0] = x[j]
+            if fixed[(j - 1) % n]:
+                t[(j - 1) % n, 1] = x[j]
+        return u, t
+
+    def interior_maps(self, points: np.ndarray):
+        """D (3M,4N) and S (3M,2N): σ at the points = D t − S u."""
+        pts = self.check_points(points)
+        with threadpool_limits(1):
+            return kernels.interior(pts, self.mesh.nodes, self.nu, *_RULES)
+
+    def check_points(self, points) -> np.ndarray:
+        pts = np.ascontiguousarray(np.asarray(points, dtype=float).reshape(-1, 2))
+        if not np.all(np.isfinite(pts)):
+            raise ValueError("interior points contain NaN or infinite coordinates.")
+        inside = points_inside(self.vertices, pts)
+        if not np.all(inside):
+            bad = pts[~inside][0]
+            raise ValueError(f"{np.count_nonzero(~inside)} points are not strictly inside the particle "
+                             f"(first: {bad.tolist()}); the stress is evaluated in the interior only.")
+        return pts
+
+    def stress(self, points, traction, fixed=None) -> np.ndarray:
+        """(M,3) [sxx, syy, sxy] at interior points for element-end tractions (N,2,2)."""
+        u, t = self.displacement(traction, fixed)
+        D, S = self.interior_maps(points)
+        return (D @ t.reshape(-1) - S @ u.reshape(-1)).reshape(-1, 3)
+
+    def traction_map(self, points) -> np.ndarray:
+        """Matrix (3M, 4N) from element-end tractions to stress at the points (pure traction).
+
+        Built once per shape and sample set; a check is then one product over loaded columns.
+        """
+        D, S = self.interior_maps(points)
+        n2 = 2 * self.mesh.n
+        rhs = np.vstack([self.G, np.zeros((3, self.G.shape[1]))])
+        with threadpool_limits(1):
+            X = sla.lu_solve(self._bordered_lu, rhs, check_finite=False)[:n2]
+            return D - S @ X
+
+    # --- contacts -> boundary data -------------------------------------------------------
+    def default_width(self) -> float:
+        return DEFAULT_WIDTH_ELEMENTS * self.boundary.perimeter / self.elements
+
+
+@dataclass
+class Loading:
+    """Contacts turned into boundary data on one mesh."""
+
+    traction: np.ndarray        # (N,2,2) element-end tractions [Pa], projected onto equilibrium
+    fixed: np.ndarray           # (N,) bool, zero-displacement elements
+    forces: np.ndarray          # (K,2) contact forces used (after projection; reactions for fixed)
+    residual: float             # relative equilibrium residual of the input loads
+    element_contact: np.ndarray  # (N,) index of the contact of each element, −1 if none
+
+
+def contact_intervals(boundary: Boundary, contacts, default_width: float, d_eq: float) -> np.ndarray:
+    """Arc-length intervals (a, b) (K,2) of the contacts, validated.
+
+    A contact without width gets `default_width`, shrunk so it stays clear of its neighbours.
+    """
+    for c in contacts:
+        if not isinstance(c, Contact):
+            raise TypeError(f"contacts must be granbreak.Contact records, got {type(c).__name__}.")
+    K = len(contacts)
+    if K == 0:
+        return np.zeros((0, 2))
+    P = boundary.perimeter
+    s = np.empty(K)
+    for k, c in enumerate(contacts):
+        s[k], dist = boundary.project(np.asarray(c.point))
+        if dist > CONTACT_TOL * d_eq:
+            raise ValueError(f"contact {k} at {list(c.point)} lies {dist:.3g} m from the boundary, farther than "
+                             f"the tolerance {CONTACT_TOL} x d_eq = {CONTACT_TOL * d_eq:.3g} m.")
+    order = np.argsort(s)
+    gap = np.full(K, P)                                   # gap to the next contact along s
+    if K > 1:
+        gap[order] = np.mod(s[np.roll(order, -1)] - s[order], P)
+        if gap.min() <= 1e-9 * P:
+            raise ValueError("two contacts sit at the same boundary point; merge them into one contact.")
+    gap_prev = gap[np.roll(order, 1)][np.argsort(order)]
+    w = np.array([min(default_width, 0.5 * gap[k], 0.5 * gap_prev[k]) if c.width is None else c.width
+                  for k, c in enumerate(contacts)])
+    if w.sum() >= P:
+        raise ValueError(f"contact widths add up to {w.sum():.3g} m, more than the perimeter {P:.3g} m.")
+    if K > 1:
+        clear = gap[order] - 0.5 * (w[order] + w[np.roll(order, -1)])
+        if clear.min() < -1e-12 * P:
+            k = int(order[np.argmin(clear)])
+            raise ValueError(f"contact {k} overlaps its neighbour along the boundary: reduce their widths.")
+    return np.column_stack([s - 0.5 * w, s + 0.5 * w])
+
+
+def load(op: Operator, contacts, thickness: float, intervals: np.ndarray) -> Loading:
+    """Uniform traction force/(width·thickness) over each contact's interval, equilibrated."""
+    n = op.mesh.n
+    P = op.mesh.period
+    mid = op.mesh.s_mid
+    owner = np.full(n, -1)
+    for k, (a, b) in enumerate(intervals):
+        owner[np.mod(mid - a, P) < (b - a)] = k
+    fixed_c = np.array([c.fixed for c in contacts], dtype=bool)
+    forces = np.array([c.force for c in contacts], dtype=float).reshape(-1, 2)
+    forces[fixed_c] = 0.0
+    L = op.mesh.lengths
+    K = len(contacts)
+    for k in range(K):
+        if not np.any(owner == k):
+            raise ValueError(f"contact {k} covers no boundary element; give it a larger width.")
+    chain_len = np.bincount(owner[owner >= 0], weights=L[owner >= 0], minlength=K)[:K] if K else np.zeros(0)
+    fixed = np.zeros(n, dtype=bool)
+    if K:
+        fixed = fixed_c[owner] & (owner >= 0)
+    residual = 0.0
+    if not np.any(fixed) and K:
+        forces, residual = _equilibrate(op, forces, owner, L, chain_len)
+    t = np.zeros((n, 2, 2))
+    loaded = owner >= 0
+    t[loaded] = (forces[owner[loaded]] / (chain_len[owner[loaded]] * thickness)[:, None])[:, None, :]
+    return Loading(traction=t, fixed=fixed, forces=forces, residual=residual, element_contact=owner)
+
+
+def _equilibrate(op: Operator, forces, owner, L, chain_len):
+    """Nearest (least-squares) set of contact forces in force and moment equilibrium."""
+    K = len(forces)
+    nodes = op.mesh.nodes
+    mids = 0.5 * (nodes + np.roll(nodes, -1, axis=0))
+    c = op.vertices.mean(axis=0)
+    ell = op.boundary.perimeter / (2 * np.pi)
+    sel = owner >= 0
+    arm = np.zeros((K, 2))
+    np.add.at(arm, owner[sel], (mids[sel] - c) * L[sel, None])
+    arm /= chain_len[:, None] * ell                  # loaded-chain centroid, relative to c, per ell
+    C = np.zeros((3, 2 * K))
+    C[0, 0::2] = 1.0
+    C[1, 1::2] = 1.0
+    C[2, 0::2] = -arm[:, 1]
+    C[2, 1::2] = arm[:, 0]
+    f = forces.reshape(-1)
+    r = C @ f
+    scale = np.abs(forces).sum()
+    if scale == 0.0:
+        return forces, 0.0
+    f_eq = f - C.T @ np.linalg.lstsq(C @ C.T, r, rcond=None)[0]
+    return f_eq.reshape(K, 2), float(np.linalg.norm(r) / np.linalg.norm(forces, axis=1).sum())
+
+
+@dataclass
+class Solution:
+    """Sub-particle stress of one loading: stress (M,3) [Pa], forces (K,2) [N] used (reactions at fixed
+    contacts), residual (relative equilibrium residual of the input)."""
+
+    stress: np.ndarray
+    forces: np.ndarray
+    residual: float
+
+
+def solve(vertices, contacts, points, nu, plane="stress", thickness=1.0, elements=None) -> Solution:
+    """Sub-particle stress at interior points, with the forces used and the equilibrium residual."""
+    v = as_polygon(vertices)
+    if not (np.isfinite(thickness) and thickness > 0):
+        raise ValueError(f"thickness must be a positive length, got {thickness!r}.")
+    contacts = list(contacts)
+    boundary = Boundary(v)
+    n_el = int(elements or DEFAULT_ELEMENTS)
+    default_w = DEFAULT_WIDTH_ELEMENTS * boundary.perimeter / max(n_el, 3)
+    iv = contact_intervals(boundary, contacts, default_w, equivalent_diameter(v))
+    op = Operator(v, nu, plane, n_el, intervals=iv)
+    pts = op.check_points(points)
+    if not contacts:
+        return Solution(np.zeros((len(pts), 3)), np.zeros((0, 2)), 0.0)
+    ld = load(op, contacts, thickness, iv)
+    u, t = op.displacement(ld.traction, ld.fixed)
+    D, S = op.interior_maps(pts)
+    sigma = (D @ t.reshape(-1) - S @ u.reshape(-1)).reshape(-1, 3)
+    forces = ld.forces.copy()
+    if np.any(ld.fixed):
+        Lh = 0.5 * op.mesh.lengths
+        for k in np.flatnonzero([c.fixed for c in contacts]):
+            sel = ld.element_contact == k
+            forces[k] = thickness * (Lh[sel, None] * (t[sel, 0] + t[sel, 1])).sum(axis=0)
+    return Solution(sigma, forces, ld.residual)
+
+
+def sub_particle_stress(vertices, contacts, points, nu, plane="stress", thickness=1.0, elements=None) -> np.ndarray:
+    """Stress (M,3) [sxx, syy, sxy] [Pa] at interior points (M,2) of a polygon particle.
+
+    vertices: (n,2) simple polygon [m] (either orientation); contacts: list of gb.Contact, forces in N
+    acting on the particle of the given thickness [m]; elements: about how many boundary elements
+    (default 128), graded toward the contacts. Tension positive.
+    """
+    return solve(vertices, contacts, points, nu, plane, thickness, elements).stress

@@ -1,0 +1,191 @@
+"""Polygon checks, area-equivalent diameter, and the graded boundary mesh of the BEM."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+
+CORNER_ANGLE = np.deg2rad(1.0)   # vertices turning less than this are samples of a smooth curve
+EDGE_PER_WIDTH = 16             # a contact edge element is the contact width over this ...
+GRADING = 0.05                   # ... and the size grows by this with the distance from the edge
+
+
+def as_polygon(vertices, name: str = "vertices") -> np.ndarray:
+    """Validated (n,2) float array of a simple polygon, counter-clockwise, without a closing repeat."""
+    v = np.asarray(vertices, dtype=float)
+    if v.ndim != 2 or v.shape[1] != 2:
+        raise ValueError(f"{name} must be an (n, 2) array of polygon vertices, got shape {v.shape}.")
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f"{name} contains NaN or infinite coordinates.")
+    if len(v) > 1 and np.allclose(v[0], v[-1]):
+        v = v[:-1]
+    if len(v) < 3:
+        raise ValueError(f"{name} needs at least three distinct vertices, got {len(v)}.")
+    step = np.linalg.norm(np.roll(v, -1, axis=0) - v, axis=1)
+    if np.any(step <= 1e-12 * step.max()):
+        raise ValueError(f"{name} has repeated consecutive vertices.")
+    poly = shapely.Polygon(v)
+    if not poly.is_valid:
+        raise ValueError(f"{name} is not a simple polygon ({shapely.is_valid_reason(poly)}).")
+    a = signed_area(v)
+    if abs(a) <= 1e-12 * np.ptp(v, axis=0).max() ** 2:
+        raise ValueError(f"{name} encloses zero area.")
+    return v if a > 0 else v[::-1].copy()
+
+
+def signed_area(v: np.ndarray) -> float:
+    x, y = v[:, 0], v[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+
+
+def area(v) -> float:
+    return abs(signed_area(np.asarray(v, dtype=float)))
+
+
+def centroid(v) -> np.ndarray:
+    v = np.asarray(v, dtype=float)
+    x, y = v[:, 0], v[:, 1]
+    xn, yn = np.roll(x, -1), np.roll(y, -1)
+    cross = x * yn - xn * y
+    a = 0.5 * cross.sum()
+    return np.array([((x + xn) * cross).sum(), ((y + yn) * cross).sum()]) / (6.0 * a)
+
+
+def equivalent_diameter(v) -> float:
+    """Diameter of the disc of the same area [m]."""
+    return float(np.sqrt(4.0 * area(v) / np.pi))
+
+
+def disc_polygon(radius: float, n: int = 2048, centre=(0.0, 0.0)) -> np.ndarray:
+    """Regular n-gon inscribed in a circle: a disc for the BEM (its vertices are smooth samples)."""
+    t = 2 * np.pi * np.arange(n) / n
+    return np.column_stack([centre[0] + radius * np.cos(t), centre[1] + radius * np.sin(t)])
+
+
+def points_inside(v: np.ndarray, points: np.ndarray) -> np.ndarray:
+    return shapely.contains_xy(shapely.Polygon(v), points[:, 0], points[:, 1])
+
+
+class Boundary:
+    """A closed polygon parametrised by arc length s ∈ [0, perimeter), s = 0 at vertex 0."""
+
+    def __init__(self, vertices: np.ndarray):
+        self.vertices = vertices
+        closed = np.vstack([vertices, vertices[:1]])
+        self.s_vertex = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(closed, axis=0), axis=1))])
+        self.perimeter = float(self.s_vertex[-1])
+        self._closed = closed
+
+    def point(self, s) -> np.ndarray:
+        s = np.mod(s, self.perimeter)
+        return np.column_stack([np.interp(s, self.s_vertex, self._closed[:, 0]),
+                                np.interp(s, self.s_vertex, self._closed[:, 1])])
+
+    def project(self, p) -> tuple[float, float]:
+        """Arc length of the boundary point nearest to p, and the distance to it."""
+        a, b = self._closed[:-1], self._closed[1:]
+        ab = b - a
+        t = np.clip(np.einsum("ij,ij->i", np.asarray(p) - a, ab) / np.einsum("ij,ij->i", ab, ab), 0.0, 1.0)
+        q = a + t[:, None] * ab
+        d = np.linalg.norm(q - p, axis=1)
+        k = int(np.argmin(d))
+        return float(self.s_vertex[k] + t[k] * np.linalg.norm(ab[k])), float(d[k])
+
+    def corners(self, angle: float = CORNER_ANGLE) -> np.ndarray:
+        """Arc lengths of the vertices whose tangent turns by more than `angle`."""
+        v = self.vertices
+        e_in = v - np.roll(v, 1, axis=0)
+        e_out = np.roll(v, -1, axis=0) - v
+        turn = np.abs(np.arctan2(e_in[:, 0] * e_out[:, 1] - e_in[:, 1] * e_out[:, 0], np.einsum("ij,ij->i", e_in, e_out)))
+        return self.s_vertex[:-1][turn > angle]
+
+
+@dataclass(frozen=True)
+class Mesh:
+    """Boundary elements: element e runs from node e to node e+1 (cyclic); CCW, outward normals."""
+
+    nodes: np.ndarray    # (N,2)
+    s: np.ndarray        # (N,) arc length of each node on the input polygon, increasing
+    period: float        # perimeter of the input polygon
+
+    @property
+    def n(self) -> int:
+        return len(self.nodes)
+
+    @property
+    def lengths(self) -> np.ndarray:
+        return np.linalg.norm(np.roll(self.nodes, -1, axis=0) - self.nodes, axis=1)
+
+    @property
+    def s_mid(self) -> np.ndarray:
+        """Arc length of each element's midpoint."""
+        return self.s + 0.5 * np.mod(np.roll(self.s, -1) - self.s, self.period)
+
+
+def _arc_distance(s: np.ndarray, a: float, b: float, period: float) -> np.ndarray:
+    """Distance along the closed boundary from s to the interval [a, b] (b may exceed period)."""
+    ds = np.mod(s - a, period)
+    w = b - a
+    return np.where(ds <= w, 0.0, np.minimum(ds - w, period - ds))
+
+
+def mesh_boundary(boundary: Boundary, elements: int, intervals=()) -> Mesh:
+    """Graded mesh of about `elements` linear elements.
+
+    Nodes sit on every corner and on both ends of each interval (a, b) of arc length (contacts),
+    where the traction jumps. The size grows from width/EDGE_PER_WIDTH at those ends by GRADING
+    with the distance, up to the uniform size; the whole size function is then scaled so the
+    total is close to `elements`, so refining refines everywhere alike.
+    """
+    period = boundary.perimeter
+    hard = [boundary.corners()]
+    for a, b in intervals:
+        hard.append(np.mod([a, b], period))
+    hard = np.unique(np.concatenate(hard + [np.zeros(0)]))
+    if hard.size == 0:
+        hard = np.array([0.0])
+    # merge hard points closer than a tiny tolerance
+    keep = np.concatenate([[True], np.diff(hard) > 1e-9 * period])
+    hard = hard[keep]
+    if hard.size > 1 and period - hard[-1] + hard[0] <= 1e-9 * period:
+        hard = hard[:-1]
+
+    seg_a = hard
+    seg_b = np.append(hard[1:], hard[0] + period)
+    fine = 64
+    t = np.linspace(0.0, 1.0, fine + 1)
+    ss = seg_a[:, None] + (seg_b - seg_a)[:, None] * t[None, :]       # (S, fine+1)
+
+    d_edge = np.full(ss.shape, np.inf)          # arc distance to the nearest contact edge
+    w_edge = np.full(ss.shape, np.inf)          # width of that contact
+    for a, b in intervals:
+        d = np.minimum(_arc_distance(ss, a, a, period), _arc_distance(ss, b, b, period))
+        w_edge = np.where(d < d_edge, b - a, w_edge)
+        d_edge = np.minimum(d_edge, d)
+
+    h_u = period / elements                     # the uniform size of the budget
+    shape = np.minimum(h_u, w_edge / EDGE_PER_WIDTH + GRADING * d_edge)
+
+    def counts(scale):
+        dens = 1.0 / (scale * shape)
+        cum = np.concatenate([np.zeros((len(ss), 1)),
+                              np.cumsum(0.5 * (dens[:, 1:] + dens[:, :-1]) * np.diff(ss, axis=1), axis=1)], axis=1)
+        return np.maximum(1, np.rint(cum[:, -1]).astype(int)), cum
+
+    lo, hi = 1e-3, 1e3 * max(1.0, len(intervals))
+    for _ in range(50):
+        mid = np.sqrt(lo * hi)
+        if counts(mid)[0].sum() > elements:
+            lo = mid
+        else:
+            hi = mid
+    m, cum = counts(hi)
+    s_nodes = []
+    for k in range(len(ss)):
+        frac = np.arange(m[k]) / m[k] * cum[k, -1]
+        s_nodes.append(np.interp(frac, cum[k], ss[k]))
+    s_nodes = np.mod(np.concatenate(s_nodes), period)
+    order = np.argsort(s_nodes)
+    s_nodes = s_nodes[order]
+    return Mesh(nodes=boundary.point(s_nodes), s=s_nodes, period=period)

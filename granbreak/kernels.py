@@ -1,0 +1,207 @@
+"""numba kernels of the 2D elastostatic BEM (Kelvin solution, linear elements, μ = 1).
+
+Plane strain kernels; plane stress uses ν' = ν/(1+ν). Column layouts:
+element-end tractions: 4e + 2a + k (element e, end a ∈ {0,1}, component k);
+nodal displacements: 2j + k.  The reference implementation in tests/ integrates the same
+kernels with scipy.integrate.quad.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+_G8x, _G8w = np.polynomial.legendre.leggauss(8)
+GAUSS8_T = 0.5 * (_G8x + 1.0)
+GAUSS8_W = 0.5 * _G8w
+_G6x, _G6w = np.polynomial.legendre.leggauss(6)
+GAUSS6_T = 0.5 * (_G6x + 1.0)
+GAUSS6_W = 0.5 * _G6w
+FAR = 4.0        # an element is "far" when its length is below distance / FAR: one 6-point rule
+MAX_INTERVALS = 256
+
+
+@njit(cache=True)
+def _seg_dist(px, py, ax, ay, bx, by):
+    """Distance from p to segment ab."""
+    dx, dy = bx - ax, by - ay
+    ll = dx * dx + dy * dy
+    t = ((px - ax) * dx + (py - ay) * dy) / ll
+    t = min(1.0, max(0.0, t))
+    qx, qy = ax + t * dx - px, ay + t * dy - py
+    return np.sqrt(qx * qx + qy * qy)
+
+
+@njit(cache=True)
+def _intervals(px, py, ax, ay, bx, by, out):
+    """Split [0,1] of segment ab until each piece is no longer than its distance to p.
+
+    Writes (t0, t1) rows into out and returns how many. Returns 0 when the element is far
+    (one 6-point rule suffices).
+    """
+    L = np.sqrt((bx - ax) ** 2 + (by - ay) ** 2)
+    cx, cy = 0.5 * (ax + bx) - px, 0.5 * (ay + by) - py
+    if L * FAR <= np.sqrt(cx * cx + cy * cy):
+        return 0
+    stack = np.empty((2 * MAX_INTERVALS, 2))
+    stack[0, 0], stack[0, 1] = 0.0, 1.0
+    top = 1
+    n = 0
+    while top > 0:
+        top -= 1
+        t0, t1 = stack[top, 0], stack[top, 1]
+        x0, y0 = ax + t0 * (bx - ax), ay + t0 * (by - ay)
+        x1, y1 = ax + t1 * (bx - ax), ay + t1 * (by - ay)
+        d = _seg_dist(px, py, x0, y0, x1, y1)
+        if (t1 - t0) * L <= d or n + top + 2 >= MAX_INTERVALS or (t1 - t0) < 1e-14:
+            out[n, 0], out[n, 1] = t0, t1
+            n += 1
+        else:
+            tm = 0.5 * (t0 + t1)
+            stack[top, 0], stack[top, 1] = t0, tm
+            stack[top + 1, 0], stack[top + 1, 1] = tm, t1
+            top += 2
+    return n
+
+
+@njit(cache=True)
+def _rule(px, py, ax, ay, bx, by, buf, gt8, gw8, gt6, gw6):
+    """Quadrature points (t) and weights (in parameter) on [0,1] for segment ab seen from p."""
+    n = _intervals(px, py, ax, ay, bx, by, buf)
+    if n == 0:
+        return gt6.copy(), gw6.copy()
+    m = gt8.size
+    ts = np.empty(n * m)
+    ws = np.empty(n * m)
+    for q in range(n):
+        t0, t1 = buf[q, 0], buf[q, 1]
+        for g in range(m):
+            ts[q * m + g] = t0 + (t1 - t0) * gt8[g]
+            ws[q * m + g] = (t1 - t0) * gw8[g]
+    return ts, ws
+
+
+@njit(cache=True)
+def assemble(nodes, nu, gt8, gw8, gt6, gw6):
+    """Collocation matrices H (2N,2N) and G (2N,4N) of c u + ∫T u = ∫U t at the nodes.
+
+    H's diagonal blocks come from the rigid-body condition; integrals on the two elements
+    adjacent to a collocation node are analytic.
+    """
+    N = nodes.shape[0]
+    H = np.zeros((2 * N, 2 * N))
+    G = np.zeros((2 * N, 4 * N))
+    cu = 1.0 / (8.0 * np.pi * (1.0 - nu))
+    ct = 1.0 / (4.0 * np.pi * (1.0 - nu))
+    c34 = 3.0 - 4.0 * nu
+    c12 = 1.0 - 2.0 * nu
+    buf = np.empty((MAX_INTERVALS, 2))
+    for i in range(N):
+        px, py = nodes[i, 0], nodes[i, 1]
+        for e in range(N):
+            j0, j1 = e, (e + 1) % N
+            ax, ay = nodes[j0, 0], nodes[j0, 1]
+            bx, by = nodes[j1, 0], nodes[j1, 1]
+            L = np.sqrt((bx - ax) ** 2 + (by - ay) ** 2)
+            tx, ty = (bx - ax) / L, (by - ay) / L
+            nx, ny = ty, -tx
+            n_ = (nx, ny)
+            if j0 == i or j1 == i:
+                a0 = 0 if j0 == i else 1
+                a1 = 1 - a0
+                sgn = 1.0 if a0 == 0 else -1.0
+                tau = (sgn * tx, sgn * ty)
+                lnL = np.log(L)
+                jfar = j1 if a0 == 0 else j0
+                for l in range(2):
+                    for k in range(2):
+                        dlk = 1.0 if l == k else 0.0
+                        G[2 * i + l, 4 * e + 2 * a0 + k] += cu * L * (-c34 * dlk * (0.5 * lnL - 0.75) + 0.5 * tau[l] * tau[k])
+                        G[2 * i + l, 4 * e + 2 * a1 + k] += cu * L * (-c34 * dlk * (0.5 * lnL - 0.25) + 0.5 * tau[l] * tau[k])
+                        H[2 * i + l, 2 * jfar + k] += c12 * ct * (tau[l] * n_[k] - tau[k] * n_[l])
+                continue
+            ts, ws = _rule(px, py, ax, ay, bx, by, buf, gt8, gw8, gt6, gw6)
+            for q in range(ts.size):
+                t = ts[q]
+                w = ws[q] * L
+                rx, ry = ax + t * (bx - ax) - px, ay + t * (by - ay) - py
+                r = np.sqrt(rx * rx + ry * ry)
+                dr = (rx / r, ry / r)
+                drdn = dr[0] * nx + dr[1] * ny
+                lnr = np.log(r)
+                N0, N1 = 1.0 - t, t
+                for l in range(2):
+                    for k in range(2):
+                        dlk = 1.0 if l == k else 0.0
+                        u = cu * (-c34 * lnr * dlk + dr[l] * dr[k]) * w
+                        tt = -ct / r * (drdn * (c12 * dlk + 2.0 * dr[l] * dr[k]) - c12 * (dr[l] * n_[k] - dr[k] * n_[l])) * w
+                        G[2 * i + l, 4 * e + k] += u * N0
+                        G[2 * i + l, 4 * e + 2 + k] += u * N1
+                        H[2 * i + l, 2 * j0 + k] += tt * N0
+                        H[2 * i + l, 2 * j1 + k] += tt * N1
+    for i in range(N):
+        for l in range(2):
+            for k in range(2):
+                s = 0.0
+                for j in range(N):
+                    if j != i:
+                        s += H[2 * i + l, 2 * j + k]
+                H[2 * i + l, 2 * i + k] = -s
+    return H, G
+
+
+_IJ = np.array([[0, 0], [1, 1], [0, 1]])
+
+
+@njit(cache=True)
+def interior(points, nodes, nu, gt8, gw8, gt6, gw6):
+    """Somigliana stress maps at interior points: σ = D t − S u.
+
+    Returns D (3M, 4N) acting on element-end tractions and S (3M, 2N) on nodal displacements,
+    rows 3p + c for c ∈ (xx, yy, xy).
+    """
+    M = points.shape[0]
+    N = nodes.shape[0]
+    D = np.zeros((3 * M, 4 * N))
+    S = np.zeros((3 * M, 2 * N))
+    cd = 1.0 / (4.0 * np.pi * (1.0 - nu))
+    cs = 2.0 / (4.0 * np.pi * (1.0 - nu))
+    c12 = 1.0 - 2.0 * nu
+    c14 = 1.0 - 4.0 * nu
+    buf = np.empty((MAX_INTERVALS, 2))
+    ii = (0, 1, 0)
+    jj = (0, 1, 1)
+    for p in range(M):
+        px, py = points[p, 0], points[p, 1]
+        for e in range(N):
+            j0, j1 = e, (e + 1) % N
+            ax, ay = nodes[j0, 0], nodes[j0, 1]
+            bx, by = nodes[j1, 0], nodes[j1, 1]
+            L = np.sqrt((bx - ax) ** 2 + (by - ay) ** 2)
+            nx, ny = (by - ay) / L, -(bx - ax) / L
+            n_ = (nx, ny)
+            ts, ws = _rule(px, py, ax, ay, bx, by, buf, gt8, gw8, gt6, gw6)
+            for q in range(ts.size):
+                t = ts[q]
+                w = ws[q] * L
+                rx, ry = ax + t * (bx - ax) - px, ay + t * (by - ay) - py
+                r = np.sqrt(rx * rx + ry * ry)
+                dr = (rx / r, ry / r)
+                drdn = dr[0] * nx + dr[1] * ny
+                N0, N1 = 1.0 - t, t
+                for c in range(3):
+                    i, j = ii[c], jj[c]
+                    dij = 1.0 if i == j else 0.0
+                    for k in range(2):
+                        dki = 1.0 if k == i else 0.0
+                        dkj = 1.0 if k == j else 0.0
+                        dval = cd / r * (c12 * (dki * dr[j] + dkj * dr[i] - dij * dr[k]) + 2.0 * dr[i] * dr[j] * dr[k]) * w
+                        sval = cs / (r * r) * (
+                            2.0 * drdn * (c12 * dij * dr[k] + nu * (dki * dr[j] + dkj * dr[i]) - 4.0 * dr[i] * dr[j] * dr[k])
+                            + 2.0 * nu * (n_[i] * dr[j] * dr[k] + n_[j] * dr[i] * dr[k])
+                            + c12 * (2.0 * n_[k] * dr[i] * dr[j] + n_[j] * dki + n_[i] * dkj)
+                            - c14 * n_[k] * dij) * w
+                        D[3 * p + c, 4 * e + k] += dval * N0
+                        D[3 * p + c, 4 * e + 2 + k] += dval * N1
+                        S[3 * p + c, 2 * j0 + k] += sval * N0
+                        S[3 * p + c, 2 * j1 + k] += sval * N1
+    return D, S

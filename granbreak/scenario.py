@@ -68,8 +68,8 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "piston_mass_ratio": (float, 1.0, _positive),   # piston mass / total grain mass
     },
     "relax": {
-        "criterion": (str, "unbalanced", _one_of(RELAX_CRITERIA)),
-        "tolerance": (float, 0.02, _positive),          # KE ratio or unbalanced-force ratio
+        "criterion": (str, "kinetic", _one_of(RELAX_CRITERIA)),
+        "tolerance": (float, 1.0e-8, _positive),        # KE ratio or unbalanced-force ratio
         "min_steps": (int, 200, _nonneg),
         "max_steps": (int, 4000, _positive),
         "check_every": (int, 20, _positive),

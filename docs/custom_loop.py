@@ -1,0 +1,81 @@
+"""A custom DEM loop calling the breakage hook — no pymunk needed.
+
+Run:  python docs/custom_loop.py
+
+A toy "DEM": square grains under a growing vertical pressure p, each squeezed between its top
+and bottom neighbours by equal and opposite forces F = p · d · t (d its size, t the thickness). Each step, every grain is handed to the
+breakage model in its body frame; a broken grain is replaced by its fragments with
+`granbreak.replacement.fragment_bodies` (mass, momentum and kinetic energy kept), and the
+fragments get their size-dependent strength from `granbreak.replacement.strength`.
+
+The hook is `granbreak.BreakageModel` (BEM stress → energy landscape → cut) when the core
+provides it; otherwise this example falls back to the small stand-in in tests/fake_model.py.
+"""
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+import granbreak
+from granbreak import replacement as rp
+from granbreak.records import Contact, Material
+
+material = Material(nu=0.2, eps=5e6, b=0.3, d_ref=2e-3, thickness=1e-3, weibull_m=5.0, seed=0,
+                    d_min=2e-4)
+try:
+    model = granbreak.BreakageModel(material)
+except AttributeError:                       # core not there yet: the test stand-in
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from fake_model import FakeBreakageModel
+    model = FakeBreakageModel(material)
+
+rng = np.random.default_rng(material.seed)
+density = 2650.0 * material.thickness        # mass per area [kg/m²]
+
+
+def square(a):
+    return np.array([[-a / 2, -a / 2], [a / 2, -a / 2], [a / 2, a / 2], [-a / 2, a / 2]])
+
+
+# grains: body-frame polygon (centroid at the origin), pose, velocity, strength
+grains = []
+for k in range(4):
+    v = square(2e-3)
+    grains.append(dict(vertices=v, position=np.array([0.0, (k + 0.5) * 2e-3]), angle=0.1 * k,
+                       velocity=np.array([0.0, -1e-3]), omega=0.0,
+                       eps=float(rp.strength(2e-3, material.eps, material.b, material.d_ref,
+                                             material.weibull_m, rng, material.d_min)[0])))
+mass0 = sum(rp.polygon_mass_properties(g["vertices"])[0] for g in grains) * density
+
+for step, p in enumerate(np.geomspace(1e6, 1e8, 11)):
+    # contacts in each grain's body frame: top and bottom faces pressed by ±F (world y)
+    items = []
+    for g in grains:
+        force = p * rp.equivalent_diameter(rp.polygon_area(g["vertices"])) * material.thickness
+        c, s = math.cos(g["angle"]), math.sin(g["angle"])
+        to_body = np.array([[c, s], [-s, c]])            # world → body rotation
+        ymax = np.max(g["vertices"] @ to_body[1])        # rough top/bottom points of the grain
+        top = to_body @ np.array([0.0, 1.0]) * ymax
+        items.append((g["vertices"], [Contact(point=top, force=to_body @ [0.0, -force]),
+                                      Contact(point=-top, force=to_body @ [0.0, force])], g["eps"]))
+    verdicts = model.check_many(items)
+    survivors, born = [], []
+    for g, vd in zip(grains, verdicts):
+        if not (vd.broken and vd.fragments):
+            survivors.append(g)
+            continue
+        bodies = rp.fragment_bodies(vd.fragments, density, g["position"], g["angle"],
+                                    g["velocity"], g["omega"])
+        d = np.array([rp.equivalent_diameter(b.area) for b in bodies])
+        eps = rp.strength(d, material.eps, material.b, material.d_ref, material.weibull_m, rng,
+                          material.d_min)
+        for b, e in zip(bodies, eps):
+            born.append(dict(vertices=b.vertices, position=b.position, angle=b.angle,
+                             velocity=b.velocity, omega=b.angular_velocity, eps=float(e)))
+    grains = survivors + born
+    mass = sum(rp.polygon_mass_properties(g["vertices"])[0] for g in grains) * density
+    print(f"step {step:2d}  p = {p:9.3e} Pa  broken {len(verdicts) - len(survivors):2d}  "
+          f"grains {len(grains):3d}  mass change {abs(mass - mass0) / mass0:.1e}")

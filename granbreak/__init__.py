@@ -1,8 +1,10 @@
 """granbreak: energy-landscape breakage of crushable grains for 2D DEM."""
 from .records import Contact, Material, Verdict
 from .bem import sub_particle_stress
-from . import bem, geometry
+from .landscape import psi
+from .model import BreakageModel
+from . import bem, geometry, landscape, criterion, fragments, disc
 
 __version__ = "0.1.0"
-__all__ = ["Contact", "Material", "Verdict", "sub_particle_stress", "bem", "geometry"]
-from .landscape import psi
+__all__ = ["Contact", "Material", "Verdict", "BreakageModel", "sub_particle_stress", "psi",
+           "bem", "geometry", "landscape", "criterion", "fragments", "disc"]

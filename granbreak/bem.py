@@ -199,58 +199,73 @@ def contact_intervals(boundary: Boundary, contacts, default_width: float, d_eq: 
     return np.column_stack([s - 0.5 * w, s + 0.5 * w])
 
 
-def load(op: Operator, contacts, thickness: float, intervals: np.ndarray) -> Loading:
-    """Uniform traction force/(width·thickness) over each contact's interval, equilibrated."""
-    n = op.mesh.n
-    P = op.mesh.period
-    mid = op.mesh.s_mid
-    owner = np.full(n, -1)
+def overlap_shares(mesh: Mesh, intervals: np.ndarray) -> np.ndarray:
+    """(K,N) fraction of each contact's interval that falls on each element (rows sum to 1)."""
+    P = mesh.period
+    s0 = mesh.s
+    ds = np.mod(np.roll(mesh.s, -1) - mesh.s, P)
+    ds[ds == 0] = P
+    out = np.zeros((len(intervals), mesh.n))
     for k, (a, b) in enumerate(intervals):
-        owner[np.mod(mid - a, P) < (b - a)] = k
+        w = b - a
+        for shift in (-P, 0.0, P):           # the interval may wrap around s = 0
+            lo = np.maximum(s0 + shift, a)
+            hi = np.minimum(s0 + shift + ds, b)
+            out[k] += np.clip(hi - lo, 0.0, None)
+        out[k] /= w
+    return out
+
+
+def load(op: Operator, contacts, thickness: float, intervals: np.ndarray) -> Loading:
+    """Each contact's force spread uniformly over its interval, as element tractions, equilibrated.
+
+    An element gets the share of the force that its arc overlaps, as a constant traction; on a mesh
+    with nodes at the interval ends this is the uniform traction force/(width·thickness).
+    Elements mostly inside a fixed contact become zero-displacement elements.
+    """
+    n = op.mesh.n
+    K = len(contacts)
+    share = overlap_shares(op.mesh, intervals)                 # (K,N)
     fixed_c = np.array([c.fixed for c in contacts], dtype=bool)
     forces = np.array([c.force for c in contacts], dtype=float).reshape(-1, 2)
     forces[fixed_c] = 0.0
-    L = op.mesh.lengths
-    K = len(contacts)
+    arc = np.mod(np.roll(op.mesh.s, -1) - op.mesh.s, op.mesh.period)
+    width = intervals[:, 1] - intervals[:, 0]
+    covered = share * width[:, None] / arc[None, :]             # fraction of each element covered
+    owner = np.where(covered.max(axis=0, initial=0) > 0.5, covered.argmax(axis=0) if K else -1, -1)
     for k in range(K):
-        if not np.any(owner == k):
+        if not np.any(share[k] > 0):
             raise ValueError(f"contact {k} covers no boundary element; give it a larger width.")
-    chain_len = np.bincount(owner[owner >= 0], weights=L[owner >= 0], minlength=K)[:K] if K else np.zeros(0)
-    fixed = np.zeros(n, dtype=bool)
-    if K:
-        fixed = fixed_c[owner] & (owner >= 0)
+    fixed = (owner >= 0) & fixed_c[np.maximum(owner, 0)] if K else np.zeros(n, dtype=bool)
     residual = 0.0
-    if not np.any(fixed) and K:
-        forces, residual = _equilibrate(op, forces, owner, L, chain_len)
+    if K and not np.any(fixed):
+        forces, residual = _equilibrate(op, forces, share)
     t = np.zeros((n, 2, 2))
-    loaded = owner >= 0
-    t[loaded] = (forces[owner[loaded]] / (chain_len[owner[loaded]] * thickness)[:, None])[:, None, :]
+    if K:
+        t[:] = ((share.T @ forces) / (op.mesh.lengths * thickness)[:, None])[:, None, :]
     return Loading(traction=t, fixed=fixed, forces=forces, residual=residual, element_contact=owner)
 
 
-def _equilibrate(op: Operator, forces, owner, L, chain_len):
-    """Nearest (least-squares) set of contact forces in force and moment equilibrium."""
+def _equilibrate(op: Operator, forces, share):
+    """Nearest (least-squares) contact forces in force and moment equilibrium, and the relative
+    residual of the input: |(ΣF, ΣM/ℓ)| / Σ|F|."""
     K = len(forces)
     nodes = op.mesh.nodes
     mids = 0.5 * (nodes + np.roll(nodes, -1, axis=0))
-    c = op.vertices.mean(axis=0)
     ell = op.boundary.perimeter / (2 * np.pi)
-    sel = owner >= 0
-    arm = np.zeros((K, 2))
-    np.add.at(arm, owner[sel], (mids[sel] - c) * L[sel, None])
-    arm /= chain_len[:, None] * ell                  # loaded-chain centroid, relative to c, per ell
+    arm = (share @ (mids - op.vertices.mean(axis=0))) / ell     # where each force acts, per ell
     C = np.zeros((3, 2 * K))
     C[0, 0::2] = 1.0
     C[1, 1::2] = 1.0
     C[2, 0::2] = -arm[:, 1]
     C[2, 1::2] = arm[:, 0]
     f = forces.reshape(-1)
-    r = C @ f
-    scale = np.abs(forces).sum()
-    if scale == 0.0:
+    total = np.linalg.norm(forces, axis=1).sum()
+    if total == 0.0:
         return forces, 0.0
+    r = C @ f
     f_eq = f - C.T @ np.linalg.lstsq(C @ C.T, r, rcond=None)[0]
-    return f_eq.reshape(K, 2), float(np.linalg.norm(r) / np.linalg.norm(forces, axis=1).sum())
+    return f_eq.reshape(K, 2), float(np.linalg.norm(r) / total)
 
 
 @dataclass
@@ -263,31 +278,59 @@ class Solution:
     residual: float
 
 
+class Analysis:
+    """One particle under one set of contacts: boundary solved once, stress anywhere inside."""
+
+    def __init__(self, vertices, contacts, nu, plane="stress", thickness=1.0, elements=None, operator=None):
+        if not (np.isfinite(thickness) and thickness > 0):
+            raise ValueError(f"thickness must be a positive length, got {thickness!r}.")
+        self.contacts = list(contacts)
+        if operator is None:
+            v = as_polygon(vertices)
+            n_el = int(elements or DEFAULT_ELEMENTS)
+            boundary = Boundary(v)
+            default_w = DEFAULT_WIDTH_ELEMENTS * boundary.perimeter / max(n_el, 3)
+            iv = contact_intervals(boundary, self.contacts, default_w, equivalent_diameter(v))
+            operator = Operator(v, nu, plane, n_el, intervals=iv)
+        else:                                   # a cached shape: its mesh ignores the contact edges
+            iv = contact_intervals(operator.boundary, self.contacts, operator.default_width(),
+                                   equivalent_diameter(operator.vertices))
+        self.op = operator
+        self.loading = load(operator, self.contacts, thickness, iv) if self.contacts else None
+        if self.loading is None:
+            self.u = self.t = None
+        else:
+            self.u, self.t = operator.displacement(self.loading.traction, self.loading.fixed)
+        self.thickness = thickness
+
+    @property
+    def residual(self) -> float:
+        return 0.0 if self.loading is None else self.loading.residual
+
+    @cached_property
+    def forces(self) -> np.ndarray:
+        """(K,2) forces on the particle: the equilibrated inputs, reactions at fixed contacts."""
+        if self.loading is None:
+            return np.zeros((0, 2))
+        f = self.loading.forces.copy()
+        Lh = 0.5 * self.op.mesh.lengths
+        for k in np.flatnonzero([c.fixed for c in self.contacts]):
+            sel = self.loading.element_contact == k
+            f[k] = self.thickness * (Lh[sel, None] * (self.t[sel, 0] + self.t[sel, 1])).sum(axis=0)
+        return f
+
+    def stress(self, points) -> np.ndarray:
+        pts = self.op.check_points(points)
+        if self.loading is None:
+            return np.zeros((len(pts), 3))
+        D, S = self.op.interior_maps(pts)
+        return (D @ self.t.reshape(-1) - S @ self.u.reshape(-1)).reshape(-1, 3)
+
+
 def solve(vertices, contacts, points, nu, plane="stress", thickness=1.0, elements=None) -> Solution:
     """Sub-particle stress at interior points, with the forces used and the equilibrium residual."""
-    v = as_polygon(vertices)
-    if not (np.isfinite(thickness) and thickness > 0):
-        raise ValueError(f"thickness must be a positive length, got {thickness!r}.")
-    contacts = list(contacts)
-    boundary = Boundary(v)
-    n_el = int(elements or DEFAULT_ELEMENTS)
-    default_w = DEFAULT_WIDTH_ELEMENTS * boundary.perimeter / max(n_el, 3)
-    iv = contact_intervals(boundary, contacts, default_w, equivalent_diameter(v))
-    op = Operator(v, nu, plane, n_el, intervals=iv)
-    pts = op.check_points(points)
-    if not contacts:
-        return Solution(np.zeros((len(pts), 3)), np.zeros((0, 2)), 0.0)
-    ld = load(op, contacts, thickness, iv)
-    u, t = op.displacement(ld.traction, ld.fixed)
-    D, S = op.interior_maps(pts)
-    sigma = (D @ t.reshape(-1) - S @ u.reshape(-1)).reshape(-1, 3)
-    forces = ld.forces.copy()
-    if np.any(ld.fixed):
-        Lh = 0.5 * op.mesh.lengths
-        for k in np.flatnonzero([c.fixed for c in contacts]):
-            sel = ld.element_contact == k
-            forces[k] = thickness * (Lh[sel, None] * (t[sel, 0] + t[sel, 1])).sum(axis=0)
-    return Solution(sigma, forces, ld.residual)
+    a = Analysis(vertices, contacts, nu, plane, thickness, elements)
+    return Solution(a.stress(points), a.forces, a.residual)
 
 
 def sub_particle_stress(vertices, contacts, points, nu, plane="stress", thickness=1.0, elements=None) -> np.ndarray:

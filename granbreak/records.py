@@ -92,6 +92,27 @@ class Material:
         if not (0.0 <= self.min_fragment < 0.5):
             raise ValueError(f"Material min_fragment must be in [0, 0.5), got {self.min_fragment!r}.")
 
+    @classmethod
+    def from_brazilian(cls, nu: float, radius: float, thickness: float = 1.0, force: float | None = None,
+                       tensile_strength: float | None = None, **kw) -> "Material":
+        """ε calibrated on a diametric (Brazilian) test, as in the paper.
+
+        Give the measured critical force [N] of a disc of `radius` and `thickness`, or the tensile
+        strength σ_t = F/(π r L) [Pa]. At breakage the centre (σxx, σyy) = σ_t (1, −3) has ψ = ε.
+        d_ref defaults to the disc's diameter.
+        """
+        from .landscape import psi
+
+        if (force is None) == (tensile_strength is None):
+            raise ValueError("give exactly one of force= or tensile_strength=.")
+        st = tensile_strength if force is None else force / (np.pi * radius * thickness)
+        if not (np.isfinite(st) and st > 0):
+            raise ValueError(f"the Brazilian strength must be positive, got {st!r}.")
+        plane = kw.get("plane", "stress")
+        eps = float(st * psi(np.array([[1.0, -3.0, 0.0]]), nu, plane)[0])
+        kw.setdefault("d_ref", 2.0 * radius)
+        return cls(nu=nu, eps=eps, thickness=thickness, **kw)
+
     def eps_at(self, d: float) -> float:
         """Threshold ε(d) = eps (d/d_ref)^(-b) of a particle of area-equivalent diameter d [m]."""
         if self.b == 0.0:

@@ -1,0 +1,201 @@
+"""Breakage criterion: damaged domain {ψ ≥ ε} (Eq. 2), connection points (Eq. 7), load factor.
+
+The damaged domain grows from every loaded contact as ψ's level falls. A merge tree over the
+sample graph (union-find in decreasing ψ, i.e. Kruskal's maximum spanning tree) gives every
+level at which two contacts' domains first join and the sample where they join (a saddle of ψ),
+and the tree path from that saddle to each contact: the discrete ridge (Eq. 8) a crack follows.
+Averaged-stress criteria of Eq. 1 are at the end of this module.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from .landscape import local_quadratic
+
+MAX_CONTACTS = 62
+
+
+@njit(cache=True)
+def _find(parent, a):
+    while parent[a] != a:
+        parent[a] = parent[parent[a]]
+        a = parent[a]
+    return a
+
+
+@njit(cache=True)
+def merge_tree(psi, indptr, indices, seed_mask):
+    """Union-find over samples in decreasing ψ.
+
+    Returns joins (J,4) int64 rows (sample, mask_a, mask_b, 0) in decreasing level, and the tree
+    edges (E,2) of the maximum spanning forest.
+    """
+    M = psi.size
+    order = np.argsort(-psi)
+    parent = np.arange(M)
+    mask = seed_mask.copy()
+    done = np.zeros(M, dtype=np.bool_)
+    joins = np.zeros((M, 3), dtype=np.int64)
+    edges = np.zeros((M, 2), dtype=np.int64)
+    nj = 0
+    ne = 0
+    for v in order:
+        done[v] = True
+        for q in range(indptr[v], indptr[v + 1]):
+            u = indices[q]
+            if not done[u]:
+                continue
+            ru = _find(parent, u)
+            rv = _find(parent, v)
+            if ru == rv:
+                continue
+            ma, mb = mask[ru], mask[rv]
+            if ma != 0 and mb != 0 and (ma & mb) == 0:
+                joins[nj, 0], joins[nj, 1], joins[nj, 2] = v, ma, mb
+                nj += 1
+            parent[ru] = rv
+            mask[rv] = ma | mb
+            edges[ne, 0], edges[ne, 1] = u, v
+            ne += 1
+    return joins[:nj], edges[:ne]
+
+
+def merge_tree_reference(psi, indptr, indices, seed_mask):
+    """Plain-Python twin of `merge_tree` (same tie order), for the tests."""
+    order = np.argsort(-psi, kind="quicksort")
+    parent = list(range(len(psi)))
+    mask = [int(m) for m in seed_mask]
+
+    def find(a):
+        while parent[a] != a:
+            a = parent[a]
+        return a
+
+    done = set()
+    joins = []
+    for v in order:
+        done.add(v)
+        for u in indices[indptr[v]:indptr[v + 1]]:
+            if u in done and find(u) != find(v):
+                ru, rv = find(u), find(v)
+                if mask[ru] and mask[rv] and not (mask[ru] & mask[rv]):
+                    joins.append((v, mask[ru], mask[rv]))
+                parent[ru] = rv
+                mask[rv] |= mask[ru]
+    return joins
+
+
+@dataclass
+class Join:
+    """Two groups of contacts whose damaged domains join at `level` (ψ of the connection point)."""
+
+    sample: int
+    point: np.ndarray
+    level: float
+    side_a: list
+    side_b: list
+
+
+def seed_masks(points, h, contact_points, radius):
+    """Bit mask per sample of the contacts whose damaged domain it seeds (samples within `radius`)."""
+    if len(contact_points) > MAX_CONTACTS:
+        raise ValueError(f"at most {MAX_CONTACTS} contacts per particle are supported, got {len(contact_points)}.")
+    mask = np.zeros(len(points), dtype=np.int64)
+    for k, (c, r) in enumerate(zip(contact_points, radius)):
+        d = np.linalg.norm(points - c, axis=1)
+        near = d <= max(r, 1.5 * h)
+        if not np.any(near):
+            near = d == d.min()
+        mask[near & (mask == 0)] |= np.int64(1) << k
+    return mask
+
+
+def joins(points, psi, indptr, indices, mask, h, field=None):
+    """All joins in decreasing level, with connection points refined to ∇ψ = 0 (Eq. 7).
+
+    field(points) -> ψ evaluates the landscape at new points; without it levels stay at samples.
+    """
+    raw, edges = merge_tree(psi, indptr, indices, mask)
+    out = []
+    for v, ma, mb in raw:
+        p, level = points[v], psi[v]
+        if field is not None:
+            p, level = refine_saddle(points, psi, v, h, field)
+        bits = lambda m: [k for k in range(MAX_CONTACTS) if (int(m) >> k) & 1]
+        out.append(Join(int(v), p, float(level), bits(ma), bits(mb)))
+    return out, edges
+
+
+def refine_saddle(points, psi, v, h, field):
+    """Stationary point of a local quadratic fit of ψ near sample v, and ψ there."""
+    try:
+        _, g, H = local_quadratic(points, psi, points[v], 2.5 * h)
+        step = -np.linalg.solve(H, g)
+    except (np.linalg.LinAlgError, ValueError):
+        return points[v], float(psi[v])
+    if not np.all(np.isfinite(step)) or np.linalg.norm(step) > 1.5 * h:
+        return points[v], float(psi[v])
+    x = points[v] + step
+    try:
+        val = float(field(x[None])[0])
+    except ValueError:                      # the refined point left the particle
+        return points[v], float(psi[v])
+    return x, val
+
+
+def tree_path(edges, n, start, targets):
+    """Path in the spanning forest from `start` to the nearest (by hops) of `targets` (sample indices)."""
+    adj = [[] for _ in range(n)]
+    for a, b in edges:
+        adj[a].append(b)
+        adj[b].append(a)
+    prev = np.full(n, -1)
+    prev[start] = start
+    queue = [start]
+    targets = set(int(t) for t in targets)
+    for node in queue:
+        if node in targets:
+            path = [node]
+            while path[-1] != start:
+                path.append(prev[path[-1]])
+            return path[::-1]
+        for m in adj[node]:
+            if prev[m] < 0:
+                prev[m] = node
+                queue.append(m)
+    return [start]
+
+
+# ---- averaged-stress baselines (Eq. 1) ---------------------------------------------------
+AVERAGED = ("hydrostatic", "von_mises", "max_principal")
+
+
+def averaged_stress(vertices, points, forces, thickness=1.0):
+    """Eq. 1: σ̄ = (1/V) Σ sym((x_contact − x_centroid) ⊗ F) → (3,) [sxx, syy, sxy] [Pa]."""
+    from .geometry import area, centroid
+
+    c = centroid(vertices)
+    V = area(vertices) * thickness
+    arm = np.asarray(points, float).reshape(-1, 2) - c
+    F = np.asarray(forces, float).reshape(-1, 2)
+    s = np.einsum("ki,kj->ij", arm, F) / V
+    s = 0.5 * (s + s.T)
+    return np.array([s[0, 0], s[1, 1], s[0, 1]])
+
+
+def averaged_measure(stress, name):
+    """Scalar of an averaged stress for the named criterion (homogeneous of degree 1)."""
+    sxx, syy, sxy = stress
+    mean = 0.5 * (sxx + syy)
+    rad = np.hypot(0.5 * (sxx - syy), sxy)
+    s1, s2 = mean + rad, mean - rad
+    if name == "hydrostatic":
+        return abs(mean)
+    if name == "von_mises":
+        return float(np.sqrt(s1 * s1 - s1 * s2 + s2 * s2))
+    if name == "max_principal":
+        return float(max(abs(s1), abs(s2)))
+    raise ValueError(f"unknown averaged-stress criterion {name!r}; use one of {AVERAGED}.")

@@ -1,0 +1,179 @@
+"""The breakage hook: BreakageModel.check(vertices, contacts) -> Verdict."""
+from __future__ import annotations
+
+import numpy as np
+
+from . import bem, criterion, fragments
+from .geometry import area, as_polygon, centroid, equivalent_diameter
+from .landscape import psi, sample_grid
+from .records import Contact, Material, Verdict
+
+CRITERIA = ("landscape",) + criterion.AVERAGED
+
+
+class _Shape:
+    """What depends only on a particle's shape: BEM operator, samples, their graph, traction map."""
+
+    def __init__(self, vertices, nu, plane, elements, grid):
+        self.op = bem.Operator(vertices, nu, plane, elements)
+        self.points, self.h, self.indptr, self.indices = sample_grid(self.op.vertices, grid)
+        self._map = None
+
+    @property
+    def traction_map(self):
+        if self._map is None:
+            self._map = self.op.traction_map(self.points)
+        return self._map
+
+
+class BreakageModel:
+    """Energy-landscape breakage (Sections 2.2–2.3), or an averaged-stress baseline (Eq. 1).
+
+    material: gb.Material; criterion: "landscape", "hydrostatic", "von_mises" or "max_principal";
+    elements: boundary elements per particle (default 64); grid: sample spacings across the
+    equivalent diameter (default 32); keep_landscape: attach the samples and ψ to each Verdict.
+    Operators are cached per shape (vertices in the body frame), so a DEM grain reuses its own.
+    """
+
+    def __init__(self, material: Material, criterion: str = "landscape", elements: int = 64, grid: int = 32,
+                 keep_landscape: bool = False, cache_size: int = 20000):
+        if not isinstance(material, Material):
+            raise TypeError("material must be a granbreak.Material.")
+        if criterion not in CRITERIA:
+            raise ValueError(f"criterion must be one of {CRITERIA}, got {criterion!r}.")
+        if int(grid) < 8:
+            raise ValueError(f"grid must be at least 8 sample spacings across a particle, got {grid}.")
+        self.material = material
+        self.criterion = criterion
+        self.elements = int(elements)
+        self.grid = int(grid)
+        self.keep_landscape = keep_landscape
+        self.cache_size = cache_size
+        self._shapes: dict[bytes, _Shape] = {}
+
+    # -- public ---------------------------------------------------------------------------
+    def check(self, vertices, contacts, eps: float | None = None) -> Verdict:
+        """Verdict for a particle (n,2) under contacts; eps overrides the threshold ε(d)."""
+        v = as_polygon(vertices)
+        contacts = [c if isinstance(c, Contact) else Contact(*c) for c in contacts]
+        eps = self.material.eps_at(equivalent_diameter(v)) if eps is None else float(eps)
+        if not (np.isfinite(eps) and eps > 0):
+            raise ValueError(f"eps must be a positive stress, got {eps!r}.")
+        active = [c for c in contacts if c.fixed or np.any(np.asarray(c.force) != 0.0)]
+        if not any(not c.fixed for c in active):
+            return Verdict(False, np.inf)
+        if self.criterion != "landscape":
+            return self._averaged(v, active, eps)
+        return self._landscape(v, active, eps)
+
+    def check_many(self, items) -> list[Verdict]:
+        """Verdicts for a list of (vertices, contacts, eps) — the checks of one DEM step."""
+        return [self.check(*item) for item in items]
+
+    # -- landscape ------------------------------------------------------------------------
+    def _shape(self, v) -> _Shape:
+        key = v.tobytes()
+        s = self._shapes.get(key)
+        if s is None:
+            if len(self._shapes) >= self.cache_size:
+                self._shapes.pop(next(iter(self._shapes)))
+            m = self.material
+            s = self._shapes[key] = _Shape(v, m.nu, m.plane, self.elements, self.grid)
+        return s
+
+    def _landscape(self, v, contacts, eps) -> Verdict:
+        m = self.material
+        if any(c.fixed for c in contacts):      # mixed problem: mesh fitted to the supports
+            a = bem.Analysis(v, contacts, m.nu, m.plane, m.thickness, self.elements)
+            pts, h, indptr, indices = sample_grid(a.op.vertices, self.grid)
+            stress = a.stress(pts)
+        else:
+            shape = self._shape(v)
+            a = bem.Analysis(v, contacts, m.nu, m.plane, m.thickness, operator=shape.op)
+            pts, h, indptr, indices = shape.points, shape.h, shape.indptr, shape.indices
+            stress = (shape.traction_map @ a.t.reshape(-1)).reshape(-1, 3)
+        values = psi(stress, m.nu, m.plane)
+        if not np.all(np.isfinite(values)):
+            raise FloatingPointError("the energy landscape is not finite; check the contact forces.")
+        field = lambda x: psi(a.stress(x), m.nu, m.plane)
+        forces = a.forces
+        loaded = np.linalg.norm(forces, axis=1) > 1e-9 * np.linalg.norm(forces, axis=1).max()
+        cpts = np.array([c.point for c in contacts])
+        widths = a.op.default_width() * np.ones(len(contacts))
+        widths = np.array([c.width or w for c, w in zip(contacts, widths)])
+        mask = criterion.seed_masks(pts, h, cpts[loaded], 0.5 * widths[loaded])
+        index = np.flatnonzero(loaded)
+        joins, edges = criterion.joins(pts, values, indptr, indices, mask, h, field)
+        d = equivalent_diameter(v)
+        chosen, lines, level_star = [], [], None
+        for j in joins:
+            if level_star is not None and j.level < m.lam * level_star:
+                break
+            line = self._line(j, pts, edges, mask, cpts[index], d)
+            if fragments.smallest_piece(v, line) < max(m.min_fragment, 1e-6):
+                continue                        # a chip at a contact: local crushing, not breakage
+            if level_star is None:
+                level_star = j.level
+            chosen.append(j)
+            lines.append(line)
+        verdict = Verdict(broken=False, load_factor=np.inf, residual=a.residual)
+        if level_star is not None and level_star > 0:
+            verdict.load_factor = eps / level_star
+            verdict.broken = bool(verdict.load_factor <= 1.0)
+            verdict.connection_points = np.array([j.point for j in chosen])
+            verdict.join_levels = np.array([j.level for j in chosen])
+            verdict.lines = lines
+            if verdict.broken:
+                verdict.fragments = fragments.split(v, lines, min_area=1e-3 * area(v))
+        if self.keep_landscape:
+            verdict.landscape = {"points": pts, "psi": values, "eps": eps, "spacing": h}
+        return verdict
+
+    @staticmethod
+    def _line(join, pts, edges, mask, cpts, d):
+        """Fragmenting polyline: contact → ridge → connection point → ridge → contact, extended."""
+        ends = []
+        for side in (join.side_a, join.side_b):
+            bits = sum(1 << k for k in side)
+            targets = np.flatnonzero(mask & bits)
+            path = criterion.tree_path(edges, len(pts), join.sample, targets)
+            k = next(k for k in side if (int(mask[path[-1]]) >> k) & 1)
+            ends.append(np.vstack([pts[path[1:]], cpts[k]]))
+        line = np.vstack([ends[0][::-1], join.point, ends[1]])
+        return fragments.extend(line, 0.05 * d)
+
+    # -- averaged-stress baselines ---------------------------------------------------------
+    def _averaged(self, v, contacts, eps) -> Verdict:
+        m = self.material
+        if any(c.fixed for c in contacts):
+            a = bem.Analysis(v, contacts, m.nu, m.plane, m.thickness, self.elements)
+            forces, residual = a.forces, a.residual
+        else:
+            forces = np.array([c.force for c in contacts])
+            residual = 0.0
+        cpts = np.array([c.point for c in contacts])
+        sbar = criterion.averaged_stress(v, cpts, forces, m.thickness)
+        value = criterion.averaged_measure(sbar, self.criterion)
+        threshold = eps * averaged_calibration(self.criterion, m.nu, m.plane)
+        lf = threshold / value if value > 0 else np.inf
+        verdict = Verdict(broken=bool(lf <= 1.0), load_factor=float(lf), residual=residual)
+        if verdict.broken:              # split through the centroid along the most compressive direction
+            w, V = np.linalg.eigh(np.array([[sbar[0], sbar[2]], [sbar[2], sbar[1]]]))
+            u = V[:, 0]
+            c = centroid(v)
+            L = 2.0 * np.ptp(v, axis=0).max()
+            line = np.array([c - L * u, c + L * u])
+            verdict.lines = [line]
+            verdict.fragments = fragments.split(v, [line], min_area=1e-3 * area(v))
+        return verdict
+
+
+def averaged_calibration(name: str, nu: float, plane: str) -> float:
+    """Threshold of an averaged-stress criterion per unit ε, calibrated on the diametric test.
+
+    At the Brazilian critical force the centre has ψ = ε (Michell: σ = F/(πRt)·(1, −3)); the
+    averaged stress of the same test is σ̄_yy = −2F/(πRt). Both scale alike, so the ratio is exact.
+    """
+    centre = np.array([[1.0, -3.0, 0.0]])
+    sbar = np.array([0.0, -2.0, 0.0])
+    return criterion.averaged_measure(sbar, name) / float(psi(centre, nu, plane)[0])

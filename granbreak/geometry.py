@@ -18,13 +18,11 @@ def as_polygon(vertices, name: str = "vertices") -> np.ndarray:
         raise ValueError(f"{name} must be an (n, 2) array of polygon vertices, got shape {v.shape}.")
     if not np.all(np.isfinite(v)):
         raise ValueError(f"{name} contains NaN or infinite coordinates.")
-    if len(v) > 1 and np.allclose(v[0], v[-1]):
-        v = v[:-1]
+    if len(v) >= 3:                       # drop repeated consecutive vertices (and a closing repeat)
+        step = np.linalg.norm(v - np.roll(v, 1, axis=0), axis=1)
+        v = v[step > 1e-12 * max(step.max(), 1e-300)]
     if len(v) < 3:
         raise ValueError(f"{name} needs at least three distinct vertices, got {len(v)}.")
-    step = np.linalg.norm(np.roll(v, -1, axis=0) - v, axis=1)
-    if np.any(step <= 1e-12 * step.max()):
-        raise ValueError(f"{name} has repeated consecutive vertices.")
     poly = shapely.Polygon(v)
     if not poly.is_valid:
         raise ValueError(f"{name} is not a simple polygon ({shapely.is_valid_reason(poly)}).")

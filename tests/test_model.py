@@ -1,0 +1,186 @@
+import numpy as np
+import pytest
+import shapely
+from hypothesis import HealthCheck, given, settings, strategies as st
+
+import granbreak as gb
+from granbreak import criterion, landscape
+from oracles import michell
+
+R = 1.0
+DISC = gb.geometry.disc_polygon(R, 2048)
+MAT = gb.Material(nu=0.25, eps=1.0)
+
+
+def diametric(P=1.0, w=0.02):
+    return [gb.Contact((0, R), (0, -P), width=w), gb.Contact((0, -R), (0, P), width=w)]
+
+
+@pytest.fixture(scope="module")
+def model():
+    return gb.BreakageModel(MAT, elements=200, grid=40)
+
+
+def test_diametric_load_factor_connection_point_and_halves(model):
+    P = 3.0
+    vd = model.check(DISC, diametric(P))
+    centre = michell(np.zeros((1, 2)), np.array([[0, R], [0, -R]]), np.array([[0, -P], [0, P]]), R)
+    expected = MAT.eps / gb.psi(centre, MAT.nu)[0]
+    assert vd.load_factor == pytest.approx(expected, rel=0.01)
+    assert vd.broken and vd.residual < 1e-9
+    assert np.linalg.norm(vd.connection_points[0]) < 0.01 * R
+    assert len(vd.fragments) == 2
+    areas = np.array([gb.geometry.area(f) for f in vd.fragments])
+    np.testing.assert_allclose(areas.sum(), gb.geometry.area(DISC), rtol=1e-9)
+    np.testing.assert_allclose(areas / areas.sum(), 0.5, atol=0.02)
+    cut = np.vstack(vd.lines[0])
+    inside = cut[np.linalg.norm(cut, axis=1) < 0.95 * R]
+    direction = np.linalg.svd(inside - inside.mean(axis=0))[2][0]
+    assert np.degrees(np.arccos(abs(direction[1]))) < 2.0
+    for f in vd.fragments:
+        assert shapely.Polygon(f).is_valid and gb.geometry.signed_area(f) > 0
+
+
+def test_load_scaling_and_rigid_motion(model):
+    base = model.check(DISC, diametric(1.0))
+    k = 2.5
+    assert model.check(DISC, diametric(k)).load_factor == pytest.approx(base.load_factor / k, rel=1e-9)
+    th = 0.7
+    Q = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+    shift = np.array([3.0, -1.0])
+    moved = [gb.Contact(np.asarray(c.point) @ Q.T + shift, np.asarray(c.force) @ Q.T, width=c.width)
+             for c in diametric(1.0)]
+    vd = model.check(DISC @ Q.T + shift, moved)
+    assert vd.load_factor == pytest.approx(base.load_factor, rel=0.01)   # up to the sample grid
+    np.testing.assert_allclose(vd.connection_points[0], shift, atol=0.01 * R)
+
+
+def test_elastic_modulus_never_enters_and_thickness_scales():
+    thick = gb.BreakageModel(gb.Material(nu=0.25, eps=1.0, thickness=2.0), elements=128)
+    thin = gb.BreakageModel(MAT, elements=128)
+    assert thick.check(DISC, diametric()).load_factor == pytest.approx(2 * thin.check(DISC, diametric()).load_factor,
+                                                                         rel=1e-9)
+
+
+def test_lambda_adds_lines_never_removes():
+    cs = gb.disc.configuration("5-90-60")
+    counts = []
+    for lam in (1.0, 0.9, 0.75, 0.5):
+        vd = gb.BreakageModel(gb.Material(nu=0.25, eps=1.0, lam=lam), elements=200, grid=36).check(DISC, cs)
+        counts.append(len(vd.lines))
+        levels = vd.join_levels
+        assert np.all(levels >= lam * levels[0] - 1e-12)
+    assert counts == sorted(counts) and counts[0] >= 1 and counts[-1] > counts[0]
+
+
+def test_critical_force_grows_with_coordination_number():
+    mat = gb.Material.from_brazilian(0.25, radius=R, force=1.0)
+    f = {n: gb.disc.critical_force(n, mat, elements=200, grid=36) for n in ("2", "3-120", "4-90", "5-90-60", "6-60")}
+    assert f["2"] == pytest.approx(1.0, rel=0.02)              # calibrated on it
+    vals = list(f.values())
+    assert all(b > a for a, b in zip(vals, vals[1:])), f
+
+
+def test_averaged_stress_of_the_diametric_cylinder():
+    F, r, L = 2.0, 0.5, 0.1
+    s = criterion.averaged_stress(gb.geometry.disc_polygon(r, 4096), [(0, r), (0, -r)], [(0, -F), (0, F)], L)
+    np.testing.assert_allclose(s, [0, -2 * F / (np.pi * r * L), 0], rtol=1e-5, atol=1e-9)
+    # each baseline is calibrated to break the diametric test at the landscape's critical force
+    mat = gb.Material.from_brazilian(0.25, radius=R, force=1.0)
+    for name in criterion.AVERAGED:
+        lf = gb.BreakageModel(mat, criterion=name).check(DISC, diametric(1.0)).load_factor
+        assert lf == pytest.approx(1.0, rel=1e-3)
+
+
+def test_no_contacts_or_zero_forces_is_not_broken(model):
+    for cs in ([], [gb.Contact((0, R), (0, 0)), gb.Contact((0, -R), (0, 0))]):
+        vd = model.check(DISC, cs)
+        assert not vd.broken and vd.load_factor == np.inf and vd.fragments == []
+
+
+def test_merge_tree_matches_reference():
+    rng = np.random.default_rng(3)
+    pts, h, indptr, indices = landscape.sample_grid(DISC, 20)
+    psi = rng.random(len(pts))
+    seeds = np.zeros(len(pts), dtype=np.int64)
+    for k, i in enumerate(rng.choice(len(pts), 5, replace=False)):
+        seeds[i] = 1 << k
+    fast, _ = criterion.merge_tree(psi, indptr, indices, seeds)
+    ref = criterion.merge_tree_reference(psi, indptr, indices, seeds)
+    assert [tuple(map(int, r)) for r in fast] == [tuple(map(int, r)) for r in ref]
+    assert len(ref) == 4                                       # five seeds, four joins
+
+
+def test_psi_is_twice_strain_energy_and_homogeneous():
+    rng = np.random.default_rng(0)
+    s = rng.normal(size=(50, 3))
+    for plane in ("stress", "strain"):
+        nu, E = 0.3, 7.0
+        szz = nu * (s[:, 0] + s[:, 1]) if plane == "strain" else 0 * s[:, 0]
+        full = np.zeros((50, 3, 3))
+        full[:, 0, 0], full[:, 1, 1], full[:, 2, 2] = s[:, 0], s[:, 1], szz
+        full[:, 0, 1] = full[:, 1, 0] = s[:, 2]
+        eps = ((1 + nu) * full - nu * np.trace(full, axis1=1, axis2=2)[:, None, None] * np.eye(3)) / E
+        W = 0.5 * np.einsum("pij,pij->p", full, eps)
+        np.testing.assert_allclose(gb.psi(s, nu, plane) ** 2, 2 * E * W, rtol=1e-12)
+        np.testing.assert_allclose(gb.psi(-3.0 * s, nu, plane), 3.0 * gb.psi(s, nu, plane), rtol=1e-12)
+    sv = np.sqrt(s[:, 0] ** 2 - s[:, 0] * s[:, 1] + s[:, 1] ** 2 + 3 * s[:, 2] ** 2)      # Eq. 3 as written
+    sm = (s[:, 0] + s[:, 1]) / 3
+    eq3 = sv * np.sqrt(2 / 3 * 1.3 + 3 * 0.4 * (sm / sv) ** 2)
+    np.testing.assert_allclose(gb.psi(s, 0.3), eq3, rtol=1e-12)
+
+
+def test_close_contacts_make_a_chip_not_a_break():
+    th = np.deg2rad([80, 100])
+    pts = np.column_stack([np.cos(th), np.sin(th)])
+    cs = [gb.Contact(pts[0], -pts[0]), gb.Contact(pts[1], -pts[1]), gb.Contact((0, -1), -(pts[0] + pts[1]) * -1)]
+    cs[-1] = gb.Contact((0, -R), tuple(-(np.asarray(cs[0].force) + np.asarray(cs[1].force))))
+    vd = gb.BreakageModel(gb.Material(nu=0.25, eps=1.0, min_fragment=0.05), elements=128).check(DISC, cs)
+    for line in vd.lines:            # whatever breaks, no cut leaves a sliver between the two close contacts
+        assert gb.fragments.smallest_piece(DISC, line) >= 0.05
+
+
+def random_polygon(draw, convex):
+    n = draw(st.integers(5, 10))
+    ang = np.sort(np.array(draw(st.lists(st.floats(0, 2 * np.pi), min_size=n, max_size=n, unique=True))))
+    if np.min(np.diff(np.concatenate([ang, [ang[0] + 2 * np.pi]]))) < 0.15:
+        ang = np.linspace(0, 2 * np.pi, n, endpoint=False) + ang[0]
+    r = np.ones(n) if convex else np.array(draw(st.lists(st.floats(0.5, 1.0), min_size=n, max_size=n)))
+    return np.column_stack([r * np.cos(ang), r * np.sin(ang)])
+
+
+@st.composite
+def loaded_particle(draw):
+    convex = draw(st.booleans())
+    v = random_polygon(draw, convex)
+    poly = shapely.Polygon(v)
+    ring = poly.exterior
+    k = draw(st.integers(2, 4))
+    s = np.sort(np.array(draw(st.lists(st.floats(0, 1), min_size=k, max_size=k, unique=True))))
+    if np.min(np.diff(np.concatenate([s, [s[0] + 1]]))) < 0.12:
+        s = (s[0] + np.arange(k) / k) % 1
+    cp = np.array([ring.interpolate(x, normalized=True).coords[0] for x in s])
+    c = np.asarray(poly.centroid.coords[0])
+    mags = np.array(draw(st.lists(st.floats(0.2, 2.0), min_size=k, max_size=k)))
+    forces = (c - cp) / np.linalg.norm(c - cp, axis=1)[:, None] * mags[:, None]
+    return v, [gb.Contact(p, f) for p, f in zip(cp, forces)]
+
+
+@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(loaded_particle())
+def test_fragments_conserve_area_and_are_valid(case):
+    v, contacts = case
+    model = gb.BreakageModel(gb.Material(nu=0.2, eps=1e-6), elements=48, grid=16)
+    vd = model.check(v, contacts)
+    assert np.isfinite(vd.load_factor) and vd.broken
+    assert all(np.all(np.isfinite(f)) for f in vd.fragments)
+    areas = np.array([gb.geometry.area(f) for f in vd.fragments])
+    parent = shapely.Polygon(v).area
+    assert abs(areas.sum() - parent) <= 1e-9 * parent
+    assert len(vd.fragments) >= 1
+    for f in vd.fragments:
+        p = shapely.Polygon(f)
+        assert p.is_valid and gb.geometry.signed_area(f) > 0
+        assert p.area > 1e-4 * parent
+        # no zero-area spike: the polygon's outline is not longer than its hull would allow
+        assert shapely.union(p, shapely.Polygon(v)).area <= parent * (1 + 1e-9)

@@ -13,7 +13,7 @@ from functools import cached_property
 
 import numpy as np
 import scipy.linalg as sla
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 from . import kernels
 from .geometry import Boundary, Mesh, as_polygon, equivalent_diameter, mesh_boundary, points_inside
@@ -22,6 +22,17 @@ from .records import Contact, check_nu, check_plane
 DEFAULT_ELEMENTS = 128
 DEFAULT_WIDTH_ELEMENTS = 2.0   # default contact width: this many mean element lengths
 CONTACT_TOL = 0.05             # contact points may lie this fraction of d_eq off the boundary
+_BLAS = None
+
+
+def one_blas_thread():
+    """Context keeping BLAS to one thread (it fights numba's threads on small machines)."""
+    global _BLAS
+    if _BLAS is None:
+        _BLAS = ThreadpoolController()
+    return _BLAS.limit(limits=1, user_api="blas")
+
+
 _RULES = (kernels.GAUSS8_T, kernels.GAUSS8_W, kernels.GAUSS6_T, kernels.GAUSS6_W)
 
 
@@ -47,8 +58,7 @@ class Operator:
         if self.elements < 3:
             raise ValueError(f"elements must be at least 3, got {self.elements}.")
         self.mesh: Mesh = mesh_boundary(self.boundary, self.elements, intervals)
-        with threadpool_limits(1):
-            self.H, self.G = kernels.assemble(self.mesh.nodes, self.nu, *_RULES)
+        self.H, self.G = kernels.assemble(self.mesh.nodes, self.nu, *_RULES)
         c = self.vertices.mean(axis=0)
         ell = self.boundary.perimeter / (2 * np.pi)
         n = self.mesh.n
@@ -66,7 +76,7 @@ class Operator:
         A[:n2, :n2] = self.H
         A[:n2, n2:] = self.rigid
         A[n2:, :n2] = self.rigid.T
-        with threadpool_limits(1):
+        with one_blas_thread():
             return sla.lu_factor(A, check_finite=False)
 
     def displacement(self, traction: np.ndarray, fixed: np.ndarray | None = None):
@@ -80,8 +90,7 @@ class Operator:
         t = np.asarray(traction, dtype=float).reshape(n, 2, 2)
         if fixed is None or not np.any(fixed):
             b = np.concatenate([self.G @ t.reshape(-1), np.zeros(3)])
-            with threadpool_limits(1):
-                u = sla.lu_solve(self._bordered_lu, b, check_finite=False)[: 2 * n]
+            u = sla.lu_solve(self._bordered_lu, b, check_finite=False)[: 2 * n]
             return u.reshape(n, 2), t
         return self._mixed(t, np.asarray(fixed, dtype=bool))
 
@@ -101,7 +110,7 @@ class Operator:
                     col += Gr[:, e, a, :]
             A[:, 2 * j: 2 * j + 2] = -col
         b = self.G @ t.reshape(-1)
-        with threadpool_limits(1):
+        with one_blas_thread():
             x = np.linalg.solve(A, b).reshape(n, 2)
         u = np.where(fixed_node[:, None], 0.0, x)
         for j in np.flatnonzero(fixed_node):
@@ -114,8 +123,7 @@ class Operator:
     def interior_maps(self, points: np.ndarray):
         """D (3M,4N) and S (3M,2N): σ at the points = D t − S u."""
         pts = self.check_points(points)
-        with threadpool_limits(1):
-            return kernels.interior(pts, self.mesh.nodes, self.nu, *_RULES)
+        return kernels.interior(pts, self.mesh.nodes, self.nu, *_RULES)
 
     def check_points(self, points) -> np.ndarray:
         pts = np.ascontiguousarray(np.asarray(points, dtype=float).reshape(-1, 2))
@@ -142,7 +150,7 @@ class Operator:
         D, S = self.interior_maps(points)
         n2 = 2 * self.mesh.n
         rhs = np.vstack([self.G, np.zeros((3, self.G.shape[1]))])
-        with threadpool_limits(1):
+        with one_blas_thread():
             X = sla.lu_solve(self._bordered_lu, rhs, check_finite=False)[:n2]
             return D - S @ X
 

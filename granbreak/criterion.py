@@ -146,27 +146,28 @@ def refine_saddle(points, psi, v, h, field):
     return x, val
 
 
-def tree_path(edges, n, start, targets):
-    """Path in the spanning forest from `start` to the nearest (by hops) of `targets` (sample indices)."""
-    adj = [[] for _ in range(n)]
-    for a, b in edges:
-        adj[a].append(b)
-        adj[b].append(a)
-    prev = np.full(n, -1)
-    prev[start] = start
-    queue = [start]
-    targets = set(int(t) for t in targets)
-    for node in queue:
-        if node in targets:
-            path = [node]
-            while path[-1] != start:
-                path.append(prev[path[-1]])
-            return path[::-1]
-        for m in adj[node]:
-            if prev[m] < 0:
-                prev[m] = node
-                queue.append(m)
-    return [start]
+def tree_path(tree, start, targets):
+    """Path in the spanning forest (sparse adjacency) from `start` to the nearest (by hops) target."""
+    from scipy.sparse.csgraph import breadth_first_order
+
+    order, pred = breadth_first_order(tree, start, directed=False, return_predecessors=True)
+    is_target = np.zeros(tree.shape[0], dtype=bool)
+    is_target[np.asarray(targets, dtype=np.int64)] = True
+    hits = order[is_target[order]]
+    if hits.size == 0:
+        return [start]
+    path = [int(hits[0])]
+    while path[-1] != start:
+        path.append(int(pred[path[-1]]))
+    return path[::-1]
+
+
+def forest(edges, n):
+    """Sparse adjacency of the spanning forest's edges (E,2) over n samples."""
+    from scipy.sparse import coo_matrix
+
+    e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    return coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n)).tocsr()
 
 
 # ---- averaged-stress baselines (Eq. 1) ---------------------------------------------------

@@ -104,12 +104,13 @@ class BreakageModel:
         mask = criterion.seed_masks(pts, h, cpts[loaded], 0.5 * widths[loaded])
         index = np.flatnonzero(loaded)
         joins, edges = criterion.joins(pts, values, indptr, indices, mask, h, field)
+        tree = criterion.forest(edges, len(pts))
         d = equivalent_diameter(v)
         chosen, lines, level_star = [], [], None
         for j in joins:
             if level_star is not None and j.level < m.lam * level_star:
                 break
-            line = self._line(j, pts, edges, mask, cpts[index], d)
+            line = self._line(j, pts, tree, mask, cpts[index], d)
             if fragments.smallest_piece(v, line) < max(m.min_fragment, 1e-6):
                 continue                        # a chip at a contact: local crushing, not breakage
             if level_star is None:
@@ -130,13 +131,13 @@ class BreakageModel:
         return verdict
 
     @staticmethod
-    def _line(join, pts, edges, mask, cpts, d):
+    def _line(join, pts, tree, mask, cpts, d):
         """Fragmenting polyline: contact → ridge → connection point → ridge → contact, extended."""
         ends = []
         for side in (join.side_a, join.side_b):
             bits = sum(1 << k for k in side)
             targets = np.flatnonzero(mask & bits)
-            path = criterion.tree_path(edges, len(pts), join.sample, targets)
+            path = criterion.tree_path(tree, join.sample, targets)
             k = next(k for k in side if (int(mask[path[-1]]) >> k) & 1)
             ends.append(np.vstack([pts[path[1:]], cpts[k]]))
         line = np.vstack([ends[0][::-1], join.point, ends[1]])

@@ -33,11 +33,24 @@ def split(vertices: np.ndarray, lines, min_area: float = 0.0) -> list[np.ndarray
     cut = shapely.unary_union([poly.exterior] + [LineString(l) for l in lines if len(l) >= 2])
     faces = [f for f in shapely.get_parts(shapely.polygonize(shapely.get_parts(cut)))
              if poly.contains(f.representative_point())]
+    faces = _fill_holes(faces)
     faces = _merge_small(faces, min_area)
     out = []
     for f in faces:
         f = shapely.simplify(f, 0.0)
         out.append(as_polygon(np.asarray(f.exterior.coords)))
+    return out
+
+
+def _fill_holes(faces):
+    """A closed loop of lines inside a piece leaves it a hole: the loop's inside rejoins the piece."""
+    out = []
+    filled = [Polygon(f.exterior) for f in faces]
+    for k, f in enumerate(faces):
+        inside_other = any(j != k and len(faces[j].interiors) and filled[j].contains(f.representative_point())
+                           for j in range(len(faces)))
+        if not inside_other:
+            out.append(filled[k])
     return out
 
 

@@ -166,13 +166,14 @@ def loaded_particle(draw):
     return v, [gb.Contact(p, f) for p, f in zip(cp, forces)]
 
 
-@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(loaded_particle())
 def test_fragments_conserve_area_and_are_valid(case):
     v, contacts = case
     model = gb.BreakageModel(gb.Material(nu=0.2, eps=1e-6), elements=48, grid=16)
     vd = model.check(v, contacts)
-    assert np.isfinite(vd.load_factor) and vd.broken
+    assert vd.broken or (vd.load_factor == np.inf and not vd.lines)     # unbroken only if every join is a chip
+    assert vd.broken == bool(vd.fragments)
     assert all(np.all(np.isfinite(f)) for f in vd.fragments)
     areas = np.array([gb.geometry.area(f) for f in vd.fragments])
     parent = shapely.Polygon(v).area

@@ -206,10 +206,8 @@ def fig5(out: Path, records: list, dpi: float = 100):
     for j, rec in enumerate(records):
         name, vd, b = rec["name"], rec["verdict"], rec["broken"]
         ax = axes[0, j]
-        _setup(ax, name)
         _disc_axes(ax, f"{name}  (N={rec['N']})", labels=(j == 0))
-        ax.set_xlim(-1.3 * RADIUS, 1.3 * RADIUS)
-        ax.set_ylim(-1.3 * RADIUS, 1.6 * RADIUS)
+        _setup(ax, name)
         ax = axes[1, j]
         if np.isfinite(vd.load_factor):
             pts, r, h = _ratio(rec)

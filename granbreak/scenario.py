@@ -76,11 +76,11 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "average_steps": (int, 40, _positive),          # contact forces averaged over these
     },
     "numerics": {
-        "dt_factor": (float, 0.1, _positive),           # σ dt² / (ρ d_min²)
+        "dt_factor": (float, 0.03, _positive),          # σ dt² / (ρ d_min²)
         "slop": (float, 0.005, _positive),              # collision_slop / d_small
         "bias": (float, 0.2, _fraction),                # overlap fraction corrected per step
         "damping": (float, 0.02, _fraction),            # velocity fraction lost per step
-        "iterations": (int, 20, _positive),             # pymunk solver iterations
+        "iterations": (int, 40, _positive),             # pymunk solver iterations
     },
     "material": {
         "nu": (float, 0.2, lambda v: -1 < v < 0.5),
@@ -101,6 +101,10 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "max_cycles": (int, 6, _nonneg),                # break/relax cycles per stage
         "control": (bool, False, None),                 # also run with breakage off
         "min_contacts": (int, 2, _positive),            # grains with fewer are not checked
+    },
+    "model": {                                          # resolution of gb.BreakageModel
+        "elements": (int, 48, lambda v: v >= 8),        # boundary elements per grain
+        "grid": (int, 24, lambda v: v >= 8),            # sample spacings across a grain
     },
     "output": {
         "snapshots": (int, 3, _nonneg),                 # packing pictures at a few stages

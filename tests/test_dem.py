@@ -214,3 +214,27 @@ def test_small_same_seed_identical_csvs(small_run, tmp_path):
     run_scenario(sc, tmp_path, model_factory=model_factory(), progress=False)
     for name in ("ncl.csv", "psd.csv", "events.csv"):
         assert (tmp_path / name).read_text() == (small_run["out"] / name).read_text(), name
+
+
+def test_sanitize_contacts_on_boundary_merged_and_clear():
+    from granbreak.dem.contacts import project_to_boundary, sanitize
+    sq = box(2.0, 2.0)                                    # perimeter 8, vertex 0 at (−1, −1)
+    q, s = project_to_boundary(sq, np.array([[0.0, -1.1], [1.05, 0.3], [0.9, 0.0]]))
+    np.testing.assert_allclose(q, [[0.0, -1.0], [1.0, 0.3], [1.0, 0.0]], atol=1e-15)
+    np.testing.assert_allclose(s, [1.0, 3.3, 3.0], atol=1e-15)
+    # two contacts 0.05 apart on the bottom face merge (forces summed, force-weighted position);
+    # a wide contact on the right face is narrowed so it clears the one at the corner
+    pts = np.array([[0.0, -1.0], [0.05, -1.0], [1.0, 0.2], [0.95, 1.0]])
+    f = np.array([[0.0, 3.0], [0.0, 1.0], [-2.0, 0.0], [0.0, -1.0]])
+    w = np.array([0.0, 0.0, 1.6, 0.1])
+    p2, f2, w2 = sanitize(sq, pts, f, w, merge=0.02)
+    assert len(f2) == 3
+    np.testing.assert_allclose(f2.sum(axis=0), f.sum(axis=0), atol=1e-15)
+    np.testing.assert_allclose(p2[0], [0.0125, -1.0], atol=1e-12)
+    np.testing.assert_allclose(f2[0], [0.0, 4.0])
+    _, s2 = project_to_boundary(sq, p2)
+    order = np.argsort(s2)
+    gaps = np.mod(np.roll(s2[order], -1) - s2[order], 8.0)
+    half = 0.5 * w2[order]
+    assert np.all(gaps - half - np.roll(half, -1) > 0)   # load intervals do not overlap
+    assert w2[1] == pytest.approx(0.9 * (4.05 - 3.2), rel=1e-12)   # capped by the gap to the next

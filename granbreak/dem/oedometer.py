@@ -15,6 +15,7 @@ import numpy as np
 
 from granbreak import replacement
 from granbreak.records import Contact, Material
+from granbreak.dem.contacts import sanitize
 from granbreak.dem.packing import Packing, auto_width, deposit, grain_shapes
 from granbreak.dem.world import World
 
@@ -29,13 +30,10 @@ def make_material(sc) -> Material:
                     d_min=m["d_min"])
 
 
-def default_model_factory(material, criterion):
-    try:
-        from granbreak import BreakageModel
-    except ImportError as err:
-        raise RuntimeError("granbreak.BreakageModel is not available; pass model_factory= to "
-                           "run a custom breakage model.") from err
-    return BreakageModel(material, criterion=criterion)
+def default_model_factory(material, criterion, **resolution):
+    """granbreak.BreakageModel(material, criterion, **resolution)."""
+    from granbreak import BreakageModel
+    return BreakageModel(material, criterion=criterion, **resolution)
 
 
 @dataclass
@@ -62,6 +60,7 @@ class RunResult:
     n_fragments: int = 0
     n_parents: int = 0
     escaped: int = 0
+    check_errors: int = 0       # breakage checks the model could not complete
     width: float = 0.0          # m
     packing: Packing | None = None
     wall_time: float = 0.0
@@ -70,7 +69,8 @@ class RunResult:
 class Oedometer:
     """One oedometric compression run of a scenario.
 
-    model_factory(material, criterion) -> object with check_many(items) -> list[Verdict]
+    model_factory(material, criterion, **resolution) -> object with check_many(items) ->
+    list[Verdict]; resolution is the scenario's [model] table
     (default: granbreak.BreakageModel). packing: reuse a settled Packing (the control run uses
     the packing of the main run).
     """
@@ -87,7 +87,8 @@ class Oedometer:
         self.model = None
         if self.breakage:
             factory = model_factory or default_model_factory
-            self.model = factory(self.material, scenario["breakage"]["criterion"])
+            self.model = factory(self.material, scenario["breakage"]["criterion"],
+                                 **scenario["model"])
         self.rng = np.random.default_rng(self.material.seed)
         self.packing = packing
         self.progress = scenario["output"]["progress"] if progress is None else progress
@@ -193,10 +194,12 @@ class Oedometer:
         and physical units: dict gid -> list[Contact]."""
         raw = self.world.averaged_contacts(self.sc["relax"]["average_steps"], sigma_int)
         wmin = 1e-3 * self.sc["packing"]["d_small"]
+        by_gid = {g.gid: g for g in self.world.grains.values()}
         out = {}
         for gid, (pt, f, wd) in raw.items():
+            pt, f, wd = sanitize(by_gid[gid].vertices, pt, f, np.where(wd * self.length > wmin, wd, 0.0))
             pt, f, wd = pt * self.length, self.to_force(f), wd * self.length
-            out[gid] = [Contact(point=p, force=ff, width=float(w) if w > wmin else None)
+            out[gid] = [Contact(point=p, force=ff, width=float(w) if w > 0 else None)
                         for p, ff, w in zip(pt, f, wd)]
         return out
 
@@ -216,11 +219,28 @@ class Oedometer:
         for g, _ in cand:
             if g.model_vertices is None:
                 g.model_vertices = g.vertices * self.length
-        verdicts = self.model.check_many([(g.model_vertices, cs, g.eps) for g, cs in cand])
-        broken = [(g, v) for (g, _), v in zip(cand, verdicts) if v.broken and len(v.fragments) > 1]
+        items = [(g.model_vertices, cs, g.eps) for g, cs in cand]
+        try:
+            verdicts = self.model.check_many(items)
+        except (ValueError, FloatingPointError):
+            verdicts = [self._check_one(item) for item in items]
+        broken = [(g, v) for (g, _), v in zip(cand, verdicts)
+                  if v is not None and v.broken and len(v.fragments) > 1]
         for g, v in broken:
             self.replace(g, v, stage)
         return len(broken)
+
+    def _check_one(self, item):
+        """One check; a model error on a grain is counted and reported (run.json check_errors),
+        and the grain survives this check, instead of aborting the run."""
+        try:
+            return self.model.check(*item)
+        except (ValueError, FloatingPointError) as err:
+            res = self.result
+            res.check_errors += 1
+            if res.check_errors <= 5:
+                self.log(f"breakage check failed on a grain ({len(item[1])} contacts): {err}")
+            return None
 
     def replace(self, g, verdict, stage):
         w, res = self.world, self.result

@@ -7,8 +7,9 @@ import numpy as np
 import shapely
 
 CORNER_ANGLE = np.deg2rad(1.0)   # vertices turning less than this are samples of a smooth curve
-EDGE_PER_WIDTH = 16             # a contact edge element is the contact width over this ...
-GRADING = 0.05                   # ... and the size grows by this with the distance from the edge
+GRADING = 0.01                   # growth of the element size per element away from a contact ...
+GRADING_SHARE = 0.5              # ... or faster, so grading costs at most this share of the elements
+CONTACT_ELEMENTS = 2             # at least this many elements across a contact
 
 
 def as_polygon(vertices, name: str = "vertices") -> np.ndarray:
@@ -129,21 +130,19 @@ def _arc_distance(s: np.ndarray, a: float, b: float, period: float) -> np.ndarra
 
 
 def mesh_boundary(boundary: Boundary, elements: int, intervals=()) -> Mesh:
-    """Graded mesh of about `elements` linear elements.
+    """Mesh of about `elements` linear elements, nodes on every corner and contact edge.
 
-    Nodes sit on every corner and on both ends of each interval (a, b) of arc length (contacts),
-    where the traction jumps. The size grows from width/EDGE_PER_WIDTH at those ends by GRADING
-    with the distance, up to the uniform size; the whole size function is then scaled so the
-    total is close to `elements`, so refining refines everywhere alike.
+    Collocation with linear elements is accurate where the mesh is locally symmetric about the
+    nodes where the traction jumps (contact edges): a 13 % size jump there costs an order of
+    magnitude at the particle centre. So each contact is cut into at least CONTACT_ELEMENTS uniform
+    elements of the size width / round(width / h) closest to the far size h, and the size grows
+    from there by GRADING per element on both sides (faster if the budget needs it), up to h;
+    h is chosen so the total is close to `elements`.
     """
     period = boundary.perimeter
-    hard = [boundary.corners()]
-    for a, b in intervals:
-        hard.append(np.mod([a, b], period))
-    hard = np.unique(np.concatenate(hard + [np.zeros(0)]))
-    if hard.size == 0:
-        hard = np.array([0.0])
-    # merge hard points closer than a tiny tolerance
+    intervals = np.asarray(intervals, dtype=float).reshape(-1, 2)
+    hard = np.concatenate([boundary.corners(), np.mod(intervals.ravel(), period)])
+    hard = np.unique(hard) if hard.size else np.array([0.0])
     keep = np.concatenate([[True], np.diff(hard) > 1e-9 * period])
     hard = hard[keep]
     if hard.size > 1 and period - hard[-1] + hard[0] <= 1e-9 * period:
@@ -154,30 +153,42 @@ def mesh_boundary(boundary: Boundary, elements: int, intervals=()) -> Mesh:
     fine = 64
     t = np.linspace(0.0, 1.0, fine + 1)
     ss = seg_a[:, None] + (seg_b - seg_a)[:, None] * t[None, :]       # (S, fine+1)
+    mid = 0.5 * (seg_a + seg_b)
+    dist = [_arc_distance(ss, a, b, period) for a, b in intervals]
+    inside = [np.mod(mid - a, period) < (b - a) for a, b in intervals]   # segment lies in contact k
 
-    d_edge = np.full(ss.shape, np.inf)          # arc distance to the nearest contact edge
-    w_edge = np.full(ss.shape, np.inf)          # width of that contact
-    for a, b in intervals:
-        d = np.minimum(_arc_distance(ss, a, a, period), _arc_distance(ss, b, b, period))
-        w_edge = np.where(d < d_edge, b - a, w_edge)
-        d_edge = np.minimum(d_edge, d)
+    def contact_sizes(h_far):
+        return np.array([(b - a) / max(CONTACT_ELEMENTS, round((b - a) / h_far)) for a, b in intervals])
 
-    h_u = period / elements                     # the uniform size of the budget
-    shape = np.minimum(h_u, w_edge / EDGE_PER_WIDTH + GRADING * d_edge)
+    def grading(h_far):
+        """GRADING, or the faster growth that keeps the graded zones' extra elements in budget."""
+        r = np.maximum(h_far / contact_sizes(h_far), 1.0)
+        extra = 2.0 * np.sum(np.log(r) - 1.0 + 1.0 / r)           # per unit of 1/g, both sides
+        return max(GRADING, extra / (GRADING_SHARE * elements))
 
-    def counts(scale):
-        dens = 1.0 / (scale * shape)
+    def size(h_far):
+        h = np.full(ss.shape, h_far)
+        hk = contact_sizes(h_far)
+        g = grading(h_far)
+        for k in range(len(intervals)):
+            h = np.minimum(h, hk[k] + g * dist[k])             # dh/ds = g: ×(1+g) per element
+        for k in range(len(intervals)):
+            h[inside[k]] = hk[k]
+        return h
+
+    def counts(h_far):
+        dens = 1.0 / size(h_far)
         cum = np.concatenate([np.zeros((len(ss), 1)),
                               np.cumsum(0.5 * (dens[:, 1:] + dens[:, :-1]) * np.diff(ss, axis=1), axis=1)], axis=1)
         return np.maximum(1, np.rint(cum[:, -1]).astype(int)), cum
 
-    lo, hi = 1e-3, 1e3 * max(1.0, len(intervals))
+    lo, hi = period / (50.0 * elements), period
     for _ in range(50):
-        mid = np.sqrt(lo * hi)
-        if counts(mid)[0].sum() > elements:
-            lo = mid
+        mid_h = np.sqrt(lo * hi)
+        if counts(mid_h)[0].sum() > elements:
+            lo = mid_h
         else:
-            hi = mid
+            hi = mid_h
     m, cum = counts(hi)
     s_nodes = []
     for k in range(len(ss)):

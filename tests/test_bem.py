@@ -27,8 +27,8 @@ def test_brazilian_disc_against_distributed_michell():
     centre = michell_spread(np.zeros((1, 2)), angles, forces, R, w)
     np.testing.assert_allclose(centre[0], [2 / (np.pi * 2 * R), -6 / (np.pi * 2 * R), 0], atol=1e-4)
     err = rel_error(sig, exact, centre)
-    assert err.max() <= 5e-3           # measured 1.0e-3
-    assert err[r <= 0.5].max() <= 3e-4  # measured 2.1e-4 (the 1e-4 goal is not yet reached)
+    assert err.max() <= 5e-3             # measured 1.4e-3
+    assert err[r <= 0.5].max() <= 1.5e-4  # measured 1.1e-4 (the goal is 1e-4)
 
 
 @pytest.mark.parametrize("K,tangential,seed", [(3, False, 1), (4, True, 2), (5, True, 3), (3, True, 4)])
@@ -47,8 +47,8 @@ def test_general_contacts_on_a_disc(K, tangential, seed):
     exact = michell_spread(pts, ang, F, R, w)
     centre = michell_spread(np.zeros((1, 2)), ang, F, R, w)
     err = rel_error(sol.stress, exact, centre)
-    assert err.max() <= 5e-3
-    assert err[r <= 0.5].max() <= 1e-3
+    assert err.max() <= 5e-3               # measured <= 3.0e-3
+    assert err[r <= 0.5].max() <= 5e-4     # measured <= 3.0e-4
     assert sol.residual < 1e-6   # the distributed loads were equilibrated; the polygon changes little
 
 

@@ -174,6 +174,8 @@ def test_fragments_conserve_area_and_are_valid(case):
     vd = model.check(v, contacts)
     assert vd.broken or (vd.load_factor == np.inf and not vd.lines)     # unbroken only if every join is a chip
     assert vd.broken == bool(vd.fragments)
+    if not vd.broken:
+        return
     assert all(np.all(np.isfinite(f)) for f in vd.fragments)
     areas = np.array([gb.geometry.area(f) for f in vd.fragments])
     parent = shapely.Polygon(v).area

@@ -23,14 +23,29 @@ DEFAULT_ELEMENTS = 128
 DEFAULT_WIDTH_ELEMENTS = 2.0   # default contact width: this many mean element lengths
 CONTACT_TOL = 0.05             # contact points may lie this fraction of d_eq off the boundary
 _BLAS = None
+_BLAS_DEPTH = 0
 
 
-def one_blas_thread():
-    """Context keeping BLAS to one thread (it fights numba's threads on small machines)."""
-    global _BLAS
-    if _BLAS is None:
-        _BLAS = ThreadpoolController()
-    return _BLAS.limit(limits=1, user_api="blas")
+class one_blas_thread:
+    """Context keeping BLAS to one thread: on small machines its threads fight numba's and each
+    other (measured: a 556-element LU 26 ms with one thread, 232 ms with default threading).
+    Nested uses cost nothing."""
+
+    def __enter__(self):
+        global _BLAS, _BLAS_DEPTH
+        if _BLAS_DEPTH == 0:
+            if _BLAS is None:
+                _BLAS = ThreadpoolController()
+            self._limit = _BLAS.limit(limits=1, user_api="blas")
+        _BLAS_DEPTH += 1
+        return self
+
+    def __exit__(self, *exc):
+        global _BLAS_DEPTH
+        _BLAS_DEPTH -= 1
+        if _BLAS_DEPTH == 0:
+            self._limit.restore_original_limits()
+        return False
 
 
 _RULES = (kernels.GAUSS8_T, kernels.GAUSS8_W, kernels.GAUSS6_T, kernels.GAUSS6_W)

@@ -1,6 +1,8 @@
 """The energy landscape ψ (Eq. 3), its samples inside a particle, gradient and Hessian."""
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from .records import check_nu, check_plane
@@ -23,10 +25,80 @@ def psi(stress, nu, plane: str = "stress") -> np.ndarray:
     return np.sqrt(np.maximum((1.0 + nu) * contracted - nu * trace**2, 0.0))
 
 
-def sample_grid(vertices: np.ndarray, n: int = 32):
+@dataclass
+class Grid:
+    """Structured samples inside a particle: points (M,2) on a square grid of spacing h [m].
+
+    ij (M,2) are their grid indices, table maps grid indices to sample numbers (−1: none), and
+    (indptr, indices) is the 8-neighbour graph as CSR.
+    """
+
+    points: np.ndarray
+    h: float
+    origin: np.ndarray
+    ij: np.ndarray
+    table: np.ndarray
+    indptr: np.ndarray
+    indices: np.ndarray
+
+    def derivatives(self, values):
+        """Gradient (M,2) and Hessian (M,2,2) of sampled values by finite differences.
+
+        Central where both neighbours exist, one-sided at the edge of the samples.
+        """
+        nx, ny = self.table.shape
+        V = np.full((nx + 2, ny + 2), np.nan)
+        I, J = self.ij[:, 0] + 1, self.ij[:, 1] + 1
+        V[I, J] = values
+        c = V[I, J]
+        h = self.h
+
+        def diff(di, dj):
+            p, m = V[I + di, J + dj], V[I - di, J - dj]
+            first = np.where(np.isnan(p), c - m, np.where(np.isnan(m), p - c, 0.5 * (p - m))) / h
+            second = (p - 2 * c + m) / h**2
+            return np.nan_to_num(first), second
+
+        gx, hxx = diff(1, 0)
+        gy, hyy = diff(0, 1)
+        hxy = (V[I + 1, J + 1] - V[I + 1, J - 1] - V[I - 1, J + 1] + V[I - 1, J - 1]) / (4 * h * h)
+        hess = np.stack([np.stack([hxx, hxy], -1), np.stack([hxy, hyy], -1)], -2)
+        return np.column_stack([gx, gy]), self._fill(hess)
+
+    def _fill(self, field):
+        """Replace NaN entries (samples at the edge) by the entries of a neighbour that has them."""
+        nb = np.full((len(field), 8), -1)
+        counts = np.diff(self.indptr)
+        rows = np.repeat(np.arange(len(field)), counts)
+        cols = np.arange(len(self.indices)) - np.repeat(self.indptr[:-1], counts)
+        nb[rows, cols] = self.indices
+        for _ in range(3):
+            bad = np.isnan(field)
+            if not bad.any():
+                break
+            for c in range(8):
+                src = np.where(nb[:, c] >= 0, nb[:, c], np.arange(len(field)))
+                take = np.isnan(field) & ~np.isnan(field[src])
+                field[take] = field[src][take]
+        return np.nan_to_num(field)
+
+    def interpolate(self, field, x):
+        """Bilinear interpolation of a per-sample field at x (2,); None outside the samples."""
+        f = (np.asarray(x) - self.origin) / self.h
+        i0, j0 = int(np.floor(f[0])), int(np.floor(f[1]))
+        a, b = f[0] - i0, f[1] - j0
+        acc, wsum = 0.0, 0.0
+        for di, dj, w in ((0, 0, (1 - a) * (1 - b)), (1, 0, a * (1 - b)), (0, 1, (1 - a) * b), (1, 1, a * b)):
+            i, j = i0 + di, j0 + dj
+            if 0 <= i < self.table.shape[0] and 0 <= j < self.table.shape[1] and self.table[i, j] >= 0:
+                acc = acc + w * field[self.table[i, j]]
+                wsum += w
+        return acc / wsum if wsum > 0.25 else None
+
+
+def sample_grid(vertices: np.ndarray, n: int = 32) -> Grid:
     """Structured sample points inside a polygon, kept half a spacing clear of the boundary.
 
-    Returns points (M,2), spacing h [m], and the 8-neighbour graph as CSR (indptr, indices).
     `n` is the number of spacings across the area-equivalent diameter.
     """
     import shapely
@@ -38,12 +110,13 @@ def sample_grid(vertices: np.ndarray, n: int = 32):
         inner = poly.buffer(-0.1 * h)
     x0, y0, x1, y1 = poly.bounds
     c = np.asarray(poly.centroid.coords[0])
-    ix = np.arange(np.floor((x0 - c[0]) / h), np.ceil((x1 - c[0]) / h) + 1)
-    iy = np.arange(np.floor((y0 - c[1]) / h), np.ceil((y1 - c[1]) / h) + 1)
+    i_lo, j_lo = np.floor((x0 - c[0]) / h), np.floor((y0 - c[1]) / h)
+    ix = np.arange(i_lo, np.ceil((x1 - c[0]) / h) + 1)
+    iy = np.arange(j_lo, np.ceil((y1 - c[1]) / h) + 1)
     X, Y = np.meshgrid(c[0] + ix * h, c[1] + iy * h, indexing="ij")
     inside = shapely.contains_xy(inner, X, Y)
-    ids = -np.ones(X.shape, dtype=np.int64)
-    ids[inside] = np.arange(np.count_nonzero(inside))
+    table = -np.ones(X.shape, dtype=np.int64)
+    table[inside] = np.arange(np.count_nonzero(inside))
     pts = np.column_stack([X[inside], Y[inside]])
     I, J = np.nonzero(inside)
     nbr = []
@@ -51,13 +124,12 @@ def sample_grid(vertices: np.ndarray, n: int = 32):
         a, b = I + di, J + dj
         ok = (a >= 0) & (a < X.shape[0]) & (b >= 0) & (b < X.shape[1])
         k = np.full(len(I), -1)
-        k[ok] = ids[a[ok], b[ok]]
+        k[ok] = table[a[ok], b[ok]]
         nbr.append(k)
     nbr = np.column_stack(nbr)
-    counts = (nbr >= 0).sum(axis=1)
-    indptr = np.concatenate([[0], np.cumsum(counts)])
-    indices = nbr[nbr >= 0]
-    return pts, h, indptr, indices.astype(np.int64)
+    indptr = np.concatenate([[0], np.cumsum((nbr >= 0).sum(axis=1))])
+    origin = np.array([c[0] + ix[0] * h, c[1] + iy[0] * h])
+    return Grid(pts, h, origin, np.column_stack([I, J]), table, indptr, nbr[nbr >= 0].astype(np.int64))
 
 
 def local_quadratic(points, values, centre, radius):
@@ -74,5 +146,50 @@ def local_quadratic(points, values, centre, radius):
 
 def ridge_direction(hessian: np.ndarray) -> np.ndarray:
     """Eq. 8: direction u of the Hessian eigenvector with the largest |eigenvalue| (across the ridge)."""
-    w, V = np.linalg.eigh(hessian)
-    return V[:, int(np.argmax(np.abs(w)))]
+    a, b, d = hessian[0, 0], hessian[0, 1], hessian[1, 1]
+    if b == 0.0:
+        return np.array([1.0, 0.0]) if abs(a) >= abs(d) else np.array([0.0, 1.0])
+    mean, rad = 0.5 * (a + d), np.hypot(0.5 * (a - d), b)
+    lam = mean + rad if abs(mean + rad) >= abs(mean - rad) else mean - rad
+    u = np.array([b, lam - a])
+    return u / np.linalg.norm(u)
+
+
+def trace_ridge(grid: Grid, grad, hess, start, target, stop: float, heading=None,
+                steer: float = np.cos(np.deg2rad(60))):
+    """Polyline from `start` along the ridge of ψ (Eq. 8) until within `stop` of `target`.
+
+    Each step of h/2 goes along the ridge (perpendicular to u), corrected onto ∂ψ/∂u = 0 with the
+    local quadratic model; where the ridge turns more than 60° away from the target, or leaves
+    the samples, the step heads for the target. Ends at `target`.
+    """
+    x = np.asarray(start, float)
+    target = np.asarray(target, float)
+    step = 0.5 * grid.h
+    path = [x]
+    heading = target - x if heading is None else np.asarray(heading, float)
+    for _ in range(int(4 * np.linalg.norm(target - x) / step) + 4):
+        to = target - x
+        dist = np.linalg.norm(to)
+        if dist <= max(stop, step):
+            break
+        to /= dist
+        g, H = grid.interpolate(grad, x), grid.interpolate(hess, x)
+        if g is None:
+            t, c, u = to, 0.0, to
+        else:
+            u = ridge_direction(H)
+            t = np.array([-u[1], u[0]])
+            if t @ heading < 0:
+                t = -t
+            uHu = u @ H @ u
+            c = -(u @ g + step * (u @ H @ t)) / uHu if uHu < 0 else 0.0
+            c = float(np.clip(c, -step, step))
+            if t @ to < steer:
+                t, c = to, 0.0
+        x_new = x + step * t + c * u
+        heading = x_new - x
+        path.append(x_new)
+        x = x_new
+    path.append(target)
+    return np.array(path)

@@ -2,8 +2,9 @@
 from __future__ import annotations
 
 import numpy as np
+import shapely
 
-from . import bem, criterion, fragments
+from . import bem, criterion, fragments, landscape
 from .geometry import area, as_polygon, centroid, equivalent_diameter
 from .landscape import psi, sample_grid
 from .records import Contact, Material, Verdict
@@ -16,13 +17,13 @@ class _Shape:
 
     def __init__(self, vertices, nu, plane, elements, grid):
         self.op = bem.Operator(vertices, nu, plane, elements)
-        self.points, self.h, self.indptr, self.indices = sample_grid(self.op.vertices, grid)
+        self.grid = sample_grid(self.op.vertices, grid)
         self._map = None
 
     @property
     def traction_map(self):
         if self._map is None:
-            self._map = self.op.traction_map(self.points)
+            self._map = self.op.traction_map(self.grid.points)
         return self._map
 
 
@@ -64,11 +65,13 @@ class BreakageModel:
             return Verdict(False, np.inf)
         if self.criterion != "landscape":
             return self._averaged(v, active, eps)
-        return self._landscape(v, active, eps)
+        with bem.one_blas_thread():
+            return self._landscape(v, active, eps)
 
     def check_many(self, items) -> list[Verdict]:
         """Verdicts for a list of (vertices, contacts, eps) — the checks of one DEM step."""
-        return [self.check(*item) for item in items]
+        with bem.one_blas_thread():
+            return [self.check(*item) for item in items]
 
     # -- landscape ------------------------------------------------------------------------
     def _shape(self, v) -> _Shape:
@@ -85,12 +88,12 @@ class BreakageModel:
         m = self.material
         if any(c.fixed for c in contacts):      # mixed problem: mesh fitted to the supports
             a = bem.Analysis(v, contacts, m.nu, m.plane, m.thickness, self.elements)
-            pts, h, indptr, indices = sample_grid(a.op.vertices, self.grid)
-            stress = a.stress(pts)
+            grid = sample_grid(a.op.vertices, self.grid)
+            stress = a.stress(grid.points)
         else:
             shape = self._shape(v)
             a = bem.Analysis(v, contacts, m.nu, m.plane, m.thickness, operator=shape.op)
-            pts, h, indptr, indices = shape.points, shape.h, shape.indptr, shape.indices
+            grid = shape.grid
             stress = (shape.traction_map @ a.t.reshape(-1)).reshape(-1, 3)
         values = psi(stress, m.nu, m.plane)
         if not np.all(np.isfinite(values)):
@@ -98,25 +101,38 @@ class BreakageModel:
         field = lambda x: psi(a.stress(x), m.nu, m.plane)
         forces = a.forces
         loaded = np.linalg.norm(forces, axis=1) > 1e-9 * np.linalg.norm(forces, axis=1).max()
-        cpts = np.array([c.point for c in contacts])
-        widths = a.op.default_width() * np.ones(len(contacts))
-        widths = np.array([c.width or w for c, w in zip(contacts, widths)])
-        mask = criterion.seed_masks(pts, h, cpts[loaded], 0.5 * widths[loaded])
-        index = np.flatnonzero(loaded)
-        joins, edges = criterion.joins(pts, values, indptr, indices, mask, h, field)
+        cpts = np.array([c.point for c in contacts])[loaded]
+        radius = 0.5 * np.array([c.width or a.op.default_width() for c in contacts])[loaded]
+        pts, h = grid.points, grid.h
+        mask = criterion.seed_masks(pts, h, cpts, radius)
+        joins, edges = criterion.joins(pts, values, grid.indptr, grid.indices, mask, h, field)
         tree = criterion.forest(edges, len(pts))
         d = equivalent_diameter(v)
+        slopes = None
         chosen, lines, level_star = [], [], None
         for j in joins:
             if level_star is not None and j.level < m.lam * level_star:
                 break
-            line = self._line(j, pts, tree, mask, cpts[index], d)
-            if fragments.smallest_piece(v, line) < max(m.min_fragment, 1e-6):
+            ends = [self._tree_end(j, side, pts, tree, mask) for side in (j.side_a, j.side_b)]
+            rough = np.vstack([cpts[ends[0][0]], ends[0][1][::-1], j.point, ends[1][1], cpts[ends[1][0]]])
+            rough = np.asarray(shapely.simplify(shapely.LineString(rough), 0.75 * h).coords)
+            if fragments.smallest_piece(v, fragments.extend(rough, 0.05 * d)) < max(m.min_fragment, 1e-6):
                 continue                        # a chip at a contact: local crushing, not breakage
+            line = rough
+            if self.keep_landscape or eps / j.level <= 1.0:      # breaks: trace the ridge (Eq. 8)
+                if slopes is None:
+                    slopes = grid.derivatives(values)
+                halves = [landscape.trace_ridge(grid, *slopes, j.point, cpts[k], max(1.5 * h, radius[k]),
+                                                heading=(path[min(2, len(path) - 1)] if len(path) else cpts[k])
+                                                - j.point)
+                          for k, path in ends]
+                traced = np.vstack([halves[0][::-1], halves[1][1:]])
+                if fragments.smallest_piece(v, fragments.extend(traced, 0.05 * d)) >= max(m.min_fragment, 1e-6):
+                    line = traced               # (if the traced ridge would chip, keep the tree path)
             if level_star is None:
                 level_star = j.level
             chosen.append(j)
-            lines.append(line)
+            lines.append(fragments.extend(line, 0.05 * d))
         verdict = Verdict(broken=False, load_factor=np.inf, residual=a.residual)
         if level_star is not None and level_star > 0:
             verdict.load_factor = eps / level_star
@@ -131,17 +147,12 @@ class BreakageModel:
         return verdict
 
     @staticmethod
-    def _line(join, pts, tree, mask, cpts, d):
-        """Fragmenting polyline: contact → ridge → connection point → ridge → contact, extended."""
-        ends = []
-        for side in (join.side_a, join.side_b):
-            bits = sum(1 << k for k in side)
-            targets = np.flatnonzero(mask & bits)
-            path = criterion.tree_path(tree, join.sample, targets)
-            k = next(k for k in side if (int(mask[path[-1]]) >> k) & 1)
-            ends.append(np.vstack([pts[path[1:]], cpts[k]]))
-        line = np.vstack([ends[0][::-1], join.point, ends[1]])
-        return fragments.extend(line, 0.05 * d)
+    def _tree_end(join, side, pts, tree, mask):
+        """The contact a join reaches on one side, and the spanning-tree path (samples) to it."""
+        bits = sum(1 << k for k in side)
+        path = criterion.tree_path(tree, join.sample, np.flatnonzero(mask & bits))
+        k = next(k for k in side if (int(mask[path[-1]]) >> k) & 1)
+        return k, pts[path[1:]]
 
     # -- averaged-stress baselines ---------------------------------------------------------
     def _averaged(self, v, contacts, eps) -> Verdict:

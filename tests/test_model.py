@@ -100,7 +100,8 @@ def test_no_contacts_or_zero_forces_is_not_broken(model):
 
 def test_merge_tree_matches_reference():
     rng = np.random.default_rng(3)
-    pts, h, indptr, indices = landscape.sample_grid(DISC, 20)
+    g = landscape.sample_grid(DISC, 20)
+    pts, indptr, indices = g.points, g.indptr, g.indices
     psi = rng.random(len(pts))
     seeds = np.zeros(len(pts), dtype=np.int64)
     for k, i in enumerate(rng.choice(len(pts), 5, replace=False)):

@@ -93,10 +93,10 @@ def test_piston_moves_vertically_and_carries_its_stress():
 def test_replacement_in_world_conserves_mass_momentum_energy():
     from shapely.geometry import Polygon, box as sbox
     from granbreak.records import Verdict
-    fake = model_factory() or (lambda m, c: None)
+    from fake_model import FakeBreakageModel
     sc = scenario.load("oedometer_small").replace(packing={"n_grains": 20},
                                                   output={"progress": False})
-    oed = Oedometer(sc, model_factory=fake)
+    oed = Oedometer(sc, model_factory=FakeBreakageModel)
     oed.build()
     w = oed.world
     g = max(w.grains.values(), key=lambda g: g.area)

@@ -55,7 +55,7 @@ def sanitize(vertices, points, forces, widths, merge: float = 0.02, fill: float 
         return np.zeros((0, 2)), forces, widths
     perimeter = _edges(vertices)[2].sum()
     _, s = project_to_boundary(vertices, points)
-    order = np.argsort(s)
+    order = np.argsort(s, kind="stable")
     s, forces, widths = s[order], forces[order], widths[order]
     mag = np.hypot(forces[:, 0], forces[:, 1])
     n = len(s)
@@ -80,7 +80,7 @@ def sanitize(vertices, points, forces, widths, merge: float = 0.02, fill: float 
     s_new = np.mod(np.array(ps), perimeter)
     forces_new = np.array(fs)
     widths_new = np.array(ws)
-    order = np.argsort(s_new)
+    order = np.argsort(s_new, kind="stable")
     s_new, forces_new, widths_new = s_new[order], forces_new[order], widths_new[order]
     if len(s_new) > 1:
         gap_next = np.mod(np.roll(s_new, -1) - s_new, perimeter)

@@ -167,12 +167,14 @@ class Oedometer:
             return math.inf
         ids = np.concatenate([arb.ids[:, 0], arb.ids[:, 1]])
         f = np.concatenate([arb.impulse, -arb.impulse]) / w.dt
+        order = np.lexsort((f[:, 1], f[:, 0], ids))       # address-independent summation order
+        ids, f = ids[order], f[order]
         uniq, inv = np.unique(ids, return_inverse=True)
         net = np.zeros((len(uniq), 2))
         np.add.at(net, inv, f)
         grain_ids = np.array(list(w.grains.keys()), dtype=np.uintp)
         is_grain = np.isin(uniq, grain_ids)
-        mean_contact = np.mean(np.hypot(arb.impulse[:, 0], arb.impulse[:, 1])) / w.dt
+        mean_contact = np.mean(np.sort(np.hypot(arb.impulse[:, 0], arb.impulse[:, 1]))) / w.dt
         if mean_contact <= 0:
             return math.inf
         # grains with no contact at all are unbalanced by definition only if they move; ignore
@@ -222,7 +224,7 @@ class Oedometer:
         items = [(g.model_vertices, cs, g.eps) for g, cs in cand]
         try:
             verdicts = self.model.check_many(items)
-        except (ValueError, FloatingPointError):
+        except Exception:                        # find the grain(s) the model fails on
             verdicts = [self._check_one(item) for item in items]
         broken = [(g, v) for (g, _), v in zip(cand, verdicts)
                   if v is not None and v.broken and len(v.fragments) > 1]
@@ -235,11 +237,12 @@ class Oedometer:
         and the grain survives this check, instead of aborting the run."""
         try:
             return self.model.check(*item)
-        except (ValueError, FloatingPointError) as err:
+        except Exception as err:                 # noqa: BLE001 — reported, not hidden
             res = self.result
             res.check_errors += 1
             if res.check_errors <= 5:
-                self.log(f"breakage check failed on a grain ({len(item[1])} contacts): {err}")
+                self.log(f"breakage check failed on a grain ({len(item[1])} contacts): "
+                         f"{type(err).__name__}: {err}")
             return None
 
     def replace(self, g, verdict, stage):

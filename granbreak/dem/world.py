@@ -219,7 +219,25 @@ class World:
         if len(ids) == 0:
             return {}
         imp, pa, pb_ = np.concatenate(imp), np.concatenate(pa), np.concatenate(pb_)
-        pairs, inv, cnt = np.unique(ids, axis=0, return_inverse=True, return_counts=True)
+        # canonical pair keys from gids (piston −1, static −2), not memory addresses, so that
+        # sums and orders are the same in every run; swap so that key A < key B
+        grains, pos, ang, _, _ = self.grain_state()
+        lookup = {g.body.id: g.gid for g in grains}
+        if self.piston is not None:
+            lookup[self.piston.id] = -1
+        lookup[self.space.static_body.id] = -2
+        known = np.array(sorted(lookup), dtype=np.uintp)
+        codes = np.array([lookup[int(i)] for i in known], dtype=np.int64)
+        keys = codes[np.searchsorted(known, ids)]
+        swap = keys[:, 0] > keys[:, 1]
+        keys[swap] = keys[swap][:, ::-1]
+        imp[swap] = -imp[swap]
+        pa[swap], pb_[swap] = pb_[swap], pa[swap].copy()
+        # pymunk iterates its arbiter hash set in address order: sort the entries by value so
+        # the sums below add in the same order in every run
+        order = np.lexsort((pa[:, 0, 1], pa[:, 0, 0], imp[:, 1], imp[:, 0], keys[:, 1], keys[:, 0]))
+        keys, imp, pa, pb_ = keys[order], imp[order], pa[order], pb_[order]
+        pairs, inv, cnt = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
         inv = inv.ravel()
         force_a = np.zeros((len(pairs), 2))
         np.add.at(force_a, inv, imp)
@@ -238,8 +256,7 @@ class World:
         force = np.concatenate([force_a, -force_a])
         point = np.concatenate([mid_a, mid_b])
         width = np.concatenate([wid_a, wid_b])
-        grains, pos, ang, _, _ = self.grain_state()
-        index = {g.body.id: k for k, g in enumerate(grains)}
+        index = {g.gid: k for k, g in enumerate(grains)}
         k = np.array([index.get(int(b), -1) for b in body], dtype=int)
         keep = (k >= 0) & np.any(force != 0, axis=1)
         k, force, point, width = k[keep], force[keep], point[keep], width[keep]

@@ -32,7 +32,7 @@ def split(vertices: np.ndarray, lines, min_area: float = 0.0) -> list[np.ndarray
         return [as_polygon(vertices)]
     cut = shapely.unary_union([poly.exterior] + [LineString(l) for l in lines if len(l) >= 2])
     faces = [f for f in shapely.get_parts(shapely.polygonize(shapely.get_parts(cut)))
-             if poly.contains(f.representative_point())]
+             if f.area > 1e-12 * poly.area and poly.contains(f.representative_point())]
     faces = _fill_holes(faces)
     faces = _merge_small(faces, min_area)
     out = []

@@ -144,7 +144,8 @@ def test_close_contacts_make_a_chip_not_a_break():
 def random_polygon(draw, convex):
     n = draw(st.integers(5, 10))
     ang = np.sort(np.array(draw(st.lists(st.floats(0, 2 * np.pi), min_size=n, max_size=n, unique=True))))
-    if np.min(np.diff(np.concatenate([ang, [ang[0] + 2 * np.pi]]))) < 0.15:
+    gaps = np.diff(np.concatenate([ang, [ang[0] + 2 * np.pi]]))
+    if gaps.min() < 0.15 or gaps.max() > 0.9 * np.pi:        # keep the star polygon simple
         ang = np.linspace(0, 2 * np.pi, n, endpoint=False) + ang[0]
     r = np.ones(n) if convex else np.array(draw(st.lists(st.floats(0.5, 1.0), min_size=n, max_size=n)))
     return np.column_stack([r * np.cos(ang), r * np.sin(ang)])

@@ -28,11 +28,6 @@ def _run(ns) -> int:
     return 0
 
 
-def _disc(ns) -> int:
-    from granbreak import disc_cli            # written by the core; imported only when used
-    return disc_cli.main(ns.args)
-
-
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="granbreak", description="Energy-landscape breakage of "
                                 "crushable grains in 2D DEM.")
@@ -43,14 +38,18 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default=None, help="output directory (default: out/<scenario name>)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=_run)
-    d = sub.add_parser("disc", help="single-particle (disc) breakage studies", add_help=False)
-    d.add_argument("args", nargs=argparse.REMAINDER)
-    d.set_defaults(func=_disc)
+    # listed for --help; main() hands `granbreak disc ...` to granbreak.disc_cli's own parser
+    sub.add_parser("disc", help="single-particle (disc) figures: granbreak disc [NAMES...] --out DIR",
+                   add_help=False)
     return p
 
 
 def main(argv=None) -> int:
-    ns = parser().parse_args(sys.argv[1:] if argv is None else argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["disc"]:                  # its own parser: options may come first
+        from granbreak import disc_cli
+        return disc_cli.main(argv[1:]) or 0
+    ns = parser().parse_args(argv)
     try:
         return ns.func(ns) or 0
     except ValueError as err:

@@ -10,6 +10,7 @@ from .landscape import psi, sample_grid
 from .records import Contact, Material, Verdict
 
 CRITERIA = ("landscape",) + criterion.AVERAGED
+SCREEN_MARGIN = 0.05    # refining a saddle moves its level far less than this
 
 
 class _Shape:
@@ -32,12 +33,15 @@ class BreakageModel:
 
     material: gb.Material; criterion: "landscape", "hydrostatic", "von_mises" or "max_principal";
     elements: boundary elements per particle (default 64); grid: sample spacings across the
-    equivalent diameter (default 32); keep_landscape: attach the samples and ψ to each Verdict.
+    equivalent diameter (default 32); keep_landscape: attach the samples and ψ to each Verdict;
+    screen: skip the chip tests and lines of particles that provably hold — the highest join level
+    bounds ψ* from above, so ε > (1 + SCREEN_MARGIN)·level means unbroken; their load_factor is
+    then that bound (a lower bound of the exact one) and `Verdict.screened` is True.
     Operators are cached per shape (vertices in the body frame), so a DEM grain reuses its own.
     """
 
     def __init__(self, material: Material, criterion: str = "landscape", elements: int = 64, grid: int = 32,
-                 keep_landscape: bool = False, cache_size: int = 20000):
+                 keep_landscape: bool = False, screen: bool = False, cache_size: int = 20000):
         if not isinstance(material, Material):
             raise TypeError("material must be a granbreak.Material.")
         if criterion not in CRITERIA:
@@ -49,6 +53,7 @@ class BreakageModel:
         self.elements = int(elements)
         self.grid = int(grid)
         self.keep_landscape = keep_landscape
+        self.screen = screen
         self.cache_size = cache_size
         self._shapes: dict[bytes, _Shape] = {}
 
@@ -106,6 +111,9 @@ class BreakageModel:
         pts, h = grid.points, grid.h
         mask = criterion.seed_masks(pts, h, cpts, radius)
         joins, edges = criterion.joins(pts, values, grid.indptr, grid.indices, mask, h, field)
+        if self.screen and not self.keep_landscape and (not joins or eps > (1 + SCREEN_MARGIN) * joins[0].level):
+            bound = eps / joins[0].level if joins and joins[0].level > 0 else np.inf
+            return Verdict(broken=False, load_factor=bound, residual=a.residual, screened=True)
         tree = criterion.forest(edges, len(pts))
         d = equivalent_diameter(v)
         slopes = None

@@ -129,7 +129,8 @@ class Verdict:
     connection_points (K,2) and join_levels (K,) of the joins that cut (primary first);
     lines: fragmenting polylines (list of (k,2)); fragments: CCW polygons (list of (k,2)), empty if
     not broken; residual: relative equilibrium residual of the input loads; landscape: optional
-    dict with the sample points and ψ for plotting.
+    dict with the sample points and ψ for plotting; screened: the check stopped at the cheap bound
+    (load_factor is then a lower bound).
     """
 
     broken: bool
@@ -140,3 +141,4 @@ class Verdict:
     fragments: list = field(default_factory=list)
     residual: float = 0.0
     landscape: dict | None = None
+    screened: bool = False

@@ -189,3 +189,30 @@ def test_fragments_conserve_area_and_are_valid(case):
         assert p.area > 1e-4 * parent
         # no zero-area spike: the polygon's outline is not longer than its hull would allow
         assert shapely.union(p, shapely.Polygon(v)).area <= parent * (1 + 1e-9)
+
+
+def test_screening_never_changes_a_verdict():
+    rng = np.random.default_rng(11)
+    plain = gb.BreakageModel(gb.Material(nu=0.25, eps=1.0), elements=48, grid=20)
+    screened = gb.BreakageModel(gb.Material(nu=0.25, eps=1.0), elements=48, grid=20, screen=True)
+    n_screened = n_broken = 0
+    for _ in range(60):
+        n = rng.integers(5, 9)
+        ang = np.sort(rng.uniform(0, 2 * np.pi, n))
+        ang = np.linspace(0, 2 * np.pi, n, endpoint=False) + ang[0] if np.diff(ang).min() < 0.3 else ang
+        v = np.column_stack([np.cos(ang), np.sin(ang)]) * rng.uniform(0.8, 1.2, (n, 1))
+        v = np.asarray(shapely.convex_hull(shapely.MultiPoint(v)).exterior.coords)[:-1]
+        k = rng.choice(len(v), 3, replace=False)
+        mids = 0.5 * (v[k] + v[(k + 1) % len(v)])
+        forces = -mids * 10 ** rng.uniform(-1.5, 1.0, (3, 1))
+        cs = [gb.Contact(p, f) for p, f in zip(mids, forces)]
+        a, b = plain.check(v, cs), screened.check(v, cs)
+        assert a.broken == b.broken
+        if b.screened:
+            n_screened += 1
+            assert b.load_factor <= a.load_factor * (1 + 1e-12) and a.load_factor > 1.0
+        else:
+            assert b.load_factor == a.load_factor
+            assert len(a.fragments) == len(b.fragments)
+        n_broken += a.broken
+    assert n_screened > 5 and n_broken > 5, (n_screened, n_broken)      # both branches exercised

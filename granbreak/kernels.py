@@ -8,7 +8,7 @@ kernels with scipy.integrate.quad.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 _G8x, _G8w = np.polynomial.legendre.leggauss(8)
 GAUSS8_T = 0.5 * (_G8x + 1.0)
@@ -80,7 +80,7 @@ def _rule(px, py, ax, ay, bx, by, buf, gt8, gw8, gt6, gw6):
     return ts, ws
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def assemble(nodes, nu, gt8, gw8, gt6, gw6):
     """Collocation matrices H (2N,2N) and G (2N,4N) of c u + ∫T u = ∫U t at the nodes.
 
@@ -94,8 +94,8 @@ def assemble(nodes, nu, gt8, gw8, gt6, gw6):
     ct = 1.0 / (4.0 * np.pi * (1.0 - nu))
     c34 = 3.0 - 4.0 * nu
     c12 = 1.0 - 2.0 * nu
-    buf = np.empty((MAX_INTERVALS, 2))
-    for i in range(N):
+    for i in prange(N):
+        buf = np.empty((MAX_INTERVALS, 2))
         px, py = nodes[i, 0], nodes[i, 1]
         for e in range(N):
             j0, j1 = e, (e + 1) % N
@@ -152,7 +152,7 @@ def assemble(nodes, nu, gt8, gw8, gt6, gw6):
 _IJ = np.array([[0, 0], [1, 1], [0, 1]])
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def interior(points, nodes, nu, gt8, gw8, gt6, gw6):
     """Somigliana stress maps at interior points: σ = D t − S u.
 
@@ -167,10 +167,10 @@ def interior(points, nodes, nu, gt8, gw8, gt6, gw6):
     cs = 2.0 / (4.0 * np.pi * (1.0 - nu))
     c12 = 1.0 - 2.0 * nu
     c14 = 1.0 - 4.0 * nu
-    buf = np.empty((MAX_INTERVALS, 2))
     ii = (0, 1, 0)
     jj = (0, 1, 1)
-    for p in range(M):
+    for p in prange(M):
+        buf = np.empty((MAX_INTERVALS, 2))
         px, py = points[p, 0], points[p, 1]
         for e in range(N):
             j0, j1 = e, (e + 1) % N

@@ -101,6 +101,8 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "max_cycles": (int, 6, _nonneg),                # break/relax cycles per stage
         "control": (bool, False, None),                 # also run with breakage off
         "min_contacts": (int, 2, _positive),            # grains with fewer are not checked
+        "screen": (float, 0.0, _nonneg),                # re-checks within a stage skip grains
+                                                        # with extrapolated λ above; 0: off
     },
     "model": {                                          # resolution of gb.BreakageModel
         "elements": (int, 48, lambda v: v >= 8),        # boundary elements per grain

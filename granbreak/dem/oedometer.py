@@ -61,6 +61,8 @@ class RunResult:
     n_parents: int = 0
     escaped: int = 0
     check_errors: int = 0       # breakage checks the model could not complete
+    n_checks: int = 0           # grains handed to the model
+    n_screened: int = 0         # grains skipped by the screen
     width: float = 0.0          # m
     packing: Packing | None = None
     wall_time: float = 0.0
@@ -206,27 +208,43 @@ class Oedometer:
         return out
 
     # --- breakage -----------------------------------------------------------------------------
-    def check_and_replace(self, stage, sigma_v, sigma_int):
+    def check_and_replace(self, stage, sigma_v, sigma_int, screen: bool = False):
         """One breakage check of all loaded breakable grains; replaces the broken ones.
 
-        Returns the number of broken grains.
+        screen: skip grains whose load factor, extrapolated from their last check by the
+        homogeneity of ψ in the loads (λ_now ≈ λ_last · F_last / F_now, F the largest contact
+        force), exceeds the scenario's `screen` factor. Returns the number of broken grains.
         """
         contacts = self.averaged_contacts(sigma_int)
         by_gid = {g.gid: g for g in self.world.grains.values()}
         min_c = self.sc["breakage"]["min_contacts"]
-        cand = [(by_gid[gid], cs) for gid, cs in contacts.items()
-                if len(cs) >= min_c and math.isfinite(by_gid[gid].eps)]
+        factor = self.sc["breakage"]["screen"]
+        cand = []
+        for gid, cs in contacts.items():
+            g = by_gid[gid]
+            if len(cs) < min_c or not math.isfinite(g.eps):
+                continue
+            load = max(math.hypot(*c.force) for c in cs)
+            if (screen and factor > 0 and g.last_lf is not None and load > 0
+                    and g.last_lf * g.last_load / load > factor):
+                self.result.n_screened += 1
+                continue
+            cand.append((g, cs, load))
         if not cand:
             return 0
-        for g, _ in cand:
+        self.result.n_checks += len(cand)
+        for g, _, _ in cand:
             if g.model_vertices is None:
                 g.model_vertices = g.vertices * self.length
-        items = [(g.model_vertices, cs, g.eps) for g, cs in cand]
+        items = [(g.model_vertices, cs, g.eps) for g, cs, _ in cand]
         try:
             verdicts = self.model.check_many(items)
         except Exception:                        # find the grain(s) the model fails on
             verdicts = [self._check_one(item) for item in items]
-        broken = [(g, v) for (g, _), v in zip(cand, verdicts)
+        for (g, _, load), v in zip(cand, verdicts):
+            if v is not None:
+                g.last_lf, g.last_load = float(v.load_factor), load
+        broken = [(g, v) for (g, _, _), v in zip(cand, verdicts)
                   if v is not None and v.broken and len(v.fragments) > 1]
         for g, v in broken:
             self.replace(g, v, stage)
@@ -332,7 +350,7 @@ class Oedometer:
             self.relax(sigma_int)
             n_events = 0
             for cycle in range(bk["max_cycles"] if self.breakage else 0):
-                nb = self.check_and_replace(stage, sigma_v, sigma_int)
+                nb = self.check_and_replace(stage, sigma_v, sigma_int, screen=cycle > 0)
                 if nb == 0:
                     break
                 n_events += nb

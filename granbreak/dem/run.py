@@ -97,7 +97,7 @@ def write_result(result: RunResult, scenario, out: Path, control: dict | None = 
         seed=scenario["packing"]["seed"], conservation=result.conservation,
         n_initial=result.n_initial, n_final=result.stages[-1].n_grains,
         n_parents=result.n_parents, n_fragments=result.n_fragments, escaped=result.escaped,
-        check_errors=result.check_errors,
+        check_errors=result.check_errors, n_checks=result.n_checks, n_screened=result.n_screened,
         box_width=result.width, wall_time_s=result.wall_time,
         yield_stage=sm["yield_stage"], ncl_slope=sm["ncl_slope"],
         ncl_slope_past_yield=sm["ncl_slope_past_yield"],

@@ -43,6 +43,8 @@ class Grain:
     eps: float = math.inf
     parent: int = -1
     model_vertices: np.ndarray | None = None      # physical-unit copy handed to the model
+    last_lf: float | None = None                  # load factor at the last check
+    last_load: float = 0.0                        # largest contact force then [N]
     shapes: list = field(default_factory=list)
 
     @property

@@ -7,6 +7,7 @@ diametric test (one support opposite the force).
 """
 from __future__ import annotations
 
+import dataclasses
 import re
 
 import numpy as np
@@ -54,15 +55,23 @@ def configuration(name: str, radius: float = 1.0, force: float = 1.0, active_wid
     return [top] + sup
 
 
-def analyse(name: str, material: Material, radius: float = 1.0, elements: int = 256, grid: int = 48,
-            vertices: int = 2048):
-    """Verdict of a configuration at unit force, with the landscape kept (for figures)."""
-    model = BreakageModel(material, elements=elements, grid=grid, keep_landscape=True)
+def _material(material: Material, thickness):
+    return material if thickness is None else dataclasses.replace(material, thickness=float(thickness))
+
+
+def analyse(name: str, material: Material, radius: float = 1.0, thickness: float | None = None,
+            elements: int = 256, grid: int = 48, vertices: int = 2048):
+    """Verdict of a configuration at unit force, with the landscape kept (for figures).
+
+    thickness [m] overrides the material's."""
+    model = BreakageModel(_material(material, thickness), elements=elements, grid=grid, keep_landscape=True)
     return model.check(disc_polygon(radius, vertices), configuration(name, radius))
 
 
-def critical_force(name: str, material: Material, radius: float = 1.0, criterion: str = "landscape",
-                   elements: int = 256, grid: int = 48) -> float:
-    """Force [N] on the top platen at which the disc breaks (load factor × the unit force)."""
-    model = BreakageModel(material, criterion=criterion, elements=elements, grid=grid)
+def critical_force(name: str, material: Material, radius: float = 1.0, thickness: float | None = None,
+                   criterion: str = "landscape", elements: int = 256, grid: int = 48) -> float:
+    """Force [N] on the top platen at which a disc of `radius` [m] breaks (the load factor of 1 N).
+
+    thickness [m] overrides the material's; criterion: "landscape" or an averaged-stress baseline."""
+    model = BreakageModel(_material(material, thickness), criterion=criterion, elements=elements, grid=grid)
     return float(model.check(disc_polygon(radius, 2048), configuration(name, radius)).load_factor)

@@ -81,7 +81,7 @@ def study(names, material: Material, progress: bool = True) -> list[dict]:
     bar = tqdm(names, desc="disc configurations", unit="config", disable=not progress, file=sys.stderr)
     for name in bar:
         bar.set_postfix_str(name)
-        vd = disc.analyse(name, material, RADIUS, ELEMENTS, GRID, VERTICES)
+        vd = disc.analyse(name, material, RADIUS, elements=ELEMENTS, grid=GRID, vertices=VERTICES)
         fc = {"landscape": float(vd.load_factor)}
         broken = None
         if np.isfinite(vd.load_factor):

@@ -216,3 +216,11 @@ def test_screening_never_changes_a_verdict():
             assert len(a.fragments) == len(b.fragments)
         n_broken += a.broken
     assert n_screened > 5 and n_broken > 5, (n_screened, n_broken)      # both branches exercised
+
+
+def test_brazilian_calibration_recovers_the_measured_force_at_any_size():
+    mat = gb.Material.from_brazilian(0.2, radius=0.05, thickness=0.02, force=1500.0)
+    assert gb.disc.critical_force("2", mat, 0.05, elements=200, grid=36) == pytest.approx(1500.0, rel=0.01)
+    assert gb.disc.critical_force("2", mat, 0.05, 0.04, elements=200, grid=36) == pytest.approx(3000.0, rel=0.01)
+    with pytest.raises(ValueError, match="form"):
+        gb.disc.configuration("4-x")

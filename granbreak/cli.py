@@ -46,11 +46,11 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    if argv[:1] == ["disc"]:                  # its own parser: options may come first
-        from granbreak import disc_cli
-        return disc_cli.main(argv[1:]) or 0
-    ns = parser().parse_args(argv)
     try:
+        if argv[:1] == ["disc"]:              # its own parser: options may come first
+            from granbreak import disc_cli
+            return disc_cli.main(argv[1:]) or 0
+        ns = parser().parse_args(argv)
         return ns.func(ns) or 0
     except ValueError as err:
         print(f"granbreak: error: {err}", file=sys.stderr)

@@ -169,9 +169,13 @@ class Operator:
             X = sla.lu_solve(self._bordered_lu, rhs, check_finite=False)[:n2]
             return D - S @ X
 
-    # --- contacts -> boundary data -------------------------------------------------------
     def default_width(self) -> float:
-        return DEFAULT_WIDTH_ELEMENTS * self.boundary.perimeter / self.elements
+        return default_width(self.boundary.perimeter, self.elements)
+
+
+def default_width(perimeter: float, elements: int) -> float:
+    """Contact width when a Contact gives none: DEFAULT_WIDTH_ELEMENTS mean element lengths [m]."""
+    return DEFAULT_WIDTH_ELEMENTS * perimeter / max(int(elements), 3)
 
 
 @dataclass
@@ -312,8 +316,8 @@ class Analysis:
             v = as_polygon(vertices)
             n_el = int(elements or DEFAULT_ELEMENTS)
             boundary = Boundary(v)
-            default_w = DEFAULT_WIDTH_ELEMENTS * boundary.perimeter / max(n_el, 3)
-            iv = contact_intervals(boundary, self.contacts, default_w, equivalent_diameter(v))
+            iv = contact_intervals(boundary, self.contacts, default_width(boundary.perimeter, n_el),
+                                   equivalent_diameter(v))
             operator = Operator(v, nu, plane, n_el, intervals=iv)
         else:                                   # a cached shape: its mesh ignores the contact edges
             iv = contact_intervals(operator.boundary, self.contacts, operator.default_width(),

@@ -148,42 +148,68 @@ def strength(d, eps: float, b: float = 0.0, d_ref: float | None = None, weibull_
     return e
 
 
+def _turns(v: np.ndarray) -> np.ndarray:
+    """Cross products of consecutive edges of a closed polygon (n,)."""
+    e = np.roll(v, -1, axis=0) - v
+    return e[:, 0] * np.roll(e[:, 1], -1) - e[:, 1] * np.roll(e[:, 0], -1)
+
+
 def is_convex(v: np.ndarray, rtol: float = 1e-9) -> bool:
-    """True when the polygon equals its convex hull (within rtol of the area)."""
-    p = Polygon(v)
-    return p.convex_hull.area - p.area <= rtol * p.area
+    """True when the polygon turns the same way at every vertex (collinear vertices allowed,
+    within rtol of the squared size)."""
+    v = np.asarray(v, dtype=float)
+    t = _turns(v) * math.copysign(1.0, polygon_area(v))
+    return bool(np.all(t >= -rtol * float(np.ptp(v, axis=0).max()) ** 2))
 
 
 def convex_pieces(v: np.ndarray, rtol: float = 1e-9) -> list[np.ndarray]:
     """Split a simple polygon into convex CCW pieces whose areas sum to its area.
 
-    Constrained Delaunay triangulation, then greedy merging of neighbours while the union stays
-    convex (Hertel–Mehlhorn style). A convex polygon is returned as itself.
+    Constrained Delaunay triangulation (shapely, no added points), then Hertel–Mehlhorn:
+    remove a diagonal whenever the two pieces it separates form a convex polygon. At most four
+    times the optimal number of pieces. A convex polygon is returned as itself.
     """
-    v = np.asarray(v, dtype=float)
+    v = _ccw(np.asarray(v, dtype=float))
     poly = Polygon(v)
     if not poly.is_valid:
         raise ValueError(f"convex_pieces needs a simple polygon, got an invalid one: "
                          f"{shapely.is_valid_reason(poly)}.")
     if is_convex(v, rtol):
-        return [_ccw(v)]
-    pieces = list(shapely.get_parts(shapely.constrained_delaunay_triangles(poly)))
-    merged = True
-    while merged and len(pieces) > 1:
-        merged = False
-        for i in range(len(pieces)):
-            for j in range(i + 1, len(pieces)):
-                if pieces[i].intersection(pieces[j]).length <= 0:
-                    continue                          # not sharing an edge
-                u = shapely.union(pieces[i], pieces[j])
-                if u.geom_type == "Polygon" and u.convex_hull.area - u.area <= rtol * u.area:
-                    pieces[i] = shapely.simplify(u, 0.0)
-                    del pieces[j]
-                    merged = True
+        return [v]
+    index = {(float(x), float(y)): k for k, (x, y) in enumerate(v)}
+    pieces = []
+    for tri in shapely.get_parts(shapely.constrained_delaunay_triangles(poly)):
+        ids = [index[(float(x), float(y))] for x, y in np.asarray(tri.exterior.coords)[:-1]]
+        if polygon_area(v[ids]) < 0:
+            ids = ids[::-1]
+        pieces.append(ids)
+    tol = rtol * float(np.ptp(v, axis=0).max()) ** 2
+    alive = [True] * len(pieces)
+    owner = {}                                           # directed edge -> piece
+    for p, ids in enumerate(pieces):
+        for a, b in zip(ids, ids[1:] + ids[:1]):
+            owner[(a, b)] = p
+    # one pass suffices: a diagonal that cannot be removed now never can (pieces only grow)
+    for p in range(len(pieces)):
+        grown = alive[p]
+        while grown:
+            grown = False
+            ids = pieces[p]
+            for a, b in zip(ids, ids[1:] + ids[:1]):
+                q = owner.get((b, a))
+                if q is None or q == p or not alive[q]:
+                    continue                             # a boundary edge
+                P, Q = pieces[p], pieces[q]
+                i, j = P.index(b), Q.index(a)
+                cand = P[i:] + P[:i]                      # b ... a
+                cand = cand + (Q[j:] + Q[:j])[1:-1]       # then Q's vertices after a, before b
+                if np.all(_turns(v[cand]) >= -tol):
+                    pieces[p], alive[q] = cand, False
+                    for c, d in zip(cand, cand[1:] + cand[:1]):
+                        owner[(c, d)] = p
+                    grown = True
                     break
-            if merged:
-                break
-    return [_ccw(np.asarray(p.exterior.coords)[:-1]) for p in pieces]
+    return [v[ids] for ids, ok in zip(pieces, alive) if ok]
 
 
 def _ccw(v: np.ndarray) -> np.ndarray:

@@ -128,3 +128,19 @@ def test_convex_polygon_is_one_piece():
 def test_equivalent_diameter():
     assert rp.equivalent_diameter(math.pi / 4) == pytest.approx(1.0)
     np.testing.assert_allclose(rp.equivalent_diameter(np.array([math.pi, 4 * math.pi])), [2, 4])
+
+
+@pytest.mark.parametrize("n,seed", [(8, 0), (30, 1), (90, 2)])
+def test_convex_pieces_of_random_star_polygons(n, seed):
+    import shapely
+    rng = np.random.default_rng(seed)
+    th = np.sort(rng.uniform(0, 2 * np.pi, n))
+    r = 1 + 0.4 * rng.random(n)
+    v = np.column_stack([r * np.cos(th), r * np.sin(th)])[::-1]      # clockwise input
+    pieces = rp.convex_pieces(v)
+    area = Polygon(v).area
+    assert sum(rp.polygon_area(p) for p in pieces) == pytest.approx(area, rel=1e-12)
+    assert all(rp.polygon_area(p) > 0 and rp.is_convex(p) for p in pieces)
+    union = shapely.union_all([Polygon(p) for p in pieces])
+    assert union.symmetric_difference(Polygon(v)).area < 1e-12 * area
+    assert len(pieces) <= n - 2                                      # at most the triangles

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import sys
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -63,6 +64,7 @@ class RunResult:
     check_errors: int = 0       # breakage checks the model could not complete
     n_checks: int = 0           # grains handed to the model
     n_screened: int = 0         # grains skipped by the screen
+    model_time: float = 0.0     # wall time inside the breakage model [s]
     width: float = 0.0          # m
     packing: Packing | None = None
     wall_time: float = 0.0
@@ -237,10 +239,12 @@ class Oedometer:
             if g.model_vertices is None:
                 g.model_vertices = g.vertices * self.length
         items = [(g.model_vertices, cs, g.eps) for g, cs, _ in cand]
+        t0 = time.perf_counter()
         try:
             verdicts = self.model.check_many(items)
         except Exception:                        # find the grain(s) the model fails on
             verdicts = [self._check_one(item) for item in items]
+        self.result.model_time += time.perf_counter() - t0
         for (g, _, load), v in zip(cand, verdicts):
             if v is not None:
                 g.last_lf, g.last_load = float(v.load_factor), load
@@ -326,7 +330,6 @@ class Oedometer:
         return np.geomspace(ld["sigma_min"], ld["sigma_max"], ld["n_stages"])
 
     def run(self) -> RunResult:
-        import time
         from tqdm import tqdm
         t0 = time.perf_counter()
         self.build()

@@ -89,13 +89,14 @@ class BreakageModel:
             s = self._shapes[key] = _Shape(v, m.nu, m.plane, self.elements, self.grid)
         return s
 
-    def _landscape(self, v, contacts, eps) -> Verdict:
+    def _solve(self, v, contacts):
+        """BEM analysis, sample grid and ψ at the samples of one loaded particle."""
         m = self.material
         if any(c.fixed for c in contacts):      # mixed problem: mesh fitted to the supports
             a = bem.Analysis(v, contacts, m.nu, m.plane, m.thickness, self.elements)
             grid = sample_grid(a.op.vertices, self.grid)
             stress = a.stress(grid.points)
-        else:
+        else:                                   # cached shape: one product with its traction map
             shape = self._shape(v)
             a = bem.Analysis(v, contacts, m.nu, m.plane, m.thickness, operator=shape.op)
             grid = shape.grid
@@ -103,47 +104,35 @@ class BreakageModel:
         values = psi(stress, m.nu, m.plane)
         if not np.all(np.isfinite(values)):
             raise FloatingPointError("the energy landscape is not finite; check the contact forces.")
-        field = lambda x: psi(a.stress(x), m.nu, m.plane)
-        forces = a.forces
-        loaded = np.linalg.norm(forces, axis=1) > 1e-9 * np.linalg.norm(forces, axis=1).max()
+        return a, grid, values
+
+    def _landscape(self, v, contacts, eps) -> Verdict:
+        m = self.material
+        a, grid, values = self._solve(v, contacts)
+        forces = np.linalg.norm(a.forces, axis=1)
+        loaded = forces > 1e-9 * forces.max()
         cpts = np.array([c.point for c in contacts])[loaded]
         radius = 0.5 * np.array([c.width or a.op.default_width() for c in contacts])[loaded]
         pts, h = grid.points, grid.h
         mask = criterion.seed_masks(pts, h, cpts, radius)
+        field = lambda x: psi(a.stress(x), m.nu, m.plane)
         joins, edges = criterion.joins(pts, values, grid.indptr, grid.indices, mask, h, field)
         if self.screen and not self.keep_landscape and (not joins or eps > (1 + SCREEN_MARGIN) * joins[0].level):
             bound = eps / joins[0].level if joins and joins[0].level > 0 else np.inf
             return Verdict(broken=False, load_factor=bound, residual=a.residual, screened=True)
         tree = criterion.forest(edges, len(pts))
-        d = equivalent_diameter(v)
-        slopes = None
-        chosen, lines, level_star = [], [], None
-        for j in joins:
-            if level_star is not None and j.level < m.lam * level_star:
+        cut = _Cutter(v, grid, values, tree, mask, cpts, radius, m.min_fragment)
+        chosen, lines = [], []
+        for j in joins:                          # decreasing level
+            if chosen and j.level < m.lam * chosen[0].level:
                 break
-            ends = [self._tree_end(j, side, pts, tree, mask) for side in (j.side_a, j.side_b)]
-            rough = np.vstack([cpts[ends[0][0]], ends[0][1][::-1], j.point, ends[1][1], cpts[ends[1][0]]])
-            rough = np.asarray(shapely.simplify(shapely.LineString(rough), 0.75 * h).coords)
-            if fragments.smallest_piece(v, fragments.extend(rough, 0.05 * d)) < max(m.min_fragment, 1e-6):
-                continue                        # a chip at a contact: local crushing, not breakage
-            line = rough
-            if self.keep_landscape or eps / j.level <= 1.0:      # breaks: trace the ridge (Eq. 8)
-                if slopes is None:
-                    slopes = grid.derivatives(values)
-                halves = [landscape.trace_ridge(grid, *slopes, j.point, cpts[k], max(1.5 * h, radius[k]),
-                                                heading=(path[min(2, len(path) - 1)] if len(path) else cpts[k])
-                                                - j.point)
-                          for k, path in ends]
-                traced = np.vstack([halves[0][::-1], halves[1][1:]])
-                if fragments.smallest_piece(v, fragments.extend(traced, 0.05 * d)) >= max(m.min_fragment, 1e-6):
-                    line = traced               # (if the traced ridge would chip, keep the tree path)
-            if level_star is None:
-                level_star = j.level
-            chosen.append(j)
-            lines.append(fragments.extend(line, 0.05 * d))
+            line = cut(j, trace=self.keep_landscape or eps <= (chosen[0] if chosen else j).level)
+            if line is not None:                 # None: a chip at a contact, not breakage
+                chosen.append(j)
+                lines.append(line)
         verdict = Verdict(broken=False, load_factor=np.inf, residual=a.residual)
-        if level_star is not None and level_star > 0:
-            verdict.load_factor = eps / level_star
+        if chosen and chosen[0].level > 0:
+            verdict.load_factor = eps / chosen[0].level
             verdict.broken = bool(verdict.load_factor <= 1.0)
             verdict.connection_points = np.array([j.point for j in chosen])
             verdict.join_levels = np.array([j.level for j in chosen])
@@ -153,14 +142,6 @@ class BreakageModel:
         if self.keep_landscape:
             verdict.landscape = {"points": pts, "psi": values, "eps": eps, "spacing": h}
         return verdict
-
-    @staticmethod
-    def _tree_end(join, side, pts, tree, mask):
-        """The contact a join reaches on one side, and the spanning-tree path (samples) to it."""
-        bits = sum(1 << k for k in side)
-        path = criterion.tree_path(tree, join.sample, np.flatnonzero(mask & bits))
-        k = next(k for k in side if (int(mask[path[-1]]) >> k) & 1)
-        return k, pts[path[1:]]
 
     # -- averaged-stress baselines ---------------------------------------------------------
     def _averaged(self, v, contacts, eps) -> Verdict:
@@ -186,6 +167,49 @@ class BreakageModel:
             verdict.lines = [line]
             verdict.fragments = fragments.split(v, [line], min_area=1e-3 * area(v))
         return verdict
+
+
+class _Cutter:
+    """Fragmenting line of a join (Section 2.3), or None when its cut would only chip a sliver."""
+
+    def __init__(self, v, grid, values, tree, mask, cpts, radius, min_fragment):
+        self.v, self.grid, self.values, self.tree, self.mask = v, grid, values, tree, mask
+        self.cpts, self.radius = cpts, radius
+        self.min_piece = max(min_fragment, 1e-6)
+        self.reach = 0.05 * equivalent_diameter(v)      # lines are extended this far past the boundary
+        self._slopes = None
+
+    def __call__(self, join, trace: bool):
+        ends = [self._tree_end(join, side) for side in (join.side_a, join.side_b)]
+        rough = np.vstack([self.cpts[ends[0][0]], ends[0][1][::-1], join.point, ends[1][1], self.cpts[ends[1][0]]])
+        rough = np.asarray(shapely.simplify(shapely.LineString(rough), 0.75 * self.grid.h).coords)
+        if not self._cuts(rough):
+            return None
+        if trace:                                        # follow the ridge of ψ (Eq. 8)
+            traced = self._trace(join, ends)
+            if self._cuts(traced):                       # (a traced ridge that chips: keep the tree path)
+                return fragments.extend(traced, self.reach)
+        return fragments.extend(rough, self.reach)
+
+    def _cuts(self, line) -> bool:
+        return fragments.smallest_piece(self.v, fragments.extend(line, self.reach)) >= self.min_piece
+
+    def _tree_end(self, join, side):
+        """The contact a join reaches on one side, and the spanning-tree path (samples) to it."""
+        bits = sum(1 << k for k in side)
+        path = criterion.tree_path(self.tree, join.sample, np.flatnonzero(self.mask & bits))
+        k = next(k for k in side if (int(self.mask[path[-1]]) >> k) & 1)
+        return k, self.grid.points[path[1:]]
+
+    def _trace(self, join, ends):
+        if self._slopes is None:
+            self._slopes = self.grid.derivatives(self.values)
+        halves = []
+        for k, path in ends:
+            heading = (path[min(2, len(path) - 1)] if len(path) else self.cpts[k]) - join.point
+            halves.append(landscape.trace_ridge(self.grid, *self._slopes, join.point, self.cpts[k],
+                                                max(1.5 * self.grid.h, self.radius[k]), heading=heading))
+        return np.vstack([halves[0][::-1], halves[1][1:]])
 
 
 def averaged_calibration(name: str, nu: float, plane: str) -> float:

@@ -1,0 +1,587 @@
+"""granbreak benchmarks: BEM solver, hook cost per check, scaling over grains, BEM vs FEM.
+
+    python benchmarks/run.py [--quick] [--out docs/performance.md] [--sections 1,2,3,4]
+
+Prints markdown tables; with --out also writes them, with a machine description, to a file.
+The machine this runs on is small and shared, so every section measures the things it compares
+side by side, in interleaved rounds of one run, and reports medians (minimum for the long scaling
+passes) together with ratios. A fixed reference workload (a single-threaded 300x300 LU solve)
+is timed in the same rounds so absolute times can be compared between runs as multiples of it.
+`--tiny` shrinks every size further (for the smoke test; its numbers mean nothing).
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import gc
+import importlib.util
+import os
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import scipy.linalg as sla
+from threadpoolctl import threadpool_limits
+
+import granbreak as gb
+
+ROOT = Path(__file__).resolve().parents[1]
+R = 1.0
+NU = 0.25
+
+
+def _oracles():
+    spec = importlib.util.spec_from_file_location("granbreak_oracles", ROOT / "tests" / "oracles.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+ORACLES = _oracles()
+
+TARGETS = {
+    "cold556_500": 0.25,      # s, cold build+solve, 556 elements, 500 points (≈)
+    "warm": 1e-3,             # s, one warm evaluation M @ t at 1000 points (≈)
+    "cached_dem": 2e-3,       # s, cached check of a DEM-size grain (≤)
+    "cold_hook556": 0.3,      # s, cold hook check at 556 elements (≤)
+    "exponent": 1.1,          # scaling exponent of check_many (≤)
+    "fem_ratio": 20.0,        # FEM time / BEM time at equal accuracy (≥)
+}
+
+
+# --------------------------------------------------------------------------------------------
+# timing helpers
+# --------------------------------------------------------------------------------------------
+_REF_A = np.random.default_rng(12345).standard_normal((300, 300)) + 300 * np.eye(300)
+_REF_B = np.ones(300)
+
+
+def reference():
+    """The fixed reference workload: one single-threaded LU solve of a 300x300 system."""
+    with threadpool_limits(1):
+        sla.solve(_REF_A, _REF_B, check_finite=False)
+
+
+def clock(fn):
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
+def rounds(tasks: dict, repeats: int, inner: dict | None = None) -> dict:
+    """Median seconds per call of each task, timed in interleaved rounds (plus the reference).
+
+    inner[name] = k times k calls per sample (for sub-millisecond tasks) and divides by k.
+    """
+    inner = inner or {}
+    names = list(tasks) + ["ref"]
+    tasks = dict(tasks, ref=reference)
+    inner = dict(inner, ref=inner.get("ref", 10))
+    samples = {k: [] for k in names}
+    for _ in range(repeats):
+        for k in names:
+            n = inner.get(k, 1)
+            fn = tasks[k]
+            t0 = time.perf_counter()
+            for _ in range(n):
+                fn()
+            samples[k].append((time.perf_counter() - t0) / n)
+    return {k: statistics.median(v) for k, v in samples.items()}
+
+
+def ms(t):
+    return f"{1e3 * t:.3g}"
+
+
+def fmt(x, digits=3):
+    if x is None:
+        return "–"
+    if isinstance(x, str):
+        return x
+    if isinstance(x, (int, np.integer)):
+        return str(int(x))
+    return f"{x:.{digits}g}"
+
+
+def table(header, rows):
+    out = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    out += ["| " + " | ".join(fmt(c) for c in r) + " |" for r in rows]
+    return "\n".join(out)
+
+
+def rel_error(sigma, exact, centre):
+    return np.abs(sigma - exact).max(axis=1) / np.abs(centre).max()
+
+
+# --------------------------------------------------------------------------------------------
+# problems
+# --------------------------------------------------------------------------------------------
+def brazilian(w=0.01):
+    return [gb.Contact((0, R), (0, -1.0), width=w), gb.Contact((0, -R), (0, 1.0), width=w)]
+
+
+def michell(pts, w):
+    angles, forces = [np.pi / 2, -np.pi / 2], [(0, -1.0), (0, 1.0)]
+    return (ORACLES.michell_spread(pts, angles, forces, R, w),
+            ORACLES.michell_spread(np.zeros((1, 2)), angles, forces, R, w))
+
+
+def hexagon(rng):
+    """Random convex hexagon of size ~1 (vertex radii 0.42–0.58, jittered angles)."""
+    while True:
+        th = (np.arange(6) + rng.uniform(-0.3, 0.3, 6)) * (np.pi / 3) + rng.uniform(0, 2 * np.pi)
+        r = rng.uniform(0.42, 0.58, 6)
+        v = np.column_stack([r * np.cos(th), r * np.sin(th)])
+        e = np.roll(v, -1, axis=0) - v
+        en = np.roll(e, -1, axis=0)
+        if np.all(e[:, 0] * en[:, 1] - e[:, 1] * en[:, 0] > 0):
+            return v
+
+
+def dem_grain(rng):
+    """A DEM-like grain: hexagon with 3–4 contacts on distinct edges, compressive forces of
+    magnitude 0.5–1.5 with some friction, projected onto force and moment equilibrium (as point
+    forces; the library re-projects for the spread loads)."""
+    v = hexagon(rng)
+    K = int(rng.integers(3, 5))
+    P, F = [], []
+    for k in rng.choice(6, K, replace=False):
+        a, b = v[k], v[(k + 1) % 6]
+        t = (b - a) / np.linalg.norm(b - a)
+        n = np.array([t[1], -t[0]])                      # outward normal of a CCW polygon
+        P.append(a + rng.uniform(0.3, 0.7) * (b - a))
+        F.append(-rng.uniform(0.5, 1.5) * n + rng.uniform(-0.2, 0.2) * t)
+    P, F = np.array(P), np.array(F)
+    d = P - v.mean(axis=0)
+    C = np.zeros((3, 2 * K))
+    C[0, 0::2] = 1.0
+    C[1, 1::2] = 1.0
+    C[2, 0::2] = -d[:, 1]
+    C[2, 1::2] = d[:, 0]
+    f = F.reshape(-1)
+    f = (f - C.T @ np.linalg.solve(C @ C.T, C @ f)).reshape(K, 2)
+    return v, [gb.Contact(P[k], f[k]) for k in range(K)]
+
+
+def good_grain(rng, material, failures):
+    """A DEM grain whose landscape check runs (a few raise inside the library; counted)."""
+    while True:
+        v, c = dem_grain(rng)
+        try:
+            gb.BreakageModel(material, elements=64).check(v, c)
+            return v, c
+        except Exception as e:              # noqa: BLE001 — recorded and reported
+            failures.append(f"{type(e).__name__}: {e}")
+
+
+# --------------------------------------------------------------------------------------------
+# sections
+# --------------------------------------------------------------------------------------------
+def section_bem(cfg, res):
+    v = gb.geometry.disc_polygon(R, 4096)
+    contacts = brazilian(0.01)
+    pts1000, r1000 = ORACLES.disc_points(1000, 0.9 * R, seed=0)
+    pts500 = pts1000[:500]
+    exact, centre = michell(pts1000, 0.01)
+    gb.bem.solve(v, contacts, pts500[:10], NU, elements=32)      # numba compile / load
+    rows, err_rows = [], []
+    for n in cfg["bem_elements"]:
+        op = gb.bem.Operator(v, NU, "stress", n)
+        M = op.traction_map(pts1000)
+        a = gb.bem.Analysis(v, contacts, NU, operator=op)
+        t = a.t.reshape(-1)
+        k_warm = max(1, int(0.02 / max(clock(lambda: M @ t), 1e-6)))
+
+        def warm1():
+            with threadpool_limits(1):
+                M @ t
+
+        tm = rounds({
+            "cold500": lambda: gb.bem.solve(v, contacts, pts500, NU, elements=n),
+            "cold1000": lambda: gb.bem.solve(v, contacts, pts1000, NU, elements=n),
+            "operator": lambda: gb.bem.Operator(v, NU, "stress", n),
+            "map": lambda: op.traction_map(pts1000),
+            "warm": lambda: M @ t,
+            "warm1": warm1,
+        }, cfg["repeats_big"], inner={"warm": k_warm, "warm1": k_warm})
+        sol = gb.bem.solve(v, contacts, pts1000, NU, elements=n)
+        e_cold = rel_error(sol.stress, exact, centre)
+        e_warm = rel_error((M @ t).reshape(-1, 3), exact, centre)
+        rows.append([n, ms(tm["cold500"]), ms(tm["cold1000"]), ms(tm["operator"]), ms(tm["map"]),
+                     ms(tm["warm"]), ms(tm["warm1"]), tm["cold1000"] / tm["warm"], tm["cold500"] / tm["ref"]])
+        err_rows.append([n, e_cold[r1000 <= 0.5 * R].max(), e_cold.max(), e_warm[r1000 <= 0.5 * R].max(),
+                         e_warm.max()])
+        res.setdefault("bem", {})[n] = tm
+    out = ["## 1. BEM solver (Brazilian disc, 4096-gon, contact width 0.01 R)", "",
+           "Times in ms (median of interleaved rounds). *cold* = `gb.bem.solve` (mesh fitted to the contacts, "
+           "assembly, solve, stress at the points); *operator* = `gb.bem.Operator` build; *map* = "
+           "`op.traction_map` at 1000 points; *warm* = one `M @ t` at 1000 points with numpy's default BLAS "
+           "threads, *warm 1 thr* = the same under `threadpool_limits(1)`; *ref* = the reference workload "
+           "timed in the same rounds.", "",
+           table(["elements", "cold 500 pts", "cold 1000 pts", "operator", "traction map 1000",
+                  "warm eval 1000", "warm 1 thr", "cold1000 / warm", "cold500 / ref"], rows), "",
+           "Max error vs the distributed Michell solution, relative to the largest centre stress component "
+           "(*cold*: contact-fitted mesh; *warm*: the cached operator's mesh, which ignores the contact edges):", "",
+           table(["elements", "cold r ≤ 0.5 R", "cold r ≤ 0.9 R", "warm r ≤ 0.5 R", "warm r ≤ 0.9 R"], err_rows)]
+    return "\n".join(out)
+
+
+def section_hook(cfg, res):
+    mat = gb.Material(nu=NU, eps=1.0)
+    failures = []
+    v, contacts = good_grain(np.random.default_rng(cfg["seed"]), mat, failures)
+    disc = gb.geometry.disc_polygon(R, 4096)
+    bz = brazilian(0.01)
+    cases = [(n, v, contacts, "hexagon") for n in cfg["hook_elements"]]
+    cases.append((cfg["hook_disc"], disc, bz, "disc"))
+    for n, vv, cc, _ in cases:                               # warm-up: numba compile excluded
+        gb.BreakageModel(mat, elements=n).check(vv, cc)
+    avg = gb.BreakageModel(mat, criterion="von_mises")
+    avg.check(v, contacts)
+    cached_models = {}
+    tasks, inner, cold = {}, {}, {}
+    for n, vv, cc, name in cases:
+        key = f"{name}{n}"
+        cold["cold_" + key] = (lambda n=n, vv=vv, cc=cc: gb.BreakageModel(mat, elements=n).check(vv, cc))
+        m = cached_models[key] = gb.BreakageModel(mat, elements=n)
+        m.check(vv, cc)
+        tasks["cached_" + key] = (lambda m=m, vv=vv, cc=cc: m.check(vv, cc))
+        inner["cached_" + key] = 5
+    tasks["averaged"] = lambda: avg.check(v, contacts)
+    inner["averaged"] = 50
+    tm = rounds(tasks, cfg["repeats_small"], inner)
+    tm.update({k: t for k, t in rounds(cold, cfg["repeats_big"]).items() if k != "ref"})
+    rows = []
+    for n, vv, cc, name in cases:
+        key = f"{name}{n}"
+        c, w = tm["cold_" + key], tm["cached_" + key]
+        rows.append([f"{name} ({len(cc)} contacts)", n, ms(c), ms(w), c / w, w / tm["averaged"]])
+    res["hook"] = tm
+    verdict = cached_models[f"hexagon{cfg['hook_elements'][0]}"].check(v, contacts)
+    base = f"hexagon{cfg['hook_elements'][0]}"
+    out = ["## 2. Hook cost per check (`BreakageModel.check`, landscape criterion, grid 32)", "",
+           f"Times in ms. *cold* = new model each call (operator, samples, traction map built; numba compiled "
+           f"beforehand; median of {cfg['repeats_big']} interleaved rounds); *cached* = same model and vertices, repeated "
+           f"call (median of {cfg['repeats_small']} rounds of 5 calls).", "",
+           table(["grain", "elements", "cold", "cached", "cold / cached", "cached / averaged"], rows), "",
+           f"Averaged-stress baseline (`criterion=\"von_mises\"`) on the same hexagon: {ms(tm['averaged'])} ms; "
+           f"landscape cached ({cfg['hook_elements'][0]} el.) / averaged = "
+           f"**{tm['cached_' + base] / tm['averaged']:.3g}**. "
+           f"The hexagon's verdict at eps = 1: broken = {verdict.broken}, load factor = {verdict.load_factor:.3g} "
+           "(a broken verdict also cuts fragments, which is part of the time)."]
+    if failures:
+        out += ["", f"Grains skipped because the check raised: {len(failures)} (first: `{failures[0][:120]}`)."]
+    return "\n".join(out)
+
+
+def section_scaling(cfg, res):
+    mat = gb.Material(nu=NU, eps=1.0)
+    sizes = cfg["scaling"]
+    rng = np.random.default_rng(cfg["seed"] + 1)
+    model = gb.BreakageModel(mat, elements=64, cache_size=max(sizes) + 10)
+    pool, failures = [], []
+    t_first = 0.0
+    while len(pool) < max(sizes):                 # first pass: builds every grain's cached shape
+        v, c = dem_grain(rng)
+        t0 = time.perf_counter()
+        try:
+            model.check(v, c)
+        except Exception as e:                    # noqa: BLE001 — recorded and reported
+            failures.append(f"{type(e).__name__}: {e}")
+            continue
+        t_first += time.perf_counter() - t0
+        pool.append((v, c, None))
+    cache_mb = sum(s.traction_map.nbytes + s.op.H.nbytes + s.op.G.nbytes for s in model._shapes.values()) / 1e6
+    samples = {N: [] for N in sizes}
+    refs = {N: [] for N in sizes}
+    ref_time = lambda: statistics.median(clock(reference) for _ in range(9))
+    gc.collect()
+    for _ in range(cfg["repeats_scaling"]):
+        for N in sizes:
+            items = pool[:N]
+            r0 = ref_time()
+            samples[N].append(clock(lambda: model.check_many(items)))
+            refs[N].append(0.5 * (r0 + ref_time()))
+    best = {N: int(np.argmin(samples[N])) for N in sizes}
+    T = {N: samples[N][best[N]] for N in sizes}
+    Tr = {N: T[N] / refs[N][best[N]] for N in sizes}
+    slope = float(np.polyfit(np.log(sizes), np.log([T[N] for N in sizes]), 1)[0])
+    slope_ref = float(np.polyfit(np.log(sizes), np.log([Tr[N] for N in sizes]), 1)[0])
+    res["scaling"] = {"T": T, "slope": slope, "slope_ref": slope_ref}
+    rows = [[N, f"{T[N]:.3g}", ms(T[N] / N), (T[N] / N) / (T[sizes[0]] / sizes[0]), Tr[N] / N] for N in sizes]
+    out = ["## 3. Scaling (`model.check_many`, distinct random DEM grains, 64 elements, cached operators)", "",
+           f"Each size is the first N grains of one pool; a first pass built the cached shapes "
+           f"({ms(t_first / len(pool))} ms per grain). Times: {'minimum of ' + str(cfg['repeats_scaling']) + ' interleaved passes' if cfg['repeats_scaling'] > 1 else 'one pass each'}; "
+           "the reference workload is timed just before and after each pass (*/ ref*: per-grain time in "
+           "units of it, which takes out part of the load that other users put on the machine).", "",
+           table(["N grains", "total [s]", "per grain [ms]", "per grain / per grain at smallest N",
+                  "per grain / ref"], rows), "",
+           f"Fitted exponent of total time vs N: **{slope:.3f}** (in reference units: {slope_ref:.3f}; "
+           f"target ≤ {TARGETS['exponent']}). "
+           f"Cache held by the model: {cache_mb:.0f} MB for {len(pool)} grains "
+           f"({cache_mb / len(pool):.2f} MB per grain, almost all of it the traction map)."]
+    if failures:
+        out += ["", f"Grains skipped because the check raised: {len(failures)} of {len(failures) + len(pool)} "
+                f"(first: `{failures[0][:120]}`)."]
+    return "\n".join(out)
+
+
+# --- section 4: BEM vs FEM ------------------------------------------------------------------
+W_FEM = 0.1 * R
+
+
+def fem_stress(nref, pts):
+    """scikit-fem P2 plane-stress solution of the Brazilian disc, stress (M,3) at pts.
+
+    MeshTri.init_circle(nref); the boundary nodes nearest the four arc ends are moved onto them so
+    the loaded facets are exactly the arcs' chords; uniform traction F/(chord length) on them;
+    rigid modes removed by pinning the centre node (both components) and the y-component of the
+    node at (R, 0) (the load is exactly equilibrated, so the pins carry no force). The gradient of
+    P2 is P1 per triangle, so its L2 projection on discontinuous P1 is exact; probed at the points.
+    """
+    from skfem import (Basis, ElementTriDG, ElementTriP1, ElementTriP2, ElementVector, FacetBasis,
+                       LinearForm, MeshTri, asm, condense, solve)
+    from skfem.helpers import sym_grad
+    from skfem.models.elasticity import linear_elasticity
+
+    m = MeshTri.init_circle(nref)
+    p = m.p.copy()
+    b = m.boundary_nodes()
+    ang = np.arctan2(p[1, b], p[0, b])
+    half = W_FEM / (2 * R)
+    for c in (np.pi / 2, -np.pi / 2):
+        for e in (c - half, c + half):
+            k = b[np.argmin(np.abs(np.angle(np.exp(1j * (ang - e)))))]
+            p[:, k] = R * np.cos(e), R * np.sin(e)
+    m = MeshTri(p, m.t)
+    el = ElementVector(ElementTriP2())
+    basis = Basis(m, el, intorder=4)
+    E = 1.0
+    lam = E * NU / (1 - NU**2)              # plane-stress λ*
+    mu = E / (2 * (1 + NU))
+    K = asm(linear_elasticity(lam, mu), basis)
+    bf = m.boundary_facets()
+    mid = m.p[:, m.facets[:, bf]].mean(axis=1)
+    fang = np.arctan2(mid[1], mid[0])
+    f = np.zeros(basis.N)
+    for c, F in ((np.pi / 2, (0.0, -1.0)), (-np.pi / 2, (0.0, 1.0))):
+        sel = bf[np.abs(np.angle(np.exp(1j * (fang - c)))) < half]
+        if len(sel) == 0:
+            raise ValueError(f"init_circle({nref}) is too coarse for a contact of width {W_FEM}; use n >= 4.")
+        L = np.linalg.norm(m.p[:, m.facets[0, sel]] - m.p[:, m.facets[1, sel]], axis=0).sum()
+        tr = np.array(F) / L
+
+        @LinearForm
+        def traction(v, w, tr=tr):
+            return tr[0] * v[0] + tr[1] * v[1]
+
+        f += asm(traction, FacetBasis(m, el, facets=sel, intorder=4))
+    ic = int(np.argmin(np.linalg.norm(m.p, axis=0)))
+    ir = int(np.argmin(np.linalg.norm(m.p - np.array([[R], [0.0]]), axis=0)))
+    nd = basis.nodal_dofs
+    u = solve(*condense(K, f, D=np.array([nd[0, ic], nd[1, ic], nd[1, ir]])))
+    b0 = basis.with_element(ElementTriDG(ElementTriP1()))
+    eps = sym_grad(basis.interpolate(u))
+    tr_e = eps[0, 0] + eps[1, 1]
+    comps = [b0.project(2 * mu * eps[0, 0] + lam * tr_e), b0.project(2 * mu * eps[1, 1] + lam * tr_e),
+             b0.project(2 * mu * eps[0, 1])]
+    P = b0.probes(pts.T)
+    return np.column_stack([P @ s for s in comps]), m.t.shape[1]
+
+
+def section_fem(cfg, res):
+    try:
+        import skfem
+    except ImportError:
+        return ("## 4. BEM vs FEM\n\nSkipped: scikit-fem is not installed "
+                "(`pip install scikit-fem`, the `bench` extra).")
+    goal = 1e-3
+    pts, _ = ORACLES.disc_points(1000, 0.5 * R, seed=3)
+    exact, centre = michell(pts, W_FEM)
+    v = gb.geometry.disc_polygon(R, 4096)
+    contacts = brazilian(W_FEM)
+    gb.bem.solve(v, contacts, pts[:10], NU, elements=16)
+    bem_rows, bem_pick = [], None
+    for n in cfg["fem_bem_elements"]:
+        t0 = time.perf_counter()
+        s = gb.bem.solve(v, contacts, pts, NU, elements=n).stress
+        dt = time.perf_counter() - t0
+        err = rel_error(s, exact, centre).max()
+        bem_rows.append([n, err, ms(dt)])
+        if err <= goal:
+            bem_pick = (n, err)
+            break
+    fem_stress(4, pts[:5])                              # imports, first-call overheads
+    fem_rows, fem_pick = [], None
+    for nref in cfg["fem_nref"]:
+        t0 = time.perf_counter()
+        s, ntri = fem_stress(nref, pts)
+        dt = time.perf_counter() - t0
+        err = rel_error(s, exact, centre).max()
+        fem_rows.append([nref, ntri, err, ms(dt)])
+        if err <= goal:
+            fem_pick = (nref, err, dt, ntri)
+            break
+    if fem_pick is None:            # not reached within the sizes tried: compare with the finest
+        nref, ntri, err, dt = fem_rows[-1]
+        fem_pick = (nref, err, float(dt) / 1e3, ntri)
+    out = ["## 4. BEM vs FEM (Brazilian disc, contact width 0.1 R, error over r ≤ 0.5 R, 1000 points)", "",
+           f"Goal: max error ≤ {goal:g} of the largest centre stress component vs the distributed Michell "
+           f"solution. FEM: scikit-fem {skfem.__version__}, P2 triangles on `MeshTri.init_circle(n)`, plane stress, "
+           "direct sparse solve (`skfem.solve`), stress by exact DG-P1 projection and probing. Both timings "
+           "include everything from the geometry to the stress at the 1000 points.", "",
+           "Search (single runs):", "",
+           table(["BEM elements", "error", "time [ms]"], bem_rows), "",
+           table(["FEM refinements n", "triangles", "error", "time [ms]"], fem_rows), ""]
+    if bem_pick is None:
+        out.append("BEM did not reach the goal within the element counts tried; no ratio.")
+        return "\n".join(out)
+    n, e_bem = bem_pick
+    nref, e_fem, t_fem_single, ntri = fem_pick
+    tasks = {"bem": lambda: gb.bem.solve(v, contacts, pts, NU, elements=n)}
+    reps = cfg["repeats_fem"]
+    if reps > 1 and t_fem_single < 30:
+        tasks["fem"] = lambda: fem_stress(nref, pts)
+        tm = rounds(tasks, reps)
+        t_fem = tm["fem"]
+    else:
+        tm = rounds(tasks, cfg["repeats_big"])
+        t_fem = t_fem_single
+    ratio = t_fem / tm["bem"]
+    res["fem"] = {"ratio": ratio}
+    reached = "reached" if e_fem <= goal else "NOT reached (finest tried)"
+    out += [table(["method", "size", "error", "time [ms]"],
+                  [["BEM", f"{n} elements", e_bem, ms(tm["bem"])],
+                   ["FEM P2", f"n = {nref} ({ntri} triangles), goal {reached}", e_fem, ms(t_fem)]]), "",
+            f"FEM time / BEM time at the goal accuracy: **{ratio:.3g}** (target ≥ {TARGETS['fem_ratio']:g}; "
+            f"medians of {reps if 'fem' in tasks else 1} FEM and {reps if 'fem' in tasks else cfg['repeats_big']} "
+            "BEM runs, interleaved)."]
+    return "\n".join(out)
+
+
+def summary(res):
+    rows = []
+    bem = res.get("bem", {})
+    if 556 in bem:
+        t = bem[556]
+        rows.append(["cold 556-element analysis, 500 pts", "≈ 250 ms", ms(t["cold500"]),
+                     "yes" if t["cold500"] <= 1.2 * TARGETS["cold556_500"] else "no"])
+        rows.append(["warm evaluation, 556 el., 1000 pts", "≈ 1 ms", ms(t["warm"]),
+                     "yes" if t["warm"] <= 1.2 * TARGETS["warm"] else "no"])
+    hook = res.get("hook", {})
+    cached = [k for k in hook if k.startswith("cached_hexagon")]
+    if cached:
+        k = min(cached, key=lambda s: int(s.removeprefix("cached_hexagon")))
+        rows.append([f"cached DEM-size check ({k.removeprefix('cached_hexagon')} el.)", "≤ 2 ms", ms(hook[k]),
+                     "yes" if hook[k] <= TARGETS["cached_dem"] else "no"])
+    cold = [k for k in hook if k.startswith("cold_disc")]
+    if cold:
+        k = cold[0]
+        rows.append([f"cold hook check, disc {k.removeprefix('cold_disc')} el.", "≤ 300 ms", ms(hook[k]),
+                     "yes" if hook[k] <= TARGETS["cold_hook556"] else "no"])
+    if "scaling" in res:
+        s = res["scaling"]["slope"]
+        rows.append(["scaling exponent of check_many", "≤ 1.1", f"{s:.3f}", "yes" if s <= TARGETS["exponent"] else "no"])
+    if "fem" in res:
+        r = res["fem"]["ratio"]
+        rows.append(["FEM / BEM time at 1e-3", "≥ 20", f"{r:.3g}", "yes" if r >= TARGETS["fem_ratio"] else "no"])
+    if not rows:
+        return ""
+    return "## Targets\n\n" + table(["what", "target", "measured", "met"], rows)
+
+
+def machine():
+    cpu = "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    import numba
+    import scipy
+    try:
+        import skfem
+        fem = skfem.__version__
+    except ImportError:
+        fem = "not installed"
+    try:
+        load = "%.2f %.2f %.2f" % os.getloadavg()
+    except OSError:
+        load = "?"
+    try:
+        avail = len(os.sched_getaffinity(0))
+    except AttributeError:
+        avail = os.cpu_count()
+    t_ref = rounds({}, 7)["ref"]
+    return "\n".join([
+        f"- date: {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC",
+        f"- nproc: {avail} (cpu_count {os.cpu_count()}); load average at start: {load}",
+        f"- CPU: {cpu}",
+        f"- Python {platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}, "
+        f"numba {numba.__version__}, scikit-fem {fem}, granbreak {gb.__version__}",
+        f"- reference workload (single-threaded 300x300 LU solve): {ms(t_ref)} ms",
+    ])
+
+
+def config(quick: bool, tiny: bool) -> dict:
+    cfg = dict(seed=0, bem_elements=(100, 200, 556), hook_elements=(64, 128), hook_disc=556,
+               scaling=(500, 1000, 2000), repeats_big=5, repeats_small=7, repeats_scaling=1,
+               repeats_fem=3, fem_bem_elements=(16, 24, 32, 48, 64, 96, 128, 192, 256),
+               fem_nref=(4, 5, 6, 7))
+    if quick:
+        cfg.update(scaling=(50, 100, 200), repeats_big=2, repeats_small=5, repeats_scaling=1, fem_nref=(4, 5, 6),
+                   repeats_fem=1)
+    if tiny:
+        cfg.update(bem_elements=(32, 64), hook_elements=(32,), hook_disc=64, scaling=(4, 8, 16),
+                   repeats_big=2, repeats_small=2, repeats_scaling=1, fem_bem_elements=(16, 32),
+                   fem_nref=(4,), repeats_fem=1)
+    return cfg
+
+
+SECTIONS = {"1": section_bem, "2": section_hook, "3": section_scaling, "4": section_fem}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="smaller scaling sizes and fewer repeats (< 60 s)")
+    ap.add_argument("--tiny", action="store_true", help="tiny sizes for the smoke test (numbers meaningless)")
+    ap.add_argument("--out", type=Path, help="also write the report (markdown) to this file")
+    ap.add_argument("--sections", default="1,2,3,4", help="comma-separated subset of 1,2,3,4")
+    args = ap.parse_args(argv)
+    cfg = config(args.quick, args.tiny)
+    wanted = [s.strip() for s in args.sections.split(",") if s.strip()]
+    bad = [s for s in wanted if s not in SECTIONS]
+    if bad:
+        ap.error(f"unknown sections {bad}; choose from 1,2,3,4")
+    t_start = time.perf_counter()
+    mode = "tiny" if args.tiny else ("quick" if args.quick else "full")
+    head = ["# granbreak performance", "",
+            f"Generated by `python benchmarks/run.py{' --quick' if args.quick else ''}"
+            f"{' --tiny' if args.tiny else ''}{' --out ' + str(args.out) if args.out else ''}` ({mode} run). "
+            "Targets and the meaning of each number: benchmarks/README.md.", "",
+            "## Machine", "", machine()]
+    print("\n".join(head), "\n", flush=True)
+    res, parts = {}, []
+    for s in wanted:
+        t0 = time.perf_counter()
+        text = SECTIONS[s](cfg, res)
+        text += f"\n\n_(section {s} took {time.perf_counter() - t0:.1f} s)_"
+        parts.append(text)
+        print(text, "\n", flush=True)
+    tail = summary(res)
+    total = f"Total run time: {time.perf_counter() - t_start:.0f} s."
+    print(tail, "\n\n" + total, flush=True)
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text("\n".join(head) + "\n\n" + (tail + "\n\n" if tail else "") + "\n\n".join(parts)
+                            + "\n\n" + total + "\n")
+    return res
+
+
+if __name__ == "__main__":
+    main()

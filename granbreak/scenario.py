@@ -85,6 +85,7 @@ SCHEMA: dict[str, dict[str, tuple]] = {
     "material": {
         "nu": (float, 0.2, lambda v: -1 < v < 0.5),
         "eps": (float, 3.0e7, _positive),               # damage threshold ε at d_ref [Pa]
+        "tensile_strength": (float, 0.0, _nonneg),      # > 0: ε from a Brazilian test instead
         "b": (float, 0.0, _nonneg),                     # size effect ε(d) = ε (d/d_ref)^(-b)
         "d_ref": (float, 0.0, _nonneg),                 # [m]; 0: packing d_large
         "lam": (float, 0.75, lambda v: 0 < v <= 1),

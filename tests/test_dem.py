@@ -267,3 +267,15 @@ def test_cli_parses_run_and_registers_disc(capsys, tmp_path):
     assert cli.main(["run", str(bad), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert "bad.toml" in err and "n_grains" in err
+
+
+def test_material_from_scenario_and_brazilian_strength():
+    import granbreak as gb
+    from granbreak.dem import make_material
+    sc = scenario.load("oedometer_small")
+    m = make_material(sc)
+    assert m.eps == sc["material"]["eps"] and m.d_ref == sc["packing"]["d_large"]
+    assert m.weibull_m == 5.0 and m.seed == sc["packing"]["seed"]
+    m2 = make_material(sc.replace(material={"tensile_strength": 5e6}))
+    centre = np.array([[5e6, -15e6, 0.0]])                 # Brazilian centre at σ_t = 5 MPa
+    assert m2.eps == pytest.approx(float(gb.psi(centre, m2.nu, m2.plane)[0]), rel=1e-12)

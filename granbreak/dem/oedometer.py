@@ -22,13 +22,17 @@ from granbreak.dem.world import World
 
 
 def make_material(sc) -> Material:
-    """The breakage Material of a scenario (d_ref 0 → packing d_large; weibull_m 0 → None)."""
+    """The breakage Material of a scenario (d_ref 0 → packing d_large; weibull_m 0 → None;
+    tensile_strength > 0 → ε calibrated on the Brazilian test of a disc of diameter d_ref)."""
     m, p = sc["material"], sc["packing"]
     seed = p["seed"] if m["seed"] < 0 else m["seed"]
-    return Material(nu=m["nu"], eps=m["eps"], b=m["b"], d_ref=m["d_ref"] or p["d_large"],
-                    lam=m["lam"], plane=m["plane"], thickness=m["thickness"],
-                    weibull_m=m["weibull_m"] or None, seed=seed, min_fragment=m["min_fragment"],
-                    d_min=m["d_min"])
+    kw = dict(b=m["b"], d_ref=m["d_ref"] or p["d_large"], lam=m["lam"], plane=m["plane"],
+              weibull_m=m["weibull_m"] or None, seed=seed, min_fragment=m["min_fragment"],
+              d_min=m["d_min"])
+    if m["tensile_strength"] > 0:        # ε such that a disc of diameter d_ref breaks at σ_t
+        return Material.from_brazilian(m["nu"], kw["d_ref"] / 2, m["thickness"],
+                                       tensile_strength=m["tensile_strength"], **kw)
+    return Material(nu=m["nu"], eps=m["eps"], thickness=m["thickness"], **kw)
 
 
 def default_model_factory(material, criterion, **resolution):

@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 
 import granbreak as gb
 from granbreak import bem, geometry
@@ -213,3 +214,32 @@ def test_clockwise_polygon_is_accepted():
     a = gb.sub_particle_stress(sq, c, [[0.5, 0.5]], 0.25)
     b = gb.sub_particle_stress(sq[::-1], c, [[0.5, 0.5]], 0.25)
     np.testing.assert_allclose(a, b, atol=1e-12)
+
+
+@pytest.mark.parametrize("nu,plane", [(0.2, "stress"), (0.3, "strain")])
+def test_fixed_support_reacts_like_the_opposite_force(nu, plane):
+    """A small zero-displacement support opposite the force: far from it, Michell's diametric field."""
+    c = [gb.Contact((0, R), (0, -1.0), width=0.02), gb.Contact((0, -R), fixed=True, width=0.02)]
+    sol = bem.solve(geometry.disc_polygon(R, 2048), c, [[0.0, 0.0]], nu, plane, elements=300)
+    np.testing.assert_allclose(sol.stress[0, :2], [1 / np.pi, -3 / np.pi], rtol=3e-3)
+    np.testing.assert_allclose(sol.forces[1], [0, 1.0], atol=1e-4)
+
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.integers(0, 10_000))
+def test_patch_test_on_random_star_polygons(seed):
+    rng = np.random.default_rng(seed)
+    n = rng.integers(4, 12)
+    ang = np.sort(rng.uniform(0, 2 * np.pi, n))
+    gaps = np.diff(np.concatenate([ang, [ang[0] + 2 * np.pi]]))
+    if gaps.min() < 0.1 or gaps.max() > 0.9 * np.pi:
+        ang = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    v = np.column_stack([np.cos(ang), np.sin(ang)]) * rng.uniform(0.4, 1.0, (n, 1)) + rng.normal(size=2)
+    s0 = rng.normal(size=(2, 2))
+    s0 = s0 + s0.T
+    op, t = patch_problem(v, s0, elements=100, nu=rng.uniform(0, 0.45))
+    pts = gb.landscape.sample_grid(op.vertices, 12).points
+    s = op.stress(pts, t)
+    np.testing.assert_allclose(s, np.tile([s0[0, 0], s0[1, 1], s0[0, 1]], (len(pts), 1)),
+                               atol=1e-8 * np.abs(s0).max())

@@ -374,7 +374,8 @@ class Oedometer:
             self.result.escaped = max(self.result.escaped, self.count_escaped())
             if stage in snap_at:
                 self.snapshot(stage, float(sigma_v))
-            bar.set_postfix_str(f"σ_v={sigma_v:.2e} Pa e={rec.void_ratio:.4f} broken={broken_total}")
+            bar.set_postfix_str(f"stage={stage} σ_v={sigma_v:.2e} Pa e={rec.void_ratio:.4f} "
+                                f"broken={broken_total}")
             bar.update(1)
             sigma_prev = sigma_v
         bar.close()

@@ -17,6 +17,7 @@ _G6x, _G6w = np.polynomial.legendre.leggauss(6)
 GAUSS6_T = 0.5 * (_G6x + 1.0)
 GAUSS6_W = 0.5 * _G6w
 FAR = 4.0        # an element is "far" when its length is below distance / FAR: one 6-point rule
+NEAR = 0.5       # otherwise it is bisected until each piece is no longer than NEAR x its distance
 MAX_INTERVALS = 256
 
 
@@ -33,7 +34,7 @@ def _seg_dist(px, py, ax, ay, bx, by):
 
 @njit(cache=True)
 def _intervals(px, py, ax, ay, bx, by, out):
-    """Split [0,1] of segment ab until each piece is no longer than its distance to p.
+    """Split [0,1] of segment ab until each piece is no longer than NEAR × its distance to p.
 
     Writes (t0, t1) rows into out and returns how many. Returns 0 when the element is far
     (one 6-point rule suffices).
@@ -52,7 +53,7 @@ def _intervals(px, py, ax, ay, bx, by, out):
         x0, y0 = ax + t0 * (bx - ax), ay + t0 * (by - ay)
         x1, y1 = ax + t1 * (bx - ax), ay + t1 * (by - ay)
         d = _seg_dist(px, py, x0, y0, x1, y1)
-        if (t1 - t0) * L <= d or n + top + 2 >= MAX_INTERVALS or (t1 - t0) < 1e-14:
+        if (t1 - t0) * L <= NEAR * d or n + top + 2 >= MAX_INTERVALS or (t1 - t0) < 1e-14:
             out[n, 0], out[n, 1] = t0, t1
             n += 1
         else:

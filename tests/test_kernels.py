@@ -1,0 +1,122 @@
+"""The numba BEM kernels against a plain transcription of the Kelvin kernels integrated by quad."""
+import numpy as np
+import pytest
+from scipy.integrate import quad
+
+from granbreak import kernels
+
+RULES = (kernels.GAUSS8_T, kernels.GAUSS8_W, kernels.GAUSS6_T, kernels.GAUSS6_W)
+NODES = np.array([[0.0, 0.0], [1.0, 0.1], [1.3, 0.9], [0.4, 1.2], [-0.2, 0.6]])     # CCW pentagon
+d = np.eye(2)
+
+
+def U(x, y, nu):
+    r = y - x
+    rr = np.linalg.norm(r)
+    dr = r / rr
+    return (-(3 - 4 * nu) * np.log(rr) * d + np.outer(dr, dr)) / (8 * np.pi * (1 - nu))
+
+
+def T(x, y, n, nu):
+    r = y - x
+    rr = np.linalg.norm(r)
+    dr = r / rr
+    drdn = dr @ n
+    return -1 / (4 * np.pi * (1 - nu) * rr) * (drdn * ((1 - 2 * nu) * d + 2 * np.outer(dr, dr))
+                                              - (1 - 2 * nu) * (np.outer(dr, n) - np.outer(n, dr)))
+
+
+def D(x, y, nu):
+    """Eq. 5: D[k, i, j]."""
+    r = y - x
+    rr = np.linalg.norm(r)
+    dr = r / rr
+    out = np.zeros((2, 2, 2))
+    for k in range(2):
+        for i in range(2):
+            for j in range(2):
+                out[k, i, j] = ((1 - 2 * nu) * (d[k, i] * dr[j] + d[k, j] * dr[i] - d[i, j] * dr[k])
+                                + 2 * dr[i] * dr[j] * dr[k]) / (4 * np.pi * (1 - nu) * rr)
+    return out
+
+
+def S(x, y, n, nu):
+    """Eq. 6 (with shear modulus 1): S[k, i, j]."""
+    r = y - x
+    rr = np.linalg.norm(r)
+    dr = r / rr
+    drdn = dr @ n
+    out = np.zeros((2, 2, 2))
+    for k in range(2):
+        for i in range(2):
+            for j in range(2):
+                out[k, i, j] = 2 / rr**2 * (
+                    2 * drdn * ((1 - 2 * nu) * d[i, j] * dr[k] + nu * (d[i, k] * dr[j] + d[j, k] * dr[i])
+                                - 4 * dr[i] * dr[j] * dr[k])
+                    + 2 * nu * (n[i] * dr[j] * dr[k] + n[j] * dr[i] * dr[k])
+                    + (1 - 2 * nu) * (2 * n[k] * dr[i] * dr[j] + n[j] * d[i, k] + n[i] * d[j, k])
+                    - (1 - 4 * nu) * n[k] * d[i, j]) / (4 * np.pi * (1 - nu))
+    return out
+
+
+def element(e):
+    a, b = NODES[e], NODES[(e + 1) % len(NODES)]
+    L = np.linalg.norm(b - a)
+    tau = (b - a) / L
+    return a, b, L, np.array([tau[1], -tau[0]])
+
+
+def integrate(f, a, b, L, end):
+    shape = (lambda s: 1 - s) if end == 0 else (lambda s: s)
+    return quad(lambda s: f(a + s * (b - a)) * shape(s) * L, 0, 1, limit=200, epsabs=1e-12, epsrel=1e-11)[0]
+
+
+@pytest.mark.parametrize("x", [np.array([0.5, 0.5]), np.array([0.02, 0.05]), np.array([1.0, 0.12])])
+def test_interior_maps_equal_quadrature_of_eqs_5_and_6(x):
+    nu = 0.3
+    Dm, Sm = kernels.interior(x[None], NODES, nu, *RULES)
+    ij = [(0, 0), (1, 1), (0, 1)]
+    ref_D = np.zeros_like(Dm)
+    ref_S = np.zeros_like(Sm)
+    n_el = len(NODES)
+    for e in range(n_el):
+        a, b, L, n = element(e)
+        for end in (0, 1):
+            node = (e + end) % n_el
+            for c, (i, j) in enumerate(ij):
+                for k in range(2):
+                    ref_D[c, 4 * e + 2 * end + k] = integrate(lambda y: D(x, y, nu)[k, i, j], a, b, L, end)
+                    ref_S[c, 2 * node + k] += integrate(lambda y: S(x, y, n, nu)[k, i, j], a, b, L, end)
+    np.testing.assert_allclose(Dm, ref_D, atol=1e-9 * np.abs(ref_D).max())
+    np.testing.assert_allclose(Sm, ref_S, atol=1e-9 * np.abs(ref_S).max())
+
+
+def test_collocation_matrices_equal_quadrature():
+    nu = 0.25
+    H, G = kernels.assemble(NODES, nu, *RULES)
+    n_el = len(NODES)
+    for i in range(n_el):
+        x = NODES[i]
+        for e in range(n_el):
+            a, b, L, n = element(e)
+            for end in (0, 1):
+                for l in range(2):
+                    for k in range(2):
+                        g = integrate(lambda y: U(x, y, nu)[l, k], a, b, L, end)      # log-singular: quad copes
+                        assert G[2 * i + l, 4 * e + 2 * end + k] == pytest.approx(g, abs=1e-10)
+    # off-diagonal H blocks of non-adjacent nodes are plain integrals of T
+    for i in range(n_el):
+        x = NODES[i]
+        for j in range(n_el):
+            if j in (i, (i + 1) % n_el, (i - 1) % n_el):
+                continue
+            ref = np.zeros((2, 2))
+            for e, end in ((j, 0), ((j - 1) % n_el, 1)):
+                a, b, L, n = element(e)
+                for l in range(2):
+                    for k in range(2):
+                        ref[l, k] += integrate(lambda y: T(x, y, n, nu)[l, k], a, b, L, end)
+            np.testing.assert_allclose(H[2 * i:2 * i + 2, 2 * j:2 * j + 2], ref, atol=1e-10)
+    # rigid translations produce no traction: every row of H sums to zero per component
+    np.testing.assert_allclose(H[:, 0::2].sum(axis=1), 0, atol=1e-12)
+    np.testing.assert_allclose(H[:, 1::2].sum(axis=1), 0, atol=1e-12)

@@ -62,17 +62,18 @@ def relative_breakage(sizes, initial, current, d_max: float,
 
 
 def fractal_dimension(d: np.ndarray, area: np.ndarray, d_fit_max: float | None = None,
-                      n_sizes: int = 30) -> float:
+                      n_sizes: int = 30, f_min: float = 0.0) -> float:
     """Fractal dimension D of a PSD from the slope of log F vs log d: F ∝ d^(2−D) (2D, by area).
 
     Fitted on log-spaced sizes from the smallest grain up to d_fit_max (default: the largest
-    grain), where 0 < F < 100 %. Returns nan when fewer than 3 sizes qualify.
+    grain), where f_min < F < 100 % (f_min in percent: leave out a sparse tail of chips).
+    Returns nan when fewer than 3 sizes qualify.
     """
     d = np.asarray(d, dtype=float)
     hi = float(d.max()) if d_fit_max is None else float(d_fit_max)
     sizes = np.geomspace(float(d.min()), hi, n_sizes)
     f = percent_finer(d, area, sizes)
-    ok = (f > 0) & (f < 100)
+    ok = (f > max(f_min, 0.0)) & (f < 100)
     if ok.sum() < 3:
         return float("nan")
     slope = np.polyfit(np.log(sizes[ok]), np.log(f[ok]), 1)[0]

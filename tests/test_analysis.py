@@ -68,3 +68,10 @@ def test_plots_write_labelled_figures(tmp_path):
     an.plot_packing(tmp_path / "p.png", [sq, sq + 1e-3], [0, 2], 3e-3, 3e-3, "t")
     for name in ("ncl.png", "psd.png", "p.png"):
         assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_fractal_dimension_ignores_sparse_tail_with_f_min():
+    d, area = fractal_grains(1.5)
+    d = np.concatenate([[1e-7], d])                       # one tiny chip far below the rest
+    area = np.concatenate([[1e-9], area])
+    assert an.fractal_dimension(d, area, n_sizes=40, f_min=1.0) == pytest.approx(1.5, abs=0.03)

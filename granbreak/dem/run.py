@@ -43,7 +43,8 @@ def sizes_of(result: RunResult, scenario) -> np.ndarray:
 def summary(result: RunResult, scenario) -> dict:
     """Per-stage table (the ncl.csv rows) and derived numbers: NCL slope past yield (from the
     first stage with breakage on), fractal dimension of the final PSD (fitted over the sizes
-    finer than the initial smallest grain, d_small, where the fragments are), final void ratio."""
+    finer than the initial smallest grain, d_small, where the fragments are, and with at least
+    1 % finer, leaving out the sparse tail of chips), final void ratio."""
     sizes = sizes_of(result, scenario)
     f0 = analysis.percent_finer(result.stages[0].d, result.stages[0].area, sizes)
     d_max = scenario["packing"]["d_large"]
@@ -61,7 +62,8 @@ def summary(result: RunResult, scenario) -> dict:
                 ncl_slope_past_yield=analysis.ncl_slope(sig, e, ys) if ys < len(rows) - 1 else float("nan"),
                 ncl_slope=analysis.ncl_slope(sig, e, 0),
                 fractal_dimension=analysis.fractal_dimension(last.d, last.area,
-                                                     d_fit_max=scenario["packing"]["d_small"]),
+                                                     d_fit_max=scenario["packing"]["d_small"],
+                                                     f_min=1.0),
                 final_void_ratio=float(e[-1]))
 
 

@@ -18,6 +18,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from shapely.geometry import LineString, Polygon
 
 import granbreak
 from granbreak import replacement as rp
@@ -36,6 +37,15 @@ rng = np.random.default_rng(material.seed)
 density = 2650.0 * material.thickness        # mass per area [kg/m²]
 
 
+def vertical_ends(vertices, up):
+    """Boundary points where the line through the centroid along `up` leaves the polygon."""
+    reach = 2 * np.ptp(vertices, axis=0).max()
+    hits = Polygon(vertices).exterior.intersection(LineString([-reach * up, reach * up]))
+    pts = np.array([g.coords[0] for g in getattr(hits, "geoms", [hits])])
+    along = pts @ up
+    return pts[np.argmax(along)], pts[np.argmin(along)]
+
+
 def square(a):
     return np.array([[-a / 2, -a / 2], [a / 2, -a / 2], [a / 2, a / 2], [-a / 2, a / 2]])
 
@@ -52,18 +62,18 @@ mass0 = sum(rp.polygon_mass_properties(g["vertices"])[0] for g in grains) * dens
 
 for step, p in enumerate(np.geomspace(1e6, 1e8, 11)):
     # contacts in each grain's body frame: top and bottom faces pressed by ±F (world y)
-    items = []
-    for g in grains:
+    items, checked = [], [g for g in grains if math.isfinite(g["eps"])]   # inf: unbreakable
+    for g in checked:
         force = p * rp.equivalent_diameter(rp.polygon_area(g["vertices"])) * material.thickness
         c, s = math.cos(g["angle"]), math.sin(g["angle"])
         to_body = np.array([[c, s], [-s, c]])            # world → body rotation
-        ymax = np.max(g["vertices"] @ to_body[1])        # rough top/bottom points of the grain
-        top = to_body @ np.array([0.0, 1.0]) * ymax
+        up = to_body @ np.array([0.0, 1.0])              # world vertical in the body frame
+        top, bottom = vertical_ends(g["vertices"], up)
         items.append((g["vertices"], [Contact(point=top, force=to_body @ [0.0, -force]),
-                                      Contact(point=-top, force=to_body @ [0.0, force])], g["eps"]))
+                                      Contact(point=bottom, force=to_body @ [0.0, force])], g["eps"]))
     verdicts = model.check_many(items)
-    survivors, born = [], []
-    for g, vd in zip(grains, verdicts):
+    survivors, born = [g for g in grains if not math.isfinite(g["eps"])], []
+    for g, vd in zip(checked, verdicts):
         if not (vd.broken and vd.fragments):
             survivors.append(g)
             continue
@@ -75,7 +85,8 @@ for step, p in enumerate(np.geomspace(1e6, 1e8, 11)):
         for b, e in zip(bodies, eps):
             born.append(dict(vertices=b.vertices, position=b.position, angle=b.angle,
                              velocity=b.velocity, omega=b.angular_velocity, eps=float(e)))
+    n_broken = len(grains) - len(survivors)
     grains = survivors + born
     mass = sum(rp.polygon_mass_properties(g["vertices"])[0] for g in grains) * density
-    print(f"step {step:2d}  p = {p:9.3e} Pa  broken {len(verdicts) - len(survivors):2d}  "
-          f"grains {len(grains):3d}  mass change {abs(mass - mass0) / mass0:.1e}")
+    print(f"step {step:2d}  p = {p:9.3e} Pa  broken {n_broken:3d}  grains {len(grains):4d}  "
+          f"mass change {abs(mass - mass0) / mass0:.1e}")

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 import scipy.linalg as sla
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController, threadpool_limits
 
 import granbreak as gb
 
@@ -41,6 +41,7 @@ def _oracles():
 
 
 ORACLES = _oracles()
+BLAS = ThreadpoolController()   # built once: its limit() is cheap, unlike a new threadpool_limits()
 
 TARGETS = {
     "cold556_500": 0.25,      # s, cold build+solve, 556 elements, 500 points (≈)
@@ -196,8 +197,15 @@ def section_bem(cfg, res):
         k_warm = max(1, int(0.02 / max(clock(lambda: M @ t), 1e-6)))
 
         def warm1():
-            with threadpool_limits(1):
+            with BLAS.limit(limits=1):
                 M @ t
+
+        nz = np.flatnonzero(t)
+        MF = np.asfortranarray(M)
+
+        def warm_loaded():
+            with BLAS.limit(limits=1):
+                MF[:, nz] @ t[nz]
 
         tm = rounds({
             "cold500": lambda: gb.bem.solve(v, contacts, pts500, NU, elements=n),
@@ -206,12 +214,15 @@ def section_bem(cfg, res):
             "map": lambda: op.traction_map(pts1000),
             "warm": lambda: M @ t,
             "warm1": warm1,
-        }, cfg["repeats_big"], inner={"warm": k_warm, "warm1": k_warm})
+            "loaded": warm_loaded,
+            "one": lambda: a.stress(pts1000[:1]),
+        }, cfg["repeats_big"], inner={"warm": k_warm, "warm1": k_warm, "loaded": k_warm, "one": 5})
         sol = gb.bem.solve(v, contacts, pts1000, NU, elements=n)
         e_cold = rel_error(sol.stress, exact, centre)
         e_warm = rel_error((M @ t).reshape(-1, 3), exact, centre)
         rows.append([n, ms(tm["cold500"]), ms(tm["cold1000"]), ms(tm["operator"]), ms(tm["map"]),
-                     ms(tm["warm"]), ms(tm["warm1"]), tm["cold1000"] / tm["warm"], tm["cold500"] / tm["ref"]])
+                     ms(tm["warm"]), ms(tm["warm1"]), f"{ms(tm['loaded'])} ({len(nz)})", ms(tm["one"]), tm["cold1000"] / tm["warm"],
+                     tm["warm"] / tm["warm1"], tm["cold500"] / tm["ref"]])
         err_rows.append([n, e_cold[r1000 <= 0.5 * R].max(), e_cold.max(), e_warm[r1000 <= 0.5 * R].max(),
                          e_warm.max()])
         res.setdefault("bem", {})[n] = tm
@@ -219,10 +230,14 @@ def section_bem(cfg, res):
            "Times in ms (median of interleaved rounds). *cold* = `gb.bem.solve` (mesh fitted to the contacts, "
            "assembly, solve, stress at the points); *operator* = `gb.bem.Operator` build; *map* = "
            "`op.traction_map` at 1000 points; *warm* = one `M @ t` at 1000 points with numpy's default BLAS "
-           "threads, *warm 1 thr* = the same under `threadpool_limits(1)`; *ref* = the reference workload "
-           "timed in the same rounds.", "",
+           "threads, *warm 1 thr* = the same limited to one BLAS thread, *loaded cols* = `MF[:, nz] @ t[nz]` over "
+           "the nonzero entries of t only (their number in brackets; MF a column-major copy of M, one thread, "
+           "the gather included); *1 pt* = `Analysis.stress` at a single point (the call the landscape makes to "
+           "refine saddles: its cost is the kernels' fixed cost per call); "
+           "*ref* = the reference workload timed in the same rounds.", "",
            table(["elements", "cold 500 pts", "cold 1000 pts", "operator", "traction map 1000",
-                  "warm eval 1000", "warm 1 thr", "cold1000 / warm", "cold500 / ref"], rows), "",
+                  "warm eval 1000", "warm 1 thr", "loaded cols", "1 pt", "cold1000 / warm", "warm / warm 1 thr",
+                  "cold500 / ref"], rows), "",
            "Max error vs the distributed Michell solution, relative to the largest centre stress component "
            "(*cold*: contact-fitted mesh; *warm*: the cached operator's mesh, which ignores the contact edges):", "",
            table(["elements", "cold r ≤ 0.5 R", "cold r ≤ 0.9 R", "warm r ≤ 0.5 R", "warm r ≤ 0.9 R"], err_rows)]
@@ -518,12 +533,26 @@ def machine():
     except AttributeError:
         avail = os.cpu_count()
     t_ref = rounds({}, 7)["ref"]
+    sq = np.array([[-0.5, -0.5], [0.5, -0.5], [0.5, 0.5], [-0.5, 0.5]])
+    gb.bem.solve(sq, [gb.Contact((0, 0.5), (0, -1.0)), gb.Contact((0, -0.5), (0, 1.0))], [[0.0, 0.0]], NU,
+                 elements=16)                       # runs the numba kernels once so the layer is known
+    try:
+        layer = numba.threading_layer()
+    except ValueError:
+        layer = "none (no parallel kernel ran)"
+    blas = ", ".join(f"{i['internal_api']} {i.get('version', '')} ({i['num_threads']} threads)"
+                     for i in BLAS.info() if i.get("user_api") == "blas") or "unknown"
+    env = ", ".join(f"{k}={os.environ[k]}" for k in ("NUMBA_NUM_THREADS", "NUMBA_THREADING_LAYER",
+                                                      "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+                    if k in os.environ) or "none set"
     return "\n".join([
         f"- date: {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC",
         f"- nproc: {avail} (cpu_count {os.cpu_count()}); load average at start: {load}",
         f"- CPU: {cpu}",
         f"- Python {platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}, "
         f"numba {numba.__version__}, scikit-fem {fem}, granbreak {gb.__version__}",
+        f"- numba: {numba.config.NUMBA_NUM_THREADS} threads, threading layer {layer}; BLAS: {blas}",
+        f"- thread environment variables: {env}",
         f"- reference workload (single-threaded 300x300 LU solve): {ms(t_ref)} ms",
     ])
 

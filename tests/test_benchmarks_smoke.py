@@ -13,7 +13,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "benchmarks" / "run.py"
 HEADERS = {
-    "## 1. BEM solver": "| elements | cold 500 pts | cold 1000 pts | operator | traction map 1000 |",
+    "## 1. BEM solver": "| elements | cold 500 pts | cold 1000 pts | operator | traction map 1000 | warm eval 1000 |",
     "## 2. Hook cost per check": "| grain | elements | cold | cached | cold / cached | cached / averaged |",
     "## 3. Scaling": "| N grains | total [s] | per grain [ms] |",
 }

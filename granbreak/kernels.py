@@ -7,6 +7,8 @@ kernels with scipy.integrate.quad.
 """
 from __future__ import annotations
 
+import types
+
 import numpy as np
 from numba import njit, prange
 
@@ -81,8 +83,7 @@ def _rule(px, py, ax, ay, bx, by, buf, gt8, gw8, gt6, gw6):
     return ts, ws
 
 
-@njit(cache=True, parallel=True)
-def assemble(nodes, nu, gt8, gw8, gt6, gw6):
+def _assemble(nodes, nu, gt8, gw8, gt6, gw6):
     """Collocation matrices H (2N,2N) and G (2N,4N) of c u + ∫T u = ∫U t at the nodes.
 
     H's diagonal blocks come from the rigid-body condition; integrals on the two elements
@@ -153,8 +154,7 @@ def assemble(nodes, nu, gt8, gw8, gt6, gw6):
 _IJ = np.array([[0, 0], [1, 1], [0, 1]])
 
 
-@njit(cache=True, parallel=True)
-def interior(points, nodes, nu, gt8, gw8, gt6, gw6):
+def _interior(points, nodes, nu, gt8, gw8, gt6, gw6):
     """Somigliana stress maps at interior points: σ = D t − S u.
 
     Returns D (3M, 4N) acting on element-end tractions and S (3M, 2N) on nodal displacements,
@@ -206,3 +206,44 @@ def interior(points, nodes, nu, gt8, gw8, gt6, gw6):
                         S[3 * p + c, 2 * j0 + k] += sval * N0
                         S[3 * p + c, 2 * j1 + k] += sval * N1
     return D, S
+
+
+# Serial and threaded builds of the same kernels: launching threads costs more than a small
+# problem (a one-point interior evaluation took 20 ms threaded on a loaded machine, 20 µs serial).
+PARALLEL_WORK = 200_000         # (rows × elements) above which the threaded build is used
+
+
+def _twin(f, suffix):
+    """A copy of f under another name: numba's on-disk cache is keyed by name, not by options,
+    so a serial and a parallel build of one function would load each other's code."""
+    g = types.FunctionType(f.__code__, f.__globals__, f.__name__ + suffix, f.__defaults__, f.__closure__)
+    g.__qualname__ = f.__qualname__ + suffix
+    return g
+
+
+_assemble_serial = njit(cache=True)(_twin(_assemble, "_serial"))
+_assemble_parallel = njit(cache=True, parallel=True)(_twin(_assemble, "_parallel"))
+_interior_serial = njit(cache=True)(_twin(_interior, "_serial"))
+_interior_parallel = njit(cache=True, parallel=True)(_twin(_interior, "_parallel"))
+
+
+def assemble(nodes, nu, gt8, gw8, gt6, gw6):
+    """Collocation matrices H (2N,2N) and G (2N,4N) of c u + ∫T u = ∫U t at the nodes.
+
+    H's diagonal blocks come from the rigid-body condition; integrals on the two elements
+    adjacent to a collocation node are analytic.
+    """
+    n = nodes.shape[0]
+    kernel = _assemble_parallel if n * n > PARALLEL_WORK else _assemble_serial
+    return kernel(nodes, nu, gt8, gw8, gt6, gw6)
+
+
+def interior(points, nodes, nu, gt8, gw8, gt6, gw6):
+    """Somigliana stress maps at interior points: σ = D t − S u.
+
+    Returns D (3M, 4N) acting on element-end tractions and S (3M, 2N) on nodal displacements,
+    rows 3p + c for c ∈ (xx, yy, xy).
+    """
+    work = points.shape[0] * nodes.shape[0]
+    kernel = _interior_parallel if work > PARALLEL_WORK else _interior_serial
+    return kernel(points, nodes, nu, gt8, gw8, gt6, gw6)

@@ -17,12 +17,14 @@ HEADERS = {
     "## 2. Hook cost per check": "| grain | elements | cold | cached | cold / cached | cached / averaged |",
     "## 3. Scaling": "| N grains | total [s] | per grain [ms] |",
 }
+NOTES_MARK = "<!-- notes: everything from this line on is hand-written and kept when run.py rewrites the file -->"
 NUMBER = re.compile(r"^[-+]?(\d+(\.\d*)?|\.\d+)([eE][-+]?\d+)?$")
 
 
 @pytest.fixture(scope="module")
 def report(tmp_path_factory):
     out = tmp_path_factory.mktemp("bench") / "performance.md"
+    out.write_text("stale table\n" + NOTES_MARK + "\nhand-written notes\n")
     proc = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--tiny", "--sections", "1,2,3", "--out", str(out)],
                           capture_output=True, text=True, timeout=240, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -56,7 +58,13 @@ def test_numbers_are_finite(report):
     for r in rows:
         for c in r:
             assert c.lower() not in ("nan", "inf", "-inf"), r
-    m = re.search(r"Fitted exponent of total time vs N: \*\*([^*]+)\*\*", stdout)
+    m = re.search(r"Fitted exponent of time vs N: \*\*([^*]+)\*\*", stdout)
     assert m and math.isfinite(float(m.group(1)))
     m = re.search(r"landscape cached \(\d+ el\.\) / averaged = \*\*([^*]+)\*\*", stdout)
     assert m and float(m.group(1)) > 0
+
+
+def test_notes_survive_rewrite(report):
+    _, doc = report
+    assert "stale table" not in doc
+    assert doc.count(NOTES_MARK) == 1 and doc.rstrip().endswith("hand-written notes")

@@ -153,6 +153,9 @@ def test_small_conservation(small_run):
     sc = small_run["sc"]
     ke_scale = sc["loading"]["sigma_max"] * sc["packing"]["d_large"] ** 2 * sc["material"]["thickness"]
     assert res.conservation["max_ke_increase"] < 1e-12 * ke_scale
+    # no overlap explosion: while relaxing after replacements the grains' rms speed stays
+    # below 0.2 sqrt(σ/ρ) (measured peak 2 KE / (M σ/ρ) on this scenario: 4.5e-3)
+    assert 0 < res.peak_ke_ratio < 0.04
     # grain count = initial + fragments − parents, stage by stage and in events.csv
     events = read_csv(small_run["out"] / "events.csv")
     assert len(events) == res.n_parents

@@ -69,6 +69,7 @@ class RunResult:
     n_checks: int = 0           # grains handed to the model
     n_screened: int = 0         # grains skipped by the screen
     model_time: float = 0.0     # wall time inside the breakage model [s]
+    peak_ke_ratio: float = 0.0  # largest 2 KE / (M σ/ρ) while relaxing after replacements
     width: float = 0.0          # m
     packing: Packing | None = None
     wall_time: float = 0.0
@@ -188,12 +189,20 @@ class Oedometer:
         # grains with no contact at all are unbalanced by definition only if they move; ignore
         return float(np.mean(np.hypot(net[is_grain, 0], net[is_grain, 1])) / mean_contact)
 
-    def relax(self, sigma_int) -> int:
+    def relax(self, sigma_int, after_breakage: bool = False) -> int:
+        """Step until the scenario's relaxation measure is below its tolerance; returns steps.
+
+        after_breakage: also track the peak kinetic-energy ratio 2 KE / (M σ/ρ) of the
+        relaxation (run.json peak_ke_ratio_after_breakage: no overlap explosion)."""
         rx = self.sc["relax"]
+        w = self.world
         done = 0
         while done < rx["max_steps"]:
-            self.world.step(rx["check_every"], sigma_int)
+            w.step(rx["check_every"], sigma_int)
             done += rx["check_every"]
+            if after_breakage:
+                ratio = 2 * w.kinetic_energy() / (w.solid_area() * sigma_int)
+                self.result.peak_ke_ratio = max(self.result.peak_ke_ratio, ratio)
             if done >= rx["min_steps"] and self.imbalance(sigma_int) < rx["tolerance"]:
                 break
         return done
@@ -363,7 +372,7 @@ class Oedometer:
                 n_events += nb
                 broken_total += nb
                 self.set_stage_dt(sigma_int)
-                self.relax(sigma_int)
+                self.relax(sigma_int, after_breakage=True)
                 e = (self.world.box_area() - self.world.solid_area()) / self.world.solid_area()
                 msg = (f"step {self.world.steps:8d}  stage {stage}  sigma_v {sigma_v:.3e} Pa  "
                        f"cycle {cycle}  broken {nb:4d}  grains {len(self.world.grains):5d}  "

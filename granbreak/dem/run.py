@@ -101,6 +101,7 @@ def write_result(result: RunResult, scenario, out: Path, control: dict | None = 
         n_parents=result.n_parents, n_fragments=result.n_fragments, escaped=result.escaped,
         check_errors=result.check_errors, n_checks=result.n_checks, n_screened=result.n_screened,
         box_width=result.width, wall_time_s=result.wall_time, model_time_s=result.model_time,
+        peak_ke_ratio_after_breakage=result.peak_ke_ratio,
         yield_stage=sm["yield_stage"], ncl_slope=sm["ncl_slope"],
         ncl_slope_past_yield=sm["ncl_slope_past_yield"],
         fractal_dimension_final=sm["fractal_dimension"], final_void_ratio=sm["final_void_ratio"],

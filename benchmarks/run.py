@@ -581,13 +581,6 @@ def machine():
         except (OSError, subprocess.SubprocessError):
             rev = "unknown"
     rev = f"{rev}, from {src}"
-    sq = np.array([[-0.5, -0.5], [0.5, -0.5], [0.5, 0.5], [-0.5, 0.5]])
-    gb.bem.solve(sq, [gb.Contact((0, 0.5), (0, -1.0)), gb.Contact((0, -0.5), (0, 1.0))], [[0.0, 0.0]], NU,
-                 elements=16)                       # runs the numba kernels once so the layer is known
-    try:
-        layer = numba.threading_layer()
-    except ValueError:
-        layer = "none (no parallel kernel ran)"
     blas = ", ".join(f"{i['internal_api']} {i.get('version', '')} ({i['num_threads']} threads)"
                      for i in BLAS.info() if i.get("user_api") == "blas") or "unknown"
     env = ", ".join(f"{k}={os.environ[k]}" for k in ("NUMBA_NUM_THREADS", "NUMBA_THREADING_LAYER",
@@ -599,7 +592,8 @@ def machine():
         f"- CPU: {cpu}",
         f"- Python {platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}, "
         f"numba {numba.__version__}, scikit-fem {fem}, granbreak {gb.__version__} ({rev})",
-        f"- numba: {numba.config.NUMBA_NUM_THREADS} threads, threading layer {layer}; BLAS: {blas}",
+        f"- numba: {numba.config.NUMBA_NUM_THREADS} threads (the threading layer used is named at the end); "
+        f"BLAS: {blas}",
         f"- thread environment variables: {env}",
         f"- reference workload (single-threaded 300x300 LU solve): {ms(t_ref)} ms",
     ])

@@ -1,6 +1,8 @@
 """The breakage hook: BreakageModel.check(vertices, contacts) -> Verdict."""
 from __future__ import annotations
 
+from collections import OrderedDict
+
 import numpy as np
 import shapely
 
@@ -14,18 +16,30 @@ SCREEN_MARGIN = 0.05    # refining a saddle moves its level far less than this
 
 
 class _Shape:
-    """What depends only on a particle's shape: BEM operator, samples, their graph, traction map."""
+    """What depends only on a particle's shape: BEM operator, samples and their graph, and — from
+    its second check on — the map from element tractions to stress at the samples."""
 
     def __init__(self, vertices, nu, plane, elements, grid):
         self.op = bem.Operator(vertices, nu, plane, elements)
         self.grid = sample_grid(self.op.vertices, grid)
+        self.checks = 0
         self._map = None
 
-    @property
-    def traction_map(self):
+    def stress(self, analysis) -> np.ndarray:
+        """(M,3) stress at the samples. Tractions on a cached shape are constant per element, so
+        the map acts on one traction per element: (3M, 2N), half the memory of end values."""
+        self.checks += 1
+        if self.checks == 1:                 # a shape loaded once (a passing fragment): no map
+            return analysis.stress(self.grid.points)
         if self._map is None:
-            self._map = self.op.traction_map(self.grid.points)
-        return self._map
+            full = self.op.traction_map(self.grid.points)
+            self._map = full.reshape(len(full), -1, 2, 2).sum(axis=2).reshape(len(full), -1)
+        return (self._map @ analysis.t[:, 0, :].reshape(-1)).reshape(-1, 3)
+
+    @property
+    def nbytes(self) -> int:
+        """Memory the shape holds once its map is built [bytes]."""
+        return 8 * 3 * len(self.grid.points) * 2 * self.op.mesh.n + self.op.H.nbytes + self.op.G.nbytes
 
 
 class BreakageModel:
@@ -37,11 +51,13 @@ class BreakageModel:
     screen: skip the chip tests and lines of particles that provably hold — the highest join level
     bounds ψ* from above, so ε > (1 + SCREEN_MARGIN)·level means unbroken; their load_factor is
     then that bound (a lower bound of the exact one) and `Verdict.screened` is True.
-    Operators are cached per shape (vertices in the body frame), so a DEM grain reuses its own.
+    Operators are cached per shape (vertices in the body frame), so a DEM grain reuses its own;
+    the cache keeps the most recently used shapes, at most cache_size of them in cache_bytes.
     """
 
     def __init__(self, material: Material, criterion: str = "landscape", elements: int = 64, grid: int = 32,
-                 keep_landscape: bool = False, screen: bool = False, cache_size: int = 20000):
+                 keep_landscape: bool = False, screen: bool = False, cache_bytes: int = 2 << 30,
+                 cache_size: int = 100_000):
         if not isinstance(material, Material):
             raise TypeError("material must be a granbreak.Material.")
         if criterion not in CRITERIA:
@@ -54,8 +70,10 @@ class BreakageModel:
         self.grid = int(grid)
         self.keep_landscape = keep_landscape
         self.screen = screen
-        self.cache_size = cache_size
-        self._shapes: dict[bytes, _Shape] = {}
+        self.cache_bytes = int(cache_bytes)
+        self.cache_size = int(cache_size)
+        self._shapes: OrderedDict[bytes, _Shape] = OrderedDict()     # least recently used first
+        self._cached_bytes = 0
 
     # -- public ---------------------------------------------------------------------------
     def check(self, vertices, contacts, eps: float | None = None) -> Verdict:
@@ -83,10 +101,13 @@ class BreakageModel:
         key = v.tobytes()
         s = self._shapes.get(key)
         if s is None:
-            if len(self._shapes) >= self.cache_size:
-                self._shapes.pop(next(iter(self._shapes)))
             m = self.material
             s = self._shapes[key] = _Shape(v, m.nu, m.plane, self.elements, self.grid)
+            self._cached_bytes += s.nbytes
+            while len(self._shapes) > 1 and (len(self._shapes) > self.cache_size or
+                                             self._cached_bytes > self.cache_bytes):
+                self._cached_bytes -= self._shapes.popitem(last=False)[1].nbytes
+        self._shapes.move_to_end(key)
         return s
 
     def _solve(self, v, contacts):
@@ -100,7 +121,7 @@ class BreakageModel:
             shape = self._shape(v)
             a = bem.Analysis(v, contacts, m.nu, m.plane, m.thickness, operator=shape.op)
             grid = shape.grid
-            stress = (shape.traction_map @ a.t.reshape(-1)).reshape(-1, 3)
+            stress = shape.stress(a)
         values = psi(stress, m.nu, m.plane)
         if not np.all(np.isfinite(values)):
             raise FloatingPointError("the energy landscape is not finite; check the contact forces.")

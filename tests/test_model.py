@@ -224,3 +224,12 @@ def test_brazilian_calibration_recovers_the_measured_force_at_any_size():
     assert gb.disc.critical_force("2", mat, 0.05, 0.04, elements=200, grid=36) == pytest.approx(3000.0, rel=0.01)
     with pytest.raises(ValueError, match="form"):
         gb.disc.configuration("4-x")
+
+
+def test_shape_cache_is_bounded_and_reused():
+    model = gb.BreakageModel(MAT, elements=32, grid=12, cache_size=3)
+    shapes = [gb.geometry.disc_polygon(1.0 + 0.1 * k, 12) for k in range(5)]
+    first = [model.check(v, [gb.Contact(v[0], -v[0]), gb.Contact(v[6], -v[6])]).load_factor for v in shapes]
+    assert len(model._shapes) == 3
+    again = [model.check(v, [gb.Contact(v[0], -v[0]), gb.Contact(v[6], -v[6])]).load_factor for v in shapes]
+    np.testing.assert_allclose(again, first, rtol=1e-9)          # the traction map equals the direct solve

@@ -342,6 +342,8 @@ def section_scaling(cfg, res):
     CH = cfg["chunk"]
     totals = {N: [] for N in sizes}
     chunks = {N: [] for N in sizes}
+    common = {N: [] for N in sizes}           # the slices of the first sizes[0] grains, in every pass
+    n_common = -(-sizes[0] // CH)
     gc.collect()
     order = []
     for k in range(cfg["repeats_scaling"]):       # ABC, CBA, ...: drifts in the load hit every N alike
@@ -354,22 +356,27 @@ def section_scaling(cfg, res):
             parts.append(clock(lambda: model.check_many(part)) / len(part))
         totals[N].append(sum(p * len(items[i:i + CH]) for p, i in zip(parts, range(0, N, CH))))
         chunks[N].extend(parts)
+        common[N].extend(parts[:n_common])
     T = {N: min(totals[N]) for N in sizes}
     Tm = {N: N * statistics.median(chunks[N]) for N in sizes}
     logN = np.log(sizes)
     slope = float(np.polyfit(logN, np.log([T[N] for N in sizes]), 1)[0])
     slope_med = float(np.polyfit(logN, np.log([Tm[N] for N in sizes]), 1)[0])
     res["scaling"] = {"T": T, "slope": slope, "slope_med": slope_med}
-    rows = [[N, f"{T[N]:.3g}", ms(T[N] / N), ms(Tm[N] / N), (Tm[N] / N) / (Tm[sizes[0]] / sizes[0])]
-            for N in sizes]
+    Tc = {N: statistics.median(common[N]) for N in sizes}
+    rows = [[N, f"{T[N]:.3g}", ms(T[N] / N), ms(Tm[N] / N), (Tm[N] / N) / (Tm[sizes[0]] / sizes[0]),
+             ms(Tc[N]), Tc[N] / Tc[sizes[0]]] for N in sizes]
     out = ["## 3. Scaling (`model.check_many`, distinct random DEM grains, 64 elements, cached operators)", "",
            f"Each size is the first N grains of one pool; a first pass built the cached shapes "
            f"({ms(t_first / len(pool))} ms per grain). Each timed pass calls `check_many` on consecutive "
            f"{CH}-grain slices of the N items and sums them; passes run in the order "
            f"{', '.join(map(str, order))}. *total* is the fastest pass; *median per grain* is the median "
-           f"over all slices of the size, which a burst of load from other users barely moves.", "",
+           f"over all slices of the size, which a burst of load from other users barely moves. Grains differ "
+           f"in cost (contacts, broken or not), so the last two columns take only the first {sizes[0]} grains, "
+           f"which every pass checks: a change with N there is N's doing, not the grains'.", "",
            table(["N grains", "total [s]", "per grain [ms]", "median per grain [ms]",
-                  "median per grain / at smallest N"], rows), "",
+                  "median per grain / at smallest N", f"same {sizes[0]} grains: median [ms]",
+                  "same grains / at smallest N"], rows), "",
            f"Fitted exponent of time vs N: **{slope_med:.3f}** from the medians, {slope:.3f} from the totals "
            f"(target ≤ {TARGETS['exponent']}). "
            f"Cache held by the model: {cache_mb:.0f} MB for {len(pool)} grains "

@@ -44,26 +44,27 @@ class Grid:
     def derivatives(self, values):
         """Gradient (M,2) and Hessian (M,2,2) of sampled values by finite differences.
 
-        Central where both neighbours exist, one-sided at the edge of the samples.
+        Central where both neighbours exist; at the edge of the samples the Hessian is taken from
+        the nearest sample that has it and the one-sided gradient is corrected with it (both exact
+        for a quadratic).
         """
         nx, ny = self.table.shape
         V = np.full((nx + 2, ny + 2), np.nan)
         I, J = self.ij[:, 0] + 1, self.ij[:, 1] + 1
         V[I, J] = values
-        c = V[I, J]
-        h = self.h
-
-        def diff(di, dj):
-            p, m = V[I + di, J + dj], V[I - di, J - dj]
-            first = np.where(np.isnan(p), c - m, np.where(np.isnan(m), p - c, 0.5 * (p - m))) / h
-            second = (p - 2 * c + m) / h**2
-            return np.nan_to_num(first), second
-
-        gx, hxx = diff(1, 0)
-        gy, hyy = diff(0, 1)
+        c, h = V[I, J], self.h
+        xp, xm, yp, ym = V[I + 1, J], V[I - 1, J], V[I, J + 1], V[I, J - 1]
+        hxx = (xp - 2 * c + xm) / h**2
+        hyy = (yp - 2 * c + ym) / h**2
         hxy = (V[I + 1, J + 1] - V[I + 1, J - 1] - V[I - 1, J + 1] + V[I - 1, J - 1]) / (4 * h * h)
-        hess = np.stack([np.stack([hxx, hxy], -1), np.stack([hxy, hyy], -1)], -2)
-        return np.column_stack([gx, gy]), self._fill(hess)
+        hess = self._fill(np.stack([np.stack([hxx, hxy], -1), np.stack([hxy, hyy], -1)], -2))
+
+        def first(p, m, curvature):
+            one_sided = np.where(np.isnan(p), (c - m) / h + 0.5 * h * curvature, (p - c) / h - 0.5 * h * curvature)
+            return np.nan_to_num(np.where(np.isnan(p) | np.isnan(m), one_sided, 0.5 * (p - m) / h))
+
+        grad = np.column_stack([first(xp, xm, hess[:, 0, 0]), first(yp, ym, hess[:, 1, 1])])
+        return grad, hess
 
     def _fill(self, field):
         """Replace NaN entries (samples at the edge) by the entries of a neighbour that has them."""

@@ -112,25 +112,6 @@ def test_merge_tree_matches_reference():
     assert len(ref) == 4                                       # five seeds, four joins
 
 
-def test_psi_is_twice_strain_energy_and_homogeneous():
-    rng = np.random.default_rng(0)
-    s = rng.normal(size=(50, 3))
-    for plane in ("stress", "strain"):
-        nu, E = 0.3, 7.0
-        szz = nu * (s[:, 0] + s[:, 1]) if plane == "strain" else 0 * s[:, 0]
-        full = np.zeros((50, 3, 3))
-        full[:, 0, 0], full[:, 1, 1], full[:, 2, 2] = s[:, 0], s[:, 1], szz
-        full[:, 0, 1] = full[:, 1, 0] = s[:, 2]
-        eps = ((1 + nu) * full - nu * np.trace(full, axis1=1, axis2=2)[:, None, None] * np.eye(3)) / E
-        W = 0.5 * np.einsum("pij,pij->p", full, eps)
-        np.testing.assert_allclose(gb.psi(s, nu, plane) ** 2, 2 * E * W, rtol=1e-12)
-        np.testing.assert_allclose(gb.psi(-3.0 * s, nu, plane), 3.0 * gb.psi(s, nu, plane), rtol=1e-12)
-    sv = np.sqrt(s[:, 0] ** 2 - s[:, 0] * s[:, 1] + s[:, 1] ** 2 + 3 * s[:, 2] ** 2)      # Eq. 3 as written
-    sm = (s[:, 0] + s[:, 1]) / 3
-    eq3 = sv * np.sqrt(2 / 3 * 1.3 + 3 * 0.4 * (sm / sv) ** 2)
-    np.testing.assert_allclose(gb.psi(s, 0.3), eq3, rtol=1e-12)
-
-
 def test_close_contacts_make_a_chip_not_a_break():
     th = np.deg2rad([80, 100])
     pts = np.column_stack([np.cos(th), np.sin(th)])

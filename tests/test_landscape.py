@@ -1,0 +1,71 @@
+import numpy as np
+import pytest
+
+import granbreak as gb
+from granbreak import landscape
+
+SQUARE = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1.0]])
+
+
+def test_finite_differences_are_exact_for_a_quadratic():
+    g = landscape.sample_grid(SQUARE, 20)
+    x, y = g.points.T
+    f = 1.0 + 2 * x - y + 0.5 * 3 * x * x + 0.7 * x * y - 0.5 * 2 * y * y
+    grad, hess = g.derivatives(f)
+    np.testing.assert_allclose(grad, np.column_stack([2 + 3 * x + 0.7 * y, -1 + 0.7 * x - 2 * y]), atol=1e-9)
+    np.testing.assert_allclose(hess, np.broadcast_to([[3.0, 0.7], [0.7, -2.0]], hess.shape), atol=1e-8)
+    c, gq, hq = landscape.local_quadratic(g.points, f, np.array([0.1, 0.2]), 0.4)
+    np.testing.assert_allclose(gq, [2 + 0.3 + 0.14, -1 + 0.07 - 0.4], atol=1e-9)
+    np.testing.assert_allclose(hq, [[3.0, 0.7], [0.7, -2.0]], atol=1e-9)
+
+
+def test_ridge_direction_is_the_eigenvector_of_largest_magnitude():
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        A = rng.normal(size=(2, 2))
+        A = A + A.T
+        w, V = np.linalg.eigh(A)
+        u = landscape.ridge_direction(A)
+        assert abs(abs(u @ V[:, np.argmax(np.abs(w))]) - 1) < 1e-9
+    np.testing.assert_allclose(landscape.ridge_direction(np.diag([-3.0, 1.0])), [1, 0])
+
+
+@pytest.mark.parametrize("bend", [0.0, 0.4])
+def test_trace_follows_a_curved_ridge(bend):
+    """ψ = 1 − (x − bend·y²)² + 0.2 y: its ridge is x = bend·y² (Eq. 8), rising with y."""
+    g = landscape.sample_grid(SQUARE, 40)
+    x, y = g.points.T
+    f = 1 - 4 * (x - bend * y**2) ** 2 + 0.2 * y
+    grad, hess = g.derivatives(f)
+    path = landscape.trace_ridge(g, grad, hess, start=(bend * 0.7**2, -0.7), target=(bend * 0.8**2, 0.8), stop=0.05)
+    off = path[:, 0] - bend * path[:, 1] ** 2
+    assert np.abs(off).max() < 0.5 * g.h
+    assert path[-1, 1] == pytest.approx(0.8)
+
+
+def test_psi_is_twice_strain_energy_and_homogeneous():
+    rng = np.random.default_rng(0)
+    s = rng.normal(size=(50, 3))
+    for plane in ("stress", "strain"):
+        nu, E = 0.3, 7.0
+        szz = nu * (s[:, 0] + s[:, 1]) if plane == "strain" else 0 * s[:, 0]
+        full = np.zeros((50, 3, 3))
+        full[:, 0, 0], full[:, 1, 1], full[:, 2, 2] = s[:, 0], s[:, 1], szz
+        full[:, 0, 1] = full[:, 1, 0] = s[:, 2]
+        strain = ((1 + nu) * full - nu * np.trace(full, axis1=1, axis2=2)[:, None, None] * np.eye(3)) / E
+        W = 0.5 * np.einsum("pij,pij->p", full, strain)
+        np.testing.assert_allclose(gb.psi(s, nu, plane) ** 2, 2 * E * W, rtol=1e-12)
+        np.testing.assert_allclose(gb.psi(-3.0 * s, nu, plane), 3.0 * gb.psi(s, nu, plane), rtol=1e-12)
+    sv = np.sqrt(s[:, 0] ** 2 - s[:, 0] * s[:, 1] + s[:, 1] ** 2 + 3 * s[:, 2] ** 2)      # Eq. 3 as written
+    sm = (s[:, 0] + s[:, 1]) / 3
+    eq3 = sv * np.sqrt(2 / 3 * 1.3 + 3 * 0.4 * (sm / sv) ** 2)
+    np.testing.assert_allclose(gb.psi(s, 0.3), eq3, rtol=1e-12)
+
+
+def test_psi_rejects_bad_input():
+    with pytest.raises(ValueError, match="shape"):
+        gb.psi(np.zeros((3, 2)), 0.3)
+    with pytest.raises(ValueError, match="Poisson"):
+        gb.psi(np.zeros((3, 3)), 0.7)
+    with pytest.raises(ValueError, match="plane"):
+        gb.psi(np.zeros((3, 3)), 0.3, "plate")

@@ -81,6 +81,8 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "bias": (float, 0.2, _fraction),                # overlap fraction corrected per step
         "damping": (float, 0.02, _fraction),            # velocity fraction lost per step
         "iterations": (int, 40, _positive),             # pymunk solver iterations
+        "shape_tolerance": (float, 0.5, lambda v: 0 <= v <= 1),  # collision-shape simplification
+                                                        # / collision_slop; 0: exact shapes
     },
     "material": {
         "nu": (float, 0.2, lambda v: -1 < v < 0.5),

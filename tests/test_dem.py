@@ -282,3 +282,21 @@ def test_material_from_scenario_and_brazilian_strength():
     m2 = make_material(sc.replace(material={"tensile_strength": 5e6}))
     centre = np.array([[5e6, -15e6, 0.0]])                 # Brazilian centre at σ_t = 5 MPa
     assert m2.eps == pytest.approx(float(gb.psi(centre, m2.nu, m2.plane)[0]), rel=1e-12)
+
+
+def test_collision_shapes_simplified_within_tolerance_mass_exact():
+    from shapely.geometry import Polygon
+    w = World(width=10.0, wall_height=5.0, slop=0.01, shape_tolerance=0.005)
+    x = np.linspace(-1, 1, 41)
+    cut = np.column_stack([x, 0.5 + 0.002 * np.sin(40 * x)])  # a finely sampled wiggly cut
+    v = np.vstack([[[-1.0, -0.5], [1.0, -0.5]], cut[::-1]])
+    v = v - rp.polygon_mass_properties(v)[1]
+    g = w.add_grain(v, (5.0, 2.0))
+    area, _, j = rp.polygon_mass_properties(v)
+    assert g.body.mass == pytest.approx(area, rel=1e-14)             # exact polygon
+    assert g.body.moment == pytest.approx(j, rel=1e-14)
+    assert g.vertices is v or np.array_equal(g.vertices, v)
+    coll = [np.array(s.get_vertices()) for s in g.shapes]
+    assert len(g.shapes) == 1 and len(coll[0]) < 10                  # the wiggles are gone
+    dev = Polygon(v).hausdorff_distance(Polygon(coll[0]))
+    assert dev <= 0.005 + 1e-12

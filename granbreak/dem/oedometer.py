@@ -121,7 +121,8 @@ class Oedometer:
     def _world(self, width, wall_height):
         p, n = self.sc["packing"], self.sc["numerics"]
         return World(width, wall_height, friction=p["friction"], wall_friction=p["wall_friction"],
-                     slop=n["slop"] * p["d_small"] / self.length, iterations=n["iterations"])
+                     slop=n["slop"] * p["d_small"] / self.length, iterations=n["iterations"],
+                     shape_tolerance=n["shape_tolerance"] * n["slop"] * p["d_small"] / self.length)
 
     def _timestep(self, sigma_int, d_min_int):
         """dt with σ dt²/(ρ d_min²) = dt_factor (ρ = 1)."""

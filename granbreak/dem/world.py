@@ -17,7 +17,10 @@ import numpy as np
 import pymunk
 import pymunk.batch as pb
 
-from granbreak.replacement import convex_pieces, polygon_mass_properties
+import shapely
+from shapely.geometry import Polygon
+
+from granbreak.replacement import convex_pieces, polygon_area, polygon_mass_properties
 
 _AF = pb.ArbiterFields
 ARBITER_FIELDS = (_AF.BODY_A_ID | _AF.BODY_B_ID | _AF.TOTAL_IMPULSE | _AF.CONTACT_COUNT
@@ -75,8 +78,10 @@ class World:
     """
 
     def __init__(self, width: float, wall_height: float, friction: float = 0.5,
-                 wall_friction: float = 0.0, slop: float = 0.005, iterations: int = 20):
+                 wall_friction: float = 0.0, slop: float = 0.005, iterations: int = 20,
+                 shape_tolerance: float = 0.0):
         self.width = float(width)
+        self.shape_tolerance = float(shape_tolerance)
         self.space = pymunk.Space()
         self.space.gravity = (0.0, 0.0)
         self.space.sleep_time_threshold = math.inf          # no sleeping
@@ -148,7 +153,7 @@ class World:
         body.velocity = (float(velocity[0]), float(velocity[1]))
         body.angular_velocity = float(angular_velocity)
         shapes = []
-        for piece in convex_pieces(v):
+        for piece in convex_pieces(self.collision_polygon(v)):
             s = pymunk.Poly(body, [tuple(p) for p in piece])
             s.friction = self.grain_friction
             s.elasticity = 0.0
@@ -159,6 +164,16 @@ class World:
         self.next_gid += 1
         self.grains[body.id] = g
         return g
+
+    def collision_polygon(self, v: np.ndarray) -> np.ndarray:
+        """The polygon simplified within shape_tolerance (Douglas–Peucker, topology kept)."""
+        if self.shape_tolerance <= 0 or len(v) <= 4:
+            return v
+        p = shapely.simplify(Polygon(v), self.shape_tolerance, preserve_topology=True)
+        if p.geom_type != "Polygon" or p.is_empty or p.area < 0.9 * abs(polygon_area(v)):
+            return v
+        w = np.asarray(p.exterior.coords)[:-1]
+        return w if len(w) >= 3 else v
 
     def remove_grain(self, g: Grain):
         self.space.remove(g.body, *g.shapes)

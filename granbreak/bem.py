@@ -48,9 +48,6 @@ class one_blas_thread:
         return False
 
 
-_RULES = (kernels.GAUSS8_T, kernels.GAUSS8_W, kernels.GAUSS6_T, kernels.GAUSS6_W)
-
-
 def kernel_nu(nu: float, plane: str) -> float:
     """ν of the plane-strain kernels: ν itself, or ν/(1+ν) in plane stress."""
     nu, plane = check_nu(nu), check_plane(plane)
@@ -73,7 +70,7 @@ class Operator:
         if self.elements < 3:
             raise ValueError(f"elements must be at least 3, got {self.elements}.")
         self.mesh: Mesh = mesh_boundary(self.boundary, self.elements, intervals)
-        self.H, self.G = kernels.assemble(self.mesh.nodes, self.nu, *_RULES)
+        self.H, self.G = kernels.assemble(self.mesh.nodes, self.nu)
         c = self.vertices.mean(axis=0)
         ell = self.boundary.perimeter / (2 * np.pi)
         n = self.mesh.n
@@ -138,7 +135,7 @@ class Operator:
     def interior_maps(self, points: np.ndarray):
         """D (3M,4N) and S (3M,2N): σ at the points = D t − S u."""
         pts = self.check_points(points)
-        return kernels.interior(pts, self.mesh.nodes, self.nu, *_RULES)
+        return kernels.interior(pts, self.mesh.nodes, self.nu)
 
     def check_points(self, points) -> np.ndarray:
         pts = np.ascontiguousarray(np.asarray(points, dtype=float).reshape(-1, 2))

@@ -18,7 +18,11 @@ GAUSS8_W = 0.5 * _G8w
 _G6x, _G6w = np.polynomial.legendre.leggauss(6)
 GAUSS6_T = 0.5 * (_G6x + 1.0)
 GAUSS6_W = 0.5 * _G6w
-FAR = 4.0        # an element is "far" when its length is below distance / FAR: one 6-point rule
+_G4x, _G4w = np.polynomial.legendre.leggauss(4)
+GAUSS4_T = 0.5 * (_G4x + 1.0)
+GAUSS4_W = 0.5 * _G4w
+VERY_FAR = 10.0  # element length below distance / VERY_FAR: one 4-point rule (error ~1e-13)
+FAR = 4.0        # below distance / FAR: one 6-point rule
 NEAR = 0.5       # otherwise it is bisected until each piece is no longer than NEAR x its distance
 MAX_INTERVALS = 256
 
@@ -67,23 +71,27 @@ def _intervals(px, py, ax, ay, bx, by, out):
 
 
 @njit(cache=True)
-def _rule(px, py, ax, ay, bx, by, buf, gt8, gw8, gt6, gw6):
+def _rule(px, py, ax, ay, bx, by, buf):
     """Quadrature points (t) and weights (in parameter) on [0,1] for segment ab seen from p."""
+    L = np.sqrt((bx - ax) ** 2 + (by - ay) ** 2)
+    cx, cy = 0.5 * (ax + bx) - px, 0.5 * (ay + by) - py
+    if L * VERY_FAR <= np.sqrt(cx * cx + cy * cy):
+        return GAUSS4_T, GAUSS4_W
     n = _intervals(px, py, ax, ay, bx, by, buf)
     if n == 0:
-        return gt6.copy(), gw6.copy()
-    m = gt8.size
+        return GAUSS6_T, GAUSS6_W
+    m = GAUSS8_T.size
     ts = np.empty(n * m)
     ws = np.empty(n * m)
     for q in range(n):
         t0, t1 = buf[q, 0], buf[q, 1]
         for g in range(m):
-            ts[q * m + g] = t0 + (t1 - t0) * gt8[g]
-            ws[q * m + g] = (t1 - t0) * gw8[g]
+            ts[q * m + g] = t0 + (t1 - t0) * GAUSS8_T[g]
+            ws[q * m + g] = (t1 - t0) * GAUSS8_W[g]
     return ts, ws
 
 
-def _assemble(nodes, nu, gt8, gw8, gt6, gw6):
+def _assemble(nodes, nu):
     """Collocation matrices H (2N,2N) and G (2N,4N) of c u + ∫T u = ∫U t at the nodes.
 
     H's diagonal blocks come from the rigid-body condition; integrals on the two elements
@@ -121,7 +129,7 @@ def _assemble(nodes, nu, gt8, gw8, gt6, gw6):
                         G[2 * i + l, 4 * e + 2 * a1 + k] += cu * L * (-c34 * dlk * (0.5 * lnL - 0.25) + 0.5 * tau[l] * tau[k])
                         H[2 * i + l, 2 * jfar + k] += c12 * ct * (tau[l] * n_[k] - tau[k] * n_[l])
                 continue
-            ts, ws = _rule(px, py, ax, ay, bx, by, buf, gt8, gw8, gt6, gw6)
+            ts, ws = _rule(px, py, ax, ay, bx, by, buf)
             for q in range(ts.size):
                 t = ts[q]
                 w = ws[q] * L
@@ -154,7 +162,7 @@ def _assemble(nodes, nu, gt8, gw8, gt6, gw6):
 _IJ = np.array([[0, 0], [1, 1], [0, 1]])
 
 
-def _interior(points, nodes, nu, gt8, gw8, gt6, gw6):
+def _interior(points, nodes, nu):
     """Somigliana stress maps at interior points: σ = D t − S u.
 
     Returns D (3M, 4N) acting on element-end tractions and S (3M, 2N) on nodal displacements,
@@ -180,7 +188,7 @@ def _interior(points, nodes, nu, gt8, gw8, gt6, gw6):
             L = np.sqrt((bx - ax) ** 2 + (by - ay) ** 2)
             nx, ny = (by - ay) / L, -(bx - ax) / L
             n_ = (nx, ny)
-            ts, ws = _rule(px, py, ax, ay, bx, by, buf, gt8, gw8, gt6, gw6)
+            ts, ws = _rule(px, py, ax, ay, bx, by, buf)
             for q in range(ts.size):
                 t = ts[q]
                 w = ws[q] * L
@@ -227,7 +235,7 @@ _interior_serial = njit(cache=True)(_twin(_interior, "_serial"))
 _interior_parallel = njit(cache=True, parallel=True)(_twin(_interior, "_parallel"))
 
 
-def assemble(nodes, nu, gt8, gw8, gt6, gw6):
+def assemble(nodes, nu):
     """Collocation matrices H (2N,2N) and G (2N,4N) of c u + ∫T u = ∫U t at the nodes.
 
     H's diagonal blocks come from the rigid-body condition; integrals on the two elements
@@ -235,10 +243,10 @@ def assemble(nodes, nu, gt8, gw8, gt6, gw6):
     """
     n = nodes.shape[0]
     kernel = _assemble_parallel if n * n > PARALLEL_WORK else _assemble_serial
-    return kernel(nodes, nu, gt8, gw8, gt6, gw6)
+    return kernel(nodes, nu)
 
 
-def interior(points, nodes, nu, gt8, gw8, gt6, gw6):
+def interior(points, nodes, nu):
     """Somigliana stress maps at interior points: σ = D t − S u.
 
     Returns D (3M, 4N) acting on element-end tractions and S (3M, 2N) on nodal displacements,
@@ -246,4 +254,4 @@ def interior(points, nodes, nu, gt8, gw8, gt6, gw6):
     """
     work = points.shape[0] * nodes.shape[0]
     kernel = _interior_parallel if work > PARALLEL_WORK else _interior_serial
-    return kernel(points, nodes, nu, gt8, gw8, gt6, gw6)
+    return kernel(points, nodes, nu)

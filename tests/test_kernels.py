@@ -5,7 +5,6 @@ from scipy.integrate import quad
 
 from granbreak import kernels
 
-RULES = (kernels.GAUSS8_T, kernels.GAUSS8_W, kernels.GAUSS6_T, kernels.GAUSS6_W)
 NODES = np.array([[0.0, 0.0], [1.0, 0.1], [1.3, 0.9], [0.4, 1.2], [-0.2, 0.6]])     # CCW pentagon
 d = np.eye(2)
 
@@ -74,7 +73,7 @@ def integrate(f, a, b, L, end):
 @pytest.mark.parametrize("x", [np.array([0.5, 0.5]), np.array([0.02, 0.05]), np.array([1.0, 0.12])])
 def test_interior_maps_equal_quadrature_of_eqs_5_and_6(x):
     nu = 0.3
-    Dm, Sm = kernels.interior(x[None], NODES, nu, *RULES)
+    Dm, Sm = kernels.interior(x[None], NODES, nu)
     ij = [(0, 0), (1, 1), (0, 1)]
     ref_D = np.zeros_like(Dm)
     ref_S = np.zeros_like(Sm)
@@ -93,7 +92,7 @@ def test_interior_maps_equal_quadrature_of_eqs_5_and_6(x):
 
 def test_collocation_matrices_equal_quadrature():
     nu = 0.25
-    H, G = kernels.assemble(NODES, nu, *RULES)
+    H, G = kernels.assemble(NODES, nu)
     n_el = len(NODES)
     for i in range(n_el):
         x = NODES[i]

@@ -31,10 +31,12 @@ class _Shape:
         self.checks += 1
         if self.checks == 1:                 # a shape loaded once (a passing fragment): no map
             return analysis.stress(self.grid.points)
-        if self._map is None:
+        if self._map is None:                # column-major: a check reads only the loaded columns
             full = self.op.traction_map(self.grid.points)
-            self._map = full.reshape(len(full), -1, 2, 2).sum(axis=2).reshape(len(full), -1)
-        return (self._map @ analysis.t[:, 0, :].reshape(-1)).reshape(-1, 3)
+            self._map = np.asfortranarray(full.reshape(len(full), -1, 2, 2).sum(axis=2).reshape(len(full), -1))
+        t = analysis.t[:, 0, :].reshape(-1)
+        loaded = np.flatnonzero(t)
+        return (self._map[:, loaded] @ t[loaded]).reshape(-1, 3)
 
     @property
     def nbytes(self) -> int:

@@ -211,13 +211,18 @@ class Oedometer:
     # --- contacts -----------------------------------------------------------------------------
     def averaged_contacts(self, sigma_int):
         """Contacts of every grain, forces averaged over `average_steps` steps, in body frames
-        and physical units: dict gid -> list[Contact]."""
+        and physical units: dict gid -> list[Contact]. Widths narrower than one boundary element
+        of the model ([model] elements over the perimeter) are left to the model (None)."""
         raw = self.world.averaged_contacts(self.sc["relax"]["average_steps"], sigma_int)
-        wmin = 1e-3 * self.sc["packing"]["d_small"]
+        elements = self.sc["model"]["elements"]
         by_gid = {g.gid: g for g in self.world.grains.values()}
         out = {}
         for gid, (pt, f, wd) in raw.items():
-            pt, f, wd = sanitize(by_gid[gid].vertices, pt, f, np.where(wd * self.length > wmin, wd, 0.0))
+            v = by_gid[gid].vertices
+            pt, f, wd = sanitize(v, pt, f, wd)
+            # a width under one boundary element covers none: use the model's default instead
+            element = np.sum(np.hypot(*(np.roll(v, -1, axis=0) - v).T)) / elements
+            wd = np.where(wd >= element, wd, 0.0)
             pt, f, wd = pt * self.length, self.to_force(f), wd * self.length
             out[gid] = [Contact(point=p, force=ff, width=float(w) if w > 0 else None)
                         for p, ff, w in zip(pt, f, wd)]

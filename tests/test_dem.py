@@ -154,7 +154,7 @@ def test_small_conservation(small_run):
     ke_scale = sc["loading"]["sigma_max"] * sc["packing"]["d_large"] ** 2 * sc["material"]["thickness"]
     assert res.conservation["max_ke_increase"] < 1e-12 * ke_scale
     # no overlap explosion: while relaxing after replacements the grains' rms speed stays
-    # below 0.2 sqrt(σ/ρ) (measured peak 2 KE / (M σ/ρ) on this scenario: 4.5e-3)
+    # below 0.2 sqrt(σ/ρ) (measured peak 2 KE / (M σ/ρ) on this scenario: 4.5e-3 to 5.7e-3)
     assert 0 < res.peak_ke_ratio < 0.04
     # grain count = initial + fragments − parents, stage by stage and in events.csv
     events = read_csv(small_run["out"] / "events.csv")
@@ -300,3 +300,20 @@ def test_collision_shapes_simplified_within_tolerance_mass_exact():
     assert len(g.shapes) == 1 and len(coll[0]) < 10                  # the wiggles are gone
     dev = Polygon(v).hausdorff_distance(Polygon(coll[0]))
     assert dev <= 0.005 + 1e-12
+
+
+def test_invalid_fragments_are_rejected_not_replaced():
+    from fake_model import FakeBreakageModel
+    from granbreak.records import Verdict
+    sc = scenario.load("oedometer_small").replace(packing={"n_grains": 20},
+                                                  output={"progress": False})
+    oed = Oedometer(sc, model_factory=FakeBreakageModel, log=lambda s: None)
+    oed.build()
+    g = next(iter(oed.world.grains.values()))
+    g.model_vertices = g.vertices * oed.length
+    bowtie = np.array([[0, 0], [1, 1], [1, 0], [0, 1.0]]) * 1e-4          # self-intersecting
+    half = [g.model_vertices[:3], bowtie]
+    assert not oed._valid(g, Verdict(True, 0.5, fragments=half))
+    short = [g.model_vertices[:3]]                                         # does not tile
+    assert not oed._valid(g, Verdict(True, 0.5, fragments=short))
+    assert oed.result.rejected_fragments == 2

@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from shapely.geometry import Polygon
+
 from granbreak import replacement
 from granbreak.records import Contact, Material
 from granbreak.dem.contacts import sanitize
@@ -66,6 +68,7 @@ class RunResult:
     n_parents: int = 0
     escaped: int = 0
     check_errors: int = 0       # breakage checks the model could not complete
+    rejected_fragments: int = 0  # breakages whose fragments were invalid (not replaced)
     n_checks: int = 0           # grains handed to the model
     n_screened: int = 0         # grains skipped by the screen
     model_time: float = 0.0     # wall time inside the breakage model [s]
@@ -268,10 +271,27 @@ class Oedometer:
             if v is not None:
                 g.last_lf, g.last_load = float(v.load_factor), load
         broken = [(g, v) for (g, _, _), v in zip(cand, verdicts)
-                  if v is not None and v.broken and len(v.fragments) > 1]
+                  if v is not None and v.broken and len(v.fragments) > 1 and self._valid(g, v)]
         for g, v in broken:
             self.replace(g, v, stage)
         return len(broken)
+
+    def _valid(self, g, verdict) -> bool:
+        """Fragments are simple polygons whose areas sum to the parent's (1e-9 relative);
+        otherwise the breakage is rejected, counted (run.json rejected_fragments) and logged."""
+        parent = abs(replacement.polygon_area(g.model_vertices))
+        try:
+            polys = [Polygon(np.asarray(f, dtype=float)) for f in verdict.fragments]
+            ok = all(p.is_valid and p.area > 0 for p in polys)
+            ok = ok and abs(math.fsum(p.area for p in polys) - parent) <= 1e-9 * parent
+        except (ValueError, TypeError):
+            ok = False
+        if not ok:
+            res = self.result
+            res.rejected_fragments += 1
+            if res.rejected_fragments <= 5:
+                self.log(f"rejected the fragments of grain {g.gid}: not simple polygons tiling it")
+        return ok
 
     def _check_one(self, item):
         """One check; a model error on a grain is counted and reported (run.json check_errors),

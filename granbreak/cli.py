@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 import time
 
@@ -48,8 +49,7 @@ def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
         if argv[:1] == ["disc"]:              # its own parser: options may come first
-            from granbreak import disc_cli
-            return disc_cli.main(argv[1:]) or 0
+            return importlib.import_module("granbreak.disc_cli").main(argv[1:]) or 0
         ns = parser().parse_args(argv)
         return ns.func(ns) or 0
     except ValueError as err:

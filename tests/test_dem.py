@@ -317,3 +317,15 @@ def test_invalid_fragments_are_rejected_not_replaced():
     short = [g.model_vertices[:3]]                                         # does not tile
     assert not oed._valid(g, Verdict(True, 0.5, fragments=short))
     assert oed.result.rejected_fragments == 2
+
+
+@pytest.mark.slow
+def test_small_model_screen_changes_nothing(small_run, tmp_path):
+    """The model's screen (provably holding grains skip their lines) leaves every CSV as is."""
+    if model_factory() is not None:
+        pytest.skip("needs the real BreakageModel")
+    assert small_run["sc"]["model"]["screen"] is True
+    sc = small_run["sc"].replace(breakage={"control": False}, model={"screen": False})
+    run_scenario(sc, tmp_path, progress=False)
+    for name in ("ncl.csv", "psd.csv", "events.csv"):
+        assert (tmp_path / name).read_text() == (small_run["out"] / name).read_text(), name

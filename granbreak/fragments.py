@@ -5,7 +5,7 @@ import numpy as np
 import shapely
 from shapely.geometry import LineString, Polygon
 
-from .geometry import as_polygon
+from .geometry import as_polygon, flush
 
 
 def extend(line: np.ndarray, length: float) -> np.ndarray:
@@ -27,10 +27,11 @@ def split(vertices: np.ndarray, lines, min_area: float = 0.0) -> list[np.ndarray
     Lines that do not reach the boundary on both sides cut nothing. Pieces smaller than
     `min_area` are merged into their largest neighbour so no sliver is produced.
     """
-    poly = Polygon(vertices)
+    scale = np.abs(vertices).max()
+    poly = Polygon(flush(vertices, scale))
     if not lines:
         return [as_polygon(vertices)]
-    cut = shapely.unary_union([poly.exterior] + [LineString(l) for l in lines if len(l) >= 2])
+    cut = shapely.unary_union([poly.exterior] + [LineString(flush(l, scale)) for l in lines if len(l) >= 2])
     faces = [f for f in shapely.get_parts(shapely.polygonize(shapely.get_parts(cut)))
              if f.area > 1e-12 * poly.area and poly.contains(f.representative_point())]
     faces = _fill_holes(faces)

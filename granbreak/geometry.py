@@ -19,6 +19,7 @@ def as_polygon(vertices, name: str = "vertices") -> np.ndarray:
         raise ValueError(f"{name} must be an (n, 2) array of polygon vertices, got shape {v.shape}.")
     if not np.all(np.isfinite(v)):
         raise ValueError(f"{name} contains NaN or infinite coordinates.")
+    v = flush(v, np.abs(v).max())
     if len(v) >= 3:                       # drop repeated consecutive vertices (and a closing repeat)
         step = np.linalg.norm(v - np.roll(v, 1, axis=0), axis=1)
         v = v[step > 1e-12 * max(step.max(), 1e-300)]
@@ -31,6 +32,13 @@ def as_polygon(vertices, name: str = "vertices") -> np.ndarray:
     if abs(a) <= 1e-12 * np.ptp(v, axis=0).max() ** 2:
         raise ValueError(f"{name} encloses zero area.")
     return v if a > 0 else v[::-1].copy()
+
+
+def flush(a, scale: float) -> np.ndarray:
+    """Coordinates with magnitudes below 1e-12·scale set to 0. GEOS mis-orients rings whose
+    coordinates span too many decades (a contact at y = 7.6e-45 put a fragment outside its parent)."""
+    a = np.asarray(a, dtype=float)
+    return np.where(np.abs(a) < 1e-12 * scale, 0.0, a)
 
 
 def signed_area(v: np.ndarray) -> float:

@@ -7,7 +7,7 @@ import numpy as np
 import shapely
 
 from . import bem, criterion, fragments, landscape
-from .geometry import area, as_polygon, centroid, equivalent_diameter
+from .geometry import area, as_polygon, centroid, equivalent_diameter, flush
 from .landscape import psi, sample_grid
 from .records import Contact, Material, Verdict
 
@@ -134,7 +134,7 @@ class BreakageModel:
         a, grid, values = self._solve(v, contacts)
         forces = np.linalg.norm(a.forces, axis=1)
         loaded = forces > 1e-9 * forces.max()
-        cpts = np.array([c.point for c in contacts])[loaded]
+        cpts = flush([c.point for c in contacts], np.abs(v).max())[loaded]
         radius = 0.5 * np.array([c.width or a.op.default_width() for c in contacts])[loaded]
         pts, h = grid.points, grid.h
         mask = criterion.seed_masks(pts, h, cpts, radius)

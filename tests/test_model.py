@@ -214,3 +214,20 @@ def test_shape_cache_is_bounded_and_reused():
     assert len(model._shapes) == 3
     again = [model.check(v, [gb.Contact(v[0], -v[0]), gb.Contact(v[6], -v[6])]).load_factor for v in shapes]
     np.testing.assert_allclose(again, first, rtol=1e-9)          # the traction map equals the direct solve
+
+
+def test_coordinates_spanning_many_decades_do_not_fool_geos():
+    """Regression: a contact at y = 7.6e-45 once put a whole fragment outside its parent."""
+    v = np.array([[0.5, 0.0], [0.7071067811865476, 0.7071067811865475], [6.123233995736766e-17, 1.0],
+                  [-0.7071067811865475, 0.7071067811865476], [-1.0, 1.2246467991473532e-16],
+                  [-0.7071067811865477, -0.7071067811865475], [-1.8369701987210297e-16, -1.0],
+                  [0.3535533905932737, -0.35355339059327384]])
+    cs = [gb.Contact((0.5, 7.642704408238102e-45), (-0.9946744962760048, 0.10306622365293172)),
+          gb.Contact((0.07519812620247113, 0.9688519162618929), (-0.25973408746706594, -0.9656801767705758)),
+          gb.Contact((-0.9267766952966368, 0.1767766952966371), (0.9901100338721152, -0.14029298209732044)),
+          gb.Contact((-0.2783552643908025, -0.884701474331381), (0.11616198536134364, 0.9932302820378117))]
+    vd = gb.BreakageModel(gb.Material(nu=0.2, eps=1e-6), elements=48, grid=16).check(v, cs)
+    parent = shapely.Polygon(v)
+    assert len(vd.fragments) >= 2
+    for f in vd.fragments:
+        assert shapely.Polygon(f).difference(parent).area < 1e-12

@@ -110,7 +110,7 @@ SCHEMA: dict[str, dict[str, tuple]] = {
     "model": {                                          # resolution of gb.BreakageModel
         "elements": (int, 48, lambda v: v >= 8),        # boundary elements per grain
         "grid": (int, 24, lambda v: v >= 8),            # sample spacings across a grain
-        "screen": (bool, True, None),                   # skip provably holding grains' lines
+        "screen": (bool, False, None),                  # skip provably holding grains' lines
     },
     "output": {
         "snapshots": (int, 3, _nonneg),                 # packing pictures at a few stages

@@ -324,8 +324,8 @@ def test_small_model_screen_changes_nothing(small_run, tmp_path):
     """The model's screen (provably holding grains skip their lines) leaves every CSV as is."""
     if model_factory() is not None:
         pytest.skip("needs the real BreakageModel")
-    assert small_run["sc"]["model"]["screen"] is True
-    sc = small_run["sc"].replace(breakage={"control": False}, model={"screen": False})
+    assert small_run["sc"]["model"]["screen"] is False
+    sc = small_run["sc"].replace(breakage={"control": False}, model={"screen": True})
     run_scenario(sc, tmp_path, progress=False)
     for name in ("ncl.csv", "psd.csv", "events.csv"):
         assert (tmp_path / name).read_text() == (small_run["out"] / name).read_text(), name

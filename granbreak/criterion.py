@@ -143,6 +143,8 @@ def refine_saddle(points, psi, v, h, field):
         val = float(field(x[None])[0])
     except ValueError:                      # the refined point left the particle
         return points[v], float(psi[v])
+    if abs(val - psi[v]) > 0.25 * psi[v]:   # a saddle moves its level little: the fit was fooled
+        return points[v], float(psi[v])
     return x, val
 
 

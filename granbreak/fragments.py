@@ -39,7 +39,11 @@ def split(vertices: np.ndarray, lines, min_area: float = 0.0) -> list[np.ndarray
     out = []
     for f in faces:
         f = shapely.simplify(f, 0.0)
-        out.append(as_polygon(np.asarray(f.exterior.coords)))
+        if not f.is_valid:                   # a ring touching itself: its simple parts
+            f = shapely.make_valid(f)
+        for part in shapely.get_parts(f):
+            if part.geom_type == "Polygon" and part.area > 1e-12 * poly.area:
+                out.append(as_polygon(np.asarray(part.exterior.coords)))
     return out
 
 

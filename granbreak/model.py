@@ -53,6 +53,7 @@ class BreakageModel:
     screen: skip the chip tests and lines of particles that provably hold — the highest join level
     bounds ψ* from above, so ε > (1 + SCREEN_MARGIN)·level means unbroken; their load_factor is
     then that bound (a lower bound of the exact one) and `Verdict.screened` is True.
+    An infinite eps (an unbreakable grain) gives an unbroken verdict without any work.
     Operators are cached per shape (vertices in the body frame), so a DEM grain reuses its own;
     the cache keeps the most recently used shapes, at most cache_size of them in cache_bytes.
     """
@@ -83,8 +84,10 @@ class BreakageModel:
         v = as_polygon(vertices)
         contacts = [c if isinstance(c, Contact) else Contact(*c) for c in contacts]
         eps = self.material.eps_at(equivalent_diameter(v)) if eps is None else float(eps)
-        if not (np.isfinite(eps) and eps > 0):
-            raise ValueError(f"eps must be a positive stress, got {eps!r}.")
+        if not eps > 0:
+            raise ValueError(f"eps must be a positive stress (inf: unbreakable), got {eps!r}.")
+        if eps == np.inf:
+            return Verdict(False, np.inf)
         active = [c for c in contacts if c.fixed or np.any(np.asarray(c.force) != 0.0)]
         if not any(not c.fixed for c in active):
             return Verdict(False, np.inf)
@@ -140,9 +143,10 @@ class BreakageModel:
         mask = criterion.seed_masks(pts, h, cpts, radius)
         field = lambda x: psi(a.stress(x), m.nu, m.plane)
         joins, edges = criterion.joins(pts, values, grid.indptr, grid.indices, mask, h, field)
-        if self.screen and not self.keep_landscape and (not joins or eps > (1 + SCREEN_MARGIN) * joins[0].level):
-            bound = eps / joins[0].level if joins and joins[0].level > 0 else np.inf
-            return Verdict(broken=False, load_factor=bound, residual=a.residual, screened=True)
+        top = max((j.level for j in joins), default=0.0)    # bounds ψ* from above
+        if self.screen and not self.keep_landscape and eps > (1 + SCREEN_MARGIN) * top:
+            return Verdict(broken=False, load_factor=eps / top if top > 0 else np.inf, residual=a.residual,
+                           screened=True)
         tree = criterion.forest(edges, len(pts))
         cut = _Cutter(v, grid, values, tree, mask, cpts, radius, m.min_fragment)
         chosen, lines = [], []

@@ -231,3 +231,18 @@ def test_coordinates_spanning_many_decades_do_not_fool_geos():
     assert len(vd.fragments) >= 2
     for f in vd.fragments:
         assert shapely.Polygon(f).difference(parent).area < 1e-12
+
+
+def test_unbreakable_grain_is_simply_not_broken():
+    vd = gb.BreakageModel(MAT).check(DISC, diametric(100.0), eps=np.inf)
+    assert not vd.broken and vd.load_factor == np.inf
+    with pytest.raises(ValueError, match="positive"):
+        gb.BreakageModel(MAT).check(DISC, diametric(1.0), eps=-1.0)
+
+
+def test_split_returns_simple_pieces_when_lines_touch_at_a_point():
+    sq = np.array([[0, 0], [2, 0], [2, 2], [0, 2.0]])
+    lines = [np.array([[-0.1, 1.0], [1.0, 1.0], [1.0, 2.1]]), np.array([[1.0, 1.0], [2.1, -0.1]])]
+    parts = gb.fragments.split(sq, lines)
+    assert abs(sum(gb.geometry.area(p) for p in parts) - 4.0) < 1e-12
+    assert all(shapely.Polygon(p).is_valid for p in parts) and len(parts) == 3

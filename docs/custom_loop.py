@@ -8,14 +8,11 @@ breakage model in its body frame; a broken grain is replaced by its fragments wi
 `granbreak.replacement.fragment_bodies` (mass, momentum and kinetic energy kept), and the
 fragments get their size-dependent strength from `granbreak.replacement.strength`.
 
-The hook is `granbreak.BreakageModel` (BEM stress → energy landscape → cut) when the core
-provides it; otherwise this example falls back to the small stand-in in tests/fake_model.py.
+The hook is `granbreak.BreakageModel` (BEM stress → energy landscape → cut).
 """
 from __future__ import annotations
 
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 from shapely.geometry import LineString, Polygon
@@ -26,12 +23,7 @@ from granbreak.records import Contact, Material
 
 material = Material(nu=0.2, eps=5e6, b=0.3, d_ref=2e-3, thickness=1e-3, weibull_m=5.0, seed=0,
                     d_min=2e-4)
-try:
-    model = granbreak.BreakageModel(material)
-except AttributeError:                       # core not there yet: the test stand-in
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-    from fake_model import FakeBreakageModel
-    model = FakeBreakageModel(material)
+model = granbreak.BreakageModel(material)
 
 rng = np.random.default_rng(material.seed)
 density = 2650.0 * material.thickness        # mass per area [kg/m²]

@@ -91,7 +91,6 @@ def test_hondros_along_both_diameters():
 def test_second_order_convergence():
     alpha = 0.25
     pts = np.array([[0, 0], [0.3, 0.2], [-0.4, 0.1], [0.1, -0.5]])
-    rho = np.linalg.norm(pts, axis=1)
     errors = []
     counts = (200, 400, 800)
     for n in counts:

@@ -13,15 +13,6 @@ from granbreak.dem import Oedometer, run_scenario
 from granbreak.dem.world import World
 
 
-def model_factory():
-    """The real breakage model when the core provides it, else the test stand-in."""
-    try:
-        from granbreak import BreakageModel  # noqa: F401
-        return None
-    except ImportError:
-        from fake_model import FakeBreakageModel
-        return FakeBreakageModel
-
 
 def box(a, b):
     return np.array([[-a / 2, -b / 2], [a / 2, -b / 2], [a / 2, b / 2], [-a / 2, b / 2]])
@@ -133,7 +124,7 @@ def test_replacement_in_world_conserves_mass_momentum_energy():
 def small_run(tmp_path_factory):
     sc = scenario.load("oedometer_small")
     out = tmp_path_factory.mktemp("small")
-    res, sm, ctrl, csm = run_scenario(sc, out, model_factory=model_factory(), progress=False)
+    res, sm, ctrl, csm = run_scenario(sc, out, progress=False)
     return dict(sc=sc, out=out, res=res, sm=sm, ctrl=ctrl, csm=csm)
 
 
@@ -214,7 +205,7 @@ def test_small_outputs_contract(small_run):
 @pytest.mark.slow
 def test_small_same_seed_identical_csvs(small_run, tmp_path):
     sc = small_run["sc"].replace(breakage={"control": False})
-    run_scenario(sc, tmp_path, model_factory=model_factory(), progress=False)
+    run_scenario(sc, tmp_path, progress=False)
     for name in ("ncl.csv", "psd.csv", "events.csv"):
         assert (tmp_path / name).read_text() == (small_run["out"] / name).read_text(), name
 
@@ -322,8 +313,6 @@ def test_invalid_fragments_are_rejected_not_replaced():
 @pytest.mark.slow
 def test_small_model_screen_changes_nothing(small_run, tmp_path):
     """The model's screen (provably holding grains skip their lines) leaves every CSV as is."""
-    if model_factory() is not None:
-        pytest.skip("needs the real BreakageModel")
     assert small_run["sc"]["model"]["screen"] is False
     sc = small_run["sc"].replace(breakage={"control": False}, model={"screen": True})
     run_scenario(sc, tmp_path, progress=False)

@@ -158,12 +158,7 @@ def dem_grain(rng):
         P.append(a + rng.uniform(0.3, 0.7) * (b - a))
         F.append(-rng.uniform(0.5, 1.5) * n + rng.uniform(-0.2, 0.2) * t)
     P, F = np.array(P), np.array(F)
-    d = P - v.mean(axis=0)
-    C = np.zeros((3, 2 * K))
-    C[0, 0::2] = 1.0
-    C[1, 1::2] = 1.0
-    C[2, 0::2] = -d[:, 1]
-    C[2, 1::2] = d[:, 0]
+    C = gb.bem.resultant_matrix(P - v.mean(axis=0))
     f = F.reshape(-1)
     f = (f - C.T @ np.linalg.solve(C @ C.T, C @ f)).reshape(K, 2)
     return v, [gb.Contact(P[k], f[k]) for k in range(K)]

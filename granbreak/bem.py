@@ -270,6 +270,17 @@ def load(op: Operator, contacts, thickness: float, intervals: np.ndarray) -> Loa
     return Loading(traction=t, fixed=fixed, forces=forces, residual=residual, element_contact=owner)
 
 
+def resultant_matrix(arms) -> np.ndarray:
+    """C (3, 2K): C @ forces.ravel() = (ΣFx, ΣFy, Σ arm × F) for forces (K,2) acting at arms (K,2)."""
+    arms = np.asarray(arms, dtype=float).reshape(-1, 2)
+    C = np.zeros((3, 2 * len(arms)))
+    C[0, 0::2] = 1.0
+    C[1, 1::2] = 1.0
+    C[2, 0::2] = -arms[:, 1]
+    C[2, 1::2] = arms[:, 0]
+    return C
+
+
 def _equilibrate(op: Operator, forces, share):
     """Nearest (least-squares) contact forces in force and moment equilibrium, and the relative
     residual of the input: |(ΣF, ΣM/ℓ)| / Σ|F|."""
@@ -278,11 +289,7 @@ def _equilibrate(op: Operator, forces, share):
     mids = 0.5 * (nodes + np.roll(nodes, -1, axis=0))
     ell = op.boundary.perimeter / (2 * np.pi)
     arm = (share @ (mids - op.vertices.mean(axis=0))) / ell     # where each force acts, per ell
-    C = np.zeros((3, 2 * K))
-    C[0, 0::2] = 1.0
-    C[1, 1::2] = 1.0
-    C[2, 0::2] = -arm[:, 1]
-    C[2, 1::2] = arm[:, 0]
+    C = resultant_matrix(arm)
     f = forces.reshape(-1)
     total = np.linalg.norm(forces, axis=1).sum()
     if total == 0.0:

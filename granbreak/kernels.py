@@ -91,6 +91,15 @@ def _rule(px, py, ax, ay, bx, by, buf):
     return ts, ws
 
 
+@njit(cache=True)
+def _element(nodes, e):
+    """End points (ax, ay, bx, by), length and outward normal (nx, ny) of element e (CCW)."""
+    j1 = (e + 1) % nodes.shape[0]
+    ax, ay, bx, by = nodes[e, 0], nodes[e, 1], nodes[j1, 0], nodes[j1, 1]
+    L = np.sqrt((bx - ax) ** 2 + (by - ay) ** 2)
+    return ax, ay, bx, by, L, (by - ay) / L, -(bx - ax) / L
+
+
 def _assemble(nodes, nu):
     """Collocation matrices H (2N,2N) and G (2N,4N) of c u + ∫T u = ∫U t at the nodes.
 
@@ -109,11 +118,8 @@ def _assemble(nodes, nu):
         px, py = nodes[i, 0], nodes[i, 1]
         for e in range(N):
             j0, j1 = e, (e + 1) % N
-            ax, ay = nodes[j0, 0], nodes[j0, 1]
-            bx, by = nodes[j1, 0], nodes[j1, 1]
-            L = np.sqrt((bx - ax) ** 2 + (by - ay) ** 2)
-            tx, ty = (bx - ax) / L, (by - ay) / L
-            nx, ny = ty, -tx
+            ax, ay, bx, by, L, nx, ny = _element(nodes, e)
+            tx, ty = -ny, nx
             n_ = (nx, ny)
             if j0 == i or j1 == i:
                 a0 = 0 if j0 == i else 1
@@ -183,10 +189,7 @@ def _interior(points, nodes, nu):
         px, py = points[p, 0], points[p, 1]
         for e in range(N):
             j0, j1 = e, (e + 1) % N
-            ax, ay = nodes[j0, 0], nodes[j0, 1]
-            bx, by = nodes[j1, 0], nodes[j1, 1]
-            L = np.sqrt((bx - ax) ** 2 + (by - ay) ** 2)
-            nx, ny = (by - ay) / L, -(bx - ax) / L
+            ax, ay, bx, by, L, nx, ny = _element(nodes, e)
             n_ = (nx, ny)
             ts, ws = _rule(px, py, ax, ay, bx, by, buf)
             for q in range(ts.size):

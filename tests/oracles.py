@@ -1,6 +1,8 @@
 """Closed-form solutions the tests compare against (DESIGN.md, 'Oracles for tests')."""
 import numpy as np
 
+from granbreak.bem import resultant_matrix
+
 
 def michell(x, A, F, R, t=1.0):
     """Stress (M,3) in a disc of radius R centred at 0 under point forces F (K,2) acting on it at
@@ -49,12 +51,7 @@ def equilibrated(angles, forces, R, w):
     half = w / (2 * R)
     arm = R * np.sin(half) / half
     K = len(angles)
-    n = np.column_stack([np.cos(angles), np.sin(angles)])
-    C = np.zeros((3, 2 * K))
-    C[0, 0::2] = 1
-    C[1, 1::2] = 1
-    C[2, 0::2] = -arm * n[:, 1]
-    C[2, 1::2] = arm * n[:, 0]
+    C = resultant_matrix(arm * np.column_stack([np.cos(angles), np.sin(angles)]))
     f = np.asarray(forces, float).reshape(-1)
     return (f - C.T @ np.linalg.solve(C @ C.T, C @ f)).reshape(K, 2)
 

@@ -20,7 +20,6 @@ import subprocess
 import os
 import platform
 import statistics
-import sys
 import time
 from pathlib import Path
 

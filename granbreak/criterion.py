@@ -30,7 +30,7 @@ def _find(parent, a):
 def merge_tree(psi, indptr, indices, seed_mask):
     """Union-find over samples in decreasing ψ.
 
-    Returns joins (J,4) int64 rows (sample, mask_a, mask_b, 0) in decreasing level, and the tree
+    Returns joins (J,3) int64 rows (sample, mask_a, mask_b) in decreasing level, and the tree
     edges (E,2) of the maximum spanning forest.
     """
     M = psi.size
@@ -119,12 +119,12 @@ def joins(points, psi, indptr, indices, mask, h, field=None):
     field(points) -> ψ evaluates the landscape at new points; without it levels stay at samples.
     """
     raw, edges = merge_tree(psi, indptr, indices, mask)
+    bits = lambda m: [k for k in range(MAX_CONTACTS) if (int(m) >> k) & 1]
     out = []
     for v, ma, mb in raw:
         p, level = points[v], psi[v]
         if field is not None:
             p, level = refine_saddle(points, psi, v, h, field)
-        bits = lambda m: [k for k in range(MAX_CONTACTS) if (int(m) >> k) & 1]
         out.append(Join(int(v), p, float(level), bits(ma), bits(mb)))
     return out, edges
 

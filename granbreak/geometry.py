@@ -59,9 +59,14 @@ def centroid(v) -> np.ndarray:
     return np.array([((x + xn) * cross).sum(), ((y + yn) * cross).sum()]) / (6.0 * a)
 
 
+def area_diameter(a):
+    """Diameter of the disc of area a [m] (scalar or array): d = sqrt(4a/π)."""
+    return np.sqrt(4.0 * np.asarray(a, dtype=float) / np.pi) if np.ndim(a) else float(np.sqrt(4.0 * a / np.pi))
+
+
 def equivalent_diameter(v) -> float:
-    """Diameter of the disc of the same area [m]."""
-    return float(np.sqrt(4.0 * area(v) / np.pi))
+    """Diameter of the disc of the same area as polygon v [m]."""
+    return area_diameter(area(v))
 
 
 def disc_polygon(radius: float, n: int = 2048, centre=(0.0, 0.0)) -> np.ndarray:

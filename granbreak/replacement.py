@@ -19,13 +19,10 @@ import numpy as np
 import shapely
 from shapely.geometry import Polygon
 
+from . import geometry
 
-def polygon_area(v: np.ndarray) -> float:
-    """Signed area of an (n,2) polygon [m²] (positive when counter-clockwise)."""
-    v = np.asarray(v, dtype=float)
-    x, y = v[:, 0], v[:, 1]
-    xn, yn = np.roll(x, -1), np.roll(y, -1)
-    return 0.5 * float(np.sum(x * yn - xn * y))
+equivalent_diameter = geometry.area_diameter     # d = sqrt(4A/π) [m], scalar or array
+polygon_area = geometry.signed_area              # [m²], positive when counter-clockwise
 
 
 def polygon_mass_properties(v: np.ndarray) -> tuple[float, np.ndarray, float]:
@@ -51,11 +48,6 @@ def polygon_mass_properties(v: np.ndarray) -> tuple[float, np.ndarray, float]:
     j = (ixx + iyy) - a * (cx * cx + cy * cy)               # parallel axis to the centroid
     s = math.copysign(1.0, a)
     return abs(a), np.array([cx, cy]) + o, s * j
-
-
-def equivalent_diameter(area: float | np.ndarray) -> float | np.ndarray:
-    """Area-equivalent diameter d = sqrt(4A/π) [m]."""
-    return np.sqrt(4.0 * np.asarray(area) / np.pi) if np.ndim(area) else math.sqrt(4 * area / math.pi)
 
 
 def rotation(angle: float) -> np.ndarray:

@@ -143,8 +143,8 @@ class Oedometer:
                                    p["deposit_steps"], dt, n["bias"], n["damping"])
         pk = self.packing
         world = self._world(pk.width, pk.top * 1.5 + 5)
-        d_phys = np.array([math.sqrt(4 * replacement.polygon_mass_properties(v)[0] / math.pi)
-                           for v in pk.polygons]) * self.length
+        d_phys = replacement.equivalent_diameter([replacement.polygon_mass_properties(v)[0]
+                                                  for v in pk.polygons]) * self.length
         eps = self.eps_of(d_phys)
         for v, x, a, e in zip(pk.polygons, pk.positions, pk.angles, eps):
             world.add_grain(v, x, a, eps=e)
@@ -317,7 +317,7 @@ class Oedometer:
         bodies = replacement.fragment_bodies(frags, 1.0, pos, ang, vel, om)
         total = math.fsum(fb.mass for fb in bodies)
         scale = g.area / total                               # mass exactly conserved
-        d_phys = np.array([math.sqrt(4 * fb.area / math.pi) for fb in bodies]) * self.length
+        d_phys = replacement.equivalent_diameter([fb.area for fb in bodies]) * self.length
         eps = self.eps_of(d_phys)
         w.remove_grain(g)
         new = []
@@ -352,7 +352,7 @@ class Oedometer:
     def record(self, stage, sigma_v, n_events, steps) -> StageRecord:
         w = self.world
         area = np.array([g.area for g in w.grains.values()]) * self.length ** 2
-        d = np.sqrt(4 * area / np.pi)
+        d = replacement.equivalent_diameter(area)
         e = (w.box_area() - w.solid_area()) / w.solid_area()
         return StageRecord(stage=stage, sigma_v=sigma_v, void_ratio=float(e),
                            n_grains=len(w.grains), n_events=n_events, d=d, area=area, steps=steps)

@@ -20,7 +20,7 @@ import pymunk.batch as pb
 import shapely
 from shapely.geometry import Polygon
 
-from granbreak.replacement import convex_pieces, polygon_area, polygon_mass_properties
+from granbreak.replacement import convex_pieces, equivalent_diameter, polygon_area, polygon_mass_properties
 
 _AF = pb.ArbiterFields
 ARBITER_FIELDS = (_AF.BODY_A_ID | _AF.BODY_B_ID | _AF.TOTAL_IMPULSE | _AF.CONTACT_COUNT
@@ -52,7 +52,7 @@ class Grain:
 
     @property
     def d(self) -> float:
-        return math.sqrt(4.0 * self.area / math.pi)
+        return equivalent_diameter(self.area)
 
 
 @dataclass

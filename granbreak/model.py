@@ -9,7 +9,7 @@ import shapely
 from . import bem, criterion, fragments, landscape
 from .geometry import area, as_polygon, centroid, equivalent_diameter, flush
 from .landscape import psi, sample_grid
-from .records import Contact, Material, Verdict
+from .records import BRAZILIAN_CENTRE, Contact, Material, Verdict
 
 CRITERIA = ("landscape",) + criterion.AVERAGED
 SCREEN_MARGIN = 0.05    # refining a saddle moves its level far less than this
@@ -245,6 +245,5 @@ def averaged_calibration(name: str, nu: float, plane: str) -> float:
     At the Brazilian critical force the centre has ψ = ε (Michell: σ = F/(πRt)·(1, −3)); the
     averaged stress of the same test is σ̄_yy = −2F/(πRt). Both scale alike, so the ratio is exact.
     """
-    centre = np.array([[1.0, -3.0, 0.0]])
     sbar = np.array([0.0, -2.0, 0.0])
-    return criterion.averaged_measure(sbar, name) / float(psi(centre, nu, plane)[0])
+    return criterion.averaged_measure(sbar, name) / float(psi(np.array([BRAZILIAN_CENTRE]), nu, plane)[0])

@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 PLANES = ("stress", "strain")
+BRAZILIAN_CENTRE = (1.0, -3.0, 0.0)   # [sxx, syy, sxy] at a diametric test's centre, per F/(π r t)
 
 
 def check_nu(nu: float) -> float:
@@ -109,7 +110,7 @@ class Material:
         if not (np.isfinite(st) and st > 0):
             raise ValueError(f"the Brazilian strength must be positive, got {st!r}.")
         plane = kw.get("plane", "stress")
-        eps = float(st * psi(np.array([[1.0, -3.0, 0.0]]), nu, plane)[0])
+        eps = float(st * psi(np.array([BRAZILIAN_CENTRE]), nu, plane)[0])
         kw.setdefault("d_ref", 2.0 * radius)
         return cls(nu=nu, eps=eps, thickness=thickness, **kw)
 

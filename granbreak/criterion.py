@@ -120,40 +120,111 @@ def joins(points, psi, indptr, indices, mask, h, field=None):
     """
     raw, edges = merge_tree(psi, indptr, indices, mask)
     bits = lambda m: [k for k in range(MAX_CONTACTS) if (int(m) >> k) & 1]
-    out = []
-    for v, ma, mb in raw:
-        p, level = points[v], psi[v]
-        if field is not None:
-            p, level = refine_saddle(points, psi, v, h, field)
-        out.append(Join(int(v), p, float(level), bits(ma), bits(mb)))
-    return out, edges
+    found = points[raw[:, 0]], psi[raw[:, 0]]
+    if field is not None and len(raw):
+        found = refine_saddles(points, psi, raw[:, 0], h, field)
+    return [Join(int(v), p, float(level), bits(ma), bits(mb))
+            for (v, ma, mb), p, level in zip(raw, *found)], edges
 
 
-def refine_saddle(points, psi, v, h, field):
-    """Stationary point of a local quadratic fit of ψ near sample v, and ψ there."""
+def refine_saddles(points, psi, samples, h, field):
+    """Stationary points (J,2) of local quadratic fits of ψ near the samples, and ψ there (J,).
+
+    A sample keeps its own point and level where the fit is singular, steps more than 1.5 h, leaves
+    the particle, or changes the level by more than 25 % (a saddle moves its level little).
+    """
+    x, level = points[samples].copy(), psi[samples].astype(float)
+    for k, v in enumerate(samples):
+        try:
+            _, g, H = local_quadratic(points, psi, points[v], 2.5 * h)
+            step = -np.linalg.solve(H, g)
+        except (np.linalg.LinAlgError, ValueError):
+            continue
+        if np.all(np.isfinite(step)) and np.linalg.norm(step) <= 1.5 * h:
+            x[k] = points[v] + step
+    moved = np.flatnonzero(np.any(x != points[samples], axis=1))
     try:
-        _, g, H = local_quadratic(points, psi, points[v], 2.5 * h)
-        step = -np.linalg.solve(H, g)
-    except (np.linalg.LinAlgError, ValueError):
-        return points[v], float(psi[v])
-    if not np.all(np.isfinite(step)) or np.linalg.norm(step) > 1.5 * h:
-        return points[v], float(psi[v])
-    x = points[v] + step
+        values = field(x[moved])
+    except ValueError:                      # a refined point left the particle: one at a time
+        values = np.array([_value_or_nan(field, p) for p in x[moved]])
+    keep = np.isfinite(values) & (np.abs(values - level[moved]) <= 0.25 * level[moved])
+    x[moved[~keep]] = points[samples[moved[~keep]]]
+    level[moved[keep]] = values[keep]
+    return x, level
+
+
+def _value_or_nan(field, p):
     try:
-        val = float(field(x[None])[0])
-    except ValueError:                      # the refined point left the particle
-        return points[v], float(psi[v])
-    if abs(val - psi[v]) > 0.25 * psi[v]:   # a saddle moves its level little: the fit was fooled
-        return points[v], float(psi[v])
-    return x, val
+        return float(field(p[None])[0])
+    except ValueError:
+        return np.nan
+
+
+def forest(edges, n):
+    """The spanning forest's edges (E,2) over n samples as a symmetric CSR adjacency (indptr, indices)."""
+    e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    src = np.concatenate([e[:, 0], e[:, 1]])
+    dst = np.concatenate([e[:, 1], e[:, 0]])
+    order = np.argsort(src, kind="stable")
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.bincount(src, minlength=n), out=indptr[1:])
+    return indptr, dst[order]
 
 
 def tree_path(tree, start, targets):
-    """Path in the spanning forest (sparse adjacency) from `start` to the nearest (by hops) target."""
+    """Path (samples) in the spanning forest `tree` = (indptr, indices) from `start` to the nearest
+    (by hops) of `targets`; [start] when no target is connected to it."""
+    indptr, indices = tree
+    is_target = np.zeros(len(indptr) - 1, dtype=np.bool_)
+    is_target[np.asarray(targets, dtype=np.int64)] = True
+    return list(_bfs_path(indptr, indices, int(start), is_target))
+
+
+@njit(cache=True)
+def _bfs_path(indptr, indices, start, is_target):
+    n = indptr.size - 1
+    pred = np.full(n, -1, dtype=np.int64)
+    queue = np.empty(n, dtype=np.int64)
+    queue[0] = start
+    pred[start] = start
+    head, tail, hit = 0, 1, -1
+    while head < tail:
+        v = queue[head]
+        head += 1
+        if is_target[v]:
+            hit = v
+            break
+        for q in range(indptr[v], indptr[v + 1]):
+            u = indices[q]
+            if pred[u] < 0:
+                pred[u] = v
+                queue[tail] = u
+                tail += 1
+    if hit < 0:
+        return np.array([start], dtype=np.int64)
+    length = 1
+    v = hit
+    while v != start:
+        v = pred[v]
+        length += 1
+    path = np.empty(length, dtype=np.int64)
+    v = hit
+    for k in range(length - 1, -1, -1):
+        path[k] = v
+        v = pred[v]
+    return path
+
+
+def tree_path_reference(tree, start, targets):
+    """`tree_path` by scipy's breadth-first search, for the tests."""
+    from scipy.sparse import csr_matrix
     from scipy.sparse.csgraph import breadth_first_order
 
-    order, pred = breadth_first_order(tree, start, directed=False, return_predecessors=True)
-    is_target = np.zeros(tree.shape[0], dtype=bool)
+    indptr, indices = tree
+    n = len(indptr) - 1
+    adj = csr_matrix((np.ones(len(indices)), indices, indptr), shape=(n, n))
+    order, pred = breadth_first_order(adj, start, directed=False, return_predecessors=True)
+    is_target = np.zeros(n, dtype=bool)
     is_target[np.asarray(targets, dtype=np.int64)] = True
     hits = order[is_target[order]]
     if hits.size == 0:
@@ -162,14 +233,6 @@ def tree_path(tree, start, targets):
     while path[-1] != start:
         path.append(int(pred[path[-1]]))
     return path[::-1]
-
-
-def forest(edges, n):
-    """Sparse adjacency of the spanning forest's edges (E,2) over n samples."""
-    from scipy.sparse import coo_matrix
-
-    e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
-    return coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n)).tocsr()
 
 
 # ---- averaged-stress baselines (Eq. 1) ---------------------------------------------------

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 import shapely
+from numba import njit
 from shapely.geometry import LineString, Polygon
 
 from .geometry import as_polygon, flush
@@ -76,9 +77,138 @@ def _merge_small(faces, min_area):
 
 
 def smallest_piece(vertices: np.ndarray, line: np.ndarray) -> float:
-    """Area fraction of the smallest piece a single line cuts off (0 if it cuts nothing)."""
+    """Area fraction of the smallest piece a single line cuts off (0 if it cuts nothing).
+
+    A line that crosses the boundary exactly twice, once in and once out, is sized by one signed-area
+    walk (`_cut_area`); any other line (touching a vertex, weaving in and out, looping) by a full split.
+    """
+    v = np.ascontiguousarray(vertices, dtype=float)
+    line = np.ascontiguousarray(line, dtype=float)
+    a = _cut_area(v, line)
+    if np.isfinite(a):
+        return a
+    return smallest_piece_reference(v, line)
+
+
+def smallest_piece_reference(vertices, line) -> float:
+    """`smallest_piece` by cutting with Shapely (any line)."""
     parts = split(vertices, [line])
     if len(parts) < 2:
         return 0.0
     a = np.array([abs(Polygon(p).area) for p in parts])
     return float(a.min() / a.sum())
+
+
+@njit(cache=True)
+def _cross(ax, ay, bx, by):
+    return ax * by - ay * bx
+
+
+@njit(cache=True)
+def _inside(poly, x, y):
+    """Crossing-number test of a point against a polygon (n,2)."""
+    inside = False
+    n = poly.shape[0]
+    for i in range(n):
+        j = i + 1 if i + 1 < n else 0
+        yi, yj = poly[i, 1], poly[j, 1]
+        if (yi > y) != (yj > y) and x < poly[i, 0] + (y - yi) * (poly[j, 0] - poly[i, 0]) / (yj - yi):
+            inside = not inside
+    return inside
+
+
+@njit(cache=True)
+def _cut_area(poly, line):
+    """Smallest area fraction cut off a CCW polygon (n,2) by a polyline (m,2) that starts outside,
+    enters once and leaves once; NaN for any other line, or one crossing within 1e-9 of a vertex.
+
+    The piece left of the line is the ring entry → inside run → exit → boundary (CCW) → entry.
+    """
+    n, m = poly.shape[0], line.shape[0]
+    tol = 1e-9
+    hits = np.empty((2, 6))            # (line segment, t along it, boundary edge, u along it, x, y)
+    count = 0
+    for a in range(m - 1):
+        px, py = line[a, 0], line[a, 1]
+        rx, ry = line[a + 1, 0] - px, line[a + 1, 1] - py
+        for i in range(n):
+            qx, qy = poly[i, 0], poly[i, 1]
+            j = i + 1 if i + 1 < n else 0
+            sx, sy = poly[j, 0] - qx, poly[j, 1] - qy
+            den = _cross(rx, ry, sx, sy)
+            wx, wy = qx - px, qy - py
+            if den == 0.0:
+                if _cross(wx, wy, rx, ry) == 0.0 and (rx != 0.0 or ry != 0.0):
+                    return np.nan       # collinear with an edge
+                continue
+            t = _cross(wx, wy, sx, sy) / den
+            u = _cross(wx, wy, rx, ry) / den
+            if t < -tol or t > 1.0 + tol or u < -tol or u > 1.0 + tol:
+                continue
+            seen = False                # a line vertex on the boundary, found from both its segments
+            for k in range(count):
+                seen |= (t < tol and hits[k, 0] == a - 1 and hits[k, 1] > 1.0 - tol and hits[k, 2] == i
+                         and abs(hits[k, 3] - u) < tol)
+            if seen:
+                continue
+            if u < tol or u > 1.0 - tol or count == 2:
+                return np.nan           # through a boundary vertex, or a third crossing
+            hits[count, 0], hits[count, 1], hits[count, 2], hits[count, 3] = a, t, i, u
+            hits[count, 4], hits[count, 5] = px + t * rx, py + t * ry
+            count += 1
+    if count != 2:
+        return np.nan
+    k0, k1 = (0, 1) if hits[0, 0] + hits[0, 1] < hits[1, 0] + hits[1, 1] else (1, 0)
+    # the inside run: entry, the line's vertices strictly between, exit
+    first, last = int(hits[k0, 0]) + 1, int(hits[k1, 0])
+    run = np.empty((last - first + 3, 2))
+    run[0] = hits[k0, 4:]
+    run[1:-1] = line[first:last + 1]
+    run[-1] = hits[k1, 4:]
+    r = run.shape[0]
+    longest = 0                         # the middle of the run's longest segment is well inside
+    for a in range(1, r - 1):
+        if np.hypot(run[a + 1, 0] - run[a, 0], run[a + 1, 1] - run[a, 1]) > \
+                np.hypot(run[longest + 1, 0] - run[longest, 0], run[longest + 1, 1] - run[longest, 1]):
+            longest = a
+    mx, my = 0.5 * (run[longest, 0] + run[longest + 1, 0]), 0.5 * (run[longest, 1] + run[longest + 1, 1])
+    if _inside(poly, line[0, 0], line[0, 1]) or _inside(poly, line[m - 1, 0], line[m - 1, 1]) \
+            or not _inside(poly, mx, my):
+        return np.nan                   # not a line from outside through the inside and out again
+    for a in range(r - 1):             # a run that crosses itself encloses more than one piece
+        for b in range(a + 2, r - 1):
+            ax, ay = run[a, 0], run[a, 1]
+            dx, dy = run[a + 1, 0] - ax, run[a + 1, 1] - ay
+            ex, ey = run[b + 1, 0] - run[b, 0], run[b + 1, 1] - run[b, 1]
+            den = _cross(dx, dy, ex, ey)
+            if den == 0.0:
+                continue
+            wx, wy = run[b, 0] - ax, run[b, 1] - ay
+            t = _cross(wx, wy, ex, ey) / den
+            u = _cross(wx, wy, dx, dy) / den
+            if 0.0 <= t <= 1.0 and 0.0 <= u <= 1.0:
+                return np.nan
+    # boundary from the exit (edge e1) on to the entry (edge e0), counter-clockwise
+    e0, e1 = int(hits[k0, 2]), int(hits[k1, 2])
+    walk = (e0 - e1) % n
+    if walk == 0 and hits[k0, 3] < hits[k1, 3]:
+        walk = n
+    twice = 0.0
+    xs, ys = run[0, 0], run[0, 1]
+    px, py = xs, ys
+    for a in range(1, r):
+        twice += px * run[a, 1] - run[a, 0] * py
+        px, py = run[a, 0], run[a, 1]
+    for w in range(walk):
+        q = (e1 + 1 + w) % n
+        twice += px * poly[q, 1] - poly[q, 0] * py
+        px, py = poly[q, 0], poly[q, 1]
+    twice += px * ys - xs * py
+    total = 0.0
+    for i in range(n):
+        j = i + 1 if i + 1 < n else 0
+        total += poly[i, 0] * poly[j, 1] - poly[j, 0] * poly[i, 1]
+    f = twice / total
+    if not (0.0 < f < 1.0):
+        return np.nan
+    return min(f, 1.0 - f)

@@ -4,6 +4,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from .records import check_nu, check_plane
 
@@ -147,13 +148,17 @@ def local_quadratic(points, values, centre, radius):
 
 def ridge_direction(hessian: np.ndarray) -> np.ndarray:
     """Eq. 8: direction u of the Hessian eigenvector with the largest |eigenvalue| (across the ridge)."""
-    a, b, d = hessian[0, 0], hessian[0, 1], hessian[1, 1]
+    return np.array(_ridge_direction(hessian[0, 0], hessian[0, 1], hessian[1, 1]))
+
+
+@njit(cache=True)
+def _ridge_direction(a, b, d):
     if b == 0.0:
-        return np.array([1.0, 0.0]) if abs(a) >= abs(d) else np.array([0.0, 1.0])
+        return (1.0, 0.0) if abs(a) >= abs(d) else (0.0, 1.0)
     mean, rad = 0.5 * (a + d), np.hypot(0.5 * (a - d), b)
     lam = mean + rad if abs(mean + rad) >= abs(mean - rad) else mean - rad
-    u = np.array([b, lam - a])
-    return u / np.linalg.norm(u)
+    norm = np.hypot(b, lam - a)
+    return b / norm, (lam - a) / norm
 
 
 def trace_ridge(grid: Grid, grad, hess, start, target, stop: float, heading=None,
@@ -164,6 +169,75 @@ def trace_ridge(grid: Grid, grad, hess, start, target, stop: float, heading=None
     local quadratic model; where the ridge turns more than 60° away from the target, or leaves
     the samples, the step heads for the target. Ends at `target`.
     """
+    start, target = np.asarray(start, float), np.asarray(target, float)
+    heading = target - start if heading is None else np.asarray(heading, float)
+    return _trace_ridge(grid.table, grid.origin, grid.h, np.ascontiguousarray(grad, dtype=float),
+                        np.ascontiguousarray(hess, dtype=float), start, target, float(stop), heading, float(steer))
+
+
+@njit(cache=True)
+def _interpolate(table, origin, h, grad, hess, x, y):
+    """Bilinear gradient and Hessian at (x, y), as `Grid.interpolate`; ok False outside the samples."""
+    fx, fy = (x - origin[0]) / h, (y - origin[1]) / h
+    i0, j0 = int(np.floor(fx)), int(np.floor(fy))
+    a, b = fx - i0, fy - j0
+    g = np.zeros(2)
+    H = np.zeros((2, 2))
+    wsum = 0.0
+    for di in range(2):
+        for dj in range(2):
+            i, j = i0 + di, j0 + dj
+            if 0 <= i < table.shape[0] and 0 <= j < table.shape[1] and table[i, j] >= 0:
+                w = (a if di else 1.0 - a) * (b if dj else 1.0 - b)
+                k = table[i, j]
+                g += w * grad[k]
+                H += w * hess[k]
+                wsum += w
+    if wsum <= 0.25:
+        return False, g, H
+    return True, g / wsum, H / wsum
+
+
+@njit(cache=True)
+def _trace_ridge(table, origin, h, grad, hess, start, target, stop, heading, steer):
+    step = 0.5 * h
+    n_max = int(4.0 * np.hypot(target[0] - start[0], target[1] - start[1]) / step) + 4
+    path = np.empty((n_max + 2, 2))
+    path[0] = start
+    n = 1
+    x, y = start[0], start[1]
+    hx, hy = heading[0], heading[1]
+    for _ in range(n_max):
+        tox, toy = target[0] - x, target[1] - y
+        dist = np.hypot(tox, toy)
+        if dist <= max(stop, step):
+            break
+        tox, toy = tox / dist, toy / dist
+        ok, g, H = _interpolate(table, origin, h, grad, hess, x, y)
+        tx, ty, ux, uy, c = tox, toy, tox, toy, 0.0
+        if ok:
+            ux, uy = _ridge_direction(H[0, 0], H[0, 1], H[1, 1])
+            tx, ty = -uy, ux
+            if tx * hx + ty * hy < 0.0:
+                tx, ty = -tx, -ty
+            uHu = ux * (H[0, 0] * ux + H[0, 1] * uy) + uy * (H[1, 0] * ux + H[1, 1] * uy)
+            if uHu < 0.0:
+                uHt = ux * (H[0, 0] * tx + H[0, 1] * ty) + uy * (H[1, 0] * tx + H[1, 1] * ty)
+                c = min(max(-(ux * g[0] + uy * g[1] + step * uHt) / uHu, -step), step)
+            if tx * tox + ty * toy < steer:
+                tx, ty, c = tox, toy, 0.0
+        nx, ny = x + step * tx + c * ux, y + step * ty + c * uy
+        hx, hy = nx - x, ny - y
+        path[n, 0], path[n, 1] = nx, ny
+        n += 1
+        x, y = nx, ny
+    path[n] = target
+    return path[:n + 1]
+
+
+def trace_ridge_reference(grid: Grid, grad, hess, start, target, stop: float, heading=None,
+                          steer: float = np.cos(np.deg2rad(60))):
+    """Plain-numpy twin of `trace_ridge`, for the tests."""
     x = np.asarray(start, float)
     target = np.asarray(target, float)
     step = 0.5 * grid.h
@@ -179,7 +253,8 @@ def trace_ridge(grid: Grid, grad, hess, start, target, stop: float, heading=None
         if g is None:
             t, c, u = to, 0.0, to
         else:
-            u = ridge_direction(H)
+            w, V = np.linalg.eigh(H)
+            u = V[:, np.argmax(np.abs(w))]
             t = np.array([-u[1], u[0]])
             if t @ heading < 0:
                 t = -t

@@ -69,3 +69,21 @@ def test_psi_rejects_bad_input():
         gb.psi(np.zeros((3, 3)), 0.7)
     with pytest.raises(ValueError, match="plane"):
         gb.psi(np.zeros((3, 3)), 0.3, "plate")
+
+
+def test_compiled_ridge_trace_equals_its_numpy_twin():
+    """Random smooth landscapes on a non-convex particle, random starts, targets and headings."""
+    rng = np.random.default_rng(3)
+    v = np.array([[-1, -1], [1, -1], [1, 1], [0.2, 0.1], [-1, 1.0]])
+    g = landscape.sample_grid(v, 30)
+    x, y = g.points.T
+    for _ in range(20):
+        a = rng.normal(size=6)
+        f = a[0] * np.sin(2 * x + a[1]) + a[2] * np.cos(3 * y + a[3]) + a[4] * x * y + a[5] * x**2
+        grad, hess = g.derivatives(f)
+        start, target = g.points[rng.choice(len(x), 2, replace=False)]
+        heading = rng.normal(size=2)
+        fast = landscape.trace_ridge(g, grad, hess, start, target, 0.1, heading=heading)
+        ref = landscape.trace_ridge_reference(g, grad, hess, start, target, 0.1, heading=heading)
+        assert fast.shape == ref.shape
+        np.testing.assert_allclose(fast, ref, atol=1e-12)

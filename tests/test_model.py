@@ -246,3 +246,21 @@ def test_split_returns_simple_pieces_when_lines_touch_at_a_point():
     parts = gb.fragments.split(sq, lines)
     assert abs(sum(gb.geometry.area(p) for p in parts) - 4.0) < 1e-12
     assert all(shapely.Polygon(p).is_valid for p in parts) and len(parts) == 3
+
+
+def test_compiled_tree_path_is_a_shortest_path_like_scipys():
+    rng = np.random.default_rng(11)
+    g = gb.landscape.sample_grid(DISC, 24)
+    for _ in range(10):
+        psi = rng.random(len(g.points))
+        seeds = np.zeros(len(psi), dtype=np.int64)
+        seeds[rng.choice(len(psi), 3, replace=False)] = [1, 2, 4]
+        _, edges = criterion.merge_tree(psi, g.indptr, g.indices, seeds)
+        tree = criterion.forest(edges, len(psi))
+        for start in rng.choice(len(psi), 5):
+            targets = rng.choice(len(psi), 4, replace=False)
+            fast = criterion.tree_path(tree, start, targets)
+            ref = criterion.tree_path_reference(tree, start, targets)
+            assert len(fast) == len(ref) and fast[0] == start and fast[-1] in targets
+            hops = {tuple(sorted(e)) for e in edges.tolist()}
+            assert all(tuple(sorted(p)) in hops for p in zip(fast, fast[1:]))

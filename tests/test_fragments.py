@@ -1,0 +1,54 @@
+import numpy as np
+import pytest
+
+import granbreak as gb
+from granbreak import fragments
+
+SQUARE = np.array([[0, 0], [1, 0], [1, 1], [0, 1.0]])
+
+
+def star(rng, n, convex):
+    ang = np.sort(rng.uniform(0, 2 * np.pi, n))
+    gaps = np.diff(np.concatenate([ang, [ang[0] + 2 * np.pi]]))
+    if gaps.min() < 0.1 or gaps.max() > 0.9 * np.pi:
+        ang = np.linspace(0, 2 * np.pi, n, endpoint=False) + ang[0]
+    r = np.ones(n) if convex else rng.uniform(0.4, 1.0, n)
+    return gb.geometry.as_polygon(np.column_stack([r * np.cos(ang), r * np.sin(ang)]))
+
+
+@pytest.mark.parametrize("c", [0.1, 0.37, 0.5, 0.8])
+def test_a_straight_cut_of_a_square_leaves_the_closed_form_area(c):
+    line = np.array([[c, -0.2], [c + 0.1, 1.2]])
+    expected = min(c + 0.05, 0.95 - c)        # a trapezoid of mean width c + 0.05
+    assert fragments._cut_area(SQUARE, line) == pytest.approx(expected, abs=1e-14)
+    assert fragments.smallest_piece_reference(SQUARE, line) == pytest.approx(expected, abs=1e-12)
+
+
+def test_cuts_that_miss_touch_or_weave_are_left_to_the_full_split():
+    assert np.isnan(fragments._cut_area(SQUARE, np.array([[-1, 2], [2, 2.0]])))              # misses
+    assert np.isnan(fragments._cut_area(SQUARE, np.array([[-1, 1], [1, 1], [2, 1.0]])))      # along an edge
+    assert np.isnan(fragments._cut_area(SQUARE, np.array([[0.5, -1], [0.5, 0.5]])))          # ends inside
+    weave = np.array([[0.2, -1], [0.2, 2], [0.5, 2], [0.5, -1]])                            # in, out, in, out
+    assert np.isnan(fragments._cut_area(SQUARE, weave))
+    assert fragments.smallest_piece(SQUARE, weave) == pytest.approx(0.2, abs=1e-12)
+    assert fragments.smallest_piece(SQUARE, np.array([[0.5, -1], [0.5, 0.5]])) == 0.0
+
+
+@pytest.mark.parametrize("convex", [True, False])
+def test_the_single_cut_walk_equals_the_shapely_split(convex):
+    """Lines as the model draws them (boundary point → wiggles → boundary point, both ends pushed out)
+    and arbitrary polylines, on random star polygons: the walk answers most and equals the split."""
+    rng = np.random.default_rng(7 + convex)
+    answered = total = 0
+    for _ in range(400):
+        v = star(rng, int(rng.integers(3, 12)), convex)
+        b = gb.geometry.Boundary(v)
+        P, Q = b.point(rng.uniform(0, b.perimeter)), b.point(rng.uniform(0, b.perimeter))
+        wiggle = [P + (Q - P) * k / 4 + rng.normal(0, 0.05, 2) for k in (1, 2, 3)]
+        for line in (fragments.extend(np.vstack([P, *wiggle, Q]), 0.05), rng.uniform(-1.3, 1.3, (5, 2))):
+            fast = fragments._cut_area(v, line)
+            total += 1
+            if np.isfinite(fast):
+                answered += 1
+                assert fast == pytest.approx(fragments.smallest_piece_reference(v, line), abs=1e-10)
+    assert answered > 0.25 * total

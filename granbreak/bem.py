@@ -169,6 +169,11 @@ class Operator:
     def default_width(self) -> float:
         return default_width(self.boundary.perimeter, self.elements)
 
+    @cached_property
+    def d_eq(self) -> float:
+        """Area-equivalent diameter of the shape [m]."""
+        return equivalent_diameter(self.vertices)
+
 
 def default_width(perimeter: float, elements: int) -> float:
     """Contact width when a Contact gives none: DEFAULT_WIDTH_ELEMENTS mean element lengths [m]."""
@@ -198,25 +203,24 @@ def contact_intervals(boundary: Boundary, contacts, default_width: float, d_eq: 
     if K == 0:
         return np.zeros((0, 2))
     P = boundary.perimeter
-    s = np.empty(K)
-    for k, c in enumerate(contacts):
-        s[k], dist = boundary.project(np.asarray(c.point))
-        if dist > CONTACT_TOL * d_eq:
-            raise ValueError(f"contact {k} at {list(c.point)} lies {dist:.3g} m from the boundary, farther than "
-                             f"the tolerance {CONTACT_TOL} x d_eq = {CONTACT_TOL * d_eq:.3g} m.")
+    s, dist = boundary.project_many(np.array([c.point for c in contacts], dtype=float))
+    for k in np.flatnonzero(dist > CONTACT_TOL * d_eq)[:1]:
+        raise ValueError(f"contact {k} at {list(contacts[k].point)} lies {dist[k]:.3g} m from the boundary, farther "
+                         f"than the tolerance {CONTACT_TOL} x d_eq = {CONTACT_TOL * d_eq:.3g} m.")
     order = np.argsort(s)
-    gap = np.full(K, P)                                   # gap to the next contact along s
+    nxt, prev = order[np.arange(1, K + 1) % K], order[np.arange(-1, K - 1)]
+    gap, gap_prev = np.full(K, P), np.full(K, P)          # gaps to the next and previous contact along s
     if K > 1:
-        gap[order] = np.mod(s[np.roll(order, -1)] - s[order], P)
+        gap[order] = np.mod(s[nxt] - s[order], P)
         if gap.min() <= 1e-9 * P:
             raise ValueError("two contacts sit at the same boundary point; merge them into one contact.")
-    gap_prev = gap[np.roll(order, 1)][np.argsort(order)]
+        gap_prev[order] = gap[prev]
     w = np.array([min(default_width, 0.5 * gap[k], 0.5 * gap_prev[k]) if c.width is None else c.width
                   for k, c in enumerate(contacts)])
     if w.sum() >= P:
         raise ValueError(f"contact widths add up to {w.sum():.3g} m, more than the perimeter {P:.3g} m.")
     if K > 1:
-        clear = gap[order] - 0.5 * (w[order] + w[np.roll(order, -1)])
+        clear = gap[order] - 0.5 * (w[order] + w[nxt])
         if clear.min() < -1e-12 * P:
             k = int(order[np.argmin(clear)])
             raise ValueError(f"contact {k} overlaps its neighbour along the boundary: reduce their widths.")
@@ -225,19 +229,12 @@ def contact_intervals(boundary: Boundary, contacts, default_width: float, d_eq: 
 
 def overlap_shares(mesh: Mesh, intervals: np.ndarray) -> np.ndarray:
     """(K,N) fraction of each contact's interval that falls on each element (rows sum to 1)."""
-    P = mesh.period
-    s0 = mesh.s
-    ds = np.mod(np.roll(mesh.s, -1) - mesh.s, P)
-    ds[ds == 0] = P
+    P, s0, ds = mesh.period, mesh.s, mesh.arcs
+    a, b = intervals[:, :1], intervals[:, 1:]
     out = np.zeros((len(intervals), mesh.n))
-    for k, (a, b) in enumerate(intervals):
-        w = b - a
-        for shift in (-P, 0.0, P):           # the interval may wrap around s = 0
-            lo = np.maximum(s0 + shift, a)
-            hi = np.minimum(s0 + shift + ds, b)
-            out[k] += np.clip(hi - lo, 0.0, None)
-        out[k] /= w
-    return out
+    for shift in (-P, 0.0, P):               # the interval may wrap around s = 0
+        out += np.clip(np.minimum(s0 + shift + ds, b) - np.maximum(s0 + shift, a), 0.0, None)
+    return out / (b - a)
 
 
 def load(op: Operator, contacts, thickness: float, intervals: np.ndarray) -> Loading:
@@ -253,9 +250,8 @@ def load(op: Operator, contacts, thickness: float, intervals: np.ndarray) -> Loa
     fixed_c = np.array([c.fixed for c in contacts], dtype=bool)
     forces = np.array([c.force for c in contacts], dtype=float).reshape(-1, 2)
     forces[fixed_c] = 0.0
-    arc = np.mod(np.roll(op.mesh.s, -1) - op.mesh.s, op.mesh.period)
     width = intervals[:, 1] - intervals[:, 0]
-    covered = share * width[:, None] / arc[None, :]             # fraction of each element covered
+    covered = share * width[:, None] / op.mesh.arcs[None, :]             # fraction of each element covered
     owner = np.where(covered.max(axis=0, initial=0) > 0.5, covered.argmax(axis=0) if K else -1, -1)
     for k in range(K):
         if not np.any(share[k] > 0):
@@ -285,10 +281,8 @@ def _equilibrate(op: Operator, forces, share):
     """Nearest (least-squares) contact forces in force and moment equilibrium, and the relative
     residual of the input: |(ΣF, ΣM/ℓ)| / Σ|F|."""
     K = len(forces)
-    nodes = op.mesh.nodes
-    mids = 0.5 * (nodes + np.roll(nodes, -1, axis=0))
     ell = op.boundary.perimeter / (2 * np.pi)
-    arm = (share @ (mids - op.vertices.mean(axis=0))) / ell     # where each force acts, per ell
+    arm = (share @ (op.mesh.midpoints - op.vertices.mean(axis=0))) / ell     # where each force acts, per ell
     C = resultant_matrix(arm)
     f = forces.reshape(-1)
     total = np.linalg.norm(forces, axis=1).sum()
@@ -324,8 +318,7 @@ class Analysis:
                                    equivalent_diameter(v))
             operator = Operator(v, nu, plane, n_el, intervals=iv)
         else:                                   # a cached shape: its mesh ignores the contact edges
-            iv = contact_intervals(operator.boundary, self.contacts, operator.default_width(),
-                                   equivalent_diameter(operator.vertices))
+            iv = contact_intervals(operator.boundary, self.contacts, operator.default_width(), operator.d_eq)
         self.op = operator
         self.loading = load(operator, self.contacts, thickness, iv) if self.contacts else None
         if self.loading is None:

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import shapely
@@ -96,13 +97,19 @@ class Boundary:
 
     def project(self, p) -> tuple[float, float]:
         """Arc length of the boundary point nearest to p, and the distance to it."""
+        s, d = self.project_many(np.reshape(p, (1, 2)))
+        return float(s[0]), float(d[0])
+
+    def project_many(self, points) -> tuple[np.ndarray, np.ndarray]:
+        """Arc lengths (K,) of the boundary points nearest to points (K,2), and the distances (K,)."""
         a, b = self._closed[:-1], self._closed[1:]
         ab = b - a
-        t = np.clip(np.einsum("ij,ij->i", np.asarray(p) - a, ab) / np.einsum("ij,ij->i", ab, ab), 0.0, 1.0)
-        q = a + t[:, None] * ab
-        d = np.linalg.norm(q - p, axis=1)
-        k = int(np.argmin(d))
-        return float(self.s_vertex[k] + t[k] * np.linalg.norm(ab[k])), float(d[k])
+        ap = np.asarray(points, dtype=float)[:, None, :] - a[None]               # (K,n,2)
+        t = np.clip(np.einsum("kij,ij->ki", ap, ab) / np.einsum("ij,ij->i", ab, ab), 0.0, 1.0)
+        d = np.linalg.norm(ap - t[..., None] * ab[None], axis=2)
+        k = np.argmin(d, axis=1)
+        rows = np.arange(len(k))
+        return self.s_vertex[k] + t[rows, k] * np.linalg.norm(ab[k], axis=1), d[rows, k]
 
     def corners(self, angle: float = CORNER_ANGLE) -> np.ndarray:
         """Arc lengths of the vertices whose tangent turns by more than `angle`."""
@@ -125,9 +132,21 @@ class Mesh:
     def n(self) -> int:
         return len(self.nodes)
 
-    @property
+    @cached_property
     def lengths(self) -> np.ndarray:
         return np.linalg.norm(np.roll(self.nodes, -1, axis=0) - self.nodes, axis=1)
+
+    @cached_property
+    def arcs(self) -> np.ndarray:
+        """(N,) arc length of each element along the input polygon (> 0)."""
+        ds = np.mod(np.roll(self.s, -1) - self.s, self.period)
+        ds[ds == 0] = self.period
+        return ds
+
+    @cached_property
+    def midpoints(self) -> np.ndarray:
+        """(N,2) midpoint of each element."""
+        return 0.5 * (self.nodes + np.roll(self.nodes, -1, axis=0))
 
     @property
     def s_mid(self) -> np.ndarray:

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numba import njit
@@ -67,19 +68,23 @@ class Grid:
         grad = np.column_stack([first(xp, xm, hess[:, 0, 0]), first(yp, ym, hess[:, 1, 1])])
         return grad, hess
 
-    def _fill(self, field):
-        """Replace NaN entries (samples at the edge) by the entries of a neighbour that has them."""
-        nb = np.full((len(field), 8), -1)
+    @cached_property
+    def _neighbours(self) -> np.ndarray:
+        """(M,8) neighbour of each sample in each direction, the sample itself where there is none."""
+        M = len(self.points)
+        nb = np.repeat(np.arange(M)[:, None], 8, axis=1)
         counts = np.diff(self.indptr)
-        rows = np.repeat(np.arange(len(field)), counts)
+        rows = np.repeat(np.arange(M), counts)
         cols = np.arange(len(self.indices)) - np.repeat(self.indptr[:-1], counts)
         nb[rows, cols] = self.indices
+        return nb
+
+    def _fill(self, field):
+        """Replace NaN entries (samples at the edge) by the entries of a neighbour that has them."""
         for _ in range(3):
-            bad = np.isnan(field)
-            if not bad.any():
+            if not np.isnan(field).any():
                 break
-            for c in range(8):
-                src = np.where(nb[:, c] >= 0, nb[:, c], np.arange(len(field)))
+            for src in self._neighbours.T:
                 take = np.isnan(field) & ~np.isnan(field[src])
                 field[take] = field[src][take]
         return np.nan_to_num(field)

@@ -81,9 +81,11 @@ class BreakageModel:
     # -- public ---------------------------------------------------------------------------
     def check(self, vertices, contacts, eps: float | None = None) -> Verdict:
         """Verdict for a particle (n,2) under contacts; eps overrides the threshold ε(d)."""
-        v = as_polygon(vertices)
+        shape = self._shapes.get(_key(vertices))         # a cached shape was validated when it was built
+        v = as_polygon(vertices) if shape is None else shape.op.vertices
         contacts = [c if isinstance(c, Contact) else Contact(*c) for c in contacts]
-        eps = self.material.eps_at(equivalent_diameter(v)) if eps is None else float(eps)
+        d_eq = equivalent_diameter(v) if shape is None else shape.op.d_eq
+        eps = self.material.eps_at(d_eq) if eps is None else float(eps)
         if not eps > 0:
             raise ValueError(f"eps must be a positive stress (inf: unbreakable), got {eps!r}.")
         if eps == np.inf:
@@ -94,7 +96,7 @@ class BreakageModel:
         if self.criterion != "landscape":
             return self._averaged(v, active, eps)
         with bem.one_blas_thread():
-            return self._landscape(v, active, eps)
+            return self._landscape(vertices, v, active, eps)
 
     def check_many(self, items) -> list[Verdict]:
         """Verdicts for a list of (vertices, contacts, eps) — the checks of one DEM step."""
@@ -102,12 +104,13 @@ class BreakageModel:
             return [self.check(*item) for item in items]
 
     # -- landscape ------------------------------------------------------------------------
-    def _shape(self, v) -> _Shape:
-        key = v.tobytes()
+    def _shape(self, vertices) -> _Shape:
+        """The cached shape of the vertices as the caller gives them (a DEM grain: its body frame)."""
+        key = _key(vertices)
         s = self._shapes.get(key)
         if s is None:
             m = self.material
-            s = self._shapes[key] = _Shape(v, m.nu, m.plane, self.elements, self.grid)
+            s = self._shapes[key] = _Shape(vertices, m.nu, m.plane, self.elements, self.grid)
             self._cached_bytes += s.nbytes
             while len(self._shapes) > 1 and (len(self._shapes) > self.cache_size or
                                              self._cached_bytes > self.cache_bytes):
@@ -115,15 +118,16 @@ class BreakageModel:
         self._shapes.move_to_end(key)
         return s
 
-    def _solve(self, v, contacts):
-        """BEM analysis, sample grid and ψ at the samples of one loaded particle."""
+    def _solve(self, vertices, v, contacts):
+        """BEM analysis, sample grid and ψ at the samples of one loaded particle (vertices as given,
+        v validated)."""
         m = self.material
         if any(c.fixed for c in contacts):      # mixed problem: mesh fitted to the supports
             a = bem.Analysis(v, contacts, m.nu, m.plane, m.thickness, self.elements)
             grid = sample_grid(a.op.vertices, self.grid)
             stress = a.stress(grid.points)
         else:                                   # cached shape: one product with its traction map
-            shape = self._shape(v)
+            shape = self._shape(vertices)
             a = bem.Analysis(v, contacts, m.nu, m.plane, m.thickness, operator=shape.op)
             grid = shape.grid
             stress = shape.stress(a)
@@ -132,9 +136,9 @@ class BreakageModel:
             raise FloatingPointError("the energy landscape is not finite; check the contact forces.")
         return a, grid, values
 
-    def _landscape(self, v, contacts, eps) -> Verdict:
+    def _landscape(self, vertices, v, contacts, eps) -> Verdict:
         m = self.material
-        a, grid, values = self._solve(v, contacts)
+        a, grid, values = self._solve(vertices, v, contacts)
         forces = np.linalg.norm(a.forces, axis=1)
         loaded = forces > 1e-9 * forces.max()
         cpts = flush([c.point for c in contacts], np.abs(v).max())[loaded]
@@ -237,6 +241,14 @@ class _Cutter:
             halves.append(landscape.trace_ridge(self.grid, *self._slopes, join.point, self.cpts[k],
                                                 max(1.5 * self.grid.h, self.radius[k]), heading=heading))
         return np.vstack([halves[0][::-1], halves[1][1:]])
+
+
+def _key(vertices) -> bytes | None:
+    """Cache key of a shape: its coordinates as given, float64 (None for what is not an array of numbers)."""
+    try:
+        return np.ascontiguousarray(vertices, dtype=float).tobytes()
+    except (TypeError, ValueError):
+        return None
 
 
 def averaged_calibration(name: str, nu: float, plane: str) -> float:

@@ -120,13 +120,17 @@ def _inside(poly, x, y):
 @njit(cache=True)
 def _cut_area(poly, line):
     """Smallest area fraction cut off a CCW polygon (n,2) by a polyline (m,2) that starts outside,
-    enters once and leaves once; NaN for any other line, or one crossing within 1e-9 of a vertex.
+    enters once and leaves once (touching the boundary elsewhere only outside); NaN for any other
+    line.
 
-    The piece left of the line is the ring entry → inside run → exit → boundary (CCW) → entry.
+    Crossings are found segment against edge, merged where they are one point (a line vertex on the
+    boundary, a boundary vertex on the line), and kept where the line changes sides. The piece left
+    of the line is the ring entry → inside run → exit → boundary (CCW) → entry.
     """
     n, m = poly.shape[0], line.shape[0]
-    tol = 1e-9
-    hits = np.empty((2, 6))            # (line segment, t along it, boundary edge, u along it, x, y)
+    tol = 1e-9                         # crossings closer than this along a segment are one point
+    cap = 32
+    hits = np.empty((cap, 5))          # (position along the line, boundary edge, u along it, x, y)
     count = 0
     for a in range(m - 1):
         px, py = line[a, 0], line[a, 1]
@@ -145,36 +149,53 @@ def _cut_area(poly, line):
             u = _cross(wx, wy, rx, ry) / den
             if t < -tol or t > 1.0 + tol or u < -tol or u > 1.0 + tol:
                 continue
-            seen = False                # a line vertex on the boundary, found from both its segments
-            for k in range(count):
-                seen |= (t < tol and hits[k, 0] == a - 1 and hits[k, 1] > 1.0 - tol and hits[k, 2] == i
-                         and abs(hits[k, 3] - u) < tol)
-            if seen:
-                continue
-            if u < tol or u > 1.0 - tol or count == 2:
-                return np.nan           # through a boundary vertex, or a third crossing
-            hits[count, 0], hits[count, 1], hits[count, 2], hits[count, 3] = a, t, i, u
-            hits[count, 4], hits[count, 5] = px + t * rx, py + t * ry
+            if count == cap:
+                return np.nan
+            e = i
+            if u > 1.0 - tol:           # at a boundary vertex: (edge of that vertex, 0)
+                e, u = j, 0.0
+            elif u < tol:
+                u = 0.0
+            hits[count, 0], hits[count, 1], hits[count, 2] = a + min(max(t, 0.0), 1.0), e, u
+            hits[count, 3], hits[count, 4] = px + t * rx, py + t * ry
             count += 1
-    if count != 2:
+    if count < 2:
         return np.nan
-    k0, k1 = (0, 1) if hits[0, 0] + hits[0, 1] < hits[1, 0] + hits[1, 1] else (1, 0)
+    hits = hits[:count][np.argsort(hits[:count, 0])]
+    keep = np.ones(count, dtype=np.bool_)      # one point found from several segments or edges
+    for k in range(1, count):
+        if hits[k, 0] - hits[k - 1, 0] < tol:
+            keep[k] = False
+    hits = hits[keep]
+    count = hits.shape[0]
+    side = np.empty(count + 1, dtype=np.bool_)  # inside before, between and after the crossings
+    side[0] = _inside(poly, line[0, 0], line[0, 1])
+    side[count] = _inside(poly, line[m - 1, 0], line[m - 1, 1])
+    for k in range(1, count):
+        x, y = _along(line, 0.5 * (hits[k - 1, 0] + hits[k, 0]))
+        side[k] = _inside(poly, x, y)
+    if side[0] or side[count]:
+        return np.nan
+    enter, leave, changes = -1, -1, 0
+    for k in range(count):
+        if side[k] != side[k + 1]:
+            changes += 1
+            if side[k + 1]:
+                enter = k
+            else:
+                leave = k
+        elif side[k]:
+            return np.nan               # touches the boundary from inside: more than two pieces
+    if changes != 2:
+        return np.nan
     # the inside run: entry, the line's vertices strictly between, exit
-    first, last = int(hits[k0, 0]) + 1, int(hits[k1, 0])
-    run = np.empty((last - first + 3, 2))
-    run[0] = hits[k0, 4:]
+    first = int(np.floor(hits[enter, 0] + tol)) + 1
+    last = int(np.ceil(hits[leave, 0] - tol)) - 1
+    run = np.empty((max(last - first + 1, 0) + 2, 2))
+    run[0] = hits[enter, 3:]
     run[1:-1] = line[first:last + 1]
-    run[-1] = hits[k1, 4:]
+    run[-1] = hits[leave, 3:]
     r = run.shape[0]
-    longest = 0                         # the middle of the run's longest segment is well inside
-    for a in range(1, r - 1):
-        if np.hypot(run[a + 1, 0] - run[a, 0], run[a + 1, 1] - run[a, 1]) > \
-                np.hypot(run[longest + 1, 0] - run[longest, 0], run[longest + 1, 1] - run[longest, 1]):
-            longest = a
-    mx, my = 0.5 * (run[longest, 0] + run[longest + 1, 0]), 0.5 * (run[longest, 1] + run[longest + 1, 1])
-    if _inside(poly, line[0, 0], line[0, 1]) or _inside(poly, line[m - 1, 0], line[m - 1, 1]) \
-            or not _inside(poly, mx, my):
-        return np.nan                   # not a line from outside through the inside and out again
     for a in range(r - 1):             # a run that crosses itself encloses more than one piece
         for b in range(a + 2, r - 1):
             ax, ay = run[a, 0], run[a, 1]
@@ -189,9 +210,9 @@ def _cut_area(poly, line):
             if 0.0 <= t <= 1.0 and 0.0 <= u <= 1.0:
                 return np.nan
     # boundary from the exit (edge e1) on to the entry (edge e0), counter-clockwise
-    e0, e1 = int(hits[k0, 2]), int(hits[k1, 2])
+    e0, e1 = int(hits[enter, 1]), int(hits[leave, 1])
     walk = (e0 - e1) % n
-    if walk == 0 and hits[k0, 3] < hits[k1, 3]:
+    if walk == 0 and hits[enter, 2] < hits[leave, 2]:
         walk = n
     twice = 0.0
     xs, ys = run[0, 0], run[0, 1]
@@ -212,3 +233,11 @@ def _cut_area(poly, line):
     if not (0.0 < f < 1.0):
         return np.nan
     return min(f, 1.0 - f)
+
+
+@njit(cache=True)
+def _along(line, pos):
+    """Point of a polyline at position pos = segment index + fraction."""
+    a = min(int(pos), line.shape[0] - 2)
+    t = pos - a
+    return line[a, 0] + t * (line[a + 1, 0] - line[a, 0]), line[a, 1] + t * (line[a + 1, 1] - line[a, 1])

@@ -182,6 +182,13 @@ def mesh_boundary(boundary: Boundary, elements: int, intervals=()) -> Mesh:
 
     seg_a = hard
     seg_b = np.append(hard[1:], hard[0] + period)
+    if not len(intervals):                 # no contacts: each side cut uniformly
+        lengths = seg_b - seg_a
+        m = np.maximum(1, np.rint(lengths / _far_size(lambda h: np.maximum(1, np.rint(lengths / h)).sum(),
+                                                      elements, period)).astype(int))
+        s_nodes = np.concatenate([a + (b - a) * np.arange(k) / k for a, b, k in zip(seg_a, seg_b, m)])
+        s_nodes = np.sort(np.mod(s_nodes, period))
+        return Mesh(nodes=boundary.point(s_nodes), s=s_nodes, period=period)
     fine = 64
     t = np.linspace(0.0, 1.0, fine + 1)
     ss = seg_a[:, None] + (seg_b - seg_a)[:, None] * t[None, :]       # (S, fine+1)
@@ -214,19 +221,22 @@ def mesh_boundary(boundary: Boundary, elements: int, intervals=()) -> Mesh:
                               np.cumsum(0.5 * (dens[:, 1:] + dens[:, :-1]) * np.diff(ss, axis=1), axis=1)], axis=1)
         return np.maximum(1, np.rint(cum[:, -1]).astype(int)), cum
 
-    lo, hi = period / (50.0 * elements), period
-    for _ in range(50):
-        mid_h = np.sqrt(lo * hi)
-        if counts(mid_h)[0].sum() > elements:
-            lo = mid_h
-        else:
-            hi = mid_h
-    m, cum = counts(hi)
+    m, cum = counts(_far_size(lambda h: counts(h)[0].sum(), elements, period))
     s_nodes = []
     for k in range(len(ss)):
         frac = np.arange(m[k]) / m[k] * cum[k, -1]
         s_nodes.append(np.interp(frac, cum[k], ss[k]))
-    s_nodes = np.mod(np.concatenate(s_nodes), period)
-    order = np.argsort(s_nodes)
-    s_nodes = s_nodes[order]
+    s_nodes = np.sort(np.mod(np.concatenate(s_nodes), period))
     return Mesh(nodes=boundary.point(s_nodes), s=s_nodes, period=period)
+
+
+def _far_size(total, elements: int, period: float) -> float:
+    """Smallest far element size h (to 1e-9 relative) whose mesh has total(h) ≤ elements elements."""
+    lo, hi = period / (50.0 * elements), period
+    while hi > lo * (1.0 + 1e-9):
+        mid_h = np.sqrt(lo * hi)
+        if total(mid_h) > elements:
+            lo = mid_h
+        else:
+            hi = mid_h
+    return hi

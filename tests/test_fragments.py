@@ -52,3 +52,26 @@ def test_the_single_cut_walk_equals_the_shapely_split(convex):
                 answered += 1
                 assert fast == pytest.approx(fragments.smallest_piece_reference(v, line), abs=1e-10)
     assert answered > 0.25 * total
+
+
+def test_cuts_through_polygon_corners_are_walked():
+    """DEM contacts sit on grain corners: cuts from corner to corner or to an edge point."""
+    corner_to_edge = fragments.extend(np.array([[0.0, 0.0], [1.0, 0.5]]), 0.1)
+    assert fragments._cut_area(SQUARE, corner_to_edge) == pytest.approx(0.25, abs=1e-14)
+    diagonal = fragments.extend(np.array([[0.0, 0.0], [0.4, 0.6], [1.0, 1.0]]), 0.1)
+    assert fragments._cut_area(SQUARE, diagonal) == pytest.approx(0.5 - 0.1, abs=1e-14)
+    rng = np.random.default_rng(5)
+    answered = 0
+    for _ in range(300):
+        v = star(rng, int(rng.integers(4, 10)), convex=bool(rng.integers(2)))
+        P = v[rng.integers(len(v))]
+        b = gb.geometry.Boundary(v)
+        Q = v[rng.integers(len(v))] if rng.integers(2) else b.point(rng.uniform(0, b.perimeter))[0]
+        if np.linalg.norm(Q - P) < 0.1:
+            continue
+        line = fragments.extend(np.vstack([P, 0.5 * (P + Q) + rng.normal(0, 0.03, 2), Q]), 0.05)
+        fast = fragments._cut_area(v, line)
+        if np.isfinite(fast):
+            answered += 1
+            assert fast == pytest.approx(fragments.smallest_piece_reference(v, line), abs=1e-10)
+    assert answered > 100

@@ -1,11 +1,15 @@
 """End-to-end DEM cost: the energy-landscape criterion against the averaged-stress baseline on the
 same scenario and packing (issue 5, items 2 and 5), and where the time of a run goes.
 
-    python benchmarks/dem.py [--scenario oedometer_small] [--out docs/performance_dem.md]
+Section 5 of `python benchmarks/run.py`; alone:
 
-Both runs are timed side by side in one process (control runs off); the landscape run is then
-profiled with cProfile and its time split into pymunk stepping, contact extraction, breakage
-checks, replacement and output.
+    python benchmarks/dem.py [--scenario oedometer_small] [--repeats 2]
+
+A warm-up run of each criterion on a tiny packing compiles numba and imports matplotlib first, so
+neither lands on whichever criterion happens to run first. The timed runs then alternate
+(L, A, A, L, ...) and each criterion keeps its fastest run. The landscape run is profiled last with
+cProfile and its time split into pymunk stepping, contact extraction, breakage checks, replacement
+and output.
 """
 from __future__ import annotations
 
@@ -18,6 +22,9 @@ from pathlib import Path
 
 from granbreak import scenario
 from granbreak.dem import run_scenario
+
+AVERAGED = "von_mises"
+TARGET = 3.0            # wall-time ratio landscape / averaged (≤)
 
 # (label, [(file suffix, function name)]) — cumulative times of these functions
 CATEGORIES = [
@@ -53,32 +60,64 @@ def profile_split(sc, out):
     return total, rows
 
 
+def section(cfg, res):
+    """Markdown of the end-to-end comparison; res["dem"] gets the ratio."""
+    base = scenario.load(cfg["dem_scenario"]).replace(breakage={"control": False})
+    if cfg.get("dem_grains"):
+        base = base.replace(packing={"n_grains": cfg["dem_grains"], "deposit_steps": 800},
+                            loading={"n_stages": 3})
+    crits = ("landscape", AVERAGED)
+    runs = {c: base.replace(breakage={"criterion": c}) for c in crits}
+    tiny = base.replace(packing={"n_grains": 8, "deposit_steps": 300}, loading={"n_stages": 3})
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        for c in crits:                                   # warm-up: numba compiled, matplotlib imported
+            run_scenario(tiny.replace(breakage={"criterion": c}), tmp / f"warm_{c}", progress=False)
+        order = []
+        for k in range(cfg["repeats_dem"]):
+            order += list(crits) if k % 2 == 0 else list(crits)[::-1]
+        best = {}
+        for k, c in enumerate(order):
+            wall, result, summ = timed_run(runs[c], tmp / f"{c}_{k}")
+            if c not in best or wall < best[c][0]:
+                best[c] = (wall, result, summ)
+        total, split = profile_split(runs["landscape"], tmp / "profile")
+    rows = []
+    for c in crits:
+        wall, r, s = best[c]
+        steps = sum(st.steps for st in r.stages)
+        rows.append([c, f"{wall:.2f}", r.n_parents, r.stages[-1].n_grains, steps, r.n_checks,
+                     f"{r.model_time:.2f}", f"{1e3 * wall / steps:.3g}", f"{s['final_void_ratio']:.4f}"])
+    (wl, rl, _), (wa, ra, _) = best["landscape"], best[AVERAGED]
+    ratio = wl / wa
+    steps_l, steps_a = (sum(st.steps for st in r.stages) for r in (rl, ra))
+    per_step = (wl / steps_l) / (wa / steps_a)
+    res["dem"] = {"ratio": ratio, "per_step": per_step}
+    share = {label: t / total for label, t in split}
+    out = [f"## 5. End to end: `{base.name}`, landscape vs averaged-stress criterion ({AVERAGED}, Eq. 1)", "",
+           f"Same scenario and packing, control runs off, {len(order)} timed runs in the order "
+           f"{', '.join(order)} after a warm-up of each criterion on an 8-grain packing; each criterion's "
+           "fastest run. *checks* = grains handed to the model; *model time* = time inside it.", "",
+           "| criterion | wall [s] | breakages | final grains | DEM steps | checks | model time [s] "
+           "| wall per step [ms] | final e |",
+           "|---|---|---|---|---|---|---|---|---|"]
+    out += ["| " + " | ".join(map(str, r)) + " |" for r in rows]
+    out += ["", f"Wall-time ratio landscape / averaged: **{ratio:.2f}** (target ≤ {TARGET:g}); per DEM step "
+            f"{per_step:.2f}. The two criteria break different grains at different stresses, so the runs also "
+            "differ in how many grains they simulate and how long they relax; the per-step ratio takes out "
+            "the second.", "",
+            f"Where the time of the landscape run goes (cProfile, {total:.1f} s with profiling):", "",
+            "| part | time [s] | share |", "|---|---|---|"]
+    out += [f"| {label} | {t:.2f} | {100 * share[label]:.0f} % |" for label, t in split]
+    return "\n".join(out)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", default="oedometer_small")
-    ap.add_argument("--out", default=None, help="also write the tables to this markdown file")
+    ap.add_argument("--repeats", type=int, default=2, help="timed runs per criterion")
     ns = ap.parse_args(argv)
-    base = scenario.load(ns.scenario)
-    lines = [f"# End-to-end DEM cost: `{base.name}`", "",
-             "Generated by `python benchmarks/dem.py --scenario " + ns.scenario + "`; control runs off.", ""]
-    with tempfile.TemporaryDirectory() as tmp:
-        runs = {}
-        for crit in ("landscape", "von_mises"):
-            sc = base.replace(breakage={"criterion": crit, "control": False})
-            runs[crit] = timed_run(sc, Path(tmp) / crit)
-        lines += ["| criterion | wall time [s] | breakages | final e |", "|---|---|---|---|"]
-        for crit, (wall, res, summ) in runs.items():
-            lines.append(f"| {crit} | {wall:.1f} | {res.n_parents} | {summ['final_void_ratio']:.4f} |")
-        ratio = runs["landscape"][0] / runs["von_mises"][0]
-        lines += ["", f"Wall-time ratio landscape / averaged stress: **{ratio:.2f}** (target ≤ 3).", ""]
-        total, rows = profile_split(base.replace(breakage={"control": False}), Path(tmp) / "profile")
-        lines += [f"Where the time of the landscape run goes (cProfile, {total:.1f} s with profiling):", "",
-                  "| part | time [s] | share |", "|---|---|---|"]
-        lines += [f"| {label} | {t:.2f} | {100 * t / total:.0f} % |" for label, t in rows]
-    text = "\n".join(lines) + "\n"
-    print(text)
-    if ns.out:
-        Path(ns.out).write_text(text)
+    print(section({"dem_scenario": ns.scenario, "repeats_dem": ns.repeats}, {}))
     return 0
 
 

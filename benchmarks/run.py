@@ -29,6 +29,8 @@ from threadpoolctl import ThreadpoolController, threadpool_limits
 
 import granbreak as gb
 
+import dem
+
 ROOT = Path(__file__).resolve().parents[1]
 R = 1.0
 NU = 0.25
@@ -51,7 +53,9 @@ TARGETS = {
     "cold_hook556": 0.3,      # s, cold hook check at 556 elements (≤)
     "exponent": 1.1,          # scaling exponent of check_many (≤)
     "fem_ratio": 20.0,        # FEM time / BEM time at equal accuracy (≥)
+    "dem_ratio": dem.TARGET,  # end-to-end wall time, landscape / averaged stress (≤)
 }
+SCENARIO_ELEMENTS, SCENARIO_GRID = 32, 16   # the [model] of the shipped scenarios
 
 
 # --------------------------------------------------------------------------------------------
@@ -246,44 +250,51 @@ def section_hook(cfg, res):
     v, contacts = good_grain(np.random.default_rng(cfg["seed"]), mat, failures)
     disc = gb.geometry.disc_polygon(R, 4096)
     bz = brazilian(0.01)
-    cases = [(n, v, contacts, "hexagon") for n in cfg["hook_elements"]]
-    cases.append((cfg["hook_disc"], disc, bz, "disc"))
-    for n, vv, cc, _ in cases:                               # warm-up: numba compile excluded
-        gb.BreakageModel(mat, elements=n).check(vv, cc)
+    hold = 1e3                                       # eps far above the grain's ψ*: it holds
+    cases = [dict(key=f"hexagon{n}", label=f"hexagon ({len(contacts)} contacts), breaks", n=n, grid=32, v=v,
+                  c=contacts, eps=None) for n in cfg["hook_elements"]]
+    cases += [dict(key=f"hold_hexagon{n}", label=f"hexagon ({len(contacts)} contacts), holds", n=n, grid=32, v=v,
+                   c=contacts, eps=hold) for n in cfg["hook_elements"]]
+    cases.append(dict(key=f"dem_hexagon{SCENARIO_ELEMENTS}", label="hexagon, scenario resolution, holds",
+                      n=SCENARIO_ELEMENTS, grid=SCENARIO_GRID, v=v, c=contacts, eps=hold))
+    cases.append(dict(key=f"disc{cfg['hook_disc']}", label="disc (2 contacts)", n=cfg["hook_disc"], grid=32, v=disc,
+                      c=bz, eps=None))
+    for k in cases:                                                # warm-up: numba compile excluded
+        gb.BreakageModel(mat, elements=k["n"], grid=k["grid"]).check(k["v"], k["c"], k["eps"])
     avg = gb.BreakageModel(mat, criterion="von_mises")
     avg.check(v, contacts)
-    cached_models = {}
     tasks, inner, cold = {}, {}, {}
-    for n, vv, cc, name in cases:
-        key = f"{name}{n}"
-        cold["cold_" + key] = (lambda n=n, vv=vv, cc=cc: gb.BreakageModel(mat, elements=n).check(vv, cc))
-        m = cached_models[key] = gb.BreakageModel(mat, elements=n)
-        m.check(vv, cc)
-        m.check(vv, cc)                     # a shape may build its stress map on its second check
-        tasks["cached_" + key] = (lambda m=m, vv=vv, cc=cc: m.check(vv, cc))
-        inner["cached_" + key] = 5
+    for k in cases:
+        n, g, vv, cc, e = k["n"], k["grid"], k["v"], k["c"], k["eps"]
+        cold["cold_" + k["key"]] = (lambda n=n, g=g, vv=vv, cc=cc, e=e:
+                                    gb.BreakageModel(mat, elements=n, grid=g).check(vv, cc, e))
+        m = gb.BreakageModel(mat, elements=n, grid=g)
+        m.check(vv, cc, e)
+        m.check(vv, cc, e)                  # a shape builds its stress map on its second check
+        tasks["cached_" + k["key"]] = (lambda m=m, vv=vv, cc=cc, e=e: m.check(vv, cc, e))
+        inner["cached_" + k["key"]] = 5
     tasks["averaged"] = lambda: avg.check(v, contacts)
     inner["averaged"] = 50
     tm = rounds(tasks, cfg["repeats_small"], inner)
     tm.update({k: t for k, t in rounds(cold, cfg["repeats_big"]).items() if k != "ref"})
     rows = []
-    for n, vv, cc, name in cases:
-        key = f"{name}{n}"
-        c, w = tm["cold_" + key], tm["cached_" + key]
-        rows.append([f"{name} ({len(cc)} contacts)", n, ms(c), ms(w), c / w, w / tm["averaged"]])
+    for k in cases:
+        c, w = tm["cold_" + k["key"]], tm["cached_" + k["key"]]
+        rows.append([k["label"], k["n"], k["grid"], ms(c), ms(w), c / w, w / tm["averaged"]])
     res["hook"] = tm
-    verdict = cached_models[f"hexagon{cfg['hook_elements'][0]}"].check(v, contacts)
     base = f"hexagon{cfg['hook_elements'][0]}"
-    out = ["## 2. Hook cost per check (`BreakageModel.check`, landscape criterion, grid 32)", "",
+    verdict = gb.BreakageModel(mat, elements=cfg["hook_elements"][0]).check(v, contacts)
+    out = ["## 2. Hook cost per check (`BreakageModel.check`, landscape criterion)", "",
            f"Times in ms. *cold* = new model each call (operator, samples, traction map built; numba compiled "
            f"beforehand; median of {cfg['repeats_big']} interleaved rounds); *cached* = same model and vertices, repeated "
-           f"call (median of {cfg['repeats_small']} rounds of 5 calls).", "",
-           table(["grain", "elements", "cold", "cached", "cold / cached", "cached / averaged"], rows), "",
+           f"call (median of {cfg['repeats_small']} rounds of 5 calls). *breaks*: eps = 1, the grain breaks "
+           f"(load factor {verdict.load_factor:.3g}), so the check also traces the fragmenting lines along the ridges "
+           f"and cuts {len(verdict.fragments)} fragments — once in a grain's life; *holds*: eps = {hold:g}, the check "
+           "every other step of the grain's life. *scenario resolution*: the `[model]` of the shipped scenarios.", "",
+           table(["grain", "elements", "grid", "cold", "cached", "cold / cached", "cached / averaged"], rows), "",
            f"Averaged-stress baseline (`criterion=\"von_mises\"`) on the same hexagon: {ms(tm['averaged'])} ms; "
            f"landscape cached ({cfg['hook_elements'][0]} el.) / averaged = "
-           f"**{tm['cached_' + base] / tm['averaged']:.3g}**. "
-           f"The hexagon's verdict at eps = 1: broken = {verdict.broken}, load factor = {verdict.load_factor:.3g} "
-           "(a broken verdict also cuts fragments, which is part of the time)."]
+           f"**{tm['cached_' + base] / tm['averaged']:.3g}**."]
     if failures:
         out += ["", f"Grains skipped because the check raised: {len(failures)} (first: `{failures[0][:120]}`)."]
     return "\n".join(out)
@@ -297,7 +308,7 @@ def big_cache_model(mat, n):
         kw["cache_size"] = n + 10
     if "cache_bytes" in params:
         kw["cache_bytes"] = max(n, 1) * (16 << 20)
-    return gb.BreakageModel(mat, elements=64, **kw)
+    return gb.BreakageModel(mat, elements=SCENARIO_ELEMENTS, grid=SCENARIO_GRID, **kw)
 
 
 def cache_bytes(model) -> float:
@@ -360,7 +371,8 @@ def section_scaling(cfg, res):
     Tc = {N: statistics.median(common[N]) for N in sizes}
     rows = [[N, f"{T[N]:.3g}", ms(T[N] / N), ms(Tm[N] / N), (Tm[N] / N) / (Tm[sizes[0]] / sizes[0]),
              ms(Tc[N]), Tc[N] / Tc[sizes[0]]] for N in sizes]
-    out = ["## 3. Scaling (`model.check_many`, distinct random DEM grains, 64 elements, cached operators)", "",
+    out = [f"## 3. Scaling (`model.check_many`, distinct random DEM grains, scenario resolution: {SCENARIO_ELEMENTS} "
+           f"elements, grid {SCENARIO_GRID}, cached operators)", "",
            f"Each size is the first N grains of one pool; a first pass built the cached shapes "
            f"({ms(t_first / len(pool))} ms per grain). Each timed pass calls `check_many` on consecutive "
            f"{CH}-grain slices of the N items and sums them; passes run in the order "
@@ -524,11 +536,12 @@ def summary(res):
         rows.append(["warm evaluation, 556 el., 1000 pts", "≈ 1 ms", ms(t["warm"]),
                      "yes" if t["warm"] <= 1.2 * TARGETS["warm"] else "no"])
     hook = res.get("hook", {})
-    cached = [k for k in hook if k.startswith("cached_hexagon")]
-    if cached:
-        k = min(cached, key=lambda s: int(s.removeprefix("cached_hexagon")))
-        rows.append([f"cached DEM-size check ({k.removeprefix('cached_hexagon')} el.)", "≤ 2 ms", ms(hook[k]),
-                     "yes" if hook[k] <= TARGETS["cached_dem"] else "no"])
+    for prefix, what in (("cached_hold_hexagon", "holds"), ("cached_hexagon", "breaks, fragments cut")):
+        cached = [k for k in hook if k.startswith(prefix)]
+        if cached:
+            k = min(cached, key=lambda s: int(s.removeprefix(prefix)))
+            rows.append([f"cached DEM-size check, {k.removeprefix(prefix)} el., grain {what}", "≤ 2 ms",
+                         ms(hook[k]), "yes" if hook[k] <= TARGETS["cached_dem"] else "no"])
     cold = [k for k in hook if k.startswith("cold_disc")]
     if cold:
         k = cold[0]
@@ -537,6 +550,10 @@ def summary(res):
     if "scaling" in res:
         s = res["scaling"]["slope_med"]
         rows.append(["scaling exponent of check_many", "≤ 1.1", f"{s:.3f}", "yes" if s <= TARGETS["exponent"] else "no"])
+    if "dem" in res:
+        r = res["dem"]["ratio"]
+        rows.append(["end to end, landscape / averaged wall time", "≤ 3", f"{r:.3g}",
+                     "yes" if r <= TARGETS["dem_ratio"] else "no"])
     if "fem" in res:
         r = res["fem"]["ratio"]
         rows.append(["FEM / BEM time at 1e-3", "≥ 20", f"{r:.3g}", "yes" if r >= TARGETS["fem_ratio"] else "no"])
@@ -602,22 +619,21 @@ def machine():
 
 def config(quick: bool, tiny: bool) -> dict:
     cfg = dict(seed=0, bem_elements=(100, 200, 556), hook_elements=(64, 128), hook_disc=556,
-               scaling=(500, 1000, 2000), repeats_big=5, repeats_small=7, repeats_scaling=2, chunk=50,
+               scaling=(500, 1000, 2000, 4000), repeats_big=5, repeats_small=7, repeats_scaling=2, chunk=50,
                repeats_fem=3, fem_bem_elements=(16, 24, 32, 48, 64, 96, 128, 192, 256),
-               fem_nref=(4, 5, 6, 7))
+               fem_nref=(4, 5, 6, 7), dem_scenario="oedometer_small", dem_grains=None, repeats_dem=2)
     if quick:
-        cfg.update(scaling=(50, 100, 200), repeats_big=2, repeats_small=5, repeats_scaling=1, chunk=10,
-                   fem_nref=(4, 5, 6),
-                   repeats_fem=1)
+        cfg.update(scaling=(50, 100, 200, 400), repeats_big=2, repeats_small=5, repeats_scaling=1, chunk=10,
+                   fem_nref=(4, 5, 6), repeats_fem=1, repeats_dem=1)
     if tiny:
         cfg.update(bem_elements=(32, 64), hook_elements=(32,), hook_disc=64, scaling=(4, 8, 16), chunk=4,
                    repeats_big=2, repeats_small=2, repeats_scaling=1, fem_bem_elements=(16, 32),
-                   fem_nref=(4,), repeats_fem=1)
+                   fem_nref=(4,), repeats_fem=1, dem_grains=10, repeats_dem=1)
     return cfg
 
 
 NOTES_MARK = "<!-- notes: everything from this line on is hand-written and kept when run.py rewrites the file -->"
-SECTIONS = {"1": section_bem, "2": section_hook, "3": section_scaling, "4": section_fem}
+SECTIONS = {"1": section_bem, "2": section_hook, "3": section_scaling, "4": section_fem, "5": dem.section}
 
 
 def main(argv=None):
@@ -625,13 +641,13 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="smaller scaling sizes and fewer repeats (< 60 s)")
     ap.add_argument("--tiny", action="store_true", help="tiny sizes for the smoke test (numbers meaningless)")
     ap.add_argument("--out", type=Path, help="also write the report (markdown) to this file")
-    ap.add_argument("--sections", default="1,2,3,4", help="comma-separated subset of 1,2,3,4")
+    ap.add_argument("--sections", default="1,2,3,4,5", help="comma-separated subset of 1,2,3,4,5")
     args = ap.parse_args(argv)
     cfg = config(args.quick, args.tiny)
     wanted = [s.strip() for s in args.sections.split(",") if s.strip()]
     bad = [s for s in wanted if s not in SECTIONS]
     if bad:
-        ap.error(f"unknown sections {bad}; choose from 1,2,3,4")
+        ap.error(f"unknown sections {bad}; choose from 1,2,3,4,5")
     t_start = time.perf_counter()
     mode = "tiny" if args.tiny else ("quick" if args.quick else "full")
     head = ["# granbreak performance", "",

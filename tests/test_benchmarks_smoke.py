@@ -1,4 +1,4 @@
-"""Smoke test of benchmarks/run.py: sections 1–3 at tiny sizes print their tables with finite numbers.
+"""Smoke test of benchmarks/run.py: sections 1–3 and 5 at tiny sizes print their tables with finite numbers.
 
 No timing assertions: the numbers depend on the machine and its load.
 """
@@ -14,8 +14,9 @@ ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "benchmarks" / "run.py"
 HEADERS = {
     "## 1. BEM solver": "| elements | cold 500 pts | cold 1000 pts | operator | traction map 1000 | warm eval 1000 |",
-    "## 2. Hook cost per check": "| grain | elements | cold | cached | cold / cached | cached / averaged |",
+    "## 2. Hook cost per check": "| grain | elements | grid | cold | cached | cold / cached | cached / averaged |",
     "## 3. Scaling": "| N grains | total [s] | per grain [ms] |",
+    "## 5. End to end": "| criterion | wall [s] | breakages | final grains | DEM steps | checks |",
 }
 NOTES_MARK = "<!-- notes: everything from this line on is hand-written and kept when run.py rewrites the file -->"
 NUMBER = re.compile(r"^[-+]?(\d+(\.\d*)?|\.\d+)([eE][-+]?\d+)?$")
@@ -25,7 +26,7 @@ NUMBER = re.compile(r"^[-+]?(\d+(\.\d*)?|\.\d+)([eE][-+]?\d+)?$")
 def report(tmp_path_factory):
     out = tmp_path_factory.mktemp("bench") / "performance.md"
     out.write_text("stale table\n" + NOTES_MARK + "\nhand-written notes\n")
-    proc = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--tiny", "--sections", "1,2,3", "--out", str(out)],
+    proc = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--tiny", "--sections", "1,2,3,5", "--out", str(out)],
                           capture_output=True, text=True, timeout=240, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return proc.stdout, out.read_text()
@@ -61,6 +62,8 @@ def test_numbers_are_finite(report):
     m = re.search(r"Fitted exponent of time vs N: \*\*([^*]+)\*\*", stdout)
     assert m and math.isfinite(float(m.group(1)))
     m = re.search(r"landscape cached \(\d+ el\.\) / averaged = \*\*([^*]+)\*\*", stdout)
+    assert m and float(m.group(1)) > 0
+    m = re.search(r"Wall-time ratio landscape / averaged: \*\*([^*]+)\*\*", stdout)
     assert m and float(m.group(1)) > 0
 
 

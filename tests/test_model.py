@@ -33,10 +33,10 @@ def test_diametric_load_factor_connection_point_and_halves(model):
     areas = np.array([gb.geometry.area(f) for f in vd.fragments])
     np.testing.assert_allclose(areas.sum(), gb.geometry.area(DISC), rtol=1e-9)
     np.testing.assert_allclose(areas / areas.sum(), 0.5, atol=0.02)
-    cut = np.vstack(vd.lines[0])
-    inside = cut[np.linalg.norm(cut, axis=1) < 0.95 * R]
-    direction = np.linalg.svd(inside - inside.mean(axis=0))[2][0]
-    assert np.degrees(np.arccos(abs(direction[1]))) < 2.0
+    cut = np.vstack(vd.lines[0])                        # the line joining the contacts, as drawn
+    direction = np.linalg.svd(cut - cut.mean(axis=0))[2][0]
+    assert np.degrees(np.arccos(min(abs(direction[1]), 1.0))) < 2.0
+    assert np.abs(cut[:, 0]).max() < 0.02 * R
     for f in vd.fragments:
         assert shapely.Polygon(f).is_valid and gb.geometry.signed_area(f) > 0
 

@@ -30,7 +30,7 @@ TARGET = 3.0            # wall-time ratio landscape / averaged (≤)
 CATEGORIES = [
     ("pymunk step", [("pymunk/space.py", "step")]),
     ("contact extraction", [("granbreak/dem/world.py", "arbiters"), ("granbreak/dem/contacts.py", "sanitize")]),
-    ("breakage checks", [("granbreak/model.py", "check_many")]),
+    ("breakage checks", [("granbreak/model.py", "check_many"), ("granbreak/pool.py", "check_many")]),
     ("replacement", [("granbreak/dem/oedometer.py", "replace")]),
     ("output (CSV, JSON, figures)", [("granbreak/dem/run.py", "write_result"),
                                      ("granbreak/dem/oedometer.py", "snapshot")]),

@@ -111,6 +111,7 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "elements": (int, 48, lambda v: v >= 8),        # boundary elements per grain
         "grid": (int, 24, lambda v: v >= 8),            # sample spacings across a grain
         "screen": (bool, False, None),                  # skip provably holding grains' lines
+        "workers": (int, 0, _nonneg),                   # check processes (0: one per core, 1: none)
     },
     "output": {
         "snapshots": (int, 3, _nonneg),                 # packing pictures at a few stages

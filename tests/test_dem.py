@@ -203,8 +203,11 @@ def test_small_outputs_contract(small_run):
 
 
 @pytest.mark.slow
-def test_small_same_seed_identical_csvs(small_run, tmp_path):
-    sc = small_run["sc"].replace(breakage={"control": False})
+def test_small_same_seed_identical_csvs_serial_or_pooled(small_run, tmp_path):
+    """The same seed gives the same CSVs whether the checks run in this process or on workers."""
+    assert small_run["sc"]["model"]["workers"] == 1                  # the fixture: in its own process
+    other = 2
+    sc = small_run["sc"].replace(breakage={"control": False}, model={"workers": other})
     run_scenario(sc, tmp_path, progress=False)
     for name in ("ncl.csv", "psd.csv", "events.csv"):
         assert (tmp_path / name).read_text() == (small_run["out"] / name).read_text(), name

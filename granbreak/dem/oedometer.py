@@ -37,9 +37,15 @@ def make_material(sc) -> Material:
     return Material(nu=m["nu"], eps=m["eps"], thickness=m["thickness"], **kw)
 
 
-def default_model_factory(material, criterion, **resolution):
-    """granbreak.BreakageModel(material, criterion, **resolution)."""
-    from granbreak import BreakageModel
+def default_model_factory(material, criterion, workers=1, **resolution):
+    """granbreak.BreakageModel(material, criterion, **resolution); the landscape criterion with
+    workers ≠ 1 runs on a granbreak.CheckPool (workers = 0: one process per core)."""
+    from granbreak import BreakageModel, CheckPool
+    if criterion == "landscape" and workers != 1:
+        pool = CheckPool(material, workers=workers or None, criterion=criterion, **resolution)
+        if pool.workers > 1:
+            return pool
+        pool.close()
     return BreakageModel(material, criterion=criterion, **resolution)
 
 
@@ -414,6 +420,8 @@ class Oedometer:
             bar.update(1)
             sigma_prev = sigma_v
         bar.close()
+        if hasattr(self.model, "close"):             # a pool's workers are done
+            self.model.close()
         area_now = math.fsum(replacement.polygon_mass_properties(g.vertices)[0]
                              for g in self.world.grains.values())
         cons = self.result.conservation

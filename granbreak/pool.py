@@ -1,0 +1,153 @@
+"""Breakage checks on worker processes: the checks of one DEM step spread over the cores.
+
+Each shape always goes to the same worker (by a hash of its vertices), so that worker's
+BreakageModel keeps its operator and traction map; a worker sees the same sequence of checks of
+a shape as a single model would, so the verdicts are the same. Workers run one BLAS and one numba
+thread each: the cores are shared out by processes, not by threads.
+"""
+from __future__ import annotations
+
+import multiprocessing
+import os
+import pickle
+import weakref
+import zlib
+
+
+from .model import BreakageModel, _key
+from .records import Material
+
+
+def default_workers() -> int:
+    """Worker processes when none are asked for: one per core, at most 8 (1 on a single core)."""
+    return max(1, min(8, os.cpu_count() or 1))
+
+
+class CheckPool:
+    """BreakageModel.check / check_many run by `workers` processes, each holding its own model.
+
+    material and model_kwargs are those of gb.BreakageModel. Use as a context manager or call
+    close(); the workers also end with the interpreter.
+    """
+
+    def __init__(self, material: Material, workers: int | None = None, **model_kwargs):
+        BreakageModel(material, **model_kwargs)              # bad arguments fail here, not in a worker
+        self.workers = default_workers() if workers is None else int(workers)
+        if self.workers < 1:
+            raise ValueError(f"workers must be at least 1, got {workers!r}.")
+        ctx = multiprocessing.get_context("spawn")           # safe with threads (BLAS, numba) in the parent
+        self._conns, procs = [], []
+        for _ in range(self.workers):
+            parent, child = ctx.Pipe()
+            p = ctx.Process(target=_serve, args=(child, material, model_kwargs), daemon=True)
+            p.start()
+            child.close()
+            self._conns.append(parent)
+            procs.append(p)
+        self._finalizer = weakref.finalize(self, _shutdown, self._conns, procs)
+
+    def check(self, vertices, contacts, eps: float | None = None):
+        return self.check_many([(vertices, contacts, eps)])[0]
+
+    def check_many(self, items) -> list:
+        """Verdicts for a list of (vertices, contacts, eps), in order; the first error is raised."""
+        items = list(items)
+        parts = [[] for _ in self._conns]
+        for k, item in enumerate(items):
+            parts[_worker_of(item[0], self.workers)].append((k, item))
+        for conn, part in zip(self._conns, parts):
+            if part:
+                conn.send(part)
+        out, error = [None] * len(items), None
+        for conn, part in zip(self._conns, parts):
+            if not part:
+                continue
+            try:
+                answers = conn.recv()
+            except EOFError:
+                raise RuntimeError("a granbreak check worker died; see its message above.") from None
+            for k, ok, value in answers:
+                if ok:
+                    out[k] = value
+                elif error is None:
+                    error = value
+        if error is not None:
+            raise error
+        return out
+
+    def close(self):
+        self._finalizer()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+
+def _worker_of(vertices, workers: int) -> int:
+    key = _key(vertices)
+    return zlib.crc32(key) % workers if key is not None else 0
+
+
+def _serve(conn, material, model_kwargs):
+    """Worker loop: lists of (index, (vertices, contacts, eps)) in, (index, ok, verdict or error) out."""
+    import numba
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1)
+    numba.set_num_threads(1)
+    model = BreakageModel(material, **model_kwargs)
+    _warm_up(material, model_kwargs)
+    while True:
+        try:
+            batch = conn.recv()
+        except EOFError:
+            return
+        if batch is None:
+            return
+        answers = []
+        for k, item in batch:
+            try:
+                answers.append((k, True, model.check(*item)))
+            except Exception as e:                     # noqa: BLE001 — handed back to the caller
+                answers.append((k, False, _picklable(e)))
+        conn.send(answers)
+
+
+def _warm_up(material, model_kwargs):
+    """One breaking check on a throwaway model: loads every compiled kernel before the first batch."""
+    from .geometry import disc_polygon
+    from .records import Contact
+
+    v = disc_polygon(1.0, 8)
+    contacts = [Contact(v[0], -v[0]), Contact(v[4], -v[4])]
+    warm = BreakageModel(material, **model_kwargs)
+    for _ in range(2):                                 # the second check builds the traction map
+        try:
+            warm.check(v, contacts, eps=1e-9)
+        except Exception:                              # noqa: BLE001 — only a warm-up
+            return
+
+
+def _picklable(e: Exception) -> Exception:
+    try:
+        pickle.dumps(e)
+        return e
+    except Exception:                                  # noqa: BLE001
+        return RuntimeError(f"{type(e).__name__}: {e}")
+
+
+def _shutdown(conns, procs):
+    for conn in conns:
+        try:
+            conn.send(None)
+        except (OSError, BrokenPipeError):
+            pass
+    for p in procs:
+        p.join(timeout=5)
+        if p.is_alive():
+            p.terminate()
+    for conn in conns:
+        conn.close()

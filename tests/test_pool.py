@@ -1,0 +1,48 @@
+import numpy as np
+import pytest
+
+import granbreak as gb
+
+MAT = gb.Material(nu=0.25, eps=1.0)
+
+
+def grains(n, seed=0):
+    """Random hexagons under three equilibrated compressive contacts."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        th = np.sort(rng.uniform(0, 2 * np.pi, 6))
+        th = np.linspace(0, 2 * np.pi, 6, endpoint=False) + th[0] if np.diff(th).min() < 0.4 else th
+        v = np.column_stack([np.cos(th), np.sin(th)]) * rng.uniform(0.8, 1.2, (6, 1))
+        mids = 0.5 * (v + np.roll(v, -1, axis=0))[[0, 2, 4]]
+        f = -mids / np.linalg.norm(mids, axis=1, keepdims=True)
+        f[2] = -(f[0] + f[1])
+        out.append((v, [gb.Contact(p, q) for p, q in zip(mids, f)], float(rng.uniform(0.3, 3.0))))
+    return out
+
+
+def test_pool_verdicts_equal_one_models_on_first_and_later_checks():
+    items = grains(12)
+    model = gb.BreakageModel(MAT, elements=32, grid=16)
+    with gb.CheckPool(MAT, workers=2, elements=32, grid=16) as pool:
+        for _ in range(3):                      # direct solve, then the traction map, then cached
+            serial, parallel = model.check_many(items), pool.check_many(items)
+            for a, b in zip(serial, parallel):
+                assert a.broken == b.broken and a.load_factor == b.load_factor
+                assert len(a.fragments) == len(b.fragments)
+                for f, g in zip(a.fragments, b.fragments):
+                    np.testing.assert_array_equal(f, g)
+        assert sum(v.broken for v in serial) not in (0, len(items))     # both kinds of verdict seen
+
+
+def test_pool_hands_back_the_models_errors():
+    v, contacts, eps = grains(1)[0]
+    bad = [gb.Contact((5.0, 5.0), (1.0, 0.0))] + contacts[1:]
+    with gb.CheckPool(MAT, workers=2, elements=32, grid=16) as pool:
+        with pytest.raises(ValueError, match="from the boundary"):
+            pool.check_many([(v, contacts, eps), (v, bad, eps)])
+        assert pool.check(v, contacts, eps).load_factor > 0         # still serving after an error
+    with pytest.raises(ValueError, match="workers"):
+        gb.CheckPool(MAT, workers=0)
+    with pytest.raises(ValueError, match="criterion"):
+        gb.CheckPool(MAT, workers=2, criterion="nonsense")

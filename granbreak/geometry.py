@@ -22,7 +22,7 @@ def as_polygon(vertices, name: str = "vertices") -> np.ndarray:
         raise ValueError(f"{name} contains NaN or infinite coordinates.")
     v = flush(v, np.abs(v).max())
     if len(v) >= 3:                       # drop repeated consecutive vertices (and a closing repeat)
-        step = np.linalg.norm(v - np.roll(v, 1, axis=0), axis=1)
+        step = np.hypot(*(v - np.concatenate([v[-1:], v[:-1]])).T)
         v = v[step > 1e-12 * max(step.max(), 1e-300)]
     if len(v) < 3:
         raise ValueError(f"{name} needs at least three distinct vertices, got {len(v)}.")
@@ -44,7 +44,7 @@ def flush(a, scale: float) -> np.ndarray:
 
 def signed_area(v: np.ndarray) -> float:
     x, y = v[:, 0], v[:, 1]
-    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+    return 0.5 * float(np.dot(x[:-1], y[1:]) - np.dot(x[1:], y[:-1]) + x[-1] * y[0] - x[0] * y[-1])
 
 
 def area(v) -> float:

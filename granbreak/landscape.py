@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
 
 import numpy as np
 from numba import njit
@@ -50,6 +49,11 @@ class Grid:
         the nearest sample that has it and the one-sided gradient is corrected with it (both exact
         for a quadratic).
         """
+        return _derivatives(np.ascontiguousarray(values, dtype=float), self.ij, self.table, self.indptr,
+                            self.indices, self.h)
+
+    def derivatives_reference(self, values):
+        """Plain-numpy twin of `derivatives`, for the tests."""
         nx, ny = self.table.shape
         V = np.full((nx + 2, ny + 2), np.nan)
         I, J = self.ij[:, 0] + 1, self.ij[:, 1] + 1
@@ -59,7 +63,19 @@ class Grid:
         hxx = (xp - 2 * c + xm) / h**2
         hyy = (yp - 2 * c + ym) / h**2
         hxy = (V[I + 1, J + 1] - V[I + 1, J - 1] - V[I - 1, J + 1] + V[I - 1, J - 1]) / (4 * h * h)
-        hess = self._fill(np.stack([np.stack([hxx, hxy], -1), np.stack([hxy, hyy], -1)], -2))
+        hess = np.stack([np.stack([hxx, hxy], -1), np.stack([hxy, hyy], -1)], -2)
+        M = len(self.points)
+        nb = np.repeat(np.arange(M)[:, None], 8, axis=1)   # k-th listed neighbour, the sample itself if none
+        counts = np.diff(self.indptr)
+        nb[np.repeat(np.arange(M), counts), np.arange(len(self.indices)) - np.repeat(self.indptr[:-1], counts)] = \
+            self.indices
+        for _ in range(3):
+            if not np.isnan(hess).any():
+                break
+            for src in nb.T:
+                take = np.isnan(hess) & ~np.isnan(hess[src])
+                hess[take] = hess[src][take]
+        hess = np.nan_to_num(hess)
 
         def first(p, m, curvature):
             one_sided = np.where(np.isnan(p), (c - m) / h + 0.5 * h * curvature, (p - c) / h - 0.5 * h * curvature)
@@ -67,27 +83,6 @@ class Grid:
 
         grad = np.column_stack([first(xp, xm, hess[:, 0, 0]), first(yp, ym, hess[:, 1, 1])])
         return grad, hess
-
-    @cached_property
-    def _neighbours(self) -> np.ndarray:
-        """(M,8) neighbour of each sample in each direction, the sample itself where there is none."""
-        M = len(self.points)
-        nb = np.repeat(np.arange(M)[:, None], 8, axis=1)
-        counts = np.diff(self.indptr)
-        rows = np.repeat(np.arange(M), counts)
-        cols = np.arange(len(self.indices)) - np.repeat(self.indptr[:-1], counts)
-        nb[rows, cols] = self.indices
-        return nb
-
-    def _fill(self, field):
-        """Replace NaN entries (samples at the edge) by the entries of a neighbour that has them."""
-        for _ in range(3):
-            if not np.isnan(field).any():
-                break
-            for src in self._neighbours.T:
-                take = np.isnan(field) & ~np.isnan(field[src])
-                field[take] = field[src][take]
-        return np.nan_to_num(field)
 
     def interpolate(self, field, x):
         """Bilinear interpolation of a per-sample field at x (2,); None outside the samples."""
@@ -101,6 +96,64 @@ class Grid:
                 acc = acc + w * field[self.table[i, j]]
                 wsum += w
         return acc / wsum if wsum > 0.25 else None
+
+
+@njit(cache=True)
+def _at(values, table, i, j):
+    """Value at grid index (i, j); NaN where there is no sample."""
+    if 0 <= i < table.shape[0] and 0 <= j < table.shape[1] and table[i, j] >= 0:
+        return values[table[i, j]]
+    return np.nan
+
+
+@njit(cache=True)
+def _derivatives(values, ij, table, indptr, indices, h):
+    M = values.size
+    hess = np.empty((M, 2, 2))
+    side = np.empty((M, 4))                       # values at +x, −x, +y, −y (NaN: none)
+    for k in range(M):
+        i, j = ij[k, 0], ij[k, 1]
+        c = values[k]
+        xp, xm = _at(values, table, i + 1, j), _at(values, table, i - 1, j)
+        yp, ym = _at(values, table, i, j + 1), _at(values, table, i, j - 1)
+        side[k, 0], side[k, 1], side[k, 2], side[k, 3] = xp, xm, yp, ym
+        hess[k, 0, 0] = (xp - 2.0 * c + xm) / (h * h)
+        hess[k, 1, 1] = (yp - 2.0 * c + ym) / (h * h)
+        hxy = (_at(values, table, i + 1, j + 1) - _at(values, table, i + 1, j - 1)
+               - _at(values, table, i - 1, j + 1) + _at(values, table, i - 1, j - 1)) / (4.0 * h * h)
+        hess[k, 0, 1] = hxy
+        hess[k, 1, 0] = hxy
+    for _ in range(3):                            # edge samples take a neighbour's Hessian
+        if not np.isnan(hess).any():
+            break
+        for slot in range(8):
+            prev = hess.copy()
+            for k in range(M):
+                src = indices[indptr[k] + slot] if slot < indptr[k + 1] - indptr[k] else k
+                for a in range(2):
+                    for b in range(2):
+                        if np.isnan(hess[k, a, b]) and not np.isnan(prev[src, a, b]):
+                            hess[k, a, b] = prev[src, a, b]
+    for k in range(M):
+        for a in range(2):
+            for b in range(2):
+                if np.isnan(hess[k, a, b]):
+                    hess[k, a, b] = 0.0
+    grad = np.zeros((M, 2))
+    for k in range(M):
+        c = values[k]
+        for d in range(2):
+            p, m, curv = side[k, 2 * d], side[k, 2 * d + 1], hess[k, d, d]
+            if np.isnan(p) and np.isnan(m):
+                g = 0.0
+            elif np.isnan(p):
+                g = (c - m) / h + 0.5 * h * curv
+            elif np.isnan(m):
+                g = (p - c) / h - 0.5 * h * curv
+            else:
+                g = 0.5 * (p - m) / h
+            grad[k, d] = g
+    return grad, hess
 
 
 def sample_grid(vertices: np.ndarray, n: int = 32) -> Grid:

@@ -87,3 +87,13 @@ def test_compiled_ridge_trace_equals_its_numpy_twin():
         ref = landscape.trace_ridge_reference(g, grad, hess, start, target, 0.1, heading=heading)
         assert fast.shape == ref.shape
         np.testing.assert_allclose(fast, ref, atol=1e-12)
+
+
+def test_compiled_derivatives_equal_their_numpy_twin():
+    rng = np.random.default_rng(4)
+    for v, n in ((SQUARE, 17), (np.array([[-1, -1], [1, -1], [1, 1], [0.2, 0.1], [-1, 1.0]]), 23),
+                 (gb.geometry.disc_polygon(1.0, 7), 12)):
+        g = landscape.sample_grid(v, n)
+        f = rng.normal(size=len(g.points))
+        for a, b in zip(g.derivatives(f), g.derivatives_reference(f)):
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)

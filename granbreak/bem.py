@@ -132,10 +132,11 @@ class Operator:
                 t[(j - 1) % n, 1] = x[j]
         return u, t
 
-    def interior_maps(self, points: np.ndarray):
-        """D (3M,4N) and S (3M,2N): σ at the points = D t − S u."""
+    def interior_maps(self, points: np.ndarray, per_element: bool = False):
+        """D (3M,4N) and S (3M,2N): σ at the points = D t − S u (D (3M,2N) on one constant
+        traction per element if per_element)."""
         pts = self.check_points(points)
-        return kernels.interior(pts, self.mesh.nodes, self.nu)
+        return kernels.interior(pts, self.mesh.nodes, self.nu, per_element)
 
     def check_points(self, points) -> np.ndarray:
         pts = np.ascontiguousarray(np.asarray(points, dtype=float).reshape(-1, 2))
@@ -166,6 +167,14 @@ class Operator:
             X = sla.lu_solve(self._bordered_lu, rhs, check_finite=False)[:n2]
             return D - S @ X
 
+    def element_traction_map(self, D_element: np.ndarray, S: np.ndarray) -> np.ndarray:
+        """Matrix (3M, 2N) from one constant traction per element to stress at the points of the
+        interior maps `interior_maps(points, per_element=True)`: `traction_map` for such loads."""
+        rhs = np.vstack([per_element(self.G), np.zeros((3, 2 * self.mesh.n))])
+        with one_blas_thread():
+            X = sla.lu_solve(self._bordered_lu, rhs, check_finite=False)[:2 * self.mesh.n]
+            return D_element - S @ X
+
     def default_width(self) -> float:
         return default_width(self.boundary.perimeter, self.elements)
 
@@ -173,6 +182,13 @@ class Operator:
     def d_eq(self) -> float:
         """Area-equivalent diameter of the shape [m]."""
         return equivalent_diameter(self.vertices)
+
+
+def per_element(A: np.ndarray) -> np.ndarray:
+    """Columns of element-end tractions (…, 4N) summed over the two ends: (…, 2N), the action of
+    one constant traction per element."""
+    ends = A.reshape(len(A), -1, 2, 2)
+    return (ends[:, :, 0] + ends[:, :, 1]).reshape(len(A), -1)
 
 
 def default_width(perimeter: float, elements: int) -> float:

@@ -168,15 +168,15 @@ def _assemble(nodes, nu):
 _IJ = np.array([[0, 0], [1, 1], [0, 1]])
 
 
-def _interior(points, nodes, nu):
+def _interior(points, nodes, nu, per_element):
     """Somigliana stress maps at interior points: σ = D t − S u.
 
-    Returns D (3M, 4N) acting on element-end tractions and S (3M, 2N) on nodal displacements,
-    rows 3p + c for c ∈ (xx, yy, xy).
+    Returns D (3M, 4N) acting on element-end tractions — (3M, 2N) on one constant traction per
+    element if per_element — and S (3M, 2N) on nodal displacements, rows 3p + c for c ∈ (xx, yy, xy).
     """
     M = points.shape[0]
     N = nodes.shape[0]
-    D = np.zeros((3 * M, 4 * N))
+    D = np.zeros((3 * M, 2 * N if per_element else 4 * N))
     S = np.zeros((3 * M, 2 * N))
     cd = 1.0 / (4.0 * np.pi * (1.0 - nu))
     cs = 2.0 / (4.0 * np.pi * (1.0 - nu))
@@ -212,8 +212,11 @@ def _interior(points, nodes, nu):
                             + 2.0 * nu * (n_[i] * dr[j] * dr[k] + n_[j] * dr[i] * dr[k])
                             + c12 * (2.0 * n_[k] * dr[i] * dr[j] + n_[j] * dki + n_[i] * dkj)
                             - c14 * n_[k] * dij) * w
-                        D[3 * p + c, 4 * e + k] += dval * N0
-                        D[3 * p + c, 4 * e + 2 + k] += dval * N1
+                        if per_element:
+                            D[3 * p + c, 2 * e + k] += dval
+                        else:
+                            D[3 * p + c, 4 * e + k] += dval * N0
+                            D[3 * p + c, 4 * e + 2 + k] += dval * N1
                         S[3 * p + c, 2 * j0 + k] += sval * N0
                         S[3 * p + c, 2 * j1 + k] += sval * N1
     return D, S
@@ -249,12 +252,12 @@ def assemble(nodes, nu):
     return kernel(nodes, nu)
 
 
-def interior(points, nodes, nu):
+def interior(points, nodes, nu, per_element: bool = False):
     """Somigliana stress maps at interior points: σ = D t − S u.
 
-    Returns D (3M, 4N) acting on element-end tractions and S (3M, 2N) on nodal displacements,
-    rows 3p + c for c ∈ (xx, yy, xy).
+    Returns D (3M, 4N) acting on element-end tractions — (3M, 2N) on one constant traction per
+    element if per_element — and S (3M, 2N) on nodal displacements, rows 3p + c for c ∈ (xx, yy, xy).
     """
     work = points.shape[0] * nodes.shape[0]
     kernel = _interior_parallel if work > PARALLEL_WORK else _interior_serial
-    return kernel(points, nodes, nu)
+    return kernel(points, nodes, nu, bool(per_element))

@@ -17,31 +17,36 @@ SCREEN_MARGIN = 0.05    # refining a saddle moves its level far less than this
 
 class _Shape:
     """What depends only on a particle's shape: BEM operator, samples and their graph, and — from
-    its second check on — the map from element tractions to stress at the samples."""
+    its second check on — the map from element tractions to stress at the samples.
+
+    Tractions on a cached shape are constant per element, so the map acts on one traction per
+    element: (3M, 2N), column-major so that a check reads only the loaded columns. A shape loaded
+    once (a passing fragment) never pays for it: its first check is a direct evaluation, whose
+    interior maps are kept to build the map at the second.
+    """
 
     def __init__(self, vertices, nu, plane, elements, grid):
         self.op = bem.Operator(vertices, nu, plane, elements)
         self.grid = sample_grid(self.op.vertices, grid)
-        self.checks = 0
+        self._maps = None                    # (D per element, S) from the first check
         self._map = None
 
     def stress(self, analysis) -> np.ndarray:
-        """(M,3) stress at the samples. Tractions on a cached shape are constant per element, so
-        the map acts on one traction per element: (3M, 2N), half the memory of end values."""
-        self.checks += 1
-        if self.checks == 1:                 # a shape loaded once (a passing fragment): no map
-            return analysis.stress(self.grid.points)
-        if self._map is None:                # column-major: a check reads only the loaded columns
-            full = self.op.traction_map(self.grid.points)
-            self._map = np.asfortranarray(full.reshape(len(full), -1, 2, 2).sum(axis=2).reshape(len(full), -1))
+        """(M,3) stress at the samples."""
+        if self._map is None:
+            if self._maps is None:
+                D, S = self._maps = self.op.interior_maps(self.grid.points, per_element=True)
+                return (D @ analysis.t[:, 0, :].reshape(-1) - S @ analysis.u.reshape(-1)).reshape(-1, 3)
+            self._map = np.asfortranarray(self.op.element_traction_map(*self._maps))
+            self._maps = None
         t = analysis.t[:, 0, :].reshape(-1)
         loaded = np.flatnonzero(t)
         return (self._map[:, loaded] @ t[loaded]).reshape(-1, 3)
 
     @property
     def nbytes(self) -> int:
-        """Memory the shape holds once its map is built [bytes]."""
-        return 8 * 3 * len(self.grid.points) * 2 * self.op.mesh.n + self.op.H.nbytes + self.op.G.nbytes
+        """Most memory the shape holds [bytes]: the interior maps kept after its first check."""
+        return 2 * 8 * 3 * len(self.grid.points) * 2 * self.op.mesh.n + self.op.H.nbytes + self.op.G.nbytes
 
 
 class BreakageModel:

@@ -119,3 +119,13 @@ def test_collocation_matrices_equal_quadrature():
     # rigid translations produce no traction: every row of H sums to zero per component
     np.testing.assert_allclose(H[:, 0::2].sum(axis=1), 0, atol=1e-12)
     np.testing.assert_allclose(H[:, 1::2].sum(axis=1), 0, atol=1e-12)
+
+
+def test_per_element_interior_map_sums_the_two_ends():
+    pts = np.array([[0.1, 0.2], [-0.3, 0.05], [0.0, -0.4]])
+    D, S = kernels.interior(pts, NODES, 0.3)
+    De, Se = kernels.interior(pts, NODES, 0.3, per_element=True)
+    ends = D.reshape(len(D), -1, 2, 2)                 # columns 4e + 2a + k: element e, end a, component k
+    np.testing.assert_allclose(De, (ends[:, :, 0] + ends[:, :, 1]).reshape(len(D), -1), rtol=1e-13,
+                               atol=1e-13 * np.abs(D).max())
+    np.testing.assert_array_equal(Se, S)

@@ -316,7 +316,9 @@ def cache_bytes(model) -> float:
     try:
         total = 0
         for sh in model._shapes.values():
-            if hasattr(sh, "nbytes"):
+            if hasattr(sh, "held_bytes"):
+                total += sh.held_bytes
+            elif hasattr(sh, "nbytes"):
                 total += sh.nbytes
             else:
                 total += sh.traction_map.nbytes + sh.op.H.nbytes + sh.op.G.nbytes
@@ -533,8 +535,9 @@ def summary(res):
         t = bem[556]
         rows.append(["cold 556-element analysis, 500 pts", "≈ 250 ms", ms(t["cold500"]),
                      "yes" if t["cold500"] <= 1.2 * TARGETS["cold556_500"] else "no"])
-        rows.append(["warm evaluation, 556 el., 1000 pts", "≈ 1 ms", ms(t["warm"]),
-                     "yes" if t["warm"] <= 1.2 * TARGETS["warm"] else "no"])
+        rows.append(["warm evaluation, 556 el., 1000 pts, as the model does it (loaded columns)", "≈ 1 ms",
+                     ms(t["loaded"]), "yes" if t["loaded"] <= 1.2 * TARGETS["warm"] else "no"])
+        rows.append(["(the same as one dense product over all columns)", "", ms(t["warm"]), ""])
     hook = res.get("hook", {})
     for prefix, what in (("cached_hold_hexagon", "holds"), ("cached_hexagon", "breaks, fragments cut")):
         cached = [k for k in hook if k.startswith(prefix)]

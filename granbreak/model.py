@@ -45,8 +45,15 @@ class _Shape:
 
     @property
     def nbytes(self) -> int:
-        """Most memory the shape holds [bytes]: the interior maps kept after its first check."""
+        """Most memory the shape will hold [bytes] (the interior maps kept after its first check),
+        what the cache budgets for it."""
         return 2 * 8 * 3 * len(self.grid.points) * 2 * self.op.mesh.n + self.op.H.nbytes + self.op.G.nbytes
+
+    @property
+    def held_bytes(self) -> int:
+        """Memory the shape holds now [bytes]."""
+        arrays = [self.op.H, self.op.G, self._map, *(self._maps or ())]
+        return sum(a.nbytes for a in arrays if a is not None)
 
 
 class BreakageModel:

@@ -123,17 +123,20 @@ def _derivatives(values, ij, table, indptr, indices, h):
                - _at(values, table, i - 1, j + 1) + _at(values, table, i - 1, j - 1)) / (4.0 * h * h)
         hess[k, 0, 1] = hxy
         hess[k, 1, 0] = hxy
+    edge = np.array([k for k in range(M) if np.isnan(hess[k]).any()], dtype=np.int64)
+    taken = np.empty((edge.size, 2, 2))
     for _ in range(3):                            # edge samples take a neighbour's Hessian
         if not np.isnan(hess).any():
             break
-        for slot in range(8):
-            prev = hess.copy()
-            for k in range(M):
+        for slot in range(8):                     # (each pass reads the Hessians before it)
+            for n in range(edge.size):
+                k = edge[n]
                 src = indices[indptr[k] + slot] if slot < indptr[k + 1] - indptr[k] else k
                 for a in range(2):
                     for b in range(2):
-                        if np.isnan(hess[k, a, b]) and not np.isnan(prev[src, a, b]):
-                            hess[k, a, b] = prev[src, a, b]
+                        taken[n, a, b] = hess[src, a, b] if np.isnan(hess[k, a, b]) else hess[k, a, b]
+            for n in range(edge.size):
+                hess[edge[n]] = taken[n]
     for k in range(M):
         for a in range(2):
             for b in range(2):

@@ -33,18 +33,19 @@ def split(vertices: np.ndarray, lines, min_area: float = 0.0) -> list[np.ndarray
     if not lines:
         return [as_polygon(vertices)]
     cut = shapely.unary_union([poly.exterior] + [LineString(flush(l, scale)) for l in lines if len(l) >= 2])
-    faces = [f for f in shapely.get_parts(shapely.polygonize(shapely.get_parts(cut)))
-             if f.area > 1e-12 * poly.area and poly.contains(f.representative_point())]
-    faces = _fill_holes(faces)
-    faces = _merge_small(faces, min_area)
+    faces = shapely.get_parts(shapely.polygonize(shapely.get_parts(cut)))
+    shapely.prepare(poly)
+    faces = list(faces[(shapely.area(faces) > 1e-12 * poly.area)
+                       & shapely.contains(poly, shapely.point_on_surface(faces))])
+    if any(len(f.interiors) for f in faces):
+        faces = _fill_holes(faces)
+    faces = shapely.simplify(np.array(_merge_small(faces, min_area), dtype=object), 0.0)
+    bad = ~shapely.is_valid(faces)
+    faces[bad] = shapely.make_valid(faces[bad])          # a ring touching itself: its simple parts
     out = []
-    for f in faces:
-        f = shapely.simplify(f, 0.0)
-        if not f.is_valid:                   # a ring touching itself: its simple parts
-            f = shapely.make_valid(f)
-        for part in shapely.get_parts(f):
-            if part.geom_type == "Polygon" and part.area > 1e-12 * poly.area:
-                out.append(as_polygon(np.asarray(part.exterior.coords)))
+    for part in shapely.get_parts(faces):
+        if part.geom_type == "Polygon" and part.area > 1e-12 * poly.area:
+            out.append(as_polygon(shapely.get_coordinates(part.exterior)))
     return out
 
 

@@ -321,3 +321,21 @@ def test_small_model_screen_changes_nothing(small_run, tmp_path):
     run_scenario(sc, tmp_path, progress=False)
     for name in ("ncl.csv", "psd.csv", "events.csv"):
         assert (tmp_path / name).read_text() == (small_run["out"] / name).read_text(), name
+
+
+def test_fragments_with_repeated_vertices_are_cleaned_not_fatal():
+    """A model's fragment with a repeated vertex (zero-length edge) is cleaned before it reaches the
+    world; one that does not tile the parent is rejected."""
+    from types import SimpleNamespace
+    from granbreak.records import Verdict
+    o = Oedometer(scenario.load("oedometer_small").replace(model={"workers": 1}), progress=False,
+                  log=lambda s: None)
+    g = SimpleNamespace(gid=1, model_vertices=box(2.0, 2.0))
+    left = np.array([[-1, -1], [0, -1], [0, -1], [0, 1], [-1, 1.0]])
+    right = np.array([[0, -1], [0, 1], [1, 1], [1, -1.0]])                 # clockwise
+    v = Verdict(True, 0.5, fragments=[left, right])
+    assert o._valid(g, v)
+    assert [len(f) for f in v.fragments] == [4, 4]
+    assert all(rp.polygon_area(f) > 0 for f in v.fragments)
+    assert not o._valid(g, Verdict(True, 0.5, fragments=[left]))
+    assert o.result.rejected_fragments == 1

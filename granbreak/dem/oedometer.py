@@ -17,6 +17,7 @@ import numpy as np
 from shapely.geometry import Polygon
 
 from granbreak import replacement
+from granbreak.geometry import as_polygon
 from granbreak.records import Contact, Material
 from granbreak.dem.contacts import sanitize
 from granbreak.dem.packing import Packing, auto_width, deposit, grain_shapes
@@ -283,15 +284,19 @@ class Oedometer:
         return len(broken)
 
     def _valid(self, g, verdict) -> bool:
-        """Fragments are simple polygons whose areas sum to the parent's (1e-9 relative);
-        otherwise the breakage is rejected, counted (run.json rejected_fragments) and logged."""
+        """Fragments are simple polygons whose areas sum to the parent's (1e-9 relative); they are
+        kept cleaned (repeated vertices dropped, counter-clockwise), whatever model made them.
+        Otherwise the breakage is rejected, counted (run.json rejected_fragments) and logged."""
         parent = abs(replacement.polygon_area(g.model_vertices))
         try:
-            polys = [Polygon(np.asarray(f, dtype=float)) for f in verdict.fragments]
+            frags = [as_polygon(f, "fragment") for f in verdict.fragments]
+            polys = [Polygon(f) for f in frags]
             ok = all(p.is_valid and p.area > 0 for p in polys)
             ok = ok and abs(math.fsum(p.area for p in polys) - parent) <= 1e-9 * parent
         except (ValueError, TypeError):
             ok = False
+        if ok:
+            verdict.fragments = frags
         if not ok:
             res = self.result
             res.rejected_fragments += 1

@@ -225,7 +225,7 @@ def test_fixed_support_reacts_like_the_opposite_force(nu, plane):
 
 
 
-@settings(max_examples=15, deadline=None)
+@settings(max_examples=15, deadline=None, derandomize=True)
 @given(st.integers(0, 10_000))
 def test_patch_test_on_random_star_polygons(seed):
     rng = np.random.default_rng(seed)

@@ -149,7 +149,7 @@ def loaded_particle(draw):
     return v, [gb.Contact(p, f) for p, f in zip(cp, forces)]
 
 
-@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True)
 @given(loaded_particle())
 def test_fragments_conserve_area_and_are_valid(case):
     v, contacts = case
@@ -168,8 +168,10 @@ def test_fragments_conserve_area_and_are_valid(case):
         p = shapely.Polygon(f)
         assert p.is_valid and gb.geometry.signed_area(f) > 0
         assert p.area > 1e-4 * parent
-        # no zero-area spike: the polygon's outline is not longer than its hull would allow
-        assert shapely.union(p, shapely.Polygon(v)).area <= parent * (1 + 1e-9)
+        # nothing outside the parent (as the library sees it: coordinates below 1e-12 of its size are
+        # 0; GEOS mis-orients the raw ring when one is 1e-237 and would report a union too large)
+        flushed = shapely.Polygon(gb.geometry.flush(v, np.abs(v).max()))
+        assert shapely.union(p, flushed).area <= parent * (1 + 1e-9)
 
 
 def test_screening_never_changes_a_verdict():

@@ -13,7 +13,6 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from .landscape import local_quadratic
 
 MAX_CONTACTS = 62
 
@@ -104,12 +103,15 @@ def seed_masks(points, h, contact_points, radius):
     if len(contact_points) > MAX_CONTACTS:
         raise ValueError(f"at most {MAX_CONTACTS} contacts per particle are supported, got {len(contact_points)}.")
     mask = np.zeros(len(points), dtype=np.int64)
-    for k, (c, r) in enumerate(zip(contact_points, radius)):
-        d = np.linalg.norm(points - c, axis=1)
-        near = d <= max(r, 1.5 * h)
-        if not np.any(near):
-            near = d == d.min()
-        mask[near & (mask == 0)] |= np.int64(1) << k
+    if not len(contact_points):
+        return mask
+    c = np.asarray(contact_points, dtype=float).reshape(-1, 2)
+    d2 = (points[:, 0, None] - c[:, 0]) ** 2 + (points[:, 1, None] - c[:, 1]) ** 2        # (M,K)
+    near = d2 <= np.maximum(np.asarray(radius, dtype=float), 1.5 * h) ** 2
+    empty = ~near.any(axis=0)
+    near[:, empty] = d2[:, empty] == d2[:, empty].min(axis=0)             # at least the nearest sample(s)
+    for k in range(len(c)):                                                 # a sample seeds its first contact
+        mask[near[:, k] & (mask == 0)] |= np.int64(1) << k
     return mask
 
 
@@ -134,15 +136,10 @@ def refine_saddles(points, psi, samples, h, field):
     the particle, or changes the level by more than 25 % (a saddle moves its level little).
     """
     x, level = points[samples].copy(), psi[samples].astype(float)
-    for k, v in enumerate(samples):
-        try:
-            _, g, H = local_quadratic(points, psi, points[v], 2.5 * h)
-            step = -np.linalg.solve(H, g)
-        except (np.linalg.LinAlgError, ValueError):
-            continue
-        if np.all(np.isfinite(step)) and np.linalg.norm(step) <= 1.5 * h:
-            x[k] = points[v] + step
-    moved = np.flatnonzero(np.any(x != points[samples], axis=1))
+    step = saddle_steps(points, psi, np.asarray(samples, dtype=np.int64), 2.5 * h)
+    ok = np.all(np.isfinite(step), axis=1) & (np.hypot(*step.T) <= 1.5 * h)
+    x[ok] += step[ok]
+    moved = np.flatnonzero(ok & np.any(x != points[samples], axis=1))
     try:
         values = field(x[moved])
     except ValueError:                      # a refined point left the particle: one at a time
@@ -151,6 +148,71 @@ def refine_saddles(points, psi, samples, h, field):
     x[moved[~keep]] = points[samples[moved[~keep]]]
     level[moved[keep]] = values[keep]
     return x, level
+
+
+@njit(cache=True)
+def saddle_steps(points, psi, samples, radius):
+    """Newton steps −H⁻¹g (J,2) to the stationary points of least-squares quadratics of ψ fitted to the
+    samples within `radius` of each of samples (J,); NaN where the fit or H is singular."""
+    J, M = samples.size, points.shape[0]
+    steps = np.full((J, 2), np.nan)
+    a = np.empty(6)
+    for q in range(J):
+        cx, cy = points[samples[q], 0], points[samples[q], 1]
+        N = np.zeros((6, 7))                      # normal equations, right-hand side in column 6
+        n = 0
+        for m in range(M):
+            x, y = (points[m, 0] - cx) / radius, (points[m, 1] - cy) / radius
+            if x * x + y * y > 1.0:
+                continue
+            a[0], a[1], a[2], a[3], a[4], a[5] = 1.0, x, y, 0.5 * x * x, x * y, 0.5 * y * y
+            for i in range(6):
+                for k in range(6):
+                    N[i, k] += a[i] * a[k]
+                N[i, 6] += a[i] * psi[m]
+            n += 1
+        if n < 6:
+            continue
+        coef = _solve6(N)
+        if coef[0] != coef[0]:
+            continue
+        gx, gy = coef[1] / radius, coef[2] / radius
+        hxx, hxy, hyy = coef[3] / radius**2, coef[4] / radius**2, coef[5] / radius**2
+        det = hxx * hyy - hxy * hxy
+        if det == 0.0:
+            continue
+        steps[q, 0] = -(hyy * gx - hxy * gy) / det
+        steps[q, 1] = -(hxx * gy - hxy * gx) / det
+    return steps
+
+
+@njit(cache=True)
+def _solve6(N):
+    """Gaussian elimination with partial pivoting of a (6,7) augmented system; NaN if singular."""
+    A = N.copy()
+    scale = 0.0
+    for i in range(6):
+        scale = max(scale, abs(A[i, i]))
+    for c in range(6):
+        p = c
+        for r in range(c + 1, 6):
+            if abs(A[r, c]) > abs(A[p, c]):
+                p = r
+        if abs(A[p, c]) <= 1e-12 * scale:
+            return np.full(6, np.nan)
+        for k in range(7):
+            A[c, k], A[p, k] = A[p, k], A[c, k]
+        for r in range(c + 1, 6):
+            f = A[r, c] / A[c, c]
+            for k in range(c, 7):
+                A[r, k] -= f * A[c, k]
+    x = np.empty(6)
+    for c in range(5, -1, -1):
+        s = A[c, 6]
+        for k in range(c + 1, 6):
+            s -= A[c, k] * x[k]
+        x[c] = s / A[c, c]
+    return x
 
 
 def _value_or_nan(field, p):

@@ -22,6 +22,42 @@ def extend(line: np.ndarray, length: float) -> np.ndarray:
     return np.vstack([head, line, tail])
 
 
+def simplify(line: np.ndarray, tolerance: float) -> np.ndarray:
+    """Polyline (k,2) within `tolerance` of `line` (m,2), its ends kept (Douglas–Peucker)."""
+    line = np.ascontiguousarray(line, dtype=float)
+    return line[_douglas_peucker(line, float(tolerance))] if len(line) > 2 else line
+
+
+@njit(cache=True)
+def _douglas_peucker(line, tol):
+    """Mask of the vertices Douglas–Peucker keeps (distance to the chord segment, as GEOS does)."""
+    m = line.shape[0]
+    keep = np.zeros(m, dtype=np.bool_)
+    keep[0] = keep[m - 1] = True
+    stack = np.empty((m, 2), dtype=np.int64)
+    stack[0, 0], stack[0, 1] = 0, m - 1
+    top = 1
+    while top > 0:
+        top -= 1
+        i, j = stack[top, 0], stack[top, 1]
+        ax, ay = line[i, 0], line[i, 1]
+        dx, dy = line[j, 0] - ax, line[j, 1] - ay
+        ll = dx * dx + dy * dy
+        worst, at = -1.0, -1
+        for k in range(i + 1, j):
+            px, py = line[k, 0] - ax, line[k, 1] - ay
+            t = 0.0 if ll == 0.0 else min(1.0, max(0.0, (px * dx + py * dy) / ll))
+            d = np.hypot(px - t * dx, py - t * dy)
+            if d > worst:
+                worst, at = d, k
+        if at >= 0 and worst > tol:
+            keep[at] = True
+            stack[top, 0], stack[top, 1] = i, at
+            stack[top + 1, 0], stack[top + 1, 1] = at, j
+            top += 2
+    return keep
+
+
 def split(vertices: np.ndarray, lines, min_area: float = 0.0) -> list[np.ndarray]:
     """Cut a polygon along polylines; returns CCW (k,2) fragments whose areas sum to the parent's.
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 from collections import OrderedDict
 
 import numpy as np
-import shapely
 
 from . import bem, criterion, fragments, landscape
 from .geometry import area, as_polygon, centroid, equivalent_diameter, flush
@@ -225,11 +224,11 @@ class _Cutter:
     def __call__(self, join, trace: bool):
         ends = [self._tree_end(join, side) for side in (join.side_a, join.side_b)]
         rough = np.vstack([self.cpts[ends[0][0]], ends[0][1][::-1], join.point, ends[1][1], self.cpts[ends[1][0]]])
-        rough = _simplified(rough, 0.75 * self.grid.h)
+        rough = fragments.simplify(rough, 0.75 * self.grid.h)
         if not self._cuts(rough):
             return None
         if trace:                                        # follow the ridge of ψ (Eq. 8), to within h/2:
-            traced = _simplified(self._trace(join, ends), 0.5 * self.grid.h)    # finer than the samples
+            traced = fragments.simplify(self._trace(join, ends), 0.5 * self.grid.h)    # finer than the samples
             if self._cuts(traced):                       # (a traced ridge that chips: keep the tree path)
                 return fragments.extend(traced, self.reach)
         return fragments.extend(rough, self.reach)
@@ -253,11 +252,6 @@ class _Cutter:
             halves.append(landscape.trace_ridge(self.grid, *self._slopes, join.point, self.cpts[k],
                                                 max(1.5 * self.grid.h, self.radius[k]), heading=heading))
         return np.vstack([halves[0][::-1], halves[1][1:]])
-
-
-def _simplified(line, tolerance) -> np.ndarray:
-    """Polyline (k,2) within `tolerance` of `line` (Douglas–Peucker), its ends kept."""
-    return np.asarray(shapely.simplify(shapely.LineString(line), tolerance).coords)
 
 
 def _key(vertices) -> bytes | None:

@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+import shapely
 
 import granbreak as gb
 from granbreak import fragments
@@ -75,3 +76,12 @@ def test_cuts_through_polygon_corners_are_walked():
             answered += 1
             assert fast == pytest.approx(fragments.smallest_piece_reference(v, line), abs=1e-10)
     assert answered > 100
+
+
+def test_douglas_peucker_equals_geos():
+    rng = np.random.default_rng(2)
+    for _ in range(200):
+        line = np.cumsum(rng.normal(size=(int(rng.integers(3, 40)), 2)), axis=0)
+        tol = float(rng.uniform(0.05, 2.0))
+        ref = np.asarray(shapely.simplify(shapely.LineString(line), tol, preserve_topology=False).coords)
+        np.testing.assert_array_equal(fragments.simplify(line, tol), ref)

@@ -266,3 +266,18 @@ def test_compiled_tree_path_is_a_shortest_path_like_scipys():
             assert len(fast) == len(ref) and fast[0] == start and fast[-1] in targets
             hops = {tuple(sorted(e)) for e in edges.tolist()}
             assert all(tuple(sorted(p)) in hops for p in zip(fast, fast[1:]))
+
+
+def test_compiled_saddle_steps_equal_the_numpy_fit():
+    """The Newton step −H⁻¹g of the least-squares quadratic, compiled, against landscape.local_quadratic."""
+    rng = np.random.default_rng(8)
+    g = gb.landscape.sample_grid(DISC, 30)
+    x, y = g.points.T
+    for _ in range(5):
+        a = rng.normal(size=5)
+        f = a[0] * np.sin(2 * x + a[1]) * np.cos(y * a[2]) + a[3] * x * y + a[4] * y
+        samples = rng.choice(len(f), 8, replace=False)
+        fast = criterion.saddle_steps(g.points, f, samples, 2.5 * g.h)
+        for s, step in zip(samples, fast):
+            _, grad, H = gb.landscape.local_quadratic(g.points, f, g.points[s], 2.5 * g.h)
+            np.testing.assert_allclose(step, -np.linalg.solve(H, grad), rtol=1e-7, atol=1e-9 * g.h)

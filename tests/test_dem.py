@@ -33,6 +33,20 @@ def test_resting_block_contact_is_its_weight():
     assert wd[0] == pytest.approx(2.0, rel=1e-3)
 
 
+def test_batch_body_state_matches_pymunk_bodies():
+    """pymunk.batch's column order changed between 7.3 and 7.4: positions, angles and velocities
+    read in one batch equal what each body says."""
+    w = World(width=10.0, wall_height=8.0, friction=0.5, slop=1e-3)
+    gs = [w.add_grain(box(1.0, 0.5), (2.0 + 2 * k, 1.0 + k), angle=0.3 * k, velocity=(k, -k),
+                      angular_velocity=0.1 * k + 0.05) for k in range(3)]
+    ids, pos, ang, vel, om = w.bodies()
+    for g in gs:
+        i = list(ids).index(g.body.id)
+        np.testing.assert_allclose(pos[i], tuple(g.body.position), rtol=0, atol=1e-15)
+        np.testing.assert_allclose([ang[i], om[i]], [g.body.angle, g.body.angular_velocity], rtol=0, atol=1e-15)
+        np.testing.assert_allclose(vel[i], tuple(g.body.velocity), rtol=0, atol=1e-15)
+
+
 def test_contact_forces_in_body_frame_and_newton_third_law():
     """Two blocks stacked, the upper one rotated by 90°: the force on it expressed in its frame."""
     w = World(width=10.0, wall_height=8.0, friction=0.5, slop=1e-3)

@@ -22,13 +22,31 @@ from shapely.geometry import Polygon
 
 from granbreak.replacement import convex_pieces, equivalent_diameter, polygon_area, polygon_mass_properties
 
+# pymunk.batch writes the float fields asked for in the order its enums declare them (7.4 declares
+# ANGLE before POSITION, 7.3 after), so the columns are worked out from the enum, not assumed.
+_FLOAT_WIDTH = {"POSITION": 2, "ANGLE": 1, "VELOCITY": 2, "ANGULAR_VELOCITY": 1, "FORCE": 2, "TORQUE": 1,
+                "TOTAL_IMPULSE": 2, "TOTAL_KE": 1, "NORMAL": 2, "POINT_A_1": 2, "POINT_B_1": 2, "DISTANCE_1": 1,
+                "POINT_A_2": 2, "POINT_B_2": 2, "DISTANCE_2": 1}
+
+
+def _columns(enum, fields) -> dict:
+    """name -> slice of the float columns pymunk.batch writes for `fields` (a flag of `enum`)."""
+    out, at = {}, 0
+    for member in enum:
+        if member & fields and member.name in _FLOAT_WIDTH:
+            out[member.name] = slice(at, at + _FLOAT_WIDTH[member.name])
+            at += _FLOAT_WIDTH[member.name]
+    return out
+
+
 _AF = pb.ArbiterFields
 ARBITER_FIELDS = (_AF.BODY_A_ID | _AF.BODY_B_ID | _AF.TOTAL_IMPULSE | _AF.CONTACT_COUNT
                   | _AF.POINT_A_1 | _AF.POINT_B_1 | _AF.POINT_A_2 | _AF.POINT_B_2)
-# float layout per arbiter with these fields: impulse(2), pa1(2), pb1(2), pa2(2), pb2(2)
-_N_FLOAT = 10
+_ACOL = _columns(_AF, ARBITER_FIELDS)
+_N_FLOAT = sum(c.stop - c.start for c in _ACOL.values())
 _BF = pb.BodyFields
 BODY_FIELDS = _BF.BODY_ID | _BF.POSITION | _BF.ANGLE | _BF.VELOCITY | _BF.ANGULAR_VELOCITY
+_BCOL = _columns(_BF, BODY_FIELDS)
 BOX_GROUP = 1       # walls and piston do not collide with each other
 
 
@@ -208,12 +226,12 @@ class World:
         keep = ints[:, 2] > 0
         ints, fl = ints[keep], fl[keep]
         count = ints[:, 2].astype(int)
-        pa = np.stack([fl[:, 2:4], fl[:, 6:8]], axis=1)
-        pb_ = np.stack([fl[:, 4:6], fl[:, 8:10]], axis=1)
+        pa = np.stack([fl[:, _ACOL["POINT_A_1"]], fl[:, _ACOL["POINT_A_2"]]], axis=1)
+        pb_ = np.stack([fl[:, _ACOL["POINT_B_1"]], fl[:, _ACOL["POINT_B_2"]]], axis=1)
         one = count == 1
         pa[one, 1] = pa[one, 0]
         pb_[one, 1] = pb_[one, 0]
-        return ArbiterData(ids=ints[:, :2].copy(), impulse=fl[:, 0:2].copy(), point_a=pa,
+        return ArbiterData(ids=ints[:, :2].copy(), impulse=fl[:, _ACOL["TOTAL_IMPULSE"]].copy(), point_a=pa,
                            point_b=pb_, count=count)
 
     def averaged_contacts(self, n: int, stress: float | None = None) -> dict:
@@ -299,7 +317,8 @@ class World:
         pb.get_space_bodies(self.space, BODY_FIELDS, buf)
         ids = np.frombuffer(buf.int_buf(), dtype=np.uintp).copy()
         fl = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(-1, 6)
-        return ids, fl[:, 0:2].copy(), fl[:, 2].copy(), fl[:, 3:5].copy(), fl[:, 5].copy()
+        col = lambda name: fl[:, _BCOL[name]].copy()
+        return ids, col("POSITION"), col("ANGLE")[:, 0], col("VELOCITY"), col("ANGULAR_VELOCITY")[:, 0]
 
     def grain_state(self):
         """Grains in a fixed order with their batch state: (grains list, pos, angle, vel, omega)."""

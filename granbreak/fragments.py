@@ -6,7 +6,7 @@ import shapely
 from numba import njit
 from shapely.geometry import LineString, Polygon
 
-from .geometry import as_polygon, flush
+from .geometry import as_polygon, ccw_ring, flush
 
 
 def extend(line: np.ndarray, length: float) -> np.ndarray:
@@ -14,12 +14,13 @@ def extend(line: np.ndarray, length: float) -> np.ndarray:
     line = np.asarray(line, float)
     if len(line) < 2:
         return line
-    a = line[0] - line[1]
-    b = line[-1] - line[-2]
-    na, nb = np.linalg.norm(a), np.linalg.norm(b)
-    head = line[0] + (a / na * length if na > 0 else 0)
-    tail = line[-1] + (b / nb * length if nb > 0 else 0)
-    return np.vstack([head, line, tail])
+    out = np.empty((len(line) + 2, 2))
+    out[1:-1] = line
+    for end, end_of, inner in ((0, line[0], line[1]), (-1, line[-1], line[-2])):
+        d = end_of - inner
+        n = np.hypot(d[0], d[1])
+        out[end] = end_of + d * (length / n) if n > 0 else end_of
+    return out
 
 
 def simplify(line: np.ndarray, tolerance: float) -> np.ndarray:
@@ -81,7 +82,7 @@ def split(vertices: np.ndarray, lines, min_area: float = 0.0) -> list[np.ndarray
     out = []
     for part in shapely.get_parts(faces):
         if part.geom_type == "Polygon" and part.area > 1e-12 * poly.area:
-            out.append(as_polygon(shapely.get_coordinates(part.exterior)))
+            out.append(ccw_ring(shapely.get_coordinates(part.exterior)))
     return out
 
 

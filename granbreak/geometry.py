@@ -20,10 +20,7 @@ def as_polygon(vertices, name: str = "vertices") -> np.ndarray:
         raise ValueError(f"{name} must be an (n, 2) array of polygon vertices, got shape {v.shape}.")
     if not np.all(np.isfinite(v)):
         raise ValueError(f"{name} contains NaN or infinite coordinates.")
-    v = flush(v, np.abs(v).max())
-    if len(v) >= 3:                       # drop repeated consecutive vertices (and a closing repeat)
-        step = np.hypot(*(v - np.concatenate([v[-1:], v[:-1]])).T)
-        v = v[step > 1e-12 * max(step.max(), 1e-300)]
+    v = _drop_repeats(flush(v, np.abs(v).max()))
     if len(v) < 3:
         raise ValueError(f"{name} needs at least three distinct vertices, got {len(v)}.")
     poly = shapely.Polygon(v)
@@ -33,6 +30,21 @@ def as_polygon(vertices, name: str = "vertices") -> np.ndarray:
     if abs(a) <= 1e-12 * np.ptp(v, axis=0).max() ** 2:
         raise ValueError(f"{name} encloses zero area.")
     return v if a > 0 else v[::-1].copy()
+
+
+def ccw_ring(ring) -> np.ndarray:
+    """The exterior ring (k,2) of a polygon GEOS has validated, as `as_polygon` returns it (small
+    coordinates flushed, repeated vertices dropped, counter-clockwise) without validating it again."""
+    v = _drop_repeats(flush(ring, np.abs(ring).max()))
+    return v if signed_area(v) > 0 else v[::-1].copy()
+
+
+def _drop_repeats(v: np.ndarray) -> np.ndarray:
+    """Vertices without repeated consecutive ones (nor a closing repeat)."""
+    if len(v) < 3:
+        return v
+    step = np.hypot(*(v - np.concatenate([v[-1:], v[:-1]])).T)
+    return v[step > 1e-12 * max(step.max(), 1e-300)]
 
 
 def flush(a, scale: float) -> np.ndarray:

@@ -123,10 +123,17 @@ def _derivatives(values, ij, table, indptr, indices, h):
                - _at(values, table, i - 1, j + 1) + _at(values, table, i - 1, j - 1)) / (4.0 * h * h)
         hess[k, 0, 1] = hxy
         hess[k, 1, 0] = hxy
-    edge = np.array([k for k in range(M) if np.isnan(hess[k]).any()], dtype=np.int64)
+    missing = np.zeros(M, dtype=np.bool_)
+    for k in range(M):
+        missing[k] = hess[k, 0, 0] != hess[k, 0, 0] or hess[k, 1, 1] != hess[k, 1, 1] or hess[k, 0, 1] != hess[k, 0, 1]
+    edge = np.flatnonzero(missing)
     taken = np.empty((edge.size, 2, 2))
     for _ in range(3):                            # edge samples take a neighbour's Hessian
-        if not np.isnan(hess).any():
+        left = False
+        for n in range(edge.size):
+            k = edge[n]
+            left |= hess[k, 0, 0] != hess[k, 0, 0] or hess[k, 1, 1] != hess[k, 1, 1] or hess[k, 0, 1] != hess[k, 0, 1]
+        if not left:
             break
         for slot in range(8):                     # (each pass reads the Hessians before it)
             for n in range(edge.size):
@@ -134,14 +141,15 @@ def _derivatives(values, ij, table, indptr, indices, h):
                 src = indices[indptr[k] + slot] if slot < indptr[k + 1] - indptr[k] else k
                 for a in range(2):
                     for b in range(2):
-                        taken[n, a, b] = hess[src, a, b] if np.isnan(hess[k, a, b]) else hess[k, a, b]
+                        v = hess[k, a, b]
+                        taken[n, a, b] = hess[src, a, b] if v != v else v
             for n in range(edge.size):
                 hess[edge[n]] = taken[n]
-    for k in range(M):
+    for n in range(edge.size):
         for a in range(2):
             for b in range(2):
-                if np.isnan(hess[k, a, b]):
-                    hess[k, a, b] = 0.0
+                if hess[edge[n], a, b] != hess[edge[n], a, b]:
+                    hess[edge[n], a, b] = 0.0
     grad = np.zeros((M, 2))
     for k in range(M):
         c = values[k]

@@ -224,17 +224,18 @@ class _Cutter:
     def __call__(self, join, trace: bool):
         ends = [self._tree_end(join, side) for side in (join.side_a, join.side_b)]
         rough = np.vstack([self.cpts[ends[0][0]], ends[0][1][::-1], join.point, ends[1][1], self.cpts[ends[1][0]]])
-        rough = fragments.simplify(rough, 0.75 * self.grid.h)
-        if not self._cuts(rough):
-            return None
-        if trace:                                        # follow the ridge of ψ (Eq. 8), to within h/2:
-            traced = fragments.simplify(self._trace(join, ends), 0.5 * self.grid.h)    # finer than the samples
-            if self._cuts(traced):                       # (a traced ridge that chips: keep the tree path)
-                return fragments.extend(traced, self.reach)
-        return fragments.extend(rough, self.reach)
+        rough = self._cut(fragments.simplify(rough, 0.75 * self.grid.h))
+        if rough is None or not trace:
+            return rough
+        # follow the ridge of ψ (Eq. 8), to within h/2 (finer than the samples); a traced ridge that
+        # only chips: keep the tree path
+        traced = self._cut(fragments.simplify(self._trace(join, ends), 0.5 * self.grid.h))
+        return rough if traced is None else traced
 
-    def _cuts(self, line) -> bool:
-        return fragments.smallest_piece(self.v, fragments.extend(line, self.reach)) >= self.min_piece
+    def _cut(self, line):
+        """The line extended past the boundary, or None if its cut only chips a sliver."""
+        line = fragments.extend(line, self.reach)
+        return line if fragments.smallest_piece(self.v, line) >= self.min_piece else None
 
     def _tree_end(self, join, side):
         """The contact a join reaches on one side, and the spanning-tree path (samples) to it."""

@@ -121,7 +121,7 @@ def joins(points, psi, indptr, indices, mask, h, field=None):
     field(points) -> ψ evaluates the landscape at new points; without it levels stay at samples.
     """
     raw, edges = merge_tree(psi, indptr, indices, mask)
-    bits = lambda m: [k for k in range(MAX_CONTACTS) if (int(m) >> k) & 1]
+    bits = lambda m: [k for k in range(int(m).bit_length()) if (int(m) >> k) & 1]
     found = points[raw[:, 0]], psi[raw[:, 0]]
     if field is not None and len(raw):
         found = refine_saddles(points, psi, raw[:, 0], h, field)
@@ -235,11 +235,15 @@ def forest(edges, n):
 
 def tree_path(tree, start, targets):
     """Path (samples) in the spanning forest `tree` = (indptr, indices) from `start` to the nearest
-    (by hops) of `targets`; [start] when no target is connected to it."""
+    (by hops) of `targets` (sample numbers, or a boolean mask over the samples); [start] when no
+    target is connected to it."""
     indptr, indices = tree
-    is_target = np.zeros(len(indptr) - 1, dtype=np.bool_)
-    is_target[np.asarray(targets, dtype=np.int64)] = True
-    return list(_bfs_path(indptr, indices, int(start), is_target))
+    targets = np.asarray(targets)
+    if targets.dtype != np.bool_:
+        is_target = np.zeros(len(indptr) - 1, dtype=np.bool_)
+        is_target[targets.astype(np.int64)] = True
+        targets = is_target
+    return _bfs_path(indptr, indices, int(start), targets)
 
 
 @njit(cache=True)

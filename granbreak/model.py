@@ -240,7 +240,7 @@ class _Cutter:
     def _tree_end(self, join, side):
         """The contact a join reaches on one side, and the spanning-tree path (samples) to it."""
         bits = sum(1 << k for k in side)
-        path = criterion.tree_path(self.tree, join.sample, np.flatnonzero(self.mask & bits))
+        path = criterion.tree_path(self.tree, join.sample, (self.mask & bits) != 0)
         k = next(k for k in side if (int(self.mask[path[-1]]) >> k) & 1)
         return k, self.grid.points[path[1:]]
 

@@ -101,7 +101,10 @@ class Operator:
         n = self.mesh.n
         t = np.asarray(traction, dtype=float).reshape(n, 2, 2)
         if fixed is None or not np.any(fixed):
-            b = np.concatenate([self.G @ t.reshape(-1), np.zeros(3)])
+            tt = t.reshape(-1)
+            loaded = np.flatnonzero(tt)                     # only the loaded elements' columns
+            b = np.zeros(2 * n + 3)
+            b[:2 * n] = self.G[:, loaded] @ tt[loaded]
             u = sla.lu_solve(self._bordered_lu, b, check_finite=False)[: 2 * n]
             return u.reshape(n, 2), t
         return self._mixed(t, np.asarray(fixed, dtype=bool))
@@ -269,9 +272,8 @@ def load(op: Operator, contacts, thickness: float, intervals: np.ndarray) -> Loa
     width = intervals[:, 1] - intervals[:, 0]
     covered = share * width[:, None] / op.mesh.arcs[None, :]             # fraction of each element covered
     owner = np.where(covered.max(axis=0, initial=0) > 0.5, covered.argmax(axis=0) if K else -1, -1)
-    for k in range(K):
-        if not np.any(share[k] > 0):
-            raise ValueError(f"contact {k} covers no boundary element; give it a larger width.")
+    for k in np.flatnonzero(~np.any(share > 0, axis=1))[:1]:
+        raise ValueError(f"contact {k} covers no boundary element; give it a larger width.")
     fixed = (owner >= 0) & fixed_c[np.maximum(owner, 0)] if K else np.zeros(n, dtype=bool)
     residual = 0.0
     if K and not np.any(fixed):

@@ -11,15 +11,20 @@ from .geometry import as_polygon, ccw_ring, flush
 
 def extend(line: np.ndarray, length: float) -> np.ndarray:
     """Polyline with both ends pushed outward by `length` along their end segments."""
-    line = np.asarray(line, float)
-    if len(line) < 2:
-        return line
-    out = np.empty((len(line) + 2, 2))
+    line = np.ascontiguousarray(line, dtype=float)
+    return _extend(line, float(length)) if len(line) >= 2 else line
+
+
+@njit(cache=True)
+def _extend(line, length):
+    m = line.shape[0]
+    out = np.empty((m + 2, 2))
     out[1:-1] = line
-    for end, end_of, inner in ((0, line[0], line[1]), (-1, line[-1], line[-2])):
-        d = end_of - inner
-        n = np.hypot(d[0], d[1])
-        out[end] = end_of + d * (length / n) if n > 0 else end_of
+    for end, at, inner in ((0, 0, 1), (m + 1, m - 1, m - 2)):
+        dx, dy = line[at, 0] - line[inner, 0], line[at, 1] - line[inner, 1]
+        n = np.hypot(dx, dy)
+        s = length / n if n > 0 else 0.0
+        out[end, 0], out[end, 1] = line[at, 0] + s * dx, line[at, 1] + s * dy
     return out
 
 

@@ -101,7 +101,7 @@ class BreakageModel:
             raise ValueError(f"eps must be a positive stress (inf: unbreakable), got {eps!r}.")
         if eps == np.inf:
             return Verdict(False, np.inf)
-        active = [c for c in contacts if c.fixed or np.any(np.asarray(c.force) != 0.0)]
+        active = [c for c in contacts if c.fixed or c.force != (0.0, 0.0)]       # (forces are float pairs)
         if not any(not c.fixed for c in active):
             return Verdict(False, np.inf)
         if self.criterion != "landscape":

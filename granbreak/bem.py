@@ -307,11 +307,7 @@ def _equilibrate(op: Operator, forces, share):
     if total == 0.0:
         return forces, 0.0
     r = C @ f
-    CC = C @ C.T
-    try:                                            # singular when all forces act on one line
-        f_eq = f - C.T @ np.linalg.solve(CC, r)
-    except np.linalg.LinAlgError:
-        f_eq = f - C.T @ np.linalg.lstsq(CC, r, rcond=None)[0]
+    f_eq = f - C.T @ np.linalg.lstsq(C @ C.T, r, rcond=None)[0]     # (rank-deficient for one contact)
     return f_eq.reshape(K, 2), float(np.linalg.norm(r) / total)
 
 

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 import scipy.linalg as sla
+import shapely
 from threadpoolctl import ThreadpoolController, threadpool_limits
 
 import granbreak as gb
@@ -565,6 +566,14 @@ def summary(res):
     return "## Targets\n\n" + table(["what", "target", "measured", "met"], rows)
 
 
+def pymunk_version() -> str:
+    try:
+        import pymunk
+        return pymunk.version
+    except ImportError:
+        return "not installed"
+
+
 def machine():
     cpu = "unknown"
     try:
@@ -612,7 +621,8 @@ def machine():
         f"- nproc: {avail} (cpu_count {os.cpu_count()}); load average at start: {load}",
         f"- CPU: {cpu}",
         f"- Python {platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}, "
-        f"numba {numba.__version__}, scikit-fem {fem}, granbreak {gb.__version__} ({rev})",
+        f"numba {numba.__version__}, shapely {shapely.__version__}, pymunk {pymunk_version()}, scikit-fem {fem}, "
+        f"granbreak {gb.__version__} ({rev})",
         f"- numba: {numba.config.NUMBA_NUM_THREADS} threads (the threading layer used is named at the end); "
         f"BLAS: {blas}",
         f"- thread environment variables: {env}",

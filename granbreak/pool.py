@@ -27,7 +27,8 @@ class CheckPool:
     """BreakageModel.check / check_many run by `workers` processes, each holding its own model.
 
     material and model_kwargs are those of gb.BreakageModel. Use as a context manager or call
-    close(); the workers also end with the interpreter.
+    close(); the workers also end with the interpreter. Workers are spawned, so a script that
+    makes a pool needs the usual `if __name__ == "__main__":` guard around its work.
     """
 
     def __init__(self, material: Material, workers: int | None = None, **model_kwargs):

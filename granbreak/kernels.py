@@ -100,6 +100,15 @@ def _element(nodes, e):
     return ax, ay, bx, by, L, (by - ay) / L, -(bx - ax) / L
 
 
+@njit(cache=True)
+def _seen_from(px, py, ax, ay, bx, by, nx, ny, t):
+    """Distance r from p to the point at t on segment ab, the unit vector ∂r/∂x and ∂r/∂n there."""
+    rx, ry = ax + t * (bx - ax) - px, ay + t * (by - ay) - py
+    r = np.sqrt(rx * rx + ry * ry)
+    drx, dry = rx / r, ry / r
+    return r, drx, dry, drx * nx + dry * ny
+
+
 def _assemble(nodes, nu):
     """Collocation matrices H (2N,2N) and G (2N,4N) of c u + ∫T u = ∫U t at the nodes.
 
@@ -139,10 +148,8 @@ def _assemble(nodes, nu):
             for q in range(ts.size):
                 t = ts[q]
                 w = ws[q] * L
-                rx, ry = ax + t * (bx - ax) - px, ay + t * (by - ay) - py
-                r = np.sqrt(rx * rx + ry * ry)
-                dr = (rx / r, ry / r)
-                drdn = dr[0] * nx + dr[1] * ny
+                r, drx, dry, drdn = _seen_from(px, py, ax, ay, bx, by, nx, ny, t)
+                dr = (drx, dry)
                 lnr = np.log(r)
                 N0, N1 = 1.0 - t, t
                 for l in range(2):
@@ -195,10 +202,8 @@ def _interior(points, nodes, nu, per_element):
             for q in range(ts.size):
                 t = ts[q]
                 w = ws[q] * L
-                rx, ry = ax + t * (bx - ax) - px, ay + t * (by - ay) - py
-                r = np.sqrt(rx * rx + ry * ry)
-                dr = (rx / r, ry / r)
-                drdn = dr[0] * nx + dr[1] * ny
+                r, drx, dry, drdn = _seen_from(px, py, ax, ay, bx, by, nx, ny, t)
+                dr = (drx, dry)
                 N0, N1 = 1.0 - t, t
                 for c in range(3):
                     i, j = ii[c], jj[c]

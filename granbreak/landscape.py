@@ -107,6 +107,12 @@ def _at(values, table, i, j):
 
 
 @njit(cache=True)
+def _incomplete(hess, k):
+    """Whether sample k's Hessian still has a NaN entry (hess[k, 1, 0] is hess[k, 0, 1])."""
+    return np.isnan(hess[k, 0, 0]) or np.isnan(hess[k, 1, 1]) or np.isnan(hess[k, 0, 1])
+
+
+@njit(cache=True)
 def _derivatives(values, ij, table, indptr, indices, h):
     M = values.size
     hess = np.empty((M, 2, 2))
@@ -125,14 +131,13 @@ def _derivatives(values, ij, table, indptr, indices, h):
         hess[k, 1, 0] = hxy
     missing = np.zeros(M, dtype=np.bool_)
     for k in range(M):
-        missing[k] = hess[k, 0, 0] != hess[k, 0, 0] or hess[k, 1, 1] != hess[k, 1, 1] or hess[k, 0, 1] != hess[k, 0, 1]
+        missing[k] = _incomplete(hess, k)
     edge = np.flatnonzero(missing)
     taken = np.empty((edge.size, 2, 2))
     for _ in range(3):                            # edge samples take a neighbour's Hessian
         left = False
         for n in range(edge.size):
-            k = edge[n]
-            left |= hess[k, 0, 0] != hess[k, 0, 0] or hess[k, 1, 1] != hess[k, 1, 1] or hess[k, 0, 1] != hess[k, 0, 1]
+            left |= _incomplete(hess, edge[n])
         if not left:
             break
         for slot in range(8):                     # (each pass reads the Hessians before it)

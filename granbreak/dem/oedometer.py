@@ -14,8 +14,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from shapely.geometry import Polygon
-
 from granbreak import replacement
 from granbreak.geometry import as_polygon
 from granbreak.records import Contact, Material
@@ -288,16 +286,14 @@ class Oedometer:
         kept cleaned (repeated vertices dropped, counter-clockwise), whatever model made them.
         Otherwise the breakage is rejected, counted (run.json rejected_fragments) and logged."""
         parent = abs(replacement.polygon_area(g.model_vertices))
-        try:
+        try:                                     # as_polygon: simple, nonzero area, counter-clockwise
             frags = [as_polygon(f, "fragment") for f in verdict.fragments]
-            polys = [Polygon(f) for f in frags]
-            ok = all(p.is_valid and p.area > 0 for p in polys)
-            ok = ok and abs(math.fsum(p.area for p in polys) - parent) <= 1e-9 * parent
+            ok = abs(math.fsum(replacement.polygon_area(f) for f in frags) - parent) <= 1e-9 * parent
         except (ValueError, TypeError):
             ok = False
         if ok:
             verdict.fragments = frags
-        if not ok:
+        else:
             res = self.result
             res.rejected_fragments += 1
             if res.rejected_fragments <= 5:

@@ -9,35 +9,14 @@ from __future__ import annotations
 
 import numpy as np
 
-
-def _edges(vertices):
-    a = np.asarray(vertices, dtype=float)
-    ab = np.roll(a, -1, axis=0) - a
-    length = np.hypot(ab[:, 0], ab[:, 1])
-    start = np.concatenate([[0.0], np.cumsum(length)[:-1]])
-    return a, ab, length, start
+from granbreak.geometry import Boundary
 
 
 def project_to_boundary(vertices: np.ndarray, points: np.ndarray):
     """Nearest boundary points (k,2) to `points` (k,2), and their arc length s (k,) from vertex 0."""
-    a, ab, length, start = _edges(vertices)
-    points = np.asarray(points, dtype=float).reshape(-1, 2)
-    ap = points[:, None, :] - a[None, :, :]                           # (k,n,2)
-    t = np.clip(np.einsum("kni,ni->kn", ap, ab) / (length ** 2), 0.0, 1.0)
-    q = a[None] + t[..., None] * ab[None]                             # (k,n,2)
-    d2 = np.einsum("kni,kni->kn", points[:, None] - q, points[:, None] - q)
-    j = np.argmin(d2, axis=1)
-    k = np.arange(len(points))
-    return q[k, j], start[j] + t[k, j] * length[j]
-
-
-def point_at(vertices: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """Boundary points (k,2) at arc lengths s (k,) (taken modulo the perimeter)."""
-    a, ab, length, start = _edges(vertices)
-    s = np.mod(np.asarray(s, dtype=float), length.sum())
-    j = np.clip(np.searchsorted(start, s, side="right") - 1, 0, len(a) - 1)
-    t = (s - start[j]) / length[j]
-    return a[j] + t[:, None] * ab[j]
+    b = Boundary(np.asarray(vertices, dtype=float))
+    s, _ = b.project_many(np.asarray(points, dtype=float).reshape(-1, 2))
+    return b.point(s), s
 
 
 def sanitize(vertices, points, forces, widths, merge: float = 0.02, fill: float = 0.9):
@@ -53,8 +32,9 @@ def sanitize(vertices, points, forces, widths, merge: float = 0.02, fill: float 
     widths = np.asarray(widths, dtype=float).reshape(-1)
     if len(forces) == 0:
         return np.zeros((0, 2)), forces, widths
-    perimeter = _edges(vertices)[2].sum()
-    _, s = project_to_boundary(vertices, points)
+    boundary = Boundary(np.asarray(vertices, dtype=float))
+    perimeter = boundary.perimeter
+    s, _ = boundary.project_many(np.asarray(points, dtype=float).reshape(-1, 2))
     order = np.argsort(s, kind="stable")
     s, forces, widths = s[order], forces[order], widths[order]
     mag = np.hypot(forces[:, 0], forces[:, 1])
@@ -89,4 +69,4 @@ def sanitize(vertices, points, forces, widths, merge: float = 0.02, fill: float 
         widths_new = np.where(widths_new > 0, np.minimum(widths_new, cap), 0.0)
     else:
         widths_new = np.minimum(widths_new, 0.5 * perimeter)
-    return point_at(vertices, s_new), forces_new, widths_new
+    return boundary.point(s_new), forces_new, widths_new

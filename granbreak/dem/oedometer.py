@@ -40,11 +40,10 @@ def default_model_factory(material, criterion, workers=1, **resolution):
     """granbreak.BreakageModel(material, criterion, **resolution); the landscape criterion with
     workers ≠ 1 runs on a granbreak.CheckPool (workers = 0: one process per core)."""
     from granbreak import BreakageModel, CheckPool
-    if criterion == "landscape" and workers != 1:
-        pool = CheckPool(material, workers=workers or None, criterion=criterion, **resolution)
-        if pool.workers > 1:
-            return pool
-        pool.close()
+    from granbreak.pool import default_workers
+    workers = workers or default_workers()
+    if criterion == "landscape" and workers > 1:
+        return CheckPool(material, workers=workers, criterion=criterion, **resolution)
     return BreakageModel(material, criterion=criterion, **resolution)
 
 

@@ -20,9 +20,11 @@ def _run(ns) -> int:
           f"({res.n_initial} -> {res.stages[-1].n_grains} grains), wall time {wall:.1f} s")
     print(f"  final e = {sm['final_void_ratio']:.4f}"
           + (f" (unbreakable control {csm['final_void_ratio']:.4f})" if csm else ""))
-    print(f"  NCL slope d log e / d log sigma past yield (stage {sm['yield_stage']}): "
-          f"{sm['ncl_slope_past_yield']:.4f}; fractal dimension of final PSD: "
-          f"{sm['fractal_dimension']:.3f}")
+    nf, ff = sm["ncl_fit"], sm["fractal_fit"]
+    print(f"  yield (stage {sm['yield_stage']}, sigma_v {nf.yield_stress:.3g} Pa); NCL slope d log e / d log sigma "
+          f"past yield: {nf.slope:.3f} over {nf.n} stages, McDowell -(2-D)/b: {nf.predicted:.3f}")
+    print(f"  fractal dimension of the final PSD: D = {ff.dimension:.3f} (R^2 {ff.r2:.3f}, "
+          f"{ff.decades:.2f} decades of size below d_small)")
     print(f"  conservation: area_rel_error {c['area_rel_error']:.2e}, momentum_rel_change "
           f"{c['momentum_rel_change']:.2e}, max_ke_increase {c['max_ke_increase']:.2e} J")
     print(f"  outputs in {out}/")

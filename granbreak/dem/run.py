@@ -16,7 +16,8 @@ import numpy as np
 from granbreak import analysis
 from granbreak.dem.oedometer import Oedometer, RunResult
 
-NCL_COLUMNS = ("stage", "sigma_v", "void_ratio", "n_grains", "n_events", "relative_breakage")
+NCL_COLUMNS = ("stage", "sigma_v", "void_ratio", "n_grains", "n_events", "relative_breakage",
+               "fractal_dimension", "fractal_d_lo", "fractal_d_hi", "fractal_r2")
 PSD_COLUMNS = ("stage", "sigma_v", "d", "percent_finer")
 EVENT_COLUMNS = ("step", "stage", "parent", "generation", "d", "load_factor", "n_fragments")
 
@@ -40,30 +41,39 @@ def sizes_of(result: RunResult, scenario) -> np.ndarray:
     return analysis.sieve_sizes(lo, p["d_large"], 40)
 
 
-def summary(result: RunResult, scenario) -> dict:
-    """Per-stage table (the ncl.csv rows) and derived numbers: NCL slope past yield (from the
-    first stage with breakage on), fractal dimension of the final PSD (fitted over the sizes
-    finer than the initial smallest grain, d_small, where the fragments are, and with at least
-    1 % finer, leaving out the sparse tail of chips), final void ratio."""
+def fractal_fit_of(stage, scenario) -> analysis.FractalFit:
+    """The fractal fit of one stage's PSD: over the sizes finer than the initial smallest grain
+    (d_small, where the fragments are) with at least 1 % finer, leaving out the sparse tail of chips."""
+    return analysis.fractal_fit(stage.d, stage.area, d_fit_max=scenario["packing"]["d_small"], f_min=1.0)
+
+
+def summary(result: RunResult, scenario, control: dict | None = None) -> dict:
+    """Per-stage table (the ncl.csv rows: void ratio, B_r, fractal fit) and derived numbers: yield
+    (the first stage whose e is 2 % below the control's; without a control, the first with
+    breakage), the NCL fitted on log e – log σ from half a decade past yield (analysis.NCLFit, with
+    McDowell's −(2 − D)/b from the final D), the final fractal fit, final void ratio."""
     sizes = sizes_of(result, scenario)
     f0 = analysis.percent_finer(result.stages[0].d, result.stages[0].area, sizes)
     d_max = scenario["packing"]["d_large"]
-    rows = []
+    rows, fits = [], []
     for s in result.stages:
         f = analysis.percent_finer(s.d, s.area, sizes)
         br = analysis.relative_breakage(sizes, f0, f, d_max)
+        fit = fractal_fit_of(s, scenario)
+        fits.append(fit)
         rows.append(dict(stage=s.stage, sigma_v=s.sigma_v, void_ratio=s.void_ratio,
-                         n_grains=s.n_grains, n_events=s.n_events, relative_breakage=br))
+                         n_grains=s.n_grains, n_events=s.n_events, relative_breakage=br,
+                         fractal_dimension=fit.dimension, fractal_d_lo=fit.d_lo, fractal_d_hi=fit.d_hi,
+                         fractal_r2=fit.r2))
     sig = np.array([r["sigma_v"] for r in rows])
     e = np.array([r["void_ratio"] for r in rows])
-    ys = analysis.yield_stage([r["n_events"] for r in rows])
-    last = result.stages[-1]
-    return dict(rows=rows, sizes=sizes, yield_stage=ys,
-                ncl_slope_past_yield=analysis.ncl_slope(sig, e, ys) if ys < len(rows) - 1 else float("nan"),
-                ncl_slope=analysis.ncl_slope(sig, e, 0),
-                fractal_dimension=analysis.fractal_dimension(last.d, last.area,
-                                                     d_fit_max=scenario["packing"]["d_small"],
-                                                     f_min=1.0),
+    e_ctrl = None if control is None else [r["void_ratio"] for r in control["rows"]]
+    ys = analysis.yield_stage([r["n_events"] for r in rows], e, e_ctrl)
+    final = fits[-1]
+    nf = analysis.ncl_fit(sig, e, ys, final.dimension, scenario["material"]["b"])
+    return dict(rows=rows, sizes=sizes, fits=fits, yield_stage=ys, ncl_fit=nf,
+                ncl_slope_past_yield=nf.slope, ncl_slope=analysis.ncl_slope(sig, e, 0),
+                fractal_dimension=final.dimension, fractal_fit=final,
                 final_void_ratio=float(e[-1]))
 
 
@@ -76,7 +86,7 @@ def _fmt(v):
 def write_result(result: RunResult, scenario, out: Path, control: dict | None = None) -> dict:
     """Write the CSVs, run.json and figures of one run into `out`; returns its summary."""
     out.mkdir(parents=True, exist_ok=True)
-    sm = summary(result, scenario)
+    sm = summary(result, scenario, control)
     with open(out / "ncl.csv", "w", newline="") as fh:
         wr = csv.writer(fh)
         wr.writerow(NCL_COLUMNS)
@@ -103,9 +113,14 @@ def write_result(result: RunResult, scenario, out: Path, control: dict | None = 
         n_checks=result.n_checks, n_screened=result.n_screened,
         box_width=result.width, wall_time_s=result.wall_time, model_time_s=result.model_time,
         peak_ke_ratio_after_breakage=result.peak_ke_ratio,
-        yield_stage=sm["yield_stage"], ncl_slope=sm["ncl_slope"],
-        ncl_slope_past_yield=sm["ncl_slope_past_yield"],
-        fractal_dimension_final=sm["fractal_dimension"], final_void_ratio=sm["final_void_ratio"],
+        yield_stage=sm["yield_stage"], yield_stress=sm["ncl_fit"].yield_stress,
+        yield_rule="control" if control is not None else "first breakage",
+        ncl_slope=sm["ncl_slope"], ncl_slope_past_yield=sm["ncl_slope_past_yield"],
+        ncl_fit_from_stage=sm["ncl_fit"].start, ncl_fit_stages=sm["ncl_fit"].n,
+        mcdowell_slope=sm["ncl_fit"].predicted, mcdowell_agreement=sm["ncl_fit"].agreement,
+        fractal_dimension_final=sm["fractal_dimension"], fractal_r2_final=sm["fractal_fit"].r2,
+        fractal_fit_range_m=[sm["fractal_fit"].d_lo, sm["fractal_fit"].d_hi],
+        fractal_fit_decades=sm["fractal_fit"].decades, final_void_ratio=sm["final_void_ratio"],
         steps=[s.steps for s in result.stages])
     if control is not None:
         info["control"] = {"final_void_ratio": control["final_void_ratio"],
@@ -116,9 +131,10 @@ def write_result(result: RunResult, scenario, out: Path, control: dict | None = 
     if control is not None:
         curves["unbreakable control"] = (np.array([r["sigma_v"] for r in control["rows"]]),
                                          np.array([r["void_ratio"] for r in control["rows"]]))
-    analysis.plot_ncl(out / "ncl.png", curves)
+    analysis.plot_ncl(out / "ncl.png", curves, sm["ncl_fit"] if scenario["breakage"]["enabled"] else None)
     analysis.plot_psd(out / "psd.png", sm["sizes"],
-                      [(s.sigma_v, analysis.percent_finer(s.d, s.area, sm["sizes"])) for s in result.stages])
+                      [(s.sigma_v, analysis.percent_finer(s.d, s.area, sm["sizes"])) for s in result.stages],
+                      sm["fits"])
     for stage, sigma, polys, gens, w, h in result.snapshots:
         analysis.plot_packing(out / f"packing_stage{stage:02d}.png", polys, gens, w, h,
                               title=f"stage {stage}, σ_v = {sigma:.2e} Pa")

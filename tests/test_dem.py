@@ -204,7 +204,13 @@ def test_small_outputs_contract(small_run):
     for name in ("ncl.csv", "psd.csv", "events.csv", "run.json", "ncl.png", "psd.png"):
         assert (out / name).stat().st_size > 0, name
     assert list(read_csv(out / "ncl.csv")[0]) == ["stage", "sigma_v", "void_ratio", "n_grains",
-                                                  "n_events", "relative_breakage"]
+                                                  "n_events", "relative_breakage", "fractal_dimension",
+                                                  "fractal_d_lo", "fractal_d_hi", "fractal_r2"]
+    rows = read_csv(out / "ncl.csv")
+    last = rows[-1]
+    # the last stage's fit is the one run.json reports; its range lies below d_small, R² in [0, 1]
+    assert float(last["fractal_d_hi"]) == pytest.approx(small_run["sc"]["packing"]["d_small"])
+    assert float(last["fractal_d_lo"]) < float(last["fractal_d_hi"]) and 0 <= float(last["fractal_r2"]) <= 1
     assert list(read_csv(out / "psd.csv")[0]) == ["stage", "sigma_v", "d", "percent_finer"]
     with open(out / "events.csv") as fh:
         assert fh.readline().strip() == "step,stage,parent,generation,d,load_factor,n_fragments"
@@ -212,6 +218,8 @@ def test_small_outputs_contract(small_run):
     assert set(info["conservation"]) >= {"area_rel_error", "momentum_rel_change", "max_ke_increase"}
     assert info["seed"] == small_run["sc"]["packing"]["seed"] and info["versions"]["pymunk"]
     assert info["scenario"]["name"] == "oedometer_small"
+    assert info["fractal_dimension_final"] == pytest.approx(float(last["fractal_dimension"]))
+    assert info["yield_rule"] == "control" and info["yield_stage"] <= len(rows)
     assert (out / "control" / "ncl.csv").exists()
     assert list(out.glob("packing_stage*.png"))
 

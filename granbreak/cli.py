@@ -11,6 +11,8 @@ def _run(ns) -> int:
     from granbreak import scenario
     from granbreak.dem import run_scenario
     sc = scenario.load(ns.scenario)
+    if ns.vtk:
+        sc = sc.replace(output={"vtk": True})
     out = ns.out or f"out/{sc.name}"
     t0 = time.perf_counter()
     res, sm, ctrl, csm = run_scenario(sc, out, progress=not ns.quiet)
@@ -38,6 +40,8 @@ def parser() -> argparse.ArgumentParser:
                    help="TOML file or packaged scenario name (default: oedometer)")
     r.add_argument("--out", default=None, help="output directory (default: out/<scenario name>)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument("--vtk", action="store_true", help="ParaView files (grains.pvd, contacts.pvd) "
+                   "at each stage end, as [output] vtk = true")
     r.set_defaults(func=_run)
     # listed for --help; main() hands `granbreak disc ...` to granbreak.disc_cli's own parser
     sub.add_parser("disc", help="single-particle (disc) figures: granbreak disc [NAMES...] --out DIR",

@@ -116,6 +116,9 @@ SCHEMA: dict[str, dict[str, tuple]] = {
     "output": {
         "snapshots": (int, 3, _nonneg),                 # packing pictures at a few stages
         "progress": (bool, True, None),
+        "vtk": (bool, False, None),                     # ParaView files at each stage end
+        "vtk_every": (int, 0, _nonneg),                 # and every so many steps; 0: stage ends
+        "movie": (bool, False, None),                   # compression.mp4 (.gif without ffmpeg)
     },
 }
 

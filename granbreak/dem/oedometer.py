@@ -111,6 +111,8 @@ class Oedometer:
         self.log = log or (lambda s: print(s, file=sys.stderr))
         self.result = RunResult()
         self.d_floor = max(0.2 * p["d_small"], m["d_min"]) / self.length
+        self.build_hooks: list = []     # f(oedometer) once the world is built (outputs attach)
+        self.stage_hooks: list = []     # f(oedometer, StageRecord) at each stage end (VTK files)
 
     # --- units --------------------------------------------------------------------------------
     def to_force(self, f_int):
@@ -378,6 +380,8 @@ class Oedometer:
         from tqdm import tqdm
         t0 = time.perf_counter()
         self.build()
+        for hook in self.build_hooks:
+            hook(self)
         ld, bk = self.sc["loading"], self.sc["breakage"]
         sigmas = self.stresses()
         n_snap = self.sc["output"]["snapshots"]
@@ -412,6 +416,8 @@ class Oedometer:
                 (tqdm.write(msg, file=sys.stderr) if self.progress else self.log(msg))
             rec = self.record(stage, float(sigma_v), n_events, self.world.steps - start)
             self.result.stages.append(rec)
+            for hook in self.stage_hooks:
+                hook(self, rec)
             self.result.escaped = max(self.result.escaped, self.count_escaped())
             if stage in snap_at:
                 self.snapshot(stage, float(sigma_v))

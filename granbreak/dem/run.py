@@ -146,6 +146,10 @@ def run_scenario(scenario, out: str | Path, model_factory=None, progress: bool |
     """
     out = Path(out)
     main = Oedometer(scenario, model_factory=model_factory, progress=progress)
+    outputs = scenario["output"]
+    if outputs["vtk"] or outputs["movie"]:         # the movie's frames are the VTK files
+        from granbreak.dem.vtk import VtkWriter
+        VtkWriter(out, every=outputs["vtk_every"]).attach(main)
     res = main.run()
     ctrl_res = ctrl_sm = None
     if scenario["breakage"]["control"] and scenario["breakage"]["enabled"]:
@@ -154,4 +158,7 @@ def run_scenario(scenario, out: str | Path, model_factory=None, progress: bool |
         ctrl_res = ctrl.run()
         ctrl_sm = write_result(ctrl_res, csc, out / "control")
     sm = write_result(res, scenario, out, control=ctrl_sm)
+    if outputs["movie"]:
+        from granbreak.dem.animate import animate
+        animate(out)
     return res, sm, ctrl_res, ctrl_sm

@@ -110,6 +110,7 @@ class World:
         self.grains: dict[int, Grain] = {}                  # body id -> grain
         self.next_gid = 0
         self.steps = 0
+        self.step_hooks: list = []                          # f(world) after each step() call
         self.dt = 0.01
         self.piston_force = 0.0
         self._buf = pb.Buffer()
@@ -214,6 +215,8 @@ class World:
                 piston.force = (0.0, f)
             space.step(dt)
         self.steps += n
+        for hook in self.step_hooks:
+            hook(self)
 
     # --- batch reads --------------------------------------------------------------------------
     def arbiters(self) -> ArbiterData:

@@ -1,0 +1,223 @@
+"""ParaView output of an oedometer run: grains as polygons, the contact-force network as lines.
+
+Files are VTK XML unstructured grids (.vtu) written with meshio, which is maintained, reads the
+files back for the tests and the movie, and needs no VTK install; meshio does not write VTK
+field data, so the stage, σ_v, step, void ratio and box size are added as a `<FieldData>` block
+(ascii) that ParaView and meshio both read. Two ParaView time series index the files:
+
+    DIR/grains.pvd     → DIR/vtk/grains_NNNN.vtu    one polygon cell per grain
+    DIR/contacts.pvd   → DIR/vtk/contacts_NNNN.vtu  one line cell per touching contact
+
+Grain cells are the exact grain polygons (`Grain.vertices` in the world frame, not the simplified
+collision shapes), in metres, with cell data `grain` (gid), `parent` (-1: initial grain),
+`generation`, `d` [m], `strength` (ε [Pa]; inf: unbreakable), `load_factor` (at the grain's last
+breakage check; inf: never checked), `velocity` [m/s, 3 components, z = 0]. Contact lines join
+two grain centroids, or a grain centroid and its contact point on a wall, the floor or the piston,
+with cell data `force` and `normal_force` [N for the grain thickness] of the last DEM step and
+`kind` (0 grain–grain, 1 wall or floor, 2 piston).
+
+The pvd time is σ_v [Pa] when only stage ends are written, the DEM step count when `vtk_every`
+also writes files during the stages (σ_v is then not increasing from file to file).
+"""
+from __future__ import annotations
+
+import math
+import re
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import meshio
+import numpy as np
+import pymunk.batch as pb
+
+from granbreak.dem.world import _columns
+
+_AF = pb.ArbiterFields
+_FIELDS = (_AF.BODY_A_ID | _AF.BODY_B_ID | _AF.TOTAL_IMPULSE | _AF.CONTACT_COUNT | _AF.NORMAL
+           | _AF.POINT_A_1 | _AF.POINT_B_1 | _AF.POINT_A_2 | _AF.POINT_B_2)
+_COL = _columns(_AF, _FIELDS)
+_NF = sum(c.stop - c.start for c in _COL.values())
+KIND_GRAIN, KIND_WALL, KIND_PISTON = 0, 1, 2
+
+
+def _xyz(points) -> np.ndarray:
+    points = np.asarray(points, dtype=float).reshape(-1, 2)
+    return np.column_stack([points, np.zeros(len(points))])
+
+
+def grain_cells(oed):
+    """Grain polygons and cell data of an Oedometer's world, in SI units.
+
+    Returns (points (n,3) [m], cells: list of (\"polygon\", (k, m) int) blocks grouped by vertex
+    count, cell_data: name -> list of per-block arrays, solid area [m²])."""
+    w, ell = oed.world, oed.length
+    vel_scale = math.sqrt(oed.stress / oed.sc["packing"]["density"])    # internal speed → m/s
+    by_size: dict[int, list] = {}
+    for g in w.grains.values():
+        by_size.setdefault(len(g.vertices), []).append(g)
+    points, cells, at = [], [], 0
+    data = {k: [] for k in ("grain", "parent", "generation", "d", "strength", "load_factor",
+                            "velocity")}
+    area = []
+    for size in sorted(by_size):
+        gs = by_size[size]
+        conn = np.arange(at, at + size * len(gs)).reshape(len(gs), size)
+        at += size * len(gs)
+        for g in gs:
+            b = g.body
+            c, s = math.cos(b.angle), math.sin(b.angle)
+            rot = np.array([[c, -s], [s, c]])
+            points.append((g.vertices @ rot.T + np.array(b.position)) * ell)
+            area.append(g.area * ell * ell)
+        cells.append(("polygon", conn))
+        data["grain"].append(np.array([g.gid for g in gs], dtype=np.int64))
+        data["parent"].append(np.array([g.parent for g in gs], dtype=np.int64))
+        data["generation"].append(np.array([g.generation for g in gs], dtype=np.int64))
+        data["d"].append(np.array([g.d for g in gs]) * ell)
+        data["strength"].append(np.array([g.eps for g in gs], dtype=float))
+        data["load_factor"].append(np.array([math.inf if g.last_lf is None else g.last_lf
+                                             for g in gs], dtype=float))
+        data["velocity"].append(_xyz([tuple(g.body.velocity) for g in gs]) * vel_scale)
+    pts = _xyz(np.concatenate(points)) if points else np.zeros((0, 3))
+    return pts, cells, data, math.fsum(area)
+
+
+def contact_lines(oed):
+    """Contact-force network of the world's last step, in SI units.
+
+    Returns (points (2n,3) [m], lines (n,2) int, cell_data: name -> (n,) array)."""
+    w, ell = oed.world, oed.length
+    buf = pb.Buffer()
+    pb.get_space_arbiters(w.space, _FIELDS, buf)
+    ints = np.frombuffer(buf.int_buf(), dtype=np.uintp).reshape(-1, 3)
+    fl = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(-1, _NF)
+    keep = ints[:, 2] > 0
+    ints, fl = ints[keep], fl[keep]
+    one = ints[:, 2] == 1
+    centre = {g.body.id: np.array(g.body.position) for g in w.grains.values()}
+    piston = w.piston.id if w.piston is not None else None
+    ends, force, normal, kind = [], [], [], []
+    for (a, b, n_pts), row, single in zip(ints, fl, one):
+        a, b = int(a), int(b)
+        if a not in centre and b not in centre:
+            continue                                    # piston on a wall: not a contact
+        imp = row[_COL["TOTAL_IMPULSE"]] / w.dt
+        mag = float(np.hypot(*imp))
+        if mag == 0.0:
+            continue
+        pa = row[_COL["POINT_A_1"]] if single else 0.5 * (row[_COL["POINT_A_1"]] + row[_COL["POINT_A_2"]])
+        pb_ = row[_COL["POINT_B_1"]] if single else 0.5 * (row[_COL["POINT_B_1"]] + row[_COL["POINT_B_2"]])
+        if a in centre and b in centre:
+            ends.append((centre[a], centre[b]))
+            kind.append(KIND_GRAIN)
+        else:
+            grain_end, other = (centre[a], pb_) if a in centre else (centre[b], pa)
+            ends.append((grain_end, other))
+            kind.append(KIND_PISTON if piston in (a, b) else KIND_WALL)
+        force.append(oed.to_force(mag))
+        normal.append(oed.to_force(abs(float(np.dot(imp, row[_COL["NORMAL"]])))))
+    n = len(ends)
+    pts = _xyz(np.array(ends).reshape(-1, 2) * ell) if n else np.zeros((0, 3))
+    lines = np.arange(2 * n, dtype=np.int64).reshape(n, 2)
+    return pts, lines, dict(force=np.array(force, dtype=float),
+                            normal_force=np.array(normal, dtype=float),
+                            kind=np.array(kind, dtype=np.int64))
+
+
+def _field_block(fields: dict) -> str:
+    rows = []
+    for name, value in fields.items():
+        typ = "Int64" if isinstance(value, (int, np.integer)) else "Float64"
+        rows.append(f'<DataArray type="{typ}" Name="{name}" NumberOfTuples="1" '
+                    f'format="ascii">{value!r}</DataArray>')
+    return "<FieldData>\n" + "\n".join(rows) + "\n</FieldData>\n"
+
+
+def write_vtu(path: Path, points, cells, cell_data, fields: dict):
+    """One .vtu file (zlib-compressed; ascii when it has no cells, which meshio cannot read back
+    compressed) with `fields` (name -> scalar) as VTK field data."""
+    mesh = meshio.Mesh(points, cells, cell_data=cell_data)
+    empty = sum(len(c[1]) for c in cells) == 0
+    meshio.write(path, mesh, file_format="vtu", binary=not empty)
+    text = Path(path).read_text()
+    text = re.sub(r"(<UnstructuredGrid>\n?)", lambda m: m.group(1) + _field_block(fields), text,
+                  count=1)
+    Path(path).write_text(text)
+
+
+def write_pvd(path: Path, entries):
+    """A ParaView time series: entries of (time, file relative to the pvd's folder)."""
+    root = ET.Element("VTKFile", type="Collection", version="0.1", byte_order="LittleEndian")
+    coll = ET.SubElement(root, "Collection")
+    for t, f in entries:
+        ET.SubElement(coll, "DataSet", timestep=repr(float(t)), group="", part="0", file=str(f))
+    ET.indent(root)
+    tmp = Path(path).with_suffix(".pvd.tmp")
+    tmp.write_text('<?xml version="1.0"?>\n' + ET.tostring(root, encoding="unicode") + "\n")
+    tmp.replace(path)
+
+
+def read_pvd(path: Path) -> list[tuple[float, Path]]:
+    """(time, absolute file path) of each data set of a .pvd file, in file order."""
+    path = Path(path)
+    root = ET.parse(path).getroot()
+    return [(float(ds.get("timestep")), path.parent / ds.get("file"))
+            for ds in root.iter("DataSet")]
+
+
+class VtkWriter:
+    """Writes the grain and contact files of an Oedometer at each stage end (`stage_end`, an
+    Oedometer stage hook) and, with every > 0, from a World step hook at the first step past
+    each multiple of `every` steps. The .pvd files are rewritten after each file, so a run that
+    stops early leaves a readable series."""
+
+    def __init__(self, out: str | Path, every: int = 0):
+        if isinstance(every, bool) or not isinstance(every, int) or every < 0:
+            raise ValueError(f"every must be an integer >= 0 (0: stage ends only), got {every!r}.")
+        self.out = Path(out)
+        self.every = every
+        self.entries: list[tuple[float, str, str]] = []
+        self.stage = 0                       # stages finished so far
+        self._next = every
+        self._oed = None
+
+    def attach(self, oed):
+        """Register on an Oedometer (and its World once built): called by run_scenario."""
+        self._oed = oed
+        oed.stage_hooks.append(self.stage_end)
+        if self.every > 0:
+            oed.build_hooks.append(lambda o: o.world.step_hooks.append(self.step))
+        return self
+
+    def step(self, world):
+        if world.steps >= self._next and self._oed is not None:
+            self._next = (world.steps // self.every + 1) * self.every
+            sigma = -world.piston_force / world.width * self._oed.stress
+            self.write(self._oed, self.stage, sigma, final=False)
+
+    def stage_end(self, oed, record):
+        self.write(oed, record.stage, record.sigma_v, final=True, void_ratio=record.void_ratio)
+        self.stage = record.stage + 1
+
+    def write(self, oed, stage: int, sigma_v: float, final: bool, void_ratio: float | None = None):
+        w = oed.world
+        k = len(self.entries)
+        folder = self.out / "vtk"
+        folder.mkdir(parents=True, exist_ok=True)
+        pts, cells, data, solid = grain_cells(oed)
+        box = w.width * w.piston_y * oed.length ** 2
+        e = (box - solid) / solid if void_ratio is None else void_ratio
+        fields = dict(stage=int(stage), stage_end=int(final), step=int(w.steps),
+                      sigma_v=float(sigma_v), void_ratio=float(e), solid_area=float(solid),
+                      box_width=float(w.width * oed.length),
+                      box_height=float(w.piston_y * oed.length),
+                      thickness=float(oed.thickness))
+        g_name, c_name = f"vtk/grains_{k:04d}.vtu", f"vtk/contacts_{k:04d}.vtu"
+        write_vtu(self.out / g_name, pts, cells, data, fields)
+        cp, lines, cdata = contact_lines(oed)
+        write_vtu(self.out / c_name, cp, [("line", lines)], {n: [v] for n, v in cdata.items()},
+                  fields)
+        t = float(sigma_v) if self.every == 0 else float(w.steps)
+        self.entries.append((t, g_name, c_name))
+        write_pvd(self.out / "grains.pvd", [(t, g) for t, g, _ in self.entries])
+        write_pvd(self.out / "contacts.pvd", [(t, c) for t, _, c in self.entries])

@@ -376,7 +376,7 @@ def solve(vertices, contacts, points, nu, plane="stress", thickness=1.0, element
 
 
 def sub_particle_stress(vertices, contacts, points, nu, plane="stress", thickness=1.0, elements=None) -> np.ndarray:
-    """Stress (M,3) [sxx, syy, sxy] [Pa] at interior points (M,2) of a polygon particle.
+    """Stress (M,3) [sxx, syy, sxy] in Pa at interior points (M,2) of a polygon particle.
 
     vertices: (n,2) simple polygon [m] (either orientation); contacts: list of gb.Contact, forces in N
     acting on the particle of the given thickness [m]; elements: about how many boundary elements

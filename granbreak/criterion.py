@@ -306,7 +306,7 @@ AVERAGED = ("hydrostatic", "von_mises", "max_principal")
 
 
 def averaged_stress(vertices, points, forces, thickness=1.0):
-    """Eq. 1: σ̄ = (1/V) Σ sym((x_contact − x_centroid) ⊗ F) → (3,) [sxx, syy, sxy] [Pa]."""
+    """Eq. 1: σ̄ = (1/V) Σ sym((x_contact − x_centroid) ⊗ F) → (3,) [sxx, syy, sxy] in Pa."""
     from .geometry import area, centroid
 
     c = centroid(vertices)

@@ -1,0 +1,32 @@
+"""The documentation site builds with `mkdocs build --strict`: no broken links or anchors, every
+page in the nav, the API reference generated from the docstrings."""
+import importlib.util
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+needs = [m for m in ("mkdocs", "material", "mkdocstrings", "mkdocstrings_handlers.python")
+         if importlib.util.find_spec(m.split(".")[0]) is None]
+
+
+@pytest.mark.skipif(bool(needs), reason=f"the docs extra is not installed (missing {needs}); "
+                    "pip install '.[test]' brings it")
+def test_mkdocs_build_strict(tmp_path):
+    env = dict(os.environ, NO_MKDOCS_2_WARNING="1",
+               PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+    proc = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "-f",
+                           str(ROOT / "mkdocs.yml"), "-d", str(tmp_path / "site")],
+                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    site = tmp_path / "site"
+    api = (site / "api" / "granbreak" / "index.html").read_text()
+    for name in ("sub_particle_stress", "BreakageModel", "Material", "psi"):
+        assert f"granbreak.{name}" in api or name in api
+    outputs = (site / "api" / "outputs" / "index.html").read_text()
+    assert "VtkWriter" in outputs and "run_sweep" in outputs
+    assert "fragment_bodies" in (site / "custom_loop" / "index.html").read_text()   # the script
+    assert '"material.b"' in (site / "sweeps" / "index.html").read_text().replace("&quot;", '"')

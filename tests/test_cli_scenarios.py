@@ -45,3 +45,12 @@ def test_run_vtk_then_animate(tmp_path, capsys):
     assert len(imageio.mimread(out / "compression.gif")) == len(ncl)
     assert cli.main(["animate", str(tmp_path)]) == 2                 # no VTK files there
     assert "--vtk" in capsys.readouterr().err
+
+
+def test_sweep_bad_key_is_one_line_before_any_run(tmp_path, capsys):
+    path = tmp_path / "s.toml"
+    path.write_text('scenario = "oedometer_small"\n[vary]\n"material.bee" = [0.3, 0.5]\n')
+    assert cli.main(["sweep", str(path), "--out", str(tmp_path / "out"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "'material.bee' is unknown" in err
+    assert not (tmp_path / "out").exists()

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from granbreak import sweep
-from tiny_run import TINY, tiny_run
+from tiny_run import ALL_OUTPUTS, TINY, tiny_run
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -112,7 +112,8 @@ def test_local_cluster_two_runs_and_rerun_skips(tmp_path):
     assert [float(r["material.b"]) for r in table] == [0.5, 0.8]
     assert any("2/2 runs done" in s for s in lines)
     # b = 0.5 is the tiny run itself: on a Dask worker it gives the in-process result exactly
-    alone = list(csv.DictReader(open(tiny_run(vtk=True, vtk_every=150) / "ncl.csv")))
+    # (and the in-process run wrote VTK files and a movie: outputs only read the DEM state)
+    alone = list(csv.DictReader(open(tiny_run(**ALL_OUTPUTS) / "ncl.csv")))
     assert list(csv.DictReader(open(out / "b=0.5" / "ncl.csv"))) == alone
     for png in ("ncl_overlay.png", "psd_overlay.png"):
         assert (out / png).stat().st_size > 10_000

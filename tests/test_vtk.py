@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from granbreak.dem.vtk import VtkWriter, read_pvd, write_pvd
-from tiny_run import tiny_run
+from tiny_run import ALL_OUTPUTS, tiny_run
 
 
 def polygon_area(xy: np.ndarray) -> np.ndarray:
@@ -20,7 +20,7 @@ def polygon_area(xy: np.ndarray) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def run_dir():
-    return tiny_run(vtk=True, vtk_every=150)
+    return tiny_run(**ALL_OUTPUTS)
 
 
 def _fields(mesh):

@@ -45,6 +45,10 @@ progress = false
 """
 
 
+# the one tiny run with every output on, shared by test_vtk, test_animate and test_sweep
+ALL_OUTPUTS = dict(vtk=True, vtk_every=150, movie=True)
+
+
 def tiny_scenario(**output):
     """oedometer_small cut down to TINY, with extra [output] keys."""
     sc = scenario.load("oedometer_small")

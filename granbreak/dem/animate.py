@@ -98,7 +98,7 @@ def render_frames(run_dir, color: str = "generation"):
     for (polys, vals), contacts, f in data:
         fig = plt.figure(figsize=(FRAME_PX / dpi, FRAME_PX / dpi), dpi=dpi)
         ax = fig.add_axes([0.11, 0.07, 0.68, 0.88])
-        cax = fig.add_axes([0.82, 0.2, 0.03, 0.6])
+        cax = fig.add_axes([0.82, 0.12, 0.03, 0.6])
         shown = np.where(np.isfinite(vals), vals, np.nan)
         pc = PolyCollection(polys, array=np.ma.masked_invalid(shown), cmap=cmap, norm=norm,
                             edgecolors="k", linewidths=0.3)
@@ -115,10 +115,9 @@ def render_frames(run_dir, color: str = "generation"):
         ax.set_aspect("equal")
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
-        ax.text(0.02, 0.98, f"σ_v = {f['sigma_v']:.3e} Pa\ne = {f['void_ratio']:.4f}\n"
-                f"stage {int(f['stage'])}, step {int(f['step'])}", transform=ax.transAxes,
-                va="top", ha="left", fontsize=10,
-                bbox=dict(boxstyle="round", facecolor="white", alpha=0.85))
+        fig.text(0.79, 0.95, f"σ_v = {f['sigma_v']:.3g} Pa\ne = {f['void_ratio']:.4f}\n"
+                 f"stage {int(f['stage'])}\nstep {int(f['step'])}", va="top", ha="left",
+                 fontsize=9, bbox=dict(boxstyle="round", facecolor="white", alpha=0.85))
         cb = fig.colorbar(pc, cax=cax, label=_LABEL[color])
         if color == "generation":
             cb.set_ticks(np.arange(norm.Ncmap))

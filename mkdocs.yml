@@ -31,7 +31,6 @@ markdown_extensions:
       permalink: true
   - pymdownx.highlight
   - pymdownx.superfences
-  - pymdownx.arithmatex
   - pymdownx.snippets:
       base_path: [docs]
       check_paths: true

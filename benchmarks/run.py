@@ -16,6 +16,7 @@ import datetime
 import gc
 import importlib.util
 import inspect
+import json
 import subprocess
 import os
 import platform
@@ -529,41 +530,57 @@ def section_fem(cfg, res):
     return "\n".join(out)
 
 
-def summary(res):
+def target(name, measured, goal, unit, kind="max"):
+    """One target row: {name, measured, target, unit, met}; kind "max" (≤ goal), "min" (≥ goal) or
+    "approx" (≈ goal: met within 20 %)."""
+    if kind == "max":
+        met, shown = measured <= goal, f"≤ {goal:g}"
+    elif kind == "min":
+        met, shown = measured >= goal, f"≥ {goal:g}"
+    else:
+        met, shown = measured <= 1.2 * goal, f"≈ {goal:g}"
+    return dict(name=name, measured=float(measured), target=shown, unit=unit, met=bool(met))
+
+
+def target_rows(res) -> list[dict]:
+    """Every target row the sections measured."""
     rows = []
     bem = res.get("bem", {})
     if 556 in bem:
         t = bem[556]
-        rows.append(["cold 556-element analysis, 500 pts", "≈ 250 ms", ms(t["cold500"]),
-                     "yes" if t["cold500"] <= 1.2 * TARGETS["cold556_500"] else "no"])
-        rows.append(["warm evaluation, 556 el., 1000 pts, as the model does it (loaded columns)", "≈ 1 ms",
-                     ms(t["loaded"]), "yes" if t["loaded"] <= 1.2 * TARGETS["warm"] else "no"])
-        rows.append(["(the same as one dense product over all columns)", "", ms(t["warm"]), ""])
+        rows.append(target("cold 556-element analysis, 500 pts", 1e3 * t["cold500"],
+                           1e3 * TARGETS["cold556_500"], "ms", "approx"))
+        rows.append(target("warm evaluation, 556 el., 1000 pts, loaded columns", 1e3 * t["loaded"],
+                           1e3 * TARGETS["warm"], "ms", "approx"))
     hook = res.get("hook", {})
     for prefix, what in (("cached_hold_hexagon", "holds"), ("cached_hexagon", "breaks, fragments cut")):
         cached = [k for k in hook if k.startswith(prefix)]
         if cached:
             k = min(cached, key=lambda s: int(s.removeprefix(prefix)))
-            rows.append([f"cached DEM-size check, {k.removeprefix(prefix)} el., grain {what}", "≤ 2 ms",
-                         ms(hook[k]), "yes" if hook[k] <= TARGETS["cached_dem"] else "no"])
+            rows.append(target(f"warm (cached) DEM-size check, {k.removeprefix(prefix)} el., grain {what}",
+                               1e3 * hook[k], 1e3 * TARGETS["cached_dem"], "ms"))
     cold = [k for k in hook if k.startswith("cold_disc")]
     if cold:
         k = cold[0]
-        rows.append([f"cold hook check, disc {k.removeprefix('cold_disc')} el.", "≤ 300 ms", ms(hook[k]),
-                     "yes" if hook[k] <= TARGETS["cold_hook556"] else "no"])
+        rows.append(target(f"cold hook check, disc {k.removeprefix('cold_disc')} el.", 1e3 * hook[k],
+                           1e3 * TARGETS["cold_hook556"], "ms"))
     if "scaling" in res:
-        s = res["scaling"]["slope_med"]
-        rows.append(["scaling exponent of check_many", "≤ 1.1", f"{s:.3f}", "yes" if s <= TARGETS["exponent"] else "no"])
+        rows.append(target("scaling exponent of check_many over grains", res["scaling"]["slope_med"],
+                           TARGETS["exponent"], "-"))
     if "dem" in res:
-        r = res["dem"]["ratio"]
-        rows.append(["end to end, landscape / averaged wall time", "≤ 3", f"{r:.3g}",
-                     "yes" if r <= TARGETS["dem_ratio"] else "no"])
+        rows.append(target("end to end, landscape / averaged-stress wall time", res["dem"]["ratio"],
+                           TARGETS["dem_ratio"], "x"))
     if "fem" in res:
-        r = res["fem"]["ratio"]
-        rows.append(["FEM / BEM time at 1e-3", "≥ 20", f"{r:.3g}", "yes" if r >= TARGETS["fem_ratio"] else "no"])
+        rows.append(target("FEM / BEM time at 1e-3", res["fem"]["ratio"], TARGETS["fem_ratio"], "x", "min"))
+    return rows
+
+
+def summary(rows) -> str:
     if not rows:
         return ""
-    return "## Targets\n\n" + table(["what", "target", "measured", "met"], rows)
+    return "## Targets\n\n" + table(["what", "target", "measured", "met"],
+                                     [[r["name"], f"{r['target']} {r['unit']}", fmt(r["measured"]),
+                                       "yes" if r["met"] else "no"] for r in rows])
 
 
 def pymunk_version() -> str:
@@ -655,6 +672,8 @@ def main(argv=None):
     ap.add_argument("--tiny", action="store_true", help="tiny sizes for the smoke test (numbers meaningless)")
     ap.add_argument("--out", type=Path, help="also write the report (markdown) to this file")
     ap.add_argument("--sections", default="1,2,3,4,5", help="comma-separated subset of 1,2,3,4,5")
+    ap.add_argument("--json", type=Path, help="also write every target row as JSON: "
+                    "[{name, measured, target, unit, met}, ...]")
     args = ap.parse_args(argv)
     cfg = config(args.quick, args.tiny)
     wanted = [s.strip() for s in args.sections.split(",") if s.strip()]
@@ -676,7 +695,11 @@ def main(argv=None):
         text += f"\n\n_(section {s} took {time.perf_counter() - t0:.1f} s)_"
         parts.append(text)
         print(text, "\n", flush=True)
-    tail = summary(res)
+    rows = target_rows(res)
+    tail = summary(rows)
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(rows, indent=1) + "\n")
     import numba
     try:
         layer = f" numba threading layer used: {numba.threading_layer()}."

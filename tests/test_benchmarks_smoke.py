@@ -2,6 +2,7 @@
 
 No timing assertions: the numbers depend on the machine and its load.
 """
+import json
 import math
 import re
 import subprocess
@@ -26,10 +27,11 @@ NUMBER = re.compile(r"^[-+]?(\d+(\.\d*)?|\.\d+)([eE][-+]?\d+)?$")
 def report(tmp_path_factory):
     out = tmp_path_factory.mktemp("bench") / "performance.md"
     out.write_text("stale table\n" + NOTES_MARK + "\nhand-written notes\n")
-    proc = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--tiny", "--sections", "1,2,3,5", "--out", str(out)],
-                          capture_output=True, text=True, timeout=240, cwd=ROOT)
+    rows = out.with_name("targets.json")
+    proc = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--tiny", "--sections", "1,2,3,5", "--out", str(out),
+                           "--json", str(rows)], capture_output=True, text=True, timeout=240, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    return proc.stdout, out.read_text()
+    return proc.stdout, out.read_text(), json.loads(rows.read_text())
 
 
 def table_rows(text):
@@ -41,7 +43,7 @@ def table_rows(text):
 
 
 def test_headers_and_machine(report):
-    stdout, doc = report
+    stdout, doc, _ = report
     for text in (stdout, doc):
         assert "## Machine" in text and "nproc:" in text and "numba" in text
         for section, header in HEADERS.items():
@@ -50,7 +52,7 @@ def test_headers_and_machine(report):
 
 
 def test_numbers_are_finite(report):
-    stdout, _ = report
+    stdout, _, _ = report
     rows = table_rows(stdout)
     assert len(rows) > 10
     numbers = [c for r in rows for c in r if NUMBER.match(c)]
@@ -68,6 +70,16 @@ def test_numbers_are_finite(report):
 
 
 def test_notes_survive_rewrite(report):
-    _, doc = report
+    _, doc, _ = report
     assert "stale table" not in doc
     assert doc.count(NOTES_MARK) == 1 and doc.rstrip().endswith("hand-written notes")
+
+
+def test_json_target_rows(report):
+    """--json: every target row of the printed Targets table, as data."""
+    stdout, _, rows = report
+    assert {"warm", "cold", "exponent"} <= {w for r in rows for w in ("warm", "cold", "exponent") if w in r["name"]}
+    for r in rows:
+        assert set(r) == {"name", "measured", "target", "unit", "met"}
+        assert math.isfinite(r["measured"]) and isinstance(r["met"], bool)
+        assert r["name"] in stdout

@@ -88,7 +88,9 @@ class Oedometer:
     model_factory(material, criterion, **resolution) -> object with check_many(items) ->
     list[Verdict]; resolution is the scenario's [model] table
     (default: granbreak.BreakageModel). packing: reuse a settled Packing (the control run uses
-    the packing of the main run).
+    the packing of the main run). build_hooks / stage_hooks: callables run once the world is
+    built (hook(oedometer)) and at each stage end (hook(oedometer, StageRecord)), e.g. the VTK
+    writer of granbreak.dem.vtk.
     """
 
     def __init__(self, scenario, model_factory=None, packing: Packing | None = None,

@@ -6,7 +6,7 @@ A toy "DEM": square grains under a growing vertical pressure p, each squeezed be
 and bottom neighbours by equal and opposite forces F = p · d · t (d its size, t the thickness). Each step, every grain is handed to the
 breakage model in its body frame; a broken grain is replaced by its fragments with
 `granbreak.replacement.fragment_bodies` (mass, momentum and kinetic energy kept), and the
-fragments get their size-dependent strength from `granbreak.replacement.strength`.
+fragments get their size-dependent strength from `Material.strength(d, rng)`.
 
 The hook is `granbreak.BreakageModel` (BEM stress → energy landscape → cut).
 """
@@ -48,15 +48,14 @@ for k in range(4):
     v = square(2e-3)
     grains.append(dict(vertices=v, position=np.array([0.0, (k + 0.5) * 2e-3]), angle=0.1 * k,
                        velocity=np.array([0.0, -1e-3]), omega=0.0,
-                       eps=float(rp.strength(2e-3, material.eps, material.b, material.d_ref,
-                                             material.weibull_m, rng, material.d_min)[0])))
+                       eps=material.strength(2e-3, rng)))
 mass0 = sum(rp.polygon_mass_properties(g["vertices"])[0] for g in grains) * density
 
 for step, p in enumerate(np.geomspace(1e6, 1e8, 11)):
     # contacts in each grain's body frame: top and bottom faces pressed by ±F (world y)
     items, checked = [], [g for g in grains if math.isfinite(g["eps"])]   # inf: unbreakable
     for g in checked:
-        force = p * rp.equivalent_diameter(rp.polygon_area(g["vertices"])) * material.thickness
+        force = p * rp.area_diameter(rp.polygon_area(g["vertices"])) * material.thickness
         c, s = math.cos(g["angle"]), math.sin(g["angle"])
         to_body = np.array([[c, s], [-s, c]])            # world → body rotation
         up = to_body @ np.array([0.0, 1.0])              # world vertical in the body frame
@@ -71,9 +70,8 @@ for step, p in enumerate(np.geomspace(1e6, 1e8, 11)):
             continue
         bodies = rp.fragment_bodies(vd.fragments, density, g["position"], g["angle"],
                                     g["velocity"], g["omega"])
-        d = np.array([rp.equivalent_diameter(b.area) for b in bodies])
-        eps = rp.strength(d, material.eps, material.b, material.d_ref, material.weibull_m, rng,
-                          material.d_min)
+        d = np.array([rp.area_diameter(b.area) for b in bodies])
+        eps = material.strength(d, rng)
         for b, e in zip(bodies, eps):
             born.append(dict(vertices=b.vertices, position=b.position, angle=b.angle,
                              velocity=b.velocity, omega=b.angular_velocity, eps=float(e)))

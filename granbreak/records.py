@@ -1,12 +1,58 @@
-"""Plain records shared by the core and the DEM adapter: Contact, Material, Verdict."""
+"""Plain records shared by the core and the DEM adapter: Contact, Material, Verdict; the size law of
+strength; granbreak's warning classes."""
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 PLANES = ("stress", "strain")
 BRAZILIAN_CENTRE = (1.0, -3.0, 0.0)   # [sxx, syy, sxy] at a diametric test's centre, per F/(π r t)
+DEFAULT_CONTACT_WIDTH = 0.1   # contact width without a given one, as a fraction of the grain's d_eq
+REASONS = ("broken", "holds", "only_chips", "too_few_contacts", "unbreakable")
+
+
+class GranbreakWarning(UserWarning):
+    """Base class of granbreak's warnings (filter them with warnings.simplefilter)."""
+
+
+class ResidualWarning(GranbreakWarning):
+    """The input loads are far from equilibrium: the stress is that of their equilibrated projection."""
+
+
+class FewContactsWarning(GranbreakWarning):
+    """Fewer than two contacts carry load: a free grain under one force has no stress."""
+
+
+class ShapeCacheWarning(GranbreakWarning):
+    """A model keeps building new shapes for what looks like one grain (world-frame vertices?)."""
+
+
+def strength(d, eps: float, b: float = 0.0, d_ref: float | None = None, weibull_m: float | None = None,
+             rng: np.random.Generator | None = None, d_min: float = 0.0) -> np.ndarray:
+    """Damage thresholds ε(d) = eps (d/d_ref)^(−b) × Weibull factor [Pa] for diameters d [m] (array).
+
+    With weibull_m, each value is multiplied by an independent Weibull(m) factor scaled to mean 1,
+    drawn from `rng` (a seeded numpy Generator, required then; one draw per diameter, all at once,
+    also for grains below d_min). Grains with d < d_min are unbreakable: their threshold is +inf.
+    """
+    d = np.atleast_1d(np.asarray(d, dtype=float))
+    if not (eps > 0):
+        raise ValueError(f"eps must be a positive stress, got {eps!r}.")
+    if np.any(~(d > 0)) or not np.all(np.isfinite(d)):
+        raise ValueError("Diameters must be positive and finite.")
+    e = np.full(d.shape, float(eps))
+    if b > 0:
+        if not (d_ref and d_ref > 0):
+            raise ValueError("The size law with b > 0 needs a positive d_ref.")
+        e = e * (d / d_ref) ** (-b)
+    if weibull_m:
+        if rng is None:
+            raise ValueError("Weibull scatter needs a numpy Generator (rng).")
+        e = e * rng.weibull(weibull_m, size=d.shape) / math.gamma(1 + 1 / weibull_m)
+    e[d < d_min] = np.inf
+    return e
 
 
 def check_nu(nu: float) -> float:
@@ -60,7 +106,10 @@ class Material:
     (Section 2.2); plane: "stress" or "strain"; thickness [m]; weibull_m: Weibull modulus of the
     strength scatter (None: no scatter); seed: seed of that scatter; min_fragment: joins whose cut
     would leave a piece smaller than this fraction of the parent's area are local crushing
-    (chipping), not breakage; d_min: fragments smaller than this diameter [m] are unbreakable.
+    (chipping), not breakage, and no fragment below this fraction leaves the hook (merged into a
+    neighbour); d_min: fragments smaller than this diameter [m] are unbreakable; contact_width: the
+    load width of a Contact without one, as a fraction of the grain's area-equivalent diameter
+    (a physical length, independent of the BEM resolution; shrunk to stay clear of neighbours).
     """
 
     nu: float
@@ -74,11 +123,21 @@ class Material:
     seed: int | None = None
     min_fragment: float = 0.03
     d_min: float = 0.0
+    contact_width: float = DEFAULT_CONTACT_WIDTH
 
     def __post_init__(self):
+        for name in ("nu", "eps", "b", "lam", "thickness", "min_fragment", "d_min", "contact_width", "d_ref",
+                     "weibull_m"):
+            value = getattr(self, name)
+            if value is None and name in ("d_ref", "weibull_m"):
+                continue
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+                raise TypeError(f"Material {name} must be a number, got {type(value).__name__} {value!r}.")
+            if not math.isfinite(value):
+                raise ValueError(f"Material {name} must be finite, got {value!r}.")
         check_nu(self.nu)
         check_plane(self.plane)
-        if not (np.isfinite(self.eps) and self.eps > 0):
+        if not (self.eps > 0):
             raise ValueError(f"Material eps (damage threshold) must be a positive stress, got {self.eps!r}.")
         if not (0.0 < self.lam <= 1.0):
             raise ValueError(f"Material lam (multi-stage factor λ) must be in (0, 1], got {self.lam!r}.")
@@ -86,12 +145,21 @@ class Material:
             raise ValueError(f"Material thickness must be positive, got {self.thickness!r}.")
         if self.b < 0:
             raise ValueError(f"Material b (size-effect exponent) must be >= 0, got {self.b!r}.")
-        if self.b > 0 and not (self.d_ref and self.d_ref > 0):
+        if self.d_ref is not None and not (self.d_ref > 0):
+            raise ValueError(f"Material d_ref (reference diameter) must be positive or None, got {self.d_ref!r}.")
+        if self.b > 0 and self.d_ref is None:
             raise ValueError("Material with b > 0 needs a positive reference diameter d_ref.")
         if self.weibull_m is not None and not (self.weibull_m > 0):
             raise ValueError(f"Material weibull_m must be positive or None, got {self.weibull_m!r}.")
         if not (0.0 <= self.min_fragment < 0.5):
             raise ValueError(f"Material min_fragment must be in [0, 0.5), got {self.min_fragment!r}.")
+        if not (self.d_min >= 0):
+            raise ValueError(f"Material d_min (smallest breakable diameter) must be >= 0 m, got {self.d_min!r}.")
+        if not (0.0 < self.contact_width <= 0.5):
+            raise ValueError(f"Material contact_width (fraction of d_eq) must be in (0, 0.5], "
+                             f"got {self.contact_width!r}.")
+        if self.seed is not None and (isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer))):
+            raise TypeError(f"Material seed must be an integer or None, got {self.seed!r}.")
 
     @classmethod
     def from_brazilian(cls, nu: float, radius: float, thickness: float = 1.0, force: float | None = None,
@@ -114,11 +182,20 @@ class Material:
         kw.setdefault("d_ref", 2.0 * radius)
         return cls(nu=nu, eps=eps, thickness=thickness, **kw)
 
+    def strength(self, d, rng: np.random.Generator | None = None):
+        """Damage threshold ε(d) [Pa] of grains of area-equivalent diameter d [m] (scalar → float,
+        array → array): the size law eps (d/d_ref)^(-b), times a Weibull(weibull_m) factor of mean 1
+        drawn from rng when both are given (rng None: no scatter), +inf below d_min (unbreakable).
+
+        The one strength formula of granbreak: BreakageModel.check uses it without rng (size law and
+        d_min) when it is given no eps, and the DEM draws every grain's strength with its seeded rng.
+        """
+        e = strength(d, self.eps, self.b, self.d_ref, self.weibull_m if rng is not None else None, rng, self.d_min)
+        return float(e[0]) if np.ndim(d) == 0 else e
+
     def eps_at(self, d: float) -> float:
-        """Threshold ε(d) = eps (d/d_ref)^(-b) of a particle of area-equivalent diameter d [m]."""
-        if self.b == 0.0:
-            return float(self.eps)
-        return float(self.eps * (d / self.d_ref) ** (-self.b))
+        """Threshold of the size law and d_min, without scatter: `strength(d)`."""
+        return self.strength(float(d))
 
 
 @dataclass
@@ -131,7 +208,11 @@ class Verdict:
     lines: fragmenting polylines (list of (k,2)); fragments: CCW polygons (list of (k,2)), empty if
     not broken; residual: relative equilibrium residual of the input loads; landscape: optional
     dict with the sample points and ψ for plotting; screened: the check stopped at the cheap bound
-    (load_factor is then a lower bound).
+    (load_factor is then a lower bound); reason: why, one of REASONS — "broken", "holds" (a join
+    exists above the present loads), "only_chips" (every join only chips: load_factor inf),
+    "too_few_contacts" (fewer than two loaded contacts: inf), "unbreakable" (ε = inf: inf);
+    contacts: the prepared contacts the check used (on the boundary, merged, widths capped; in the
+    frame of the returned fragments).
     """
 
     broken: bool
@@ -143,3 +224,5 @@ class Verdict:
     residual: float = 0.0
     landscape: dict | None = None
     screened: bool = False
+    reason: str = "holds"
+    contacts: list = field(default_factory=list)

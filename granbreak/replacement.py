@@ -6,8 +6,8 @@ angular velocity ω, and moves with the parent's velocity field v + ω × r. Mas
 (areas sum to the parent's), so total mass and momentum are kept, and kinetic energy is kept
 exactly (parallel-axis theorem): replacement never injects energy.
 
-Also: the strength of a fragment from the size law ε(d) = ε (d/d_ref)^(−b) with optional Weibull
-scatter, and a convex decomposition for non-convex fragments (a physics engine collides convex
+Also: the strength of a fragment (`strength`, the formula behind `Material.strength`: size law
+ε(d) = ε (d/d_ref)^(−b) with optional Weibull scatter), and a convex decomposition for non-convex fragments (a physics engine collides convex
 shapes only).
 """
 from __future__ import annotations
@@ -20,9 +20,20 @@ import shapely
 from shapely.geometry import Polygon
 
 from . import geometry
+from .records import strength      # ε(d): size law, Weibull scatter, d_min (Material.strength calls it)
 
-equivalent_diameter = geometry.area_diameter     # d = sqrt(4A/π) [m], scalar or array
-polygon_area = geometry.signed_area              # [m²], positive when counter-clockwise
+area_diameter = geometry.area_diameter           # d = sqrt(4A/π) [m] of an AREA A [m²], scalar or array
+polygon_area = geometry.signed_area              # [m²] of a polygon, positive when counter-clockwise
+
+
+def __getattr__(name):
+    if name == "equivalent_diameter":            # the old name hid that it takes an area, not a polygon
+        import warnings
+        warnings.warn("granbreak.replacement.equivalent_diameter(area) is now area_diameter(area); "
+                      "for a polygon use granbreak.geometry.equivalent_diameter(vertices).",
+                      DeprecationWarning, stacklevel=2)
+        return geometry.area_diameter
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def polygon_mass_properties(v: np.ndarray) -> tuple[float, np.ndarray, float]:
@@ -112,32 +123,6 @@ def kinetic_energy(bodies) -> float:
     """Total kinetic energy Σ ½ m v² + ½ I ω² of FragmentBody-like records."""
     return float(sum(0.5 * b.mass * float(np.dot(b.velocity, b.velocity))
                      + 0.5 * b.moment * b.angular_velocity ** 2 for b in bodies))
-
-
-def strength(d, eps: float, b: float = 0.0, d_ref: float | None = None, weibull_m: float | None = None,
-             rng: np.random.Generator | None = None, d_min: float = 0.0) -> np.ndarray:
-    """Damage thresholds ε(d) = eps (d/d_ref)^(−b) × Weibull factor [Pa] for diameters d [m].
-
-    With weibull_m, each value is multiplied by an independent Weibull(m) factor scaled to mean 1,
-    drawn from `rng` (a seeded numpy Generator, required then). Grains with d < d_min are
-    unbreakable: their threshold is +inf.
-    """
-    d = np.atleast_1d(np.asarray(d, dtype=float))
-    if not (eps > 0):
-        raise ValueError(f"eps must be a positive stress, got {eps!r}.")
-    if np.any(~(d > 0)):
-        raise ValueError("Diameters must be positive.")
-    e = np.full(d.shape, float(eps))
-    if b > 0:
-        if not (d_ref and d_ref > 0):
-            raise ValueError("The size law with b > 0 needs a positive d_ref.")
-        e = e * (d / d_ref) ** (-b)
-    if weibull_m:
-        if rng is None:
-            raise ValueError("Weibull scatter needs a numpy Generator (rng).")
-        e = e * rng.weibull(weibull_m, size=d.shape) / math.gamma(1 + 1 / weibull_m)
-    e[d < d_min] = np.inf
-    return e
 
 
 def _turns(v: np.ndarray) -> np.ndarray:

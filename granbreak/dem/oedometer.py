@@ -119,10 +119,9 @@ class Oedometer:
 
     def eps_of(self, d_phys) -> np.ndarray:
         """Damage thresholds of grains of diameter d (size law, Weibull scatter, d_min)."""
-        m = self.material
         if not self.breakage:
             return np.full(np.shape(np.atleast_1d(d_phys)), np.inf)
-        return replacement.strength(d_phys, m.eps, m.b, m.d_ref, m.weibull_m, self.rng, m.d_min)
+        return self.material.strength(np.atleast_1d(d_phys), self.rng)
 
     # --- set-up -------------------------------------------------------------------------------
     def _world(self, width, wall_height):
@@ -147,7 +146,7 @@ class Oedometer:
                                    p["deposit_steps"], dt, n["bias"], n["damping"])
         pk = self.packing
         world = self._world(pk.width, pk.top * 1.5 + 5)
-        d_phys = replacement.equivalent_diameter([replacement.polygon_mass_properties(v)[0]
+        d_phys = replacement.area_diameter([replacement.polygon_mass_properties(v)[0]
                                                   for v in pk.polygons]) * self.length
         eps = self.eps_of(d_phys)
         for v, x, a, e in zip(pk.polygons, pk.positions, pk.angles, eps):
@@ -323,7 +322,7 @@ class Oedometer:
         bodies = replacement.fragment_bodies(frags, 1.0, pos, ang, vel, om)
         total = math.fsum(fb.mass for fb in bodies)
         scale = g.area / total                               # mass exactly conserved
-        d_phys = replacement.equivalent_diameter([fb.area for fb in bodies]) * self.length
+        d_phys = replacement.area_diameter([fb.area for fb in bodies]) * self.length
         eps = self.eps_of(d_phys)
         w.remove_grain(g)
         new = []
@@ -358,7 +357,7 @@ class Oedometer:
     def record(self, stage, sigma_v, n_events, steps) -> StageRecord:
         w = self.world
         area = np.array([g.area for g in w.grains.values()]) * self.length ** 2
-        d = replacement.equivalent_diameter(area)
+        d = replacement.area_diameter(area)
         e = (w.box_area() - w.solid_area()) / w.solid_area()
         return StageRecord(stage=stage, sigma_v=sigma_v, void_ratio=float(e),
                            n_grains=len(w.grains), n_events=n_events, d=d, area=area, steps=steps)

@@ -20,7 +20,7 @@ import pymunk.batch as pb
 import shapely
 from shapely.geometry import Polygon
 
-from granbreak.replacement import convex_pieces, equivalent_diameter, polygon_area, polygon_mass_properties
+from granbreak.replacement import area_diameter, convex_pieces, polygon_area, polygon_mass_properties
 
 # pymunk.batch writes the float fields asked for in the order its enums declare them (7.4 declares
 # ANGLE before POSITION, 7.3 after), so the columns are worked out from the enum, not assumed.
@@ -70,7 +70,7 @@ class Grain:
 
     @property
     def d(self) -> float:
-        return equivalent_diameter(self.area)
+        return area_diameter(self.area)
 
 
 @dataclass

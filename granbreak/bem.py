@@ -15,13 +15,18 @@ import numpy as np
 import scipy.linalg as sla
 from threadpoolctl import ThreadpoolController
 
+import warnings
+
 from . import kernels
 from .geometry import Boundary, Mesh, as_polygon, equivalent_diameter, mesh_boundary, points_inside
-from .records import Contact, check_nu, check_plane
+from .records import DEFAULT_CONTACT_WIDTH, Contact, ResidualWarning, check_nu, check_plane
 
 DEFAULT_ELEMENTS = 128
-DEFAULT_WIDTH_ELEMENTS = 2.0   # default contact width: this many mean element lengths
+MIN_ELEMENTS = 16              # diametric disc: load factor 15 % off at 16 elements, 28 % at 12, 1e14 at 3
 CONTACT_TOL = 0.05             # contact points may lie this fraction of d_eq off the boundary
+NEAR_BOUNDARY = 1e-7           # stress points closer than this × d_eq to the outline are evaluated there
+RESIDUAL_TOL = 0.05            # above this relative load residual the loads are reported as unbalanced
+ON_RESIDUAL = ("warn", "raise", "ignore")
 _BLAS = None
 _BLAS_DEPTH = 0
 
@@ -66,9 +71,7 @@ class Operator:
         self.vertices = as_polygon(vertices)
         self.boundary = Boundary(self.vertices)
         self.nu = kernel_nu(nu, plane)
-        self.elements = int(elements or DEFAULT_ELEMENTS)
-        if self.elements < 3:
-            raise ValueError(f"elements must be at least 3, got {self.elements}.")
+        self.elements = check_elements(elements)
         self.mesh: Mesh = mesh_boundary(self.boundary, self.elements, intervals)
         self.H, self.G = kernels.assemble(self.mesh.nodes, self.nu)
         c = self.vertices.mean(axis=0)
@@ -142,6 +145,10 @@ class Operator:
         return kernels.interior(pts, self.mesh.nodes, self.nu, per_element)
 
     def check_points(self, points) -> np.ndarray:
+        """Points (M,2) strictly inside; those within NEAR_BOUNDARY × d_eq of the outline are moved
+        inward to that distance: the Somigliana integrals lose all digits closer than that (on a
+        square under uniform tension: 0.5 % error at 5e-9 d, 1.6e4 instead of 1 at 5e-12 d), and the
+        stress there equals the boundary stress to O(NEAR_BOUNDARY)."""
         pts = np.ascontiguousarray(np.asarray(points, dtype=float).reshape(-1, 2))
         if not np.all(np.isfinite(pts)):
             raise ValueError("interior points contain NaN or infinite coordinates.")
@@ -150,6 +157,13 @@ class Operator:
             bad = pts[~inside][0]
             raise ValueError(f"{np.count_nonzero(~inside)} points are not strictly inside the particle "
                              f"(first: {bad.tolist()}); the stress is evaluated in the interior only.")
+        delta = NEAR_BOUNDARY * self.d_eq
+        s, dist = self.boundary.project_many(pts)
+        near = np.flatnonzero(dist < delta)
+        if len(near):
+            q = self.boundary.point(s[near])
+            pts = pts.copy()
+            pts[near] = q + (pts[near] - q) * (delta / dist[near])[:, None]
         return pts
 
     def stress(self, points, traction, fixed=None) -> np.ndarray:
@@ -178,8 +192,9 @@ class Operator:
             X = sla.lu_solve(self._bordered_lu, rhs, check_finite=False)[:2 * self.mesh.n]
             return D_element - S @ X
 
-    def default_width(self) -> float:
-        return default_width(self.boundary.perimeter, self.elements)
+    def default_width(self, fraction: float = DEFAULT_CONTACT_WIDTH) -> float:
+        """Width of a contact without one [m]: `fraction` of the shape's d_eq (Material.contact_width)."""
+        return fraction * self.d_eq
 
     @cached_property
     def d_eq(self) -> float:
@@ -194,9 +209,22 @@ def per_element(A: np.ndarray) -> np.ndarray:
     return (ends[:, :, 0] + ends[:, :, 1]).reshape(len(A), -1)
 
 
-def default_width(perimeter: float, elements: int) -> float:
-    """Contact width when a Contact gives none: DEFAULT_WIDTH_ELEMENTS mean element lengths [m]."""
-    return DEFAULT_WIDTH_ELEMENTS * perimeter / max(int(elements), 3)
+def check_elements(elements) -> int:
+    """The element count as an int, None → DEFAULT_ELEMENTS; anything below MIN_ELEMENTS is an error
+    (3 elements silently never broke anything; 0 silently meant the default)."""
+    if elements is None:
+        return DEFAULT_ELEMENTS
+    if isinstance(elements, bool) or not isinstance(elements, (int, np.integer)):
+        raise TypeError(f"elements must be an integer number of boundary elements, got {elements!r}.")
+    if elements < MIN_ELEMENTS:
+        raise ValueError(f"elements must be at least {MIN_ELEMENTS} boundary elements, got {elements}.")
+    return int(elements)
+
+
+def default_width(d_eq: float, fraction: float = DEFAULT_CONTACT_WIDTH) -> float:
+    """Contact width when a Contact gives none [m]: `fraction` × the grain's area-equivalent diameter,
+    a physical length (Material.contact_width), the same at every BEM resolution."""
+    return fraction * d_eq
 
 
 @dataclass
@@ -213,26 +241,31 @@ class Loading:
 def contact_intervals(boundary: Boundary, contacts, default_width: float, d_eq: float) -> np.ndarray:
     """Arc-length intervals (a, b) (K,2) of the contacts, validated.
 
-    A contact without width gets `default_width`, shrunk so it stays clear of its neighbours.
+    A contact without width gets `default_width` [m], shrunk so it stays clear of its neighbours.
+    Errors name the contact(s); `granbreak.contacts.prepare` projects, merges and caps raw contacts.
     """
-    for c in contacts:
+    for k, c in enumerate(contacts):
         if not isinstance(c, Contact):
-            raise TypeError(f"contacts must be granbreak.Contact records, got {type(c).__name__}.")
+            raise TypeError(f"contacts must be granbreak.Contact records, got {type(c).__name__} at index {k}.")
     K = len(contacts)
     if K == 0:
         return np.zeros((0, 2))
     P = boundary.perimeter
     s, dist = boundary.project_many(np.array([c.point for c in contacts], dtype=float))
     for k in np.flatnonzero(dist > CONTACT_TOL * d_eq)[:1]:
-        raise ValueError(f"contact {k} at {list(contacts[k].point)} lies {dist[k]:.3g} m from the boundary, farther "
-                         f"than the tolerance {CONTACT_TOL} x d_eq = {CONTACT_TOL * d_eq:.3g} m.")
+        raise ValueError(f"contact {k} at {list(contacts[k].point)} lies {dist[k] / d_eq:.3g} d_eq ({dist[k]:.3g} m) "
+                         f"from the boundary, farther than the tolerance {CONTACT_TOL} x d_eq = {CONTACT_TOL * d_eq:.3g} m "
+                         f"(granbreak.contacts.prepare projects points up to 0.1 d_eq off).")
     order = np.argsort(s)
     nxt, prev = order[np.arange(1, K + 1) % K], order[np.arange(-1, K - 1)]
     gap, gap_prev = np.full(K, P), np.full(K, P)          # gaps to the next and previous contact along s
     if K > 1:
         gap[order] = np.mod(s[nxt] - s[order], P)
         if gap.min() <= 1e-9 * P:
-            raise ValueError("two contacts sit at the same boundary point; merge them into one contact.")
+            i = int(order[np.argmin(gap[order])])
+            j = int(nxt[np.argmin(gap[order])])
+            raise ValueError(f"contacts {min(i, j)} and {max(i, j)} sit at the same boundary point; merge them into "
+                             f"one contact (granbreak.contacts.prepare does).")
         gap_prev[order] = gap[prev]
     w = np.array([min(default_width, 0.5 * gap[k], 0.5 * gap_prev[k]) if c.width is None else c.width
                   for k, c in enumerate(contacts)])
@@ -242,7 +275,9 @@ def contact_intervals(boundary: Boundary, contacts, default_width: float, d_eq: 
         clear = gap[order] - 0.5 * (w[order] + w[nxt])
         if clear.min() < -1e-12 * P:
             k = int(order[np.argmin(clear)])
-            raise ValueError(f"contact {k} overlaps its neighbour along the boundary: reduce their widths.")
+            j = int(nxt[np.argmin(clear)])
+            raise ValueError(f"contact {k} overlaps contact {j} along the boundary: reduce their widths "
+                             f"(granbreak.contacts.prepare caps them).")
     return np.column_stack([s - 0.5 * w, s + 0.5 * w])
 
 
@@ -322,21 +357,27 @@ class Solution:
 
 
 class Analysis:
-    """One particle under one set of contacts: boundary solved once, stress anywhere inside."""
+    """One particle under one set of contacts: boundary solved once, stress anywhere inside.
 
-    def __init__(self, vertices, contacts, nu, plane="stress", thickness=1.0, elements=None, operator=None):
+    contact_width: width of a contact without one, as a fraction of d_eq (Material.contact_width).
+    """
+
+    def __init__(self, vertices, contacts, nu, plane="stress", thickness=1.0, elements=None, operator=None,
+                 contact_width: float = DEFAULT_CONTACT_WIDTH):
         if not (np.isfinite(thickness) and thickness > 0):
             raise ValueError(f"thickness must be a positive length, got {thickness!r}.")
         self.contacts = list(contacts)
         if operator is None:
             v = as_polygon(vertices)
-            n_el = int(elements or DEFAULT_ELEMENTS)
+            n_el = check_elements(elements)
             boundary = Boundary(v)
-            iv = contact_intervals(boundary, self.contacts, default_width(boundary.perimeter, n_el),
-                                   equivalent_diameter(v))
+            d_eq = equivalent_diameter(v)
+            iv = contact_intervals(boundary, self.contacts, default_width(d_eq, contact_width), d_eq)
             operator = Operator(v, nu, plane, n_el, intervals=iv)
         else:                                   # a cached shape: its mesh ignores the contact edges
-            iv = contact_intervals(operator.boundary, self.contacts, operator.default_width(), operator.d_eq)
+            iv = contact_intervals(operator.boundary, self.contacts, operator.default_width(contact_width),
+                                   operator.d_eq)
+        self.intervals = iv                     # (K,2) arc-length load intervals of the contacts
         self.op = operator
         self.loading = load(operator, self.contacts, thickness, iv) if self.contacts else None
         if self.loading is None:
@@ -369,17 +410,40 @@ class Analysis:
         return (D @ self.t.reshape(-1) - S @ self.u.reshape(-1)).reshape(-1, 3)
 
 
-def solve(vertices, contacts, points, nu, plane="stress", thickness=1.0, elements=None) -> Solution:
-    """Sub-particle stress at interior points, with the forces used and the equilibrium residual."""
-    a = Analysis(vertices, contacts, nu, plane, thickness, elements)
+def check_residual(residual: float, on_residual: str = "warn", tol: float = RESIDUAL_TOL, where: str = "",
+                   stacklevel: int = 3) -> None:
+    """Warn (ResidualWarning) or raise (ValueError) when the relative load residual exceeds tol."""
+    if on_residual not in ON_RESIDUAL:
+        raise ValueError(f"on_residual must be one of {ON_RESIDUAL}, got {on_residual!r}.")
+    if on_residual == "ignore" or not residual > tol:
+        return
+    msg = (f"{where}the contact forces are out of equilibrium by {residual:.3g} of their total (|net force, "
+           f"net moment/ℓ| / Σ|F|, above {tol}); the stress is that of the nearest equilibrated loads "
+           f"(one lone contact: zero stress).")
+    if on_residual == "raise":
+        raise ValueError(msg)
+    warnings.warn(msg, ResidualWarning, stacklevel=stacklevel)
+
+
+def solve(vertices, contacts, points, nu, plane="stress", thickness=1.0, elements=None,
+          contact_width: float = DEFAULT_CONTACT_WIDTH, on_residual: str = "warn") -> Solution:
+    """Sub-particle stress at interior points, with the forces used and the equilibrium residual
+    (see sub_particle_stress; `gb.solve`)."""
+    a = Analysis(vertices, contacts, nu, plane, thickness, elements, contact_width=contact_width)
+    check_residual(a.residual, on_residual, stacklevel=4)
     return Solution(a.stress(points), a.forces, a.residual)
 
 
-def sub_particle_stress(vertices, contacts, points, nu, plane="stress", thickness=1.0, elements=None) -> np.ndarray:
+def sub_particle_stress(vertices, contacts, points, nu, plane="stress", thickness=1.0, elements=None,
+                        contact_width: float = DEFAULT_CONTACT_WIDTH, on_residual: str = "warn") -> np.ndarray:
     """Stress (M,3) [sxx, syy, sxy] [Pa] at interior points (M,2) of a polygon particle.
 
     vertices: (n,2) simple polygon [m] (either orientation); contacts: list of gb.Contact, forces in N
     acting on the particle of the given thickness [m]; elements: about how many boundary elements
-    (default 128), graded toward the contacts. Tension positive.
+    (default 128, at least 16), graded toward the contacts; contact_width: width of a contact without
+    one, as a fraction of d_eq. Tension positive. Points within 1e-7 d_eq of the outline are evaluated
+    at that distance. Loads are projected onto equilibrium first: a relative residual above
+    RESIDUAL_TOL (0.05) warns (ResidualWarning), raises with on_residual="raise"; `gb.solve` returns
+    the stress with the forces used and the residual.
     """
-    return solve(vertices, contacts, points, nu, plane, thickness, elements).stress
+    return solve(vertices, contacts, points, nu, plane, thickness, elements, contact_width, on_residual).stress

@@ -55,7 +55,10 @@ def flush(a, scale: float) -> np.ndarray:
 
 
 def signed_area(v: np.ndarray) -> float:
-    x, y = v[:, 0], v[:, 1]
+    """Shoelace area [m²] (positive counter-clockwise), in coordinates relative to the first vertex:
+    about the origin a 1 mm grain 10 m away loses 8 digits (3.7e-8 relative error)."""
+    v = np.asarray(v, dtype=float)
+    x, y = v[:, 0] - v[0, 0], v[:, 1] - v[0, 1]
     return 0.5 * float(np.dot(x[:-1], y[1:]) - np.dot(x[1:], y[:-1]) + x[-1] * y[0] - x[0] * y[-1])
 
 
@@ -65,11 +68,12 @@ def area(v) -> float:
 
 def centroid(v) -> np.ndarray:
     v = np.asarray(v, dtype=float)
-    x, y = v[:, 0], v[:, 1]
+    o = v[0]
+    x, y = v[:, 0] - o[0], v[:, 1] - o[1]
     xn, yn = np.roll(x, -1), np.roll(y, -1)
     cross = x * yn - xn * y
     a = 0.5 * cross.sum()
-    return np.array([((x + xn) * cross).sum(), ((y + yn) * cross).sum()]) / (6.0 * a)
+    return o + np.array([((x + xn) * cross).sum(), ((y + yn) * cross).sum()]) / (6.0 * a)
 
 
 def area_diameter(a):

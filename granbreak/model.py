@@ -1,17 +1,26 @@
 """The breakage hook: BreakageModel.check(vertices, contacts) -> Verdict."""
 from __future__ import annotations
 
+import logging
+import math
+import warnings
 from collections import OrderedDict
 
 import numpy as np
 
 from . import bem, criterion, fragments, landscape
-from .geometry import area, as_polygon, centroid, equivalent_diameter, flush
+from .contacts import as_contacts, prepared
+from .geometry import Boundary, area, as_polygon, centroid, equivalent_diameter, flush
 from .landscape import psi, sample_grid
-from .records import BRAZILIAN_CENTRE, Contact, Material, Verdict
+from .records import BRAZILIAN_CENTRE, Contact, FewContactsWarning, Material, ShapeCacheWarning, Verdict
 
 CRITERIA = ("landscape",) + criterion.AVERAGED
 SCREEN_MARGIN = 0.05    # refining a saddle moves its level far less than this
+FAR = 4.0               # vertices farther than this × their extent from the origin are shifted to their centre
+SAME_GRAIN = 20         # new shapes with one area and perimeter before the model warns of world-frame input
+MIN_SAMPLES = 8         # a grain too thin for this many samples of its grid is refused
+ON_ERROR = ("raise", "skip")
+log = logging.getLogger("granbreak")
 
 
 class _Shape:
@@ -67,21 +76,31 @@ class BreakageModel:
     An infinite eps (an unbreakable grain) gives an unbroken verdict without any work.
     Operators are cached per shape (vertices in the body frame), so a DEM grain reuses its own;
     the cache keeps the most recently used shapes, at most cache_size of them in cache_bytes.
+    on_residual: "warn" (ResidualWarning), "raise" (ValueError) or "ignore" when the input loads'
+    relative equilibrium residual exceeds bem.RESIDUAL_TOL (0.05). See docs/integration.md.
     """
 
     def __init__(self, material: Material, criterion: str = "landscape", elements: int = 64, grid: int = 32,
                  keep_landscape: bool = False, screen: bool = False, cache_bytes: int = 2 << 30,
-                 cache_size: int = 100_000):
+                 cache_size: int = 100_000, on_residual: str = "warn"):
         if not isinstance(material, Material):
             raise TypeError("material must be a granbreak.Material.")
         if criterion not in CRITERIA:
             raise ValueError(f"criterion must be one of {CRITERIA}, got {criterion!r}.")
+        if isinstance(grid, bool) or not isinstance(grid, (int, np.integer)):
+            raise TypeError(f"grid must be an integer number of sample spacings, got {grid!r}.")
         if int(grid) < 8:
             raise ValueError(f"grid must be at least 8 sample spacings across a particle, got {grid}.")
+        if elements is None:
+            raise ValueError("elements must be a number of boundary elements (the model's default is 64).")
+        bem.check_residual(0.0, on_residual)
         self.material = material
         self.criterion = criterion
-        self.elements = int(elements)
+        self.elements = bem.check_elements(elements)
         self.grid = int(grid)
+        self.on_residual = on_residual
+        self.errors: list[tuple[int, Exception]] = []      # (item index, error) of the last check_many
+        self._signatures: dict = {}
         self.keep_landscape = keep_landscape
         self.screen = screen
         self.cache_bytes = int(cache_bytes)
@@ -90,29 +109,80 @@ class BreakageModel:
         self._cached_bytes = 0
 
     # -- public ---------------------------------------------------------------------------
-    def check(self, vertices, contacts, eps: float | None = None) -> Verdict:
-        """Verdict for a particle (n,2) under contacts; eps overrides the threshold ε(d)."""
-        shape = self._shapes.get(_key(vertices))         # a cached shape was validated when it was built
-        v = as_polygon(vertices) if shape is None else shape.op.vertices
-        contacts = [c if isinstance(c, Contact) else Contact(*c) for c in contacts]
-        d_eq = equivalent_diameter(v) if shape is None else shape.op.d_eq
-        eps = self.material.eps_at(d_eq) if eps is None else float(eps)
+    def check(self, vertices, contacts, eps: float | None = None, pose=None) -> Verdict:
+        """Verdict for a particle (n,2) [m] under contacts (gb.Contact, forces ON the grain [N]).
+
+        eps: the threshold ε [Pa] (None: material.strength(d_eq) — size law and d_min, no Weibull
+        scatter; inf: unbreakable). pose: None — vertices, contacts and the verdict share one frame;
+        or (position (2,), angle [rad]) — vertices in the grain's body frame (what the shape cache
+        keys on), contacts and the returned fragments, lines, connection points and contacts in the
+        world frame, x_world = R(angle) x_body + position. Raw contacts are prepared
+        (granbreak.contacts.prepare: projected onto the outline, merged, widths capped).
+        """
+        rot, shift = _pose(pose)
+        contacts = as_contacts(contacts)
+        if rot is not None:                              # world → body: x_b = Rᵀ (x_w − p), f_b = Rᵀ f_w
+            contacts = [Contact((np.asarray(c.point) - shift) @ rot, np.asarray(c.force) @ rot, c.width, c.fixed)
+                        for c in contacts]
+        shape = self._shapes.get(_key(vertices))          # a cached shape was validated when it was built
+        if shape is None:
+            v, origin = _centred(vertices)
+            boundary, d_eq = Boundary(v), equivalent_diameter(v)
+        else:
+            v, origin, boundary, d_eq = shape.op.vertices, shape.origin, shape.op.boundary, shape.op.d_eq
+        if origin is not None:
+            contacts = [Contact(np.asarray(c.point) - origin, c.force, c.width, c.fixed) for c in contacts]
+        contacts = prepared(boundary, d_eq, contacts)
+        verdict = self._verdict(vertices, v, contacts, d_eq, eps)
+        verdict.contacts = contacts
+        return _to_frame(verdict, origin, rot, shift)
+
+    def check_many(self, items, on_error: str = "raise") -> list:
+        """Verdicts for a list of (vertices, contacts[, eps[, pose]]) — the checks of one DEM step.
+
+        on_error="raise": the first failing item's error, its message starting "item k:";
+        "skip": a failing item gives None, its (index, error) is kept in `self.errors` and logged
+        (logger "granbreak"), the others get their verdicts.
+        """
+        if on_error not in ON_ERROR:
+            raise ValueError(f"on_error must be one of {ON_ERROR}, got {on_error!r}.")
+        self.errors = []
+        out = []
+        with bem.one_blas_thread():
+            for k, item in enumerate(items):
+                try:
+                    out.append(self.check(*_item(item, k)))
+                except Exception as e:                   # noqa: BLE001 — named, then raised or kept
+                    err = with_index(e, k)
+                    if on_error == "raise":
+                        raise err from e
+                    self.errors.append((k, err))
+                    log.warning("breakage check skipped: %s: %s", type(err).__name__, err)
+                    out.append(None)
+        return out
+
+    def _verdict(self, vertices, v, contacts, d_eq, eps) -> Verdict:
+        if eps is None:
+            eps = self.material.strength(d_eq)
+        elif isinstance(eps, bool) or not isinstance(eps, (int, float, np.integer, np.floating)):
+            raise TypeError(f"eps must be a number (a stress in Pa, inf: unbreakable) or None, got {eps!r}.")
+        eps = float(eps)
         if not eps > 0:
             raise ValueError(f"eps must be a positive stress (inf: unbreakable), got {eps!r}.")
         if eps == np.inf:
-            return Verdict(False, np.inf)
+            return Verdict(False, np.inf, reason="unbreakable")
         active = [c for c in contacts if c.fixed or c.force != (0.0, 0.0)]       # (forces are float pairs)
-        if not any(not c.fixed for c in active):
-            return Verdict(False, np.inf)
+        loaded = sum(not c.fixed for c in active)
+        if loaded == 0 or (loaded == 1 and not any(c.fixed for c in active)):
+            if loaded == 1:
+                warnings.warn("only one contact carries load: a free grain under one force has no stress "
+                              "(is the other contact missing, or in another frame?).", FewContactsWarning,
+                              stacklevel=3)
+            return Verdict(False, np.inf, reason="too_few_contacts")
         if self.criterion != "landscape":
             return self._averaged(v, active, eps)
         with bem.one_blas_thread():
             return self._landscape(vertices, v, active, eps)
-
-    def check_many(self, items) -> list[Verdict]:
-        """Verdicts for a list of (vertices, contacts, eps) — the checks of one DEM step."""
-        with bem.one_blas_thread():
-            return [self.check(*item) for item in items]
 
     # -- landscape ------------------------------------------------------------------------
     def _shape(self, vertices) -> _Shape:
@@ -121,27 +191,47 @@ class BreakageModel:
         s = self._shapes.get(key)
         if s is None:
             m = self.material
-            s = self._shapes[key] = _Shape(vertices, m.nu, m.plane, self.elements, self.grid)
+            v, origin = _centred(vertices)
+            s = _Shape(v, m.nu, m.plane, self.elements, self.grid)
+            s.origin = origin
+            self._shapes[key] = s
             self._cached_bytes += s.nbytes
+            self._count_shape(s)
             while len(self._shapes) > 1 and (len(self._shapes) > self.cache_size or
                                              self._cached_bytes > self.cache_bytes):
                 self._cached_bytes -= self._shapes.popitem(last=False)[1].nbytes
         self._shapes.move_to_end(key)
         return s
 
+    def _count_shape(self, s: _Shape):
+        """Warn once when SAME_GRAIN new shapes share one area and perimeter: world-frame vertices of a
+        moving grain miss the cache at every pose (17.8 ms a check instead of about 3, 2.8 MB each)."""
+        sig = (float(f"{area(s.op.vertices):.9g}"), float(f"{s.op.boundary.perimeter:.9g}"))
+        if len(self._signatures) > 10_000:
+            self._signatures.clear()
+        n = self._signatures[sig] = self._signatures.get(sig, 0) + 1
+        if n == SAME_GRAIN:
+            warnings.warn(f"{n} new shapes of one area and perimeter were built: the same grain given in "
+                          f"moving coordinates? Give body-frame vertices with check(..., pose=(position, angle)) "
+                          f"so its operator is reused.", ShapeCacheWarning, stacklevel=5)
+
     def _solve(self, vertices, v, contacts):
         """BEM analysis, sample grid and ψ at the samples of one loaded particle (vertices as given,
         v validated)."""
         m = self.material
         if any(c.fixed for c in contacts):      # mixed problem: mesh fitted to the supports
-            a = bem.Analysis(v, contacts, m.nu, m.plane, m.thickness, self.elements)
+            a = bem.Analysis(v, contacts, m.nu, m.plane, m.thickness, self.elements, contact_width=m.contact_width)
             grid = sample_grid(a.op.vertices, self.grid)
+            _enough_samples(grid, self.grid)
             stress = a.stress(grid.points)
         else:                                   # cached shape: one product with its traction map
             shape = self._shape(vertices)
-            a = bem.Analysis(v, contacts, m.nu, m.plane, m.thickness, operator=shape.op)
+            _enough_samples(shape.grid, self.grid)
+            a = bem.Analysis(v, contacts, m.nu, m.plane, m.thickness, operator=shape.op,
+                             contact_width=m.contact_width)
             grid = shape.grid
             stress = shape.stress(a)
+        bem.check_residual(a.residual, self.on_residual, where="check: ", stacklevel=6)
         values = psi(stress, m.nu, m.plane)
         if not np.all(np.isfinite(values)):
             raise FloatingPointError("the energy landscape is not finite; check the contact forces.")
@@ -153,7 +243,7 @@ class BreakageModel:
         forces = np.linalg.norm(a.forces, axis=1)
         loaded = forces > 1e-9 * forces.max()
         cpts = flush([c.point for c in contacts], np.abs(v).max())[loaded]
-        radius = 0.5 * np.array([c.width or a.op.default_width() for c in contacts])[loaded]
+        radius = 0.5 * (a.intervals[:, 1] - a.intervals[:, 0])[loaded]
         pts, h = grid.points, grid.h
         mask = criterion.seed_masks(pts, h, cpts, radius)
         field = lambda x: psi(a.stress(x), m.nu, m.plane)
@@ -161,7 +251,7 @@ class BreakageModel:
         top = max((j.level for j in joins), default=0.0)    # bounds ψ* from above
         if self.screen and not self.keep_landscape and eps > (1 + SCREEN_MARGIN) * top:
             return Verdict(broken=False, load_factor=eps / top if top > 0 else np.inf, residual=a.residual,
-                           screened=True)
+                           screened=True, reason="holds" if top > 0 else "only_chips")
         tree = criterion.forest(edges, len(pts))
         cut = _Cutter(v, grid, values, tree, mask, cpts, radius, m.min_fragment)
         chosen, lines = [], []
@@ -172,15 +262,16 @@ class BreakageModel:
             if line is not None:                 # None: a chip at a contact, not breakage
                 chosen.append(j)
                 lines.append(line)
-        verdict = Verdict(broken=False, load_factor=np.inf, residual=a.residual)
+        verdict = Verdict(broken=False, load_factor=np.inf, residual=a.residual, reason="only_chips")
         if chosen and chosen[0].level > 0:
             verdict.load_factor = eps / chosen[0].level
             verdict.broken = bool(verdict.load_factor <= 1.0)
+            verdict.reason = "broken" if verdict.broken else "holds"
             verdict.connection_points = np.array([j.point for j in chosen])
             verdict.join_levels = np.array([j.level for j in chosen])
             verdict.lines = lines
             if verdict.broken:
-                verdict.fragments = fragments.split(v, lines, min_area=1e-3 * area(v))
+                _cut(verdict, v, lines, m.min_fragment)
         if self.keep_landscape:
             verdict.landscape = {"points": pts, "psi": values, "eps": eps, "spacing": h}
         return verdict
@@ -200,6 +291,7 @@ class BreakageModel:
         threshold = eps * averaged_calibration(self.criterion, m.nu, m.plane)
         lf = threshold / value if value > 0 else np.inf
         verdict = Verdict(broken=bool(lf <= 1.0), load_factor=float(lf), residual=residual)
+        verdict.reason = "broken" if verdict.broken else "holds"
         if verdict.broken:              # split through the centroid along the most compressive direction
             w, V = np.linalg.eigh(np.array([[sbar[0], sbar[2]], [sbar[2], sbar[1]]]))
             u = V[:, 0]
@@ -207,7 +299,7 @@ class BreakageModel:
             L = 2.0 * np.ptp(v, axis=0).max()
             line = np.array([c - L * u, c + L * u])
             verdict.lines = [line]
-            verdict.fragments = fragments.split(v, [line], min_area=1e-3 * area(v))
+            _cut(verdict, v, [line], m.min_fragment)
         return verdict
 
 
@@ -253,6 +345,91 @@ class _Cutter:
             halves.append(landscape.trace_ridge(self.grid, *self._slopes, join.point, self.cpts[k],
                                                 max(1.5 * self.grid.h, self.radius[k]), heading=heading))
         return np.vstack([halves[0][::-1], halves[1][1:]])
+
+
+def _cut(verdict: Verdict, v, lines, min_fragment: float):
+    """The fragments of a broken verdict: none below min_fragment (at least 1e-3) × the parent's area —
+    such slivers merge into the neighbour they share the longest edge with; a cut that leaves fewer
+    than two pieces only chips."""
+    verdict.fragments = fragments.split(v, lines, min_area=max(min_fragment, 1e-3) * area(v))
+    if len(verdict.fragments) < 2:
+        verdict.broken, verdict.reason, verdict.load_factor, verdict.fragments = False, "only_chips", np.inf, []
+
+
+def _enough_samples(grid, n: int):
+    if len(grid.points) < MIN_SAMPLES:
+        raise ValueError(f"vertices: the grain is too thin for its sample grid ({len(grid.points)} samples inside "
+                         f"at grid={n}; at least {MIN_SAMPLES}): a degenerate sliver, or raise grid.")
+
+
+def _centred(vertices):
+    """Validated vertices and the origin they were shifted by (None when near the origin already):
+    a grain far from the origin (FAR × its extent) is worked on about its bounding-box centre, where
+    its coordinates keep their digits (at an offset of 1e12 a 2 m disc lost 2.6e-5 of its area)."""
+    v = as_polygon(vertices)
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    centre = 0.5 * (lo + hi)
+    if np.abs(centre).max() <= FAR * np.ptp(v, axis=0).max():
+        return v, None
+    return as_polygon(np.asarray(vertices, dtype=float) - centre), centre
+
+
+def _pose(pose):
+    """(rotation (2,2), position (2,)) of a pose (position, angle), or (None, None)."""
+    if pose is None:
+        return None, None
+    try:
+        position, angle = pose
+        p = np.asarray(position, dtype=float).reshape(2)
+        angle = float(angle)
+    except (TypeError, ValueError):
+        raise TypeError(f"pose must be (position (2,), angle [rad]), got {pose!r}.") from None
+    if not (np.all(np.isfinite(p)) and math.isfinite(angle)):
+        raise ValueError(f"pose must be finite, got position={p.tolist()}, angle={angle!r}.")
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s], [s, c]]), p
+
+
+def _to_frame(verdict: Verdict, origin, rot, shift) -> Verdict:
+    """The verdict's geometry moved back by origin, then to the world frame of a pose."""
+    if origin is None and rot is None:
+        return verdict
+
+    def move(x):
+        x = np.asarray(x, dtype=float)
+        if origin is not None:
+            x = x + origin
+        return x @ rot.T + shift if rot is not None else x
+
+    verdict.fragments = [move(f) for f in verdict.fragments]
+    verdict.lines = [move(line) for line in verdict.lines]
+    if len(verdict.connection_points):
+        verdict.connection_points = move(verdict.connection_points)
+    verdict.contacts = [Contact(move(c.point), np.asarray(c.force) @ rot.T if rot is not None else c.force,
+                                c.width, c.fixed) for c in verdict.contacts]
+    if verdict.landscape is not None:
+        verdict.landscape["points"] = move(verdict.landscape["points"])
+    return verdict
+
+
+def _item(item, k: int):
+    try:
+        n = len(item)
+    except TypeError:
+        n = -1
+    if not 2 <= n <= 4:
+        raise TypeError(f"an item must be (vertices, contacts[, eps[, pose]]), got {type(item).__name__}.")
+    return item
+
+
+def with_index(e: Exception, k: int) -> Exception:
+    """The error e with its message starting "item k: " (same type when it can be rebuilt from a message)."""
+    msg = f"item {k}: {e}"
+    try:
+        err = type(e)(msg)
+    except Exception:                                  # noqa: BLE001 — an exception that needs other arguments
+        err = RuntimeError(f"{type(e).__name__}: {msg}")
+    return err
 
 
 def _key(vertices) -> bytes | None:

@@ -7,6 +7,7 @@ thread each: the cores are shared out by processes, not by threads.
 """
 from __future__ import annotations
 
+import logging
 import multiprocessing
 import os
 import pickle
@@ -14,8 +15,10 @@ import weakref
 import zlib
 
 
-from .model import BreakageModel, _key
+from .model import ON_ERROR, BreakageModel, _item, _key, with_index
 from .records import Material
+
+log = logging.getLogger("granbreak")
 
 
 def default_workers() -> int:
@@ -46,15 +49,35 @@ class CheckPool:
             self._conns.append(parent)
             procs.append(p)
         self._finalizer = weakref.finalize(self, _shutdown, self._conns, procs)
+        self.errors: list[tuple[int, Exception]] = []      # (item index, error) of the last check_many
+        self._first = None
 
-    def check(self, vertices, contacts, eps: float | None = None):
-        return self.check_many([(vertices, contacts, eps)])[0]
+    def check(self, vertices, contacts, eps: float | None = None, pose=None):
+        """BreakageModel.check on a worker (its error raised as such)."""
+        try:
+            return self.check_many([(vertices, contacts, eps, pose)])[0]
+        except Exception:                                  # the worker's error itself, without "item 0: "
+            if self._first is None:
+                raise
+            raise self._first from None
 
-    def check_many(self, items) -> list:
-        """Verdicts for a list of (vertices, contacts, eps), in order; the first error is raised."""
+    def check_many(self, items, on_error: str = "raise") -> list:
+        """Verdicts for a list of (vertices, contacts[, eps[, pose]]), in order, as BreakageModel.check_many:
+        on_error="raise" raises the first failing item's error ("item k: ..."), "skip" gives None for it
+        and keeps (index, error) in `self.errors` (and logs it)."""
+        if on_error not in ON_ERROR:
+            raise ValueError(f"on_error must be one of {ON_ERROR}, got {on_error!r}.")
         items = list(items)
+        self.errors, self._first = [], None
         parts = [[] for _ in self._conns]
         for k, item in enumerate(items):
+            try:
+                item = _item(item, k)
+            except TypeError as e:
+                if on_error == "raise":
+                    raise with_index(e, k) from None
+                self.errors.append((k, with_index(e, k)))
+                continue
             parts[_worker_of(item[0], self.workers)].append((k, item))
         for conn, part in zip(self._conns, parts):
             if part:
@@ -70,10 +93,16 @@ class CheckPool:
             for k, ok, value in answers:
                 if ok:
                     out[k] = value
-                elif error is None:
-                    error = value
-        if error is not None:
-            raise error
+                else:
+                    self.errors.append((k, with_index(value, k)))
+                    if error is None or k < error[0]:
+                        error = (k, value)
+        self.errors.sort(key=lambda e: e[0])
+        if error is not None and on_error == "raise":
+            self._first = error[1]
+            raise with_index(error[1], error[0])
+        for k, err in self.errors:
+            log.warning("breakage check skipped: %s: %s", type(err).__name__, err)
         return out
 
     def close(self):

@@ -39,9 +39,20 @@ def test_pool_hands_back_the_models_errors():
     v, contacts, eps = grains(1)[0]
     bad = [gb.Contact((5.0, 5.0), (1.0, 0.0))] + contacts[1:]
     with gb.CheckPool(MAT, workers=2, elements=32, grid=16) as pool:
-        with pytest.raises(ValueError, match="from the boundary"):
+        with pytest.raises(ValueError, match=r"item 1: contact 0 .* d_eq .* from the grain's outline"):
             pool.check_many([(v, contacts, eps), (v, bad, eps)])
+        with pytest.raises(ValueError, match=r"^contact 0 .* from the grain's outline"):
+            pool.check(v, bad, eps)                                  # one check: the error itself
         assert pool.check(v, contacts, eps).load_factor > 0         # still serving after an error
+        # skip: the failing items give None, their errors are kept by index, the others are verdicts
+        serial = gb.BreakageModel(MAT, elements=32, grid=16)
+        for checker in (pool, serial):
+            out = checker.check_many([(v, bad, eps), (v, contacts, eps), (v, bad, eps), ("x",)], on_error="skip")
+            assert out[0] is None and out[2] is None and out[3] is None
+            assert out[1].load_factor == serial.check(v, contacts, eps).load_factor
+            assert [k for k, _ in checker.errors] == [0, 2, 3]
+            assert str(checker.errors[1][1]).startswith("item 2: contact 0")
+            assert isinstance(checker.errors[2][1], TypeError)
     with pytest.raises(ValueError, match="workers"):
         gb.CheckPool(MAT, workers=0)
     with pytest.raises(ValueError, match="criterion"):

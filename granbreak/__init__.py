@@ -1,11 +1,14 @@
 """granbreak: energy-landscape breakage of crushable grains for 2D DEM."""
-from .records import Contact, Material, Verdict
-from .bem import sub_particle_stress
+from .records import (Contact, FewContactsWarning, GranbreakWarning, Material, ResidualWarning, ShapeCacheWarning,
+                      Verdict)
+from .bem import solve, sub_particle_stress
 from .landscape import psi
+from .geometry import disc_polygon
 from .model import BreakageModel
 from .pool import CheckPool
-from . import bem, geometry, landscape, criterion, fragments, disc
+from . import bem, contacts, geometry, landscape, criterion, fragments, disc, model, replacement
 
 __version__ = "0.1.0"
-__all__ = ["Contact", "Material", "Verdict", "BreakageModel", "CheckPool", "sub_particle_stress", "psi",
-           "bem", "geometry", "landscape", "criterion", "fragments", "disc"]
+__all__ = ["Contact", "Material", "Verdict", "BreakageModel", "CheckPool", "sub_particle_stress", "solve", "psi",
+           "disc_polygon", "GranbreakWarning", "ResidualWarning", "FewContactsWarning", "ShapeCacheWarning",
+           "bem", "contacts", "geometry", "landscape", "criterion", "fragments", "disc", "model", "replacement"]

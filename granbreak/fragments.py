@@ -104,18 +104,28 @@ def _fill_holes(faces):
 
 
 def _merge_small(faces, min_area):
+    """Pieces below min_area merged, smallest first, into the neighbour they share the longest edge
+    with (the next longest if that union is not one polygon: a merge never drops area)."""
     faces = list(faces)
+    stuck = set()                                       # ids of slivers no neighbour can take
     while len(faces) > 1:
-        areas = [f.area for f in faces]
-        k = int(np.argmin(areas))
-        if areas[k] >= min_area:
+        small_ids = [k for k, f in enumerate(faces) if f.area < min_area and id(f) not in stuck]
+        if not small_ids:
             break
-        small = faces.pop(k)
-        shared = [small.intersection(f).length for f in faces]
-        j = int(np.argmax(shared))
-        faces[j] = shapely.union(faces[j], small)
-        if faces[j].geom_type != "Polygon":
-            faces[j] = max(shapely.get_parts(faces[j]), key=lambda g: g.area)
+        k = min(small_ids, key=lambda i: faces[i].area)
+        small = faces[k]
+        others = [f for i, f in enumerate(faces) if i != k]
+        shared = np.array([small.intersection(f).length for f in others])
+        merged = False
+        for j in np.argsort(-shared, kind="stable"):
+            if shared[j] <= 0:
+                break
+            union = shapely.union(others[j], small)
+            if union.geom_type == "Polygon" and abs(union.area - others[j].area - small.area) <= 1e-12 * union.area:
+                others[j], faces, merged = union, others, True
+                break
+        if not merged:
+            stuck.add(id(small))
     return faces
 
 

@@ -23,7 +23,8 @@ def project_to_boundary(vertices: np.ndarray, points: np.ndarray):
 
 
 def sanitize(vertices, points, forces, widths, merge: float = MERGE, fill: float = FILL):
-    """Contacts ready for the model, in the grain's body frame: `granbreak.contacts.prepare` on arrays.
+    """Contacts ready for the model, in the grain's body frame: `granbreak.contacts.prepare` on arrays
+    (every point projected, however far).
 
     points (k,2), forces (k,2), widths (k,) (0: the model's default). Points are projected on the
     boundary; contacts closer along the boundary than `merge` × perimeter become one (forces
@@ -37,6 +38,8 @@ def sanitize(vertices, points, forces, widths, merge: float = MERGE, fill: float
         return np.zeros((0, 2)), forces, widths
     raw = [Contact(p, f, float(w) if w > 0 else None)
            for p, f, w in zip(np.asarray(points, dtype=float).reshape(-1, 2), forces, widths)]
-    ready = prepare(vertices, raw, merge=merge, fill=fill)
+    # no distance limit: a point averaged over several steps and over an arbiter's contact points can
+    # lie well inside a grain (0.19 d_eq seen in oedometer_small); it is still that contact
+    ready = prepare(vertices, raw, tolerance=np.inf, merge=merge, fill=fill)
     return (np.array([c.point for c in ready]), np.array([c.force for c in ready]),
             np.array([c.width or 0.0 for c in ready]))

@@ -1,0 +1,222 @@
+"""The breakage hook's front end: raw DEM contacts in, clean verdicts out (granbreak.contacts, model.check)."""
+import math
+import warnings
+
+import numpy as np
+import pytest
+import shapely
+
+import granbreak as gb
+from oracles import michell_spread
+
+MAT = gb.Material(nu=0.25, eps=1.0)
+DISC = gb.disc_polygon(1.0, 2048)
+
+
+def ten_gon(size=2e-3, seed=0):
+    rng = np.random.default_rng(seed)
+    th = np.linspace(0, 2 * np.pi, 10, endpoint=False) + rng.uniform(0, 0.3, 10)
+    return 0.5 * size * np.column_stack([np.cos(th), np.sin(th)]) * rng.uniform(0.8, 1.0, (10, 1))
+
+
+def squeeze(v, depth):
+    """Penalty-DEM contacts of a grain pressed at its top and bottom: each contact point is the
+    centroid of the overlap with a plate, `depth` inside the outline; forces on the grain."""
+    cut = shapely.Polygon(v).intersection(shapely.LineString([(0, -1.0), (0, 1.0)]))
+    bottom, top = cut.bounds[1], cut.bounds[3]
+    return [gb.Contact((0.0, top - depth), (0.0, -1.0)), gb.Contact((0.0, bottom + depth), (0.0, 1.0))]
+
+
+def test_penalty_contacts_inside_the_grain_are_projected_and_returned():
+    v = ten_gon()
+    d = gb.geometry.equivalent_diameter(v)
+    model = gb.BreakageModel(MAT, elements=48, grid=24)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")                                  # balanced after projection: silent
+        vd = model.check(v, squeeze(v, 0.04 * d), eps=1.0)      # 4 % of d inside: a deep penalty overlap
+    boundary = gb.geometry.Boundary(gb.geometry.as_polygon(v))
+    _, dist = boundary.project_many(np.array([c.point for c in vd.contacts]))
+    assert len(vd.contacts) == 2 and dist.max() < 1e-15
+    np.testing.assert_allclose([c.force for c in vd.contacts], [[0, -1], [0, 1]])
+    assert vd.load_factor < np.inf and vd.reason in ("holds", "broken")
+    with pytest.raises(ValueError, match=r"contact 1 .* lies 0\.1[1-5]\d* d_eq .* tolerance 0\.1 d_eq"):
+        model.check(v, squeeze(v, 0.0)[:1] + squeeze(v, 0.15 * d)[1:])
+
+
+def test_prepare_merges_coincident_and_close_contacts_and_caps_widths():
+    sq = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1.0]])             # perimeter 8, s = 0 at (−1, −1)
+    raw = [gb.Contact((0.0, -1.0), (0.0, 3.0)), gb.Contact((0.0, -1.0), (0.0, 1.0)),      # coincident
+           gb.Contact((0.1, -1.0), (0.0, 4.0)),                                            # 0.1 < 0.02 × 8
+           gb.Contact((1.0, 0.2), (-2.0, 0.0), width=1.6), gb.Contact((0.95, 1.0), (0.0, -1.0), width=0.1)]
+    ready = gb.contacts.prepare(sq, raw)
+    assert len(ready) == 3
+    np.testing.assert_allclose(np.sum([c.force for c in ready], axis=0), np.sum([c.force for c in raw], axis=0))
+    np.testing.assert_allclose(ready[0].point, [0.05, -1.0], atol=1e-12)     # force-weighted: (0·4 + 0.1·4)/8
+    np.testing.assert_allclose(ready[0].force, [0.0, 8.0])
+    assert ready[0].width is None                                            # none of them had one
+    assert ready[1].width == pytest.approx(0.9 * (4.05 - 3.2), rel=1e-12)   # capped by the gap to the next
+    s, _ = gb.geometry.Boundary(sq).project_many(np.array([c.point for c in ready]))
+    widths = np.array([c.width or 0.0 for c in ready])
+    gaps = np.mod(np.roll(s, -1) - s, 8.0)
+    assert np.all(gaps - 0.5 * widths - 0.5 * np.roll(widths, -1) > 0)        # load intervals apart
+    with pytest.raises(ValueError, match=r"contacts 0 and 1 sit at the same boundary point"):
+        gb.bem.contact_intervals(gb.geometry.Boundary(sq), raw[:2], 0.1, 2.26)
+    with pytest.raises(ValueError, match="fixed support and a loaded contact"):
+        gb.contacts.prepare(sq, [gb.Contact((0.0, -1.0), fixed=True), gb.Contact((0.01, -1.0), (0, 1.0))])
+    with pytest.raises(ValueError, match=r"contacts\[1\]"):
+        gb.contacts.prepare(sq, [raw[0], ((0, 1), (0, 1, 2))])
+
+
+def test_no_sliver_leaves_the_hook_and_areas_tile_the_parent():
+    """48 elements / grid 24, 2 mm 10-vertex grains under 3–6 contacts: before slivers were merged,
+    one such grain gave 7 fragments, three of 0.10–0.17 % of its area (min_fragment 0.03)."""
+    rng = np.random.default_rng(1)
+    model = gb.BreakageModel(gb.Material(nu=0.2, eps=1e-3), elements=48, grid=24, on_residual="ignore")
+    smallest, broken = 1.0, 0
+    for t in range(20):
+        v = ten_gon(seed=t)
+        ring = shapely.Polygon(v).exterior
+        k = int(rng.integers(3, 7))
+        cp = np.array([ring.interpolate(x, normalized=True).coords[0] for x in np.sort(rng.uniform(0, 1, k))])
+        f = -cp / np.linalg.norm(cp, axis=1)[:, None] * rng.uniform(0.5, 2.0, (k, 1))
+        vd = model.check(v, [gb.Contact(p, q) for p, q in zip(cp, f)])
+        if vd.broken:
+            broken += 1
+            a = np.array([gb.geometry.area(x) for x in vd.fragments]) / gb.geometry.area(v)
+            assert abs(a.sum() - 1.0) <= 1e-9 and len(a) >= 2
+            smallest = min(smallest, a.min())
+    assert broken >= 15 and smallest >= 0.03, (broken, smallest)
+
+
+def test_reason_says_why_the_load_factor_is_infinite():
+    model = gb.BreakageModel(MAT, elements=64, grid=24)
+    two = [gb.Contact((0, 1), (0, -1.0)), gb.Contact((0, -1), (0, 1.0))]
+    assert model.check(DISC, two, eps=1e-3).reason == "broken"
+    assert model.check(DISC, two, eps=1e3).reason == "holds"
+    assert model.check(DISC, two, eps=math.inf).reason == "unbreakable"
+    assert model.check(DISC, []).reason == "too_few_contacts"
+    with pytest.warns(gb.FewContactsWarning):
+        vd = model.check(DISC, two[:1] + [gb.Contact((0, -1), (0, 0.0))])
+    assert vd.reason == "too_few_contacts" and vd.load_factor == math.inf
+    th = np.deg2rad([80, 100])                       # two close contacts: their only join chips
+    p = np.column_stack([np.cos(th), np.sin(th)])
+    vd = gb.BreakageModel(gb.Material(nu=0.25, eps=1.0, min_fragment=0.3), elements=64, grid=24).check(
+        DISC, [gb.Contact(p[0], (0.1, -1.0)), gb.Contact(p[1], (-0.1, 1.0))])
+    assert vd.reason == "only_chips" and vd.load_factor == math.inf
+
+
+def test_residual_warns_or_raises_above_its_threshold_and_is_returned():
+    """A net force of half the largest contact force: the stress is that of the projected loads."""
+    cs = [gb.Contact((0, 1), (0, -1.0)), gb.Contact((0, -1), (0, 0.5))]
+    with pytest.warns(gb.ResidualWarning, match="out of equilibrium by 0.333"):
+        sol = gb.solve(DISC, cs, [[0.0, 0.0]], nu=0.25, elements=128)
+    assert sol.residual == pytest.approx(0.5 / 1.5, rel=1e-6)
+    np.testing.assert_allclose(sol.forces.sum(axis=0), 0.0, atol=1e-12)       # projected onto equilibrium
+    with pytest.raises(ValueError, match="out of equilibrium"):
+        gb.sub_particle_stress(DISC, cs, [[0.0, 0.0]], nu=0.25, on_residual="raise")
+    with pytest.raises(ValueError, match="out of equilibrium"):
+        gb.BreakageModel(MAT, elements=64, on_residual="raise").check(DISC, cs)
+    with pytest.warns(gb.ResidualWarning, match="one lone contact"):          # a lone contact: residual ≥ 1
+        assert gb.solve(DISC, cs[:1], [[0.0, 0.0]], nu=0.25).residual >= 1.0
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")                                         # balanced: silent
+        vd = gb.BreakageModel(MAT, elements=64).check(DISC, [cs[0], gb.Contact((0, -1), (0, 1.0))])
+    assert vd.residual < 1e-9
+
+
+def test_pose_body_frame_shape_cache_and_world_frame_results():
+    v = ten_gon(size=2.0, seed=3)
+    body = [gb.Contact(p, -0.8 * p / np.linalg.norm(p)) for p in (v[0], v[5])]
+    model = gb.BreakageModel(MAT, elements=48, grid=24)
+    ref = model.check(v, body, eps=0.2)
+    assert ref.broken
+    for position, angle in (((3.0, -1.0), 0.7), ((1e3, 2e3), -2.0)):
+        R = np.array([[math.cos(angle), -math.sin(angle)], [math.sin(angle), math.cos(angle)]])
+        world = [gb.Contact(np.asarray(c.point) @ R.T + position, np.asarray(c.force) @ R.T) for c in body]
+        vd = model.check(v, world, eps=0.2, pose=(position, angle))
+        assert vd.load_factor == pytest.approx(ref.load_factor, rel=1e-9)
+        parent = shapely.Polygon(v @ R.T + position)
+        assert sum(shapely.Polygon(f).area for f in vd.fragments) == pytest.approx(parent.area, rel=1e-9)
+        assert all(shapely.Polygon(f).difference(parent).area < 1e-9 * parent.area for f in vd.fragments)
+        np.testing.assert_allclose(vd.connection_points, ref.connection_points @ R.T + position, atol=1e-9)
+        np.testing.assert_allclose(sorted(c.force for c in vd.contacts), sorted(c.force for c in world), atol=1e-12)
+    assert len(model._shapes) == 1                                    # one grain, one operator
+
+
+def test_world_frame_vertices_of_one_grain_warn():
+    v = ten_gon(size=2.0, seed=4)
+    model = gb.BreakageModel(MAT, elements=24, grid=10)
+    with pytest.warns(gb.ShapeCacheWarning, match="pose="):
+        for k in range(gb.model.SAME_GRAIN):
+            a = 0.1 * k
+            R = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+            w = v @ R.T
+            model.check(w, [gb.Contact(w[0], -w[0]), gb.Contact(w[5], -w[5])], eps=100.0)
+
+
+def test_check_uses_material_strength_without_scatter():
+    mat = gb.Material(nu=0.25, eps=1.0, b=0.5, d_ref=2.0, weibull_m=3.0, d_min=0.5)
+    model = gb.BreakageModel(mat, elements=64, grid=24)
+    two = lambda r: [gb.Contact((0, r), (0, -r)), gb.Contact((0, -r), (0, r))]     # same stress at any size
+    big, small = model.check(DISC, two(1.0)), model.check(0.5 * DISC, two(0.5))
+    assert small.load_factor / big.load_factor == pytest.approx(2.0 ** 0.5, rel=1e-6)   # ε ∝ d^-b
+    assert model.check(0.2 * DISC, two(0.2)).reason == "unbreakable"                  # d = 0.4 < d_min
+
+
+def test_default_contact_width_is_physical_not_numerical():
+    """A contact without width is spread over Material.contact_width × d_eq at any element count, so
+    the load — and the stress it makes — does not change with the resolution (the old default, two
+    element lengths, made the load 16× narrower from 32 to 512 elements)."""
+    cs = [gb.Contact((0, 1), (0, -1.0)), gb.Contact((0, -1), (0, 1.0))]
+    d_eq = gb.geometry.equivalent_diameter(DISC)
+    exact = michell_spread(np.zeros((1, 2)), [np.pi / 2, -np.pi / 2], [(0, -1.0), (0, 1.0)], 1.0, 0.1 * d_eq)[0]
+    for n in (32, 128, 512):
+        a = gb.bem.Analysis(DISC, cs, 0.25, elements=n)
+        np.testing.assert_allclose(a.intervals[:, 1] - a.intervals[:, 0], 0.1 * d_eq, rtol=1e-12)
+        Lh = 0.5 * a.op.mesh.lengths
+        total = (Lh[:, None] * (a.t[:, 0] + a.t[:, 1])).sum(axis=0)
+        np.testing.assert_allclose(total, 0.0, atol=1e-12)
+        centre = gb.sub_particle_stress(DISC, cs, [[0.0, 0.0]], 0.25, elements=n)[0]
+        assert np.abs(centre - exact).max() < (0.02 if n == 32 else 0.002) * abs(exact[1]), (n, centre, exact)
+    wide = gb.bem.Analysis(DISC, cs, 0.25, elements=64, contact_width=0.2)
+    np.testing.assert_allclose(wide.intervals[:, 1] - wide.intervals[:, 0], 0.2 * d_eq, rtol=1e-12)
+
+
+def test_degenerate_and_far_away_grains():
+    m = gb.BreakageModel(MAT, elements=48, grid=24)
+    with pytest.raises(ValueError, match="too thin"):
+        m.check([[0, 0], [2, 0], [1, 1e-4]], [gb.Contact((0.5, 0), (0, 1)), gb.Contact((1, 1e-4), (0, -1))])
+    d = gb.disc_polygon(1.0, 64)
+    two = lambda o: [gb.Contact(d[16] + o, -d[16]), gb.Contact(d[48] + o, -d[48])]
+    ref = m.check(d, two(0.0), eps=1e-3)
+    for offset in (1e8, 1e12):                 # was ZeroDivisionError, then one fragment with 2.6e-5 lost
+        vd = m.check(d + offset, two(offset), eps=1e-3)
+        assert len(vd.fragments) == len(ref.fragments) == 2
+        # the tiling is exact about the grain's centre; cut points returned at the offset are rounded
+        # to its spacing (1.5e-8 at 1e8, 1.2e-4 at 1e12): the area to that precision
+        tol = 4 * np.spacing(offset) * 2 * np.pi / gb.geometry.area(d)
+        assert vd.load_factor == pytest.approx(ref.load_factor, rel=max(10 * tol, 1e-9))
+        assert sum(gb.geometry.area(f) for f in vd.fragments) == pytest.approx(gb.geometry.area(d + offset), rel=tol)
+    g = gb.disc_polygon(0.5e-3, 10)
+    assert gb.geometry.area(g + 10.0) == pytest.approx(gb.geometry.area(g), rel=1e-11)   # was 3.7e-8 off
+    for bad, name in ((dict(elements=3), "elements"), (dict(elements=0), "elements"),
+                      (dict(elements=2.5), "elements"), (dict(grid=4), "grid"), (dict(on_residual="x"), "on_residual")):
+        with pytest.raises((ValueError, TypeError), match=name):
+            gb.BreakageModel(MAT, **bad)
+    with pytest.raises(TypeError, match="pose"):
+        m.check(d, two(0.0), pose=(1.0, 2.0, 3.0))
+
+
+def test_stress_points_at_the_boundary_are_evaluated_there():
+    """Uniform tension 1 of a square: points 1e-9 to 1e-13 of its size from an edge gave up to 1.7e4."""
+    sq = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1.0]])
+    cs = [gb.Contact((1, 0), (2, 0), width=1.999), gb.Contact((-1, 0), (-2, 0), width=1.999)]
+    pts = np.array([[1 - 10.0 ** -k, 0.3] for k in range(7, 14)] + [[0.2, 1 - 1e-12]])
+    s = gb.sub_particle_stress(sq, cs, pts, 0.25, elements=128)
+    np.testing.assert_allclose(s[:, 0], 1.0, atol=3e-3)
+    assert np.abs(s[:, 1:]).max() < 3e-3
+
+
+def test_public_names_the_readme_uses():
+    assert {"disc_polygon", "replacement", "contacts", "solve", "GranbreakWarning"} <= set(gb.__all__)
+    assert gb.disc_polygon is gb.geometry.disc_polygon and gb.replacement.area_diameter(np.pi) == 2.0

@@ -412,17 +412,21 @@ class Analysis:
 
 def check_residual(residual: float, on_residual: str = "warn", tol: float = RESIDUAL_TOL, where: str = "",
                    stacklevel: int = 3) -> None:
-    """Warn (ResidualWarning) or raise (ValueError) when the relative load residual exceeds tol."""
+    """Warn (ResidualWarning) or raise (ValueError) when the relative load residual exceeds tol.
+
+    The warning's text is the same for every grain (so Python shows it once per place, not once per
+    grain of a DEM step); the ValueError gives the value. Each Verdict/Solution has its residual.
+    """
     if on_residual not in ON_RESIDUAL:
         raise ValueError(f"on_residual must be one of {ON_RESIDUAL}, got {on_residual!r}.")
     if on_residual == "ignore" or not residual > tol:
         return
-    msg = (f"{where}the contact forces are out of equilibrium by {residual:.3g} of their total (|net force, "
-           f"net moment/ℓ| / Σ|F|, above {tol}); the stress is that of the nearest equilibrated loads "
-           f"(one lone contact: zero stress).")
+    what = (f"the contact forces are out of equilibrium by more than {tol} of their total (|net force, net "
+            f"moment/ℓ| / Σ|F|); the stress is that of the nearest equilibrated loads (one lone contact: zero "
+            f"stress)")
     if on_residual == "raise":
-        raise ValueError(msg)
-    warnings.warn(msg, ResidualWarning, stacklevel=stacklevel)
+        raise ValueError(f"{where}{what}: residual {residual:.3g}.")
+    warnings.warn(f"{where}{what}; .residual has the value.", ResidualWarning, stacklevel=stacklevel)
 
 
 def solve(vertices, contacts, points, nu, plane="stress", thickness=1.0, elements=None,

@@ -29,7 +29,29 @@ def as_polygon(vertices, name: str = "vertices") -> np.ndarray:
     a = signed_area(v)
     if abs(a) <= 1e-12 * np.ptp(v, axis=0).max() ** 2:
         raise ValueError(f"{name} encloses zero area.")
+    touch = _closest_approach(v, TOUCH * np.ptp(v, axis=0).max())
+    if touch is not None:
+        k, j, gap = touch
+        raise ValueError(f"{name} is not a simple polygon: vertex {k} lies {gap:.3g} from edge {j} "
+                         f"(a spike or a self-touching outline; GEOS rounds it to valid).")
     return v if a > 0 else v[::-1].copy()
+
+
+TOUCH = 1e-9     # a vertex closer than this × the extent to a non-adjacent edge: the outline touches itself
+
+
+def _closest_approach(v: np.ndarray, tol: float):
+    """(vertex k, edge j, distance) of a vertex within tol of an edge not incident to it, or None."""
+    n = len(v)
+    if n < 4:
+        return None
+    edges = shapely.linestrings(np.stack([v, np.roll(v, -1, axis=0)], axis=1))   # edge j: v[j] → v[j+1]
+    k, j = shapely.STRtree(edges).query(shapely.points(v), predicate="dwithin", distance=tol)
+    other = (j != k) & (j != (k - 1) % n)
+    if not np.any(other):
+        return None
+    k, j = int(k[other][0]), int(j[other][0])
+    return k, j, float(shapely.distance(shapely.points(v[k]), edges[j]))
 
 
 def ccw_ring(ring) -> np.ndarray:

@@ -108,11 +108,11 @@ def test_reason_says_why_the_load_factor_is_infinite():
 def test_residual_warns_or_raises_above_its_threshold_and_is_returned():
     """A net force of half the largest contact force: the stress is that of the projected loads."""
     cs = [gb.Contact((0, 1), (0, -1.0)), gb.Contact((0, -1), (0, 0.5))]
-    with pytest.warns(gb.ResidualWarning, match="out of equilibrium by 0.333"):
+    with pytest.warns(gb.ResidualWarning, match="out of equilibrium by more than 0.05"):
         sol = gb.solve(DISC, cs, [[0.0, 0.0]], nu=0.25, elements=128)
     assert sol.residual == pytest.approx(0.5 / 1.5, rel=1e-6)
     np.testing.assert_allclose(sol.forces.sum(axis=0), 0.0, atol=1e-12)       # projected onto equilibrium
-    with pytest.raises(ValueError, match="out of equilibrium"):
+    with pytest.raises(ValueError, match="out of equilibrium .* residual 0.333"):
         gb.sub_particle_stress(DISC, cs, [[0.0, 0.0]], nu=0.25, on_residual="raise")
     with pytest.raises(ValueError, match="out of equilibrium"):
         gb.BreakageModel(MAT, elements=64, on_residual="raise").check(DISC, cs)
@@ -220,3 +220,24 @@ def test_stress_points_at_the_boundary_are_evaluated_there():
 def test_public_names_the_readme_uses():
     assert {"disc_polygon", "replacement", "contacts", "solve", "GranbreakWarning"} <= set(gb.__all__)
     assert gb.disc_polygon is gb.geometry.disc_polygon and gb.replacement.area_diameter(np.pi) == 2.0
+
+
+def test_penalty_dem_example_runs_and_breaks_a_grain_conserving_area(capsys):
+    """docs/penalty_dem.py (public names only): the stack carries the plate until one grain breaks,
+    near the Brazilian estimate π σ_t r t = 15.7 N of its 2 mm, 5 MPa grains, with the area kept."""
+    import pathlib
+    import runpy
+    path = pathlib.Path(__file__).parent.parent / "docs" / "penalty_dem.py"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", gb.GranbreakWarning)
+        runpy.run_path(str(path), run_name="__main__")
+    lines = [line.split() for line in capsys.readouterr().out.splitlines() if line.startswith("stage")]
+    broke = [row for row in lines if int(row[row.index("broken") + 1]) > 0]
+    assert broke, lines
+    force = float(broke[0][row_index(broke[0], "force")])
+    assert 5.0 < force < 40.0, force
+    assert max(float(row[-1]) for row in lines) < 1e-12                     # area error
+
+
+def row_index(row, word):
+    return row.index(word) + 1

@@ -298,10 +298,14 @@ def resultant_matrix(arms) -> np.ndarray:
 def _equilibrate(op: Operator, forces, share):
     """Nearest (least-squares) contact forces in force and moment equilibrium, and the relative
     residual of the input: |(ΣF, ΣM/ℓ)| / Σ|F|."""
+    return _equilibrate_at(op, forces, share @ op.mesh.midpoints)
+
+
+def _equilibrate_at(op: Operator, forces, points):
+    """`_equilibrate` for forces (K,2) acting at points (K,2)."""
     K = len(forces)
     ell = op.boundary.perimeter / (2 * np.pi)
-    arm = (share @ (op.mesh.midpoints - op.vertices.mean(axis=0))) / ell     # where each force acts, per ell
-    C = resultant_matrix(arm)
+    C = resultant_matrix((points - op.vertices.mean(axis=0)) / ell)
     f = forces.reshape(-1)
     total = np.linalg.norm(forces, axis=1).sum()
     if total == 0.0:
@@ -309,6 +313,49 @@ def _equilibrate(op: Operator, forces, share):
     r = C @ f
     f_eq = f - C.T @ np.linalg.lstsq(C @ C.T, r, rcond=None)[0]     # (rank-deficient for one contact)
     return f_eq.reshape(K, 2), float(np.linalg.norm(r) / total)
+
+
+@dataclass
+class PieceLoading:
+    """Contacts as constant tractions on their exact parts of the elements (a mesh that ignores the
+    contact edges): piece p is the segment pieces[p] = (ax, ay, bx, by) of contact contact[p]."""
+
+    pieces: np.ndarray          # (P,4) segments on the mesh [m]
+    traction: np.ndarray        # (P,2) constant traction on each [Pa], projected onto equilibrium
+    contact: np.ndarray         # (P,) contact of each piece
+    forces: np.ndarray          # (K,2) contact forces used (after projection)
+    residual: float             # relative equilibrium residual of the input loads
+
+
+def load_pieces(op: Operator, contacts, thickness: float, intervals: np.ndarray) -> PieceLoading:
+    """Each contact's force spread uniformly over its interval, cut at the mesh nodes into pieces
+    that each carry a constant traction, equilibrated; a contact narrower than an element stays as
+    narrow as it is (`load` would spread it over the whole element)."""
+    mesh = op.mesh
+    P, s0, ds = mesh.period, mesh.s, mesh.arcs
+    a, b = intervals[:, :1], intervals[:, 1:]
+    k_, e_, t0_, t1_ = [], [], [], []
+    for shift in (-P, 0.0, P):               # the interval may wrap around s = 0
+        lo = np.maximum(s0 + shift, a)
+        hi = np.minimum(s0 + shift + ds, b)
+        k, e = np.nonzero(hi > lo)
+        k_.append(k)
+        e_.append(e)
+        t0_.append((lo[k, e] - s0[e] - shift) / ds[e])
+        t1_.append((hi[k, e] - s0[e] - shift) / ds[e])
+    k, e, t0, t1 = (np.concatenate(x) for x in (k_, e_, t0_, t1_))
+    for j in np.flatnonzero(np.bincount(k, minlength=len(intervals)) == 0)[:1]:
+        raise ValueError(f"contact {j} covers no boundary element; give it a larger width.")
+    A, B = mesh.nodes[e], np.roll(mesh.nodes, -1, axis=0)[e]
+    pa, pb = A + t0[:, None] * (B - A), A + t1[:, None] * (B - A)
+    frac = (t1 - t0) * ds[e] / (b - a)[k, 0]                    # share of its contact's force
+    forces = np.array([c.force for c in contacts], dtype=float).reshape(-1, 2)
+    where = np.zeros((len(intervals), 2))
+    np.add.at(where, k, frac[:, None] * 0.5 * (pa + pb))
+    forces, residual = _equilibrate_at(op, forces, where)
+    length = np.hypot(*(pb - pa).T)
+    traction = forces[k] * (frac / (length * thickness))[:, None]
+    return PieceLoading(np.column_stack([pa, pb]), traction, k, forces, residual)
 
 
 @dataclass
@@ -322,13 +369,20 @@ class Solution:
 
 
 class Analysis:
-    """One particle under one set of contacts: boundary solved once, stress anywhere inside."""
+    """One particle under one set of contacts: boundary solved once, stress anywhere inside.
+
+    Without an operator the mesh is fitted to the contacts (nodes on their edges). With a cached
+    operator (a mesh that ignores them) the loads are integrated over their exact pieces of the
+    elements (`load_pieces`): `u` is then the nodal displacement and `direct(points)` the direct
+    term of Somigliana's identity, σ = direct − S u.
+    """
 
     def __init__(self, vertices, contacts, nu, plane="stress", thickness=1.0, elements=None, operator=None):
         if not (np.isfinite(thickness) and thickness > 0):
             raise ValueError(f"thickness must be a positive length, got {thickness!r}.")
         self.contacts = list(contacts)
-        if operator is None:
+        cached = operator is not None
+        if not cached:
             v = as_polygon(vertices)
             n_el = int(elements or DEFAULT_ELEMENTS)
             boundary = Boundary(v)
@@ -338,20 +392,30 @@ class Analysis:
         else:                                   # a cached shape: its mesh ignores the contact edges
             iv = contact_intervals(operator.boundary, self.contacts, operator.default_width(), operator.d_eq)
         self.op = operator
-        self.loading = load(operator, self.contacts, thickness, iv) if self.contacts else None
-        if self.loading is None:
-            self.u = self.t = None
-        else:
-            self.u, self.t = operator.displacement(self.loading.traction, self.loading.fixed)
         self.thickness = thickness
+        self.pieces = self.loading = None
+        self.u = self.t = None
+        if not self.contacts:
+            return
+        if cached and not any(c.fixed for c in self.contacts):
+            self.pieces = load_pieces(operator, self.contacts, thickness, iv)
+            rhs = np.zeros(2 * operator.mesh.n + 3)
+            rhs[:-3] = kernels.load_rhs(operator.mesh.nodes, self.pieces.pieces, self.pieces.traction, operator.nu)
+            self.u = sla.lu_solve(operator._bordered_lu, rhs, check_finite=False)[:-3].reshape(-1, 2)
+            return
+        self.loading = load(operator, self.contacts, thickness, iv)
+        self.u, self.t = operator.displacement(self.loading.traction, self.loading.fixed)
 
     @property
     def residual(self) -> float:
-        return 0.0 if self.loading is None else self.loading.residual
+        record = self.pieces or self.loading
+        return 0.0 if record is None else record.residual
 
     @cached_property
     def forces(self) -> np.ndarray:
         """(K,2) forces on the particle: the equilibrated inputs, reactions at fixed contacts."""
+        if self.pieces is not None:
+            return self.pieces.forces
         if self.loading is None:
             return np.zeros((0, 2))
         f = self.loading.forces.copy()
@@ -361,10 +425,17 @@ class Analysis:
             f[k] = self.thickness * (Lh[sel, None] * (self.t[sel, 0] + self.t[sel, 1])).sum(axis=0)
         return f
 
+    def direct(self, points) -> np.ndarray:
+        """(M,3) direct term ∫D t of the piece loads at interior points (checked by the caller)."""
+        return kernels.load_stress(points, self.pieces.pieces, self.pieces.traction, self.op.nu)
+
     def stress(self, points) -> np.ndarray:
         pts = self.op.check_points(points)
-        if self.loading is None:
+        if self.u is None:
             return np.zeros((len(pts), 3))
+        if self.pieces is not None:
+            S = self.op.interior_maps(pts, per_element=True)[1]
+            return self.direct(pts) - (S @ self.u.reshape(-1)).reshape(-1, 3)
         D, S = self.op.interior_maps(pts)
         return (D @ self.t.reshape(-1) - S @ self.u.reshape(-1)).reshape(-1, 3)
 

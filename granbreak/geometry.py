@@ -7,7 +7,9 @@ from functools import cached_property
 import numpy as np
 import shapely
 
-CORNER_ANGLE = np.deg2rad(1.0)   # vertices turning less than this are samples of a smooth curve
+CORNER_ANGLE = np.deg2rad(15.0)  # vertices turning less than this are samples of a smooth curve (or a
+                                 # nearly straight cut): the mesh chords them instead of stopping there
+CORNER_SHARE = 0.5               # at most this share of the elements end on corners (the sharpest kept)
 GRADING = 0.01                   # growth of the element size per element away from a contact ...
 GRADING_SHARE = 0.5              # ... or faster, so grading costs at most this share of the elements
 CONTACT_ELEMENTS = 2             # at least this many elements across a contact
@@ -123,13 +125,21 @@ class Boundary:
         rows = np.arange(len(k))
         return self.s_vertex[k] + t[rows, k] * np.linalg.norm(ab[k], axis=1), d[rows, k]
 
-    def corners(self, angle: float = CORNER_ANGLE) -> np.ndarray:
-        """Arc lengths of the vertices whose tangent turns by more than `angle`."""
+    def turning(self) -> np.ndarray:
+        """(n,) angle [rad] by which the tangent turns at each vertex (either way)."""
         v = self.vertices
         e_in = v - np.roll(v, 1, axis=0)
         e_out = np.roll(v, -1, axis=0) - v
-        turn = np.abs(np.arctan2(e_in[:, 0] * e_out[:, 1] - e_in[:, 1] * e_out[:, 0], np.einsum("ij,ij->i", e_in, e_out)))
-        return self.s_vertex[:-1][turn > angle]
+        return np.abs(np.arctan2(e_in[:, 0] * e_out[:, 1] - e_in[:, 1] * e_out[:, 0], np.einsum("ij,ij->i", e_in, e_out)))
+
+    def corners(self, angle: float = CORNER_ANGLE, most: int | None = None) -> np.ndarray:
+        """Arc lengths (increasing) of the vertices whose tangent turns by more than `angle`; of
+        them only the `most` sharpest if there are more."""
+        turn = self.turning()
+        k = np.flatnonzero(turn > angle)
+        if most is not None and len(k) > most:
+            k = np.sort(k[np.argsort(-turn[k], kind="stable")[:max(int(most), 0)]])
+        return self.s_vertex[:-1][k]
 
 
 @dataclass(frozen=True)
@@ -174,7 +184,13 @@ def _arc_distance(s: np.ndarray, a: float, b: float, period: float) -> np.ndarra
 
 
 def mesh_boundary(boundary: Boundary, elements: int, intervals=()) -> Mesh:
-    """Mesh of about `elements` linear elements, nodes on every corner and contact edge.
+    """Mesh of about `elements` linear elements, nodes on the corners and every contact edge.
+
+    Corners are vertices turning by more than CORNER_ANGLE (at most CORNER_SHARE × elements of
+    them, the sharpest); the vertices of smooth stretches (a finely sampled ellipse, a traced cut)
+    are not nodes: those stretches are resampled at the element size, their elements chords of the
+    polygon. (Every vertex turning by 1° as a node gave a 256-vertex ellipse of aspect 3 110
+    elements for 64 asked, its flat sides single elements, and a cached check 100× off.)
 
     Collocation with linear elements is accurate where the mesh is locally symmetric about the
     nodes where the traction jumps (contact edges): a 13 % size jump there costs an order of
@@ -185,7 +201,7 @@ def mesh_boundary(boundary: Boundary, elements: int, intervals=()) -> Mesh:
     """
     period = boundary.perimeter
     intervals = np.asarray(intervals, dtype=float).reshape(-1, 2)
-    hard = np.concatenate([boundary.corners(), np.mod(intervals.ravel(), period)])
+    hard = np.concatenate([boundary.corners(most=int(CORNER_SHARE * elements)), np.mod(intervals.ravel(), period)])
     hard = np.unique(hard) if hard.size else np.array([0.0])
     keep = np.concatenate([[True], np.diff(hard) > 1e-9 * period])
     hard = hard[keep]

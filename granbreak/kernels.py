@@ -266,3 +266,104 @@ def interior(points, nodes, nu, per_element: bool = False):
     work = points.shape[0] * nodes.shape[0]
     kernel = _interior_parallel if work > PARALLEL_WORK else _interior_serial
     return kernel(points, nodes, nu, bool(per_element))
+
+
+# ---- loads on parts of elements ----------------------------------------------------------
+# A cached shape's mesh ignores where the contacts are; a contact narrower than an element, spread
+# over the whole element, moved the load factor of packing grains by 3 % (median) at 32 elements.
+# These kernels integrate a constant traction over each loaded piece (a contact's part of one
+# element) exactly where it is: the right-hand side ∫U t at the collocation nodes and the direct
+# term ∫D t of Somigliana's identity at interior points.
+
+
+@njit(cache=True)
+def load_rhs(nodes, pieces, traction, nu):
+    """∫U t over the pieces at the collocation nodes: (2N,).
+
+    pieces (P,4) straight segments (ax, ay, bx, by) on the boundary, traction (P,2) constant on
+    each; a node on a piece's end gets the analytic integral of the log singularity.
+    """
+    N, P = nodes.shape[0], pieces.shape[0]
+    b = np.zeros(2 * N)
+    cu = 1.0 / (8.0 * np.pi * (1.0 - nu))
+    c34 = 3.0 - 4.0 * nu
+    buf = np.empty((MAX_INTERVALS, 2))
+    for i in range(N):
+        px, py = nodes[i, 0], nodes[i, 1]
+        for e in range(P):
+            ax, ay, bx, by = pieces[e, 0], pieces[e, 1], pieces[e, 2], pieces[e, 3]
+            L = np.sqrt((bx - ax) ** 2 + (by - ay) ** 2)
+            if L == 0.0:
+                continue
+            tx, ty = (bx - ax) / L, (by - ay) / L
+            tau = (tx, ty)
+            da = np.hypot(px - ax, py - ay)
+            db = np.hypot(px - bx, py - by)
+            if min(da, db) <= 1e-12 * L:          # the node is an end: ∫0^L ln r dr = L (ln L − 1)
+                lnL = np.log(L)
+                for l in range(2):
+                    for k in range(2):
+                        dlk = 1.0 if l == k else 0.0
+                        b[2 * i + l] += cu * L * (-c34 * dlk * (lnL - 1.0) + tau[l] * tau[k]) * traction[e, k]
+                continue
+            ts, ws = _rule(px, py, ax, ay, bx, by, buf)
+            for q in range(ts.size):
+                t = ts[q]
+                w = ws[q] * L
+                rx, ry = ax + t * (bx - ax) - px, ay + t * (by - ay) - py
+                r = np.sqrt(rx * rx + ry * ry)
+                dr = (rx / r, ry / r)
+                lnr = np.log(r)
+                for l in range(2):
+                    for k in range(2):
+                        dlk = 1.0 if l == k else 0.0
+                        b[2 * i + l] += cu * (-c34 * lnr * dlk + dr[l] * dr[k]) * w * traction[e, k]
+    return b
+
+
+def _load_stress(points, pieces, traction, nu):
+    """∫D t over the pieces at interior points: (M,3) [sxx, syy, sxy] (the direct term of Eq. 4–6)."""
+    M, P = points.shape[0], pieces.shape[0]
+    out = np.zeros((M, 3))
+    cd = 1.0 / (4.0 * np.pi * (1.0 - nu))
+    c12 = 1.0 - 2.0 * nu
+    ii = (0, 1, 0)
+    jj = (0, 1, 1)
+    for p in prange(M):
+        buf = np.empty((MAX_INTERVALS, 2))
+        px, py = points[p, 0], points[p, 1]
+        for e in range(P):
+            ax, ay, bx, by = pieces[e, 0], pieces[e, 1], pieces[e, 2], pieces[e, 3]
+            L = np.sqrt((bx - ax) ** 2 + (by - ay) ** 2)
+            if L == 0.0:
+                continue
+            ts, ws = _rule(px, py, ax, ay, bx, by, buf)
+            for q in range(ts.size):
+                t = ts[q]
+                w = ws[q] * L
+                rx, ry = ax + t * (bx - ax) - px, ay + t * (by - ay) - py
+                r = np.sqrt(rx * rx + ry * ry)
+                dr = (rx / r, ry / r)
+                for c in range(3):
+                    i, j = ii[c], jj[c]
+                    dij = 1.0 if i == j else 0.0
+                    acc = 0.0
+                    for k in range(2):
+                        dki = 1.0 if k == i else 0.0
+                        dkj = 1.0 if k == j else 0.0
+                        acc += cd / r * (c12 * (dki * dr[j] + dkj * dr[i] - dij * dr[k])
+                                         + 2.0 * dr[i] * dr[j] * dr[k]) * traction[e, k]
+                    out[p, c] += acc * w
+    return out
+
+
+_load_stress_serial = njit(cache=True)(_twin(_load_stress, "_serial"))
+_load_stress_parallel = njit(cache=True, parallel=True)(_twin(_load_stress, "_parallel"))
+
+
+def load_stress(points, pieces, traction, nu):
+    """∫D t over the pieces at interior points: (M,3) [sxx, syy, sxy] (the direct term of Eq. 4–6);
+    pieces (P,4) segments (ax, ay, bx, by), traction (P,2) constant on each."""
+    kernel = _load_stress_parallel if points.shape[0] * pieces.shape[0] * 8 > PARALLEL_WORK else _load_stress_serial
+    return kernel(np.ascontiguousarray(points, dtype=float), np.ascontiguousarray(pieces, dtype=float),
+                  np.ascontiguousarray(traction, dtype=float), float(nu))

@@ -16,42 +16,34 @@ SCREEN_MARGIN = 0.05    # refining a saddle moves its level far less than this
 
 class _Shape:
     """What depends only on a particle's shape: BEM operator, samples and their graph, and — from
-    its second check on — the map from element tractions to stress at the samples.
+    its first check on — the map S (3M, 2N) from nodal displacements to stress at the samples.
 
-    Tractions on a cached shape are constant per element, so the map acts on one traction per
-    element: (3M, 2N), column-major so that a check reads only the loaded columns. A shape loaded
-    once (a passing fragment) never pays for it: its first check is a direct evaluation, whose
-    interior maps are kept to build the map at the second.
+    A check integrates its contact loads over their exact parts of the elements (the mesh ignores
+    where the contacts are): σ = ∫D t − S u, the direct term by `kernels.load_stress` over the few
+    loaded pieces, u from one solve with the cached LU.
     """
 
     def __init__(self, vertices, nu, plane, elements, grid):
         self.op = bem.Operator(vertices, nu, plane, elements)
         self.grid = sample_grid(self.op.vertices, grid)
-        self._maps = None                    # (D per element, S) from the first check
-        self._map = None
+        self._S = None
 
     def stress(self, analysis) -> np.ndarray:
         """(M,3) stress at the samples."""
-        if self._map is None:
-            if self._maps is None:
-                D, S = self._maps = self.op.interior_maps(self.grid.points, per_element=True)
-                return (D @ analysis.t[:, 0, :].reshape(-1) - S @ analysis.u.reshape(-1)).reshape(-1, 3)
-            self._map = np.asfortranarray(self.op.element_traction_map(*self._maps))
-            self._maps = None
-        t = analysis.t[:, 0, :].reshape(-1)
-        loaded = np.flatnonzero(t)
-        return (self._map[:, loaded] @ t[loaded]).reshape(-1, 3)
+        if self._S is None:
+            self._S = self.op.interior_maps(self.grid.points, per_element=True)[1]
+        return analysis.direct(self.grid.points) - (self._S @ analysis.u.reshape(-1)).reshape(-1, 3)
 
     @property
     def nbytes(self) -> int:
-        """Most memory the shape will hold [bytes] (the interior maps kept after its first check),
-        what the cache budgets for it."""
-        return 2 * 8 * 3 * len(self.grid.points) * 2 * self.op.mesh.n + self.op.H.nbytes + self.op.G.nbytes
+        """Most memory the shape will hold [bytes] (S after its first check), what the cache budgets
+        for it."""
+        return 8 * 3 * len(self.grid.points) * 2 * self.op.mesh.n + self.op.H.nbytes + self.op.G.nbytes
 
     @property
     def held_bytes(self) -> int:
         """Memory the shape holds now [bytes]."""
-        arrays = [self.op.H, self.op.G, self._map, *(self._maps or ())]
+        arrays = [self.op.H, self.op.G, self._S]
         return sum(a.nbytes for a in arrays if a is not None)
 
 
@@ -212,7 +204,14 @@ class BreakageModel:
 
 
 class _Cutter:
-    """Fragmenting line of a join (Section 2.3), or None when its cut would only chip a sliver."""
+    """Fragmenting line of a join (Section 2.3), or None when its cut would only chip a sliver.
+
+    Whether a join chips is decided on the polyline contact → connection point → contact (extended
+    past the boundary), whose points converge with the resolution, not on the fragmenting line: the
+    line's path through the samples wanders by a sample spacing, and on a grain whose chip sits near
+    `min_fragment` that flipped the verdict with the grid (piece 3.2 % of the area at grid 32,
+    1.7 % at grid 64, threshold 3 %).
+    """
 
     def __init__(self, v, grid, values, tree, mask, cpts, radius, min_fragment):
         self.v, self.grid, self.values, self.tree, self.mask = v, grid, values, tree, mask
@@ -223,14 +222,21 @@ class _Cutter:
 
     def __call__(self, join, trace: bool):
         ends = [self._tree_end(join, side) for side in (join.side_a, join.side_b)]
+        if self.chips(join, ends[0][0], ends[1][0]):
+            return None
         rough = np.vstack([self.cpts[ends[0][0]], ends[0][1][::-1], join.point, ends[1][1], self.cpts[ends[1][0]]])
-        rough = self._cut(fragments.simplify(rough, 0.75 * self.grid.h))
-        if rough is None or not trace:
+        rough = fragments.extend(fragments.simplify(rough, 0.75 * self.grid.h), self.reach)
+        if not trace:
             return rough
         # follow the ridge of ψ (Eq. 8), to within h/2 (finer than the samples); a traced ridge that
-        # only chips: keep the tree path
+        # cuts a sliver (it left the ridge): keep the tree path
         traced = self._cut(fragments.simplify(self._trace(join, ends), 0.5 * self.grid.h))
         return rough if traced is None else traced
+
+    def chips(self, join, a: int, b: int) -> bool:
+        """Whether the cut of a join between contacts a and b only chips a piece below min_fragment."""
+        chord = fragments.extend(np.vstack([self.cpts[a], join.point, self.cpts[b]]), self.reach)
+        return fragments.smallest_piece(self.v, chord) < self.min_piece
 
     def _cut(self, line):
         """The line extended past the boundary, or None if its cut only chips a sliver."""

@@ -56,7 +56,7 @@ TARGETS = {
     "fem_ratio": 20.0,        # FEM time / BEM time at equal accuracy (≥)
     "dem_ratio": dem.TARGET,  # end-to-end wall time, landscape / averaged stress (≤)
 }
-SCENARIO_ELEMENTS, SCENARIO_GRID = 32, 16   # the [model] of the shipped scenarios
+SCENARIO_ELEMENTS, SCENARIO_GRID = 128, 24  # the [model] the scenarios use (BreakageModel's default)
 
 
 # --------------------------------------------------------------------------------------------
@@ -194,7 +194,8 @@ def section_bem(cfg, res):
         op = gb.bem.Operator(v, NU, "stress", n)
         M = op.traction_map(pts1000)
         a = gb.bem.Analysis(v, contacts, NU, operator=op)
-        t = a.t.reshape(-1)
+        iv = gb.bem.contact_intervals(op.boundary, contacts, op.default_width(), op.d_eq)
+        t = gb.bem.load(op, contacts, 1.0, iv).traction.reshape(-1)    # each contact spread over whole elements
         k_warm = max(1, int(0.02 / max(clock(lambda: M @ t), 1e-6)))
 
         def warm1():
@@ -270,8 +271,7 @@ def section_hook(cfg, res):
         cold["cold_" + k["key"]] = (lambda n=n, g=g, vv=vv, cc=cc, e=e:
                                     gb.BreakageModel(mat, elements=n, grid=g).check(vv, cc, e))
         m = gb.BreakageModel(mat, elements=n, grid=g)
-        m.check(vv, cc, e)
-        m.check(vv, cc, e)                  # a shape builds its stress map on its second check
+        m.check(vv, cc, e)                  # a shape builds its displacement-to-stress map on its first check
         tasks["cached_" + k["key"]] = (lambda m=m, vv=vv, cc=cc, e=e: m.check(vv, cc, e))
         inner["cached_" + k["key"]] = 5
     tasks["averaged"] = lambda: avg.check(v, contacts)
@@ -286,7 +286,7 @@ def section_hook(cfg, res):
     base = f"hexagon{cfg['hook_elements'][0]}"
     verdict = gb.BreakageModel(mat, elements=cfg["hook_elements"][0]).check(v, contacts)
     out = ["## 2. Hook cost per check (`BreakageModel.check`, landscape criterion)", "",
-           f"Times in ms. *cold* = new model each call (operator, samples, traction map built; numba compiled "
+           f"Times in ms. *cold* = new model each call (operator, samples, displacement-to-stress map built; numba compiled "
            f"beforehand; median of {cfg['repeats_big']} interleaved rounds); *cached* = same model and vertices, repeated "
            f"call (median of {cfg['repeats_small']} rounds of 5 calls). *breaks*: eps = 1, the grain breaks "
            f"(load factor {verdict.load_factor:.3g}), so the check also traces the fragmenting lines along the ridges "

@@ -135,11 +135,11 @@ class Operator:
                 t[(j - 1) % n, 1] = x[j]
         return u, t
 
-    def interior_maps(self, points: np.ndarray, per_element: bool = False):
+    def interior_maps(self, points: np.ndarray, per_element: bool = False, direct: bool = True):
         """D (3M,4N) and S (3M,2N): σ at the points = D t − S u (D (3M,2N) on one constant
-        traction per element if per_element)."""
+        traction per element if per_element, none unless direct)."""
         pts = self.check_points(points)
-        return kernels.interior(pts, self.mesh.nodes, self.nu, per_element)
+        return kernels.interior(pts, self.mesh.nodes, self.nu, per_element, direct)
 
     def check_points(self, points) -> np.ndarray:
         pts = np.ascontiguousarray(np.asarray(points, dtype=float).reshape(-1, 2))
@@ -317,8 +317,9 @@ def _equilibrate_at(op: Operator, forces, points):
 
 @dataclass
 class PieceLoading:
-    """Contacts as constant tractions on their exact parts of the elements (a mesh that ignores the
-    contact edges): piece p is the segment pieces[p] = (ax, ay, bx, by) of contact contact[p]."""
+    """Contacts as constant tractions on their exact parts of the mesh (a mesh that ignores the
+    contact edges): piece p is the straight segment pieces[p] = (ax, ay, bx, by) of contact
+    contact[p] (a contact's parts of consecutive collinear elements are one piece)."""
 
     pieces: np.ndarray          # (P,4) segments on the mesh [m]
     traction: np.ndarray        # (P,2) constant traction on each [Pa], projected onto equilibrium
@@ -355,7 +356,15 @@ def load_pieces(op: Operator, contacts, thickness: float, intervals: np.ndarray)
     forces, residual = _equilibrate_at(op, forces, where)
     length = np.hypot(*(pb - pa).T)
     traction = forces[k] * (frac / (length * thickness))[:, None]
-    return PieceLoading(np.column_stack([pa, pb]), traction, k, forces, residual)
+    order = np.lexsort((np.mod(s0[e] + t0 * ds[e] - a[k, 0], P), k))   # each contact's pieces along s
+    k, pa, pb, traction = k[order], pa[order], pb[order], traction[order]
+    seg = pb - pa
+    cross = seg[:-1, 0] * seg[1:, 1] - seg[:-1, 1] * seg[1:, 0]
+    joined = (k[1:] == k[:-1]) & (np.abs(cross) <= 1e-9 * length[order][:-1] * length[order][1:]) & \
+        (np.hypot(*(pa[1:] - pb[:-1]).T) <= 1e-12 * P)
+    first = np.flatnonzero(np.concatenate([[True], ~joined]))    # a piece starts where one does not join
+    last = np.append(first[1:], len(k)) - 1
+    return PieceLoading(np.column_stack([pa[first], pb[last]]), traction[first], k[first], forces, residual)
 
 
 @dataclass
@@ -434,7 +443,7 @@ class Analysis:
         if self.u is None:
             return np.zeros((len(pts), 3))
         if self.pieces is not None:
-            S = self.op.interior_maps(pts, per_element=True)[1]
+            S = self.op.interior_maps(pts, direct=False)[1]
             return self.direct(pts) - (S @ self.u.reshape(-1)).reshape(-1, 3)
         D, S = self.op.interior_maps(pts)
         return (D @ self.t.reshape(-1) - S @ self.u.reshape(-1)).reshape(-1, 3)

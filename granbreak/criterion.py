@@ -15,6 +15,7 @@ from numba import njit
 
 
 MAX_CONTACTS = 62
+SEED_SPACINGS = 1.5      # a contact seeds at least the samples this many spacings from it
 
 
 @njit(cache=True)
@@ -107,7 +108,7 @@ def seed_masks(points, h, contact_points, radius):
         return mask
     c = np.asarray(contact_points, dtype=float).reshape(-1, 2)
     d2 = (points[:, 0, None] - c[:, 0]) ** 2 + (points[:, 1, None] - c[:, 1]) ** 2        # (M,K)
-    near = d2 <= np.maximum(np.asarray(radius, dtype=float), 1.5 * h) ** 2
+    near = d2 <= np.maximum(np.asarray(radius, dtype=float), SEED_SPACINGS * h) ** 2
     empty = ~near.any(axis=0)
     near[:, empty] = d2[:, empty] == d2[:, empty].min(axis=0)             # at least the nearest sample(s)
     for k in range(len(c)):                                                 # a sample seeds its first contact
@@ -129,25 +130,57 @@ def joins(points, psi, indptr, indices, mask, h, field=None):
             for (v, ma, mb), p, level in zip(raw, *found)], edges
 
 
-def refine_saddles(points, psi, samples, h, field):
-    """Stationary points (J,2) of local quadratic fits of ψ near the samples, and ψ there (J,).
+STENCIL = np.array([[0, 0], [1, 0], [-1, 0], [0, 1], [0, -1], [1, 1], [-1, -1], [1, -1], [-1, 1]], dtype=float)
+POLISH_STEPS = 1         # Newton iterations on the exact ψ after the fit to the samples
 
-    A sample keeps its own point and level where the fit is singular, steps more than 1.5 h, leaves
-    the particle, or changes the level by more than 25 % (a saddle moves its level little).
+
+def refine_saddles(points, psi, samples, h, field, iterations: int = POLISH_STEPS):
+    """Connection points (J,2) near the samples where ∇ψ = 0, and ψ there (J,).
+
+    First the stationary point of a least-squares quadratic of the sampled ψ within 2.5 h, then
+    Newton iterations with ψ evaluated exactly (`field`, NaN outside the particle) on a 9-point
+    stencil of spacing h/4 (the fit is only as good as a quadratic over 2.5 spacings: at grid 16
+    it left the load factor up to 26 % off, one stencil step 7 %; at grid 24 1.5 % and 0.0 %). A
+    point keeps its last accepted estimate where the fit is singular or steps more than 1.5 h, the
+    stencil is not a saddle (det H ≥ 0) or steps more than h, the point leaves the particle, or
+    the level would change by more than 25 % from the sample's (a saddle moves its level little).
     """
-    x, level = points[samples].copy(), psi[samples].astype(float)
-    step = saddle_steps(points, psi, np.asarray(samples, dtype=np.int64), 2.5 * h)
-    ok = np.all(np.isfinite(step), axis=1) & (np.hypot(*step.T) <= 1.5 * h)
-    x[ok] += step[ok]
-    moved = np.flatnonzero(ok & np.any(x != points[samples], axis=1))
+    samples = np.asarray(samples, dtype=np.int64)
+    start = psi[samples].astype(float)
+    best, level = points[samples].copy(), start.copy()     # the last point whose ψ was accepted
+    step = saddle_steps(points, psi, samples, 2.5 * h)
+    fit = np.all(np.isfinite(step), axis=1) & (np.hypot(*step.T) <= 1.5 * h)
+    x = best.copy()
+    x[fit] += step[fit]
+    d = 0.25 * h
+    for _ in range(iterations):
+        v = _values(field, (x[:, None, :] + d * STENCIL[None]).reshape(-1, 2)).reshape(-1, 9)
+        seen = np.all(np.isfinite(v), axis=1) & (np.abs(v[:, 0] - start) <= 0.25 * start)
+        best[seen], level[seen] = x[seen], v[seen, 0]
+        g = np.column_stack([v[:, 1] - v[:, 2], v[:, 3] - v[:, 4]]) / (2 * d)
+        hxx = (v[:, 1] - 2 * v[:, 0] + v[:, 2]) / d**2
+        hyy = (v[:, 3] - 2 * v[:, 0] + v[:, 4]) / d**2
+        hxy = (v[:, 5] + v[:, 6] - v[:, 7] - v[:, 8]) / (4 * d**2)
+        det = hxx * hyy - hxy**2
+        with np.errstate(divide="ignore", invalid="ignore"):
+            step = -np.column_stack([hyy * g[:, 0] - hxy * g[:, 1], hxx * g[:, 1] - hxy * g[:, 0]]) / det[:, None]
+        go = seen & (det < 0) & (np.hypot(*step.T) <= h)
+        x = best.copy()
+        x[go] += step[go]
+    go = np.flatnonzero(np.any(x != best, axis=1))
+    if len(go):
+        v = _values(field, x[go])
+        seen = np.isfinite(v) & (np.abs(v - start[go]) <= 0.25 * start[go])
+        best[go[seen]], level[go[seen]] = x[go[seen]], v[seen]
+    return best, level
+
+
+def _values(field, points):
+    """field at points (k,2) → (k,), NaN where it rejects a point (outside the particle)."""
     try:
-        values = field(x[moved])
-    except ValueError:                      # a refined point left the particle: one at a time
-        values = np.array([_value_or_nan(field, p) for p in x[moved]])
-    keep = np.isfinite(values) & (np.abs(values - level[moved]) <= 0.25 * level[moved])
-    x[moved[~keep]] = points[samples[moved[~keep]]]
-    level[moved[keep]] = values[keep]
-    return x, level
+        return np.asarray(field(points), dtype=float)
+    except ValueError:
+        return np.array([_value_or_nan(field, p) for p in points])
 
 
 @njit(cache=True)

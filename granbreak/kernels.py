@@ -175,15 +175,16 @@ def _assemble(nodes, nu):
 _IJ = np.array([[0, 0], [1, 1], [0, 1]])
 
 
-def _interior(points, nodes, nu, per_element):
+def _interior(points, nodes, nu, per_element, direct):
     """Somigliana stress maps at interior points: σ = D t − S u.
 
     Returns D (3M, 4N) acting on element-end tractions — (3M, 2N) on one constant traction per
-    element if per_element — and S (3M, 2N) on nodal displacements, rows 3p + c for c ∈ (xx, yy, xy).
+    element if per_element, (3M, 0) unless direct — and S (3M, 2N) on nodal displacements, rows
+    3p + c for c ∈ (xx, yy, xy).
     """
     M = points.shape[0]
     N = nodes.shape[0]
-    D = np.zeros((3 * M, 2 * N if per_element else 4 * N))
+    D = np.zeros((3 * M, (2 * N if per_element else 4 * N) if direct else 0))
     S = np.zeros((3 * M, 2 * N))
     cd = 1.0 / (4.0 * np.pi * (1.0 - nu))
     cs = 2.0 / (4.0 * np.pi * (1.0 - nu))
@@ -211,17 +212,19 @@ def _interior(points, nodes, nu, per_element):
                     for k in range(2):
                         dki = 1.0 if k == i else 0.0
                         dkj = 1.0 if k == j else 0.0
-                        dval = cd / r * (c12 * (dki * dr[j] + dkj * dr[i] - dij * dr[k]) + 2.0 * dr[i] * dr[j] * dr[k]) * w
                         sval = cs / (r * r) * (
                             2.0 * drdn * (c12 * dij * dr[k] + nu * (dki * dr[j] + dkj * dr[i]) - 4.0 * dr[i] * dr[j] * dr[k])
                             + 2.0 * nu * (n_[i] * dr[j] * dr[k] + n_[j] * dr[i] * dr[k])
                             + c12 * (2.0 * n_[k] * dr[i] * dr[j] + n_[j] * dki + n_[i] * dkj)
                             - c14 * n_[k] * dij) * w
-                        if per_element:
-                            D[3 * p + c, 2 * e + k] += dval
-                        else:
-                            D[3 * p + c, 4 * e + k] += dval * N0
-                            D[3 * p + c, 4 * e + 2 + k] += dval * N1
+                        if direct:
+                            dval = cd / r * (c12 * (dki * dr[j] + dkj * dr[i] - dij * dr[k])
+                                             + 2.0 * dr[i] * dr[j] * dr[k]) * w
+                            if per_element:
+                                D[3 * p + c, 2 * e + k] += dval
+                            else:
+                                D[3 * p + c, 4 * e + k] += dval * N0
+                                D[3 * p + c, 4 * e + 2 + k] += dval * N1
                         S[3 * p + c, 2 * j0 + k] += sval * N0
                         S[3 * p + c, 2 * j1 + k] += sval * N1
     return D, S
@@ -257,15 +260,16 @@ def assemble(nodes, nu):
     return kernel(nodes, nu)
 
 
-def interior(points, nodes, nu, per_element: bool = False):
+def interior(points, nodes, nu, per_element: bool = False, direct: bool = True):
     """Somigliana stress maps at interior points: σ = D t − S u.
 
     Returns D (3M, 4N) acting on element-end tractions — (3M, 2N) on one constant traction per
-    element if per_element — and S (3M, 2N) on nodal displacements, rows 3p + c for c ∈ (xx, yy, xy).
+    element if per_element, (3M, 0) unless direct (a cached shape's loads have their own direct
+    term, `load_stress`) — and S (3M, 2N) on nodal displacements, rows 3p + c for c ∈ (xx, yy, xy).
     """
     work = points.shape[0] * nodes.shape[0]
     kernel = _interior_parallel if work > PARALLEL_WORK else _interior_serial
-    return kernel(points, nodes, nu, bool(per_element))
+    return kernel(points, nodes, nu, bool(per_element), bool(direct))
 
 
 # ---- loads on parts of elements ----------------------------------------------------------
@@ -281,7 +285,8 @@ def load_rhs(nodes, pieces, traction, nu):
     """∫U t over the pieces at the collocation nodes: (2N,).
 
     pieces (P,4) straight segments (ax, ay, bx, by) on the boundary, traction (P,2) constant on
-    each; a node on a piece's end gets the analytic integral of the log singularity.
+    each; a node on a piece (at an end or inside) splits it there and gets the analytic integral
+    of the log singularity, ∫0^ℓ ln r dr = ℓ (ln ℓ − 1), on each part.
     """
     N, P = nodes.shape[0], pieces.shape[0]
     b = np.zeros(2 * N)
@@ -297,14 +302,17 @@ def load_rhs(nodes, pieces, traction, nu):
                 continue
             tx, ty = (bx - ax) / L, (by - ay) / L
             tau = (tx, ty)
-            da = np.hypot(px - ax, py - ay)
-            db = np.hypot(px - bx, py - by)
-            if min(da, db) <= 1e-12 * L:          # the node is an end: ∫0^L ln r dr = L (ln L − 1)
-                lnL = np.log(L)
-                for l in range(2):
-                    for k in range(2):
-                        dlk = 1.0 if l == k else 0.0
-                        b[2 * i + l] += cu * L * (-c34 * dlk * (lnL - 1.0) + tau[l] * tau[k]) * traction[e, k]
+            along = ((px - ax) * tx + (py - ay) * ty) / L
+            off = abs((px - ax) * ty - (py - ay) * tx)
+            if off <= 1e-12 * L and -1e-12 <= along <= 1.0 + 1e-12:     # the node is on the piece
+                for part in (min(max(along, 0.0), 1.0) * L, (1.0 - min(max(along, 0.0), 1.0)) * L):
+                    if part <= 1e-12 * L:
+                        continue
+                    lnl = np.log(part)
+                    for l in range(2):
+                        for k in range(2):
+                            dlk = 1.0 if l == k else 0.0
+                            b[2 * i + l] += cu * part * (-c34 * dlk * (lnl - 1.0) + tau[l] * tau[k]) * traction[e, k]
                 continue
             ts, ws = _rule(px, py, ax, ay, bx, by, buf)
             for q in range(ts.size):

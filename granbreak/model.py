@@ -6,12 +6,14 @@ from collections import OrderedDict
 import numpy as np
 
 from . import bem, criterion, fragments, landscape
-from .geometry import area, as_polygon, centroid, equivalent_diameter, flush
+from .geometry import area, as_polygon, centroid, equivalent_diameter, flush, points_inside
 from .landscape import psi, sample_grid
 from .records import BRAZILIAN_CENTRE, Contact, Material, Verdict
 
 CRITERIA = ("landscape",) + criterion.AVERAGED
 SCREEN_MARGIN = 0.05    # refining a saddle moves its level far less than this
+DEFAULT_ELEMENTS = 128  # resolution at which the load factor is within 2 % of the converged one
+DEFAULT_GRID = 24       # (benchmarks/resolution.py; docs/method.md has the table)
 
 
 class _Shape:
@@ -31,7 +33,7 @@ class _Shape:
     def stress(self, analysis) -> np.ndarray:
         """(M,3) stress at the samples."""
         if self._S is None:
-            self._S = self.op.interior_maps(self.grid.points, per_element=True)[1]
+            self._S = self.op.interior_maps(self.grid.points, direct=False)[1]
         return analysis.direct(self.grid.points) - (self._S @ analysis.u.reshape(-1)).reshape(-1, 3)
 
     @property
@@ -51,8 +53,8 @@ class BreakageModel:
     """Energy-landscape breakage (Sections 2.2–2.3), or an averaged-stress baseline (Eq. 1).
 
     material: gb.Material; criterion: "landscape", "hydrostatic", "von_mises" or "max_principal";
-    elements: boundary elements per particle (default 64); grid: sample spacings across the
-    equivalent diameter (default 32); keep_landscape: attach the samples and ψ to each Verdict;
+    elements: boundary elements per particle (default DEFAULT_ELEMENTS); grid: sample spacings
+    across the equivalent diameter (default DEFAULT_GRID); keep_landscape: attach the samples and ψ to each Verdict;
     screen: skip the chip tests and lines of particles that provably hold — the highest join level
     bounds ψ* from above, so ε > (1 + SCREEN_MARGIN)·level means unbroken; their load_factor is
     then that bound (a lower bound of the exact one) and `Verdict.screened` is True.
@@ -61,7 +63,7 @@ class BreakageModel:
     the cache keeps the most recently used shapes, at most cache_size of them in cache_bytes.
     """
 
-    def __init__(self, material: Material, criterion: str = "landscape", elements: int = 64, grid: int = 32,
+    def __init__(self, material: Material, criterion: str = "landscape", elements: int = DEFAULT_ELEMENTS, grid: int = DEFAULT_GRID,
                  keep_landscape: bool = False, screen: bool = False, cache_bytes: int = 2 << 30,
                  cache_size: int = 100_000):
         if not isinstance(material, Material):
@@ -148,7 +150,7 @@ class BreakageModel:
         radius = 0.5 * np.array([c.width or a.op.default_width() for c in contacts])[loaded]
         pts, h = grid.points, grid.h
         mask = criterion.seed_masks(pts, h, cpts, radius)
-        field = lambda x: psi(a.stress(x), m.nu, m.plane)
+        field = _landscape_at(a, v, m)
         joins, edges = criterion.joins(pts, values, grid.indptr, grid.indices, mask, h, field)
         top = max((j.level for j in joins), default=0.0)    # bounds ψ* from above
         if self.screen and not self.keep_landscape and eps > (1 + SCREEN_MARGIN) * top:
@@ -206,11 +208,12 @@ class BreakageModel:
 class _Cutter:
     """Fragmenting line of a join (Section 2.3), or None when its cut would only chip a sliver.
 
-    Whether a join chips is decided on the polyline contact → connection point → contact (extended
-    past the boundary), whose points converge with the resolution, not on the fragmenting line: the
-    line's path through the samples wanders by a sample spacing, and on a grain whose chip sits near
-    `min_fragment` that flipped the verdict with the grid (piece 3.2 % of the area at grid 32,
-    1.7 % at grid 64, threshold 3 %).
+    Whether a join chips is decided on the chord between the two contacts it joins (extended past
+    the boundary), which does not depend on the resolution — not on the fragmenting line, whose
+    path through the samples wanders by a spacing (a grain whose chip sits near `min_fragment`
+    flipped its verdict with the grid: piece 3.2 % of the area at grid 32, 1.7 % at grid 64,
+    threshold 3 %), nor on the connection point, which a coarse grid can place at another saddle
+    (on 28 test grains, 2 of them broke at grid 24 through a join that at grid 32 chips).
     """
 
     def __init__(self, v, grid, values, tree, mask, cpts, radius, min_fragment):
@@ -235,7 +238,7 @@ class _Cutter:
 
     def chips(self, join, a: int, b: int) -> bool:
         """Whether the cut of a join between contacts a and b only chips a piece below min_fragment."""
-        chord = fragments.extend(np.vstack([self.cpts[a], join.point, self.cpts[b]]), self.reach)
+        chord = fragments.extend(np.vstack([self.cpts[a], self.cpts[b]]), self.reach)
         return fragments.smallest_piece(self.v, chord) < self.min_piece
 
     def _cut(self, line):
@@ -259,6 +262,18 @@ class _Cutter:
             halves.append(landscape.trace_ridge(self.grid, *self._slopes, join.point, self.cpts[k],
                                                 max(1.5 * self.grid.h, self.radius[k]), heading=heading))
         return np.vstack([halves[0][::-1], halves[1][1:]])
+
+
+def _landscape_at(analysis, v, material):
+    """ψ at points (k,2) of a solved particle, NaN at those not strictly inside it."""
+    def field(x):
+        x = np.asarray(x, dtype=float).reshape(-1, 2)
+        out = np.full(len(x), np.nan)
+        inside = points_inside(v, x)
+        if inside.any():
+            out[inside] = psi(analysis.stress(x[inside]), material.nu, material.plane)
+        return out
+    return field
 
 
 def _key(vertices) -> bytes | None:

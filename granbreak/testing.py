@@ -132,3 +132,16 @@ def cases(n: int, seed: int = 0, kinds=("packing",), contacts=(3, 4, 5)) -> list
             except RuntimeError:
                 continue
     return out
+
+
+SUITE = (("packing", (3, 4, 5), 12), ("packing", (2, 6), 4), ("nonconvex", (2, 3, 4, 5), 4),
+         ("sliver", (2, 3, 4, 5), 4), ("smooth", (2, 3, 4, 5), 4))
+
+
+def suite(seed: int = 0, scale: float = 1.0) -> list[Case]:
+    """The resolution suite: SUITE's groups (kind, contact counts, how many), each seeded from
+    `seed`; `scale` < 1 takes that share of each group (at least one case)."""
+    out = []
+    for g, (kind, ks, n) in enumerate(SUITE):
+        out += cases(max(1, round(scale * n)), seed=1000 * seed + g, kinds=(kind,), contacts=ks)
+    return out

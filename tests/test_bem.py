@@ -242,3 +242,44 @@ def test_patch_test_on_random_star_polygons(seed):
     s = op.stress(pts, t)
     np.testing.assert_allclose(s, np.tile([s0[0, 0], s0[1, 1], s0[0, 1]], (len(pts), 1)),
                                atol=1e-8 * np.abs(s0).max())
+
+
+def test_piece_load_kernels_equal_the_element_kernels_on_whole_elements():
+    """A constant traction on whole elements, as pieces, gives the element integrals: ∫U t at the
+    nodes (per_element(G) t) and the direct term (D t, D per element)."""
+    from granbreak import kernels
+    op = bem.Operator(L_SHAPE, 0.25, "stress", 24)
+    rng = np.random.default_rng(3)
+    loaded = np.array([2, 3, 4, 11, 17])
+    t = np.zeros((op.mesh.n, 2))
+    t[loaded] = rng.normal(size=(len(loaded), 2))
+    nodes = op.mesh.nodes
+    pieces = np.column_stack([nodes[loaded], np.roll(nodes, -1, axis=0)[loaded]])
+    rhs = kernels.load_rhs(nodes, pieces, t[loaded], op.nu)
+    np.testing.assert_allclose(rhs, bem.per_element(op.G) @ t.reshape(-1), rtol=1e-10,
+                               atol=1e-12 * np.abs(rhs).max())
+    pts = np.array([[0.5, 0.5], [1.5, 0.3], [0.2, 1.7], [0.95, 0.95]])
+    D, _ = op.interior_maps(pts, per_element=True)
+    np.testing.assert_allclose(kernels.load_stress(pts, pieces, t[loaded], op.nu),
+                               (D @ t.reshape(-1)).reshape(-1, 3), rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("offset", [0.0, 0.25, 0.5])
+def test_cached_mesh_carries_a_contact_narrower_than_an_element(offset):
+    """On a cached operator (mesh ignoring the contacts) a contact narrower than an element keeps its
+    width: against Michell over the same arcs, r ≤ 0.5 R, for contacts centred `offset` elements
+    from a node. Measured 9.3e-3, 1.0e-2, 6.0e-3 at 64 elements (the load spread over whole
+    elements: 3.0e-2, 2.6e-2, 1.2e-2) and 1.1e-3, 2.7e-3, 2.7e-3 at 128."""
+    w = 0.1 * R
+    pts, r = disc_points(200, 0.5 * R)
+    errors = []
+    for n in (64, 128):
+        op = bem.Operator(DISC, 0.25, "stress", n)
+        th = np.pi / 2 + offset * 2 * np.pi / n
+        a = np.array([np.cos(th), np.sin(th)])
+        contacts = [gb.Contact(tuple(a), tuple(-a), width=w), gb.Contact(tuple(-a), tuple(a), width=w)]
+        exact = michell_spread(pts, [th, th + np.pi], [-a, a], R, w)
+        centre = michell_spread(np.zeros((1, 2)), [th, th + np.pi], [-a, a], R, w)
+        sig = bem.Analysis(DISC, contacts, 0.25, operator=op).stress(pts)
+        errors.append(rel_error(sig, exact, centre).max())
+    assert errors[0] <= 1.5e-2 and errors[1] <= 4e-3

@@ -281,3 +281,54 @@ def test_compiled_saddle_steps_equal_the_numpy_fit():
         for s, step in zip(samples, fast):
             _, grad, H = gb.landscape.local_quadratic(g.points, f, g.points[s], 2.5 * g.h)
             np.testing.assert_allclose(step, -np.linalg.solve(H, grad), rtol=1e-7, atol=1e-9 * g.h)
+
+
+# ---- accuracy at the default resolution ---------------------------------------------------
+import json
+from pathlib import Path
+
+from granbreak import testing
+
+
+def relative_errors(lf, ref):
+    lf, ref = np.asarray(lf), np.asarray(ref)
+    both = np.isinf(lf) & np.isinf(ref)
+    err = np.abs(np.where(both, 1.0, lf) / np.where(both, 1.0, ref) - 1)
+    return np.where(np.isinf(lf) != np.isinf(ref), np.inf, err)
+
+
+def test_load_factor_converged_at_the_default_resolution():
+    """Ten seeded grains (packing, non-convex, sliver, smooth; 2-6 equilibrated contacts with widths
+    of 2-25 % of d): the default resolution's load factor within 2 % of 256 elements / grid 32,
+    which is within 0.3 % of 512 / 64 (benchmarks/resolution.py --verify 512/64)."""
+    cases = testing.cases(10, seed=11, kinds=testing.KINDS, contacts=(2, 3, 4, 5, 6))
+    fine, default = gb.BreakageModel(MAT, elements=256, grid=32), gb.BreakageModel(MAT)
+    ref = [fine.check(c.vertices, c.contacts).load_factor for c in cases]
+    got = [default.check(c.vertices, c.contacts).load_factor for c in cases]
+    assert np.isfinite(ref).sum() >= 6         # (the others chip at every resolution)
+    assert relative_errors(got, ref).max() <= 0.02
+
+
+def test_finely_sampled_ellipse_matches_1024_elements():
+    """A 256-vertex ellipse of aspect 3 compressed along its long axis: its vertices are not corners,
+    so the cached mesh is uniform and the load factor is that of 1024 elements (measured 0.2 %;
+    every vertex turning by 1° a node gave 110 elements for 64, and a load factor 100× off)."""
+    v = testing.ellipse_polygon(256, 3.0, d=1.0)
+    contacts = [gb.Contact(tuple(v[0]), tuple(-v[0] / np.linalg.norm(v[0])), width=0.05),
+                gb.Contact(tuple(v[128]), tuple(-v[128] / np.linalg.norm(v[128])), width=0.05)]
+    ref = gb.BreakageModel(MAT, elements=1024).check(v, contacts).load_factor
+    for elements in (64, None):
+        model = gb.BreakageModel(MAT) if elements is None else gb.BreakageModel(MAT, elements=elements)
+        assert model.check(v, contacts).load_factor == pytest.approx(ref, rel=0.01)
+
+
+def test_chip_rule_verdict_does_not_flip_with_resolution():
+    """The grain whose two contacts squeeze one corner: the cut between them leaves 2.4 % of the
+    area (chord), under min_fragment = 3 %, so it is a chip at every resolution (the line through
+    the samples made it 3.2 % at 256 elements / grid 32, which broke it with load factor 0.12)."""
+    case = json.loads((Path(__file__).parent / "data" / "chip_rule_flip.json").read_text())
+    contacts = [gb.Contact(tuple(p), tuple(f)) for p, f in case["contacts"]]
+    for elements, grid in ((64, 32), (256, 32), (256, 64), (None, None)):
+        model = gb.BreakageModel(MAT) if elements is None else gb.BreakageModel(MAT, elements=elements, grid=grid)
+        vd = model.check(case["vertices"], contacts)
+        assert not vd.broken and vd.load_factor == np.inf

@@ -7,7 +7,9 @@ non-convex pieces, slivers of aspect 3, smooth outlines of 128-400 vertices; eve
 explicit width of 2-25 % of d) it prints, for each resolution, the load factor's relative error
 against the reference resolution (median and max over the grains) and the cost of a check of a
 grain that holds (eps = 2 psi*): *cold* = a new model's first check (operator, samples and the
-displacement-to-stress map built), *warm* = a repeated check of the cached shape (median of 5).
+displacement-to-stress map built), *warm* = a repeated check of the cached shape (5 per grain),
+medians over the grains of the CPU time of this process (the checks are single-threaded, and on
+a small shared machine the wall-clock time also counts the other processes; it is printed too).
 `--verify` also compares the reference with a finer resolution on every grain. With `--json FILE`
 it writes rows {name, measured, target, unit, met}: the max error at the default resolution, and
 its warm and cold costs.
@@ -47,19 +49,21 @@ def relative_error(lf, ref):
 
 
 def costs(cases, elements, grid, material, lf_ref):
-    """Median cold and warm check times [ms] of grains that hold (eps = 2 ψ*)."""
+    """Median cold and warm check times [ms] of grains that hold (eps = 2 ψ*): CPU time of this
+    process (time.process_time; the checks are single-threaded) and wall-clock time."""
     cold, warm = [], []
     for c, lf in zip(cases, lf_ref):
         eps = 2.0 * material.eps / lf if np.isfinite(lf) else material.eps
         model = gb.BreakageModel(material, elements=elements, grid=grid)
-        t = time.perf_counter()
-        model.check(c.vertices, c.contacts, eps)
-        cold.append(time.perf_counter() - t)
-        for _ in range(5):
-            t = time.perf_counter()
-            model.check(c.vertices, c.contacts, eps)
-            warm.append(time.perf_counter() - t)
-    return 1e3 * statistics.median(cold), 1e3 * statistics.median(warm)
+        cold.append(_timed(lambda: model.check(c.vertices, c.contacts, eps)))
+        warm += [_timed(lambda: model.check(c.vertices, c.contacts, eps)) for _ in range(5)]
+    return [1e3 * statistics.median(t) for t in (*zip(*cold), *zip(*warm))]     # cold cpu, wall, warm cpu, wall
+
+
+def _timed(f):
+    t, w = time.process_time(), time.perf_counter()
+    f()
+    return time.process_time() - t, time.perf_counter() - w
 
 
 def main(argv=None):
@@ -86,22 +90,25 @@ def main(argv=None):
                    else list(RESOLUTIONS))
     if (DEFAULT_ELEMENTS, DEFAULT_GRID) not in resolutions:
         resolutions.append((DEFAULT_ELEMENTS, DEFAULT_GRID))
-    print("| elements | grid | error median | error max | worst grain | cold [ms] | warm [ms] |")
-    print("|---|---|---|---|---|---|---|")
+    print("| elements | grid | error median | error max | worst grain | cold [ms CPU] | warm [ms CPU] | "
+          "cold [ms wall] | warm [ms wall] |")
+    print("|---|---|---|---|---|---|---|---|---|")
     rows = {}
     for e, g in resolutions:
         err = relative_error(load_factors(cases, e, g, material), ref)
-        cold, warm = costs(cases, e, g, material, ref)
+        cold, cold_wall, warm, warm_wall = costs(cases, e, g, material, ref)
         worst = cases[int(np.argmax(err))].name
         mark = " (default)" if (e, g) == (DEFAULT_ELEMENTS, DEFAULT_GRID) else ""
         print(f"| {e}{mark} | {g} | {100 * np.median(err):.2f} % | {100 * err.max():.2f} % | {worst} | "
-              f"{cold:.1f} | {warm:.2f} |", flush=True)
+              f"{cold:.1f} | {warm:.2f} | {cold_wall:.1f} | {warm_wall:.2f} |", flush=True)
         rows[(e, g)] = (float(err.max()), cold, warm)
     err, cold, warm = rows[(DEFAULT_ELEMENTS, DEFAULT_GRID)]
     out = [dict(name=f"max load-factor error at the default resolution {DEFAULT_ELEMENTS}/{DEFAULT_GRID}",
                 measured=err, target=TARGETS["error"], unit="relative"),
-           dict(name="warm check (cached shape, holds), median", measured=warm, target=TARGETS["warm"], unit="ms"),
-           dict(name="cold check (new shape, holds), median", measured=cold, target=TARGETS["cold"], unit="ms")]
+           dict(name="warm check (cached shape, holds), median CPU time", measured=warm, target=TARGETS["warm"],
+                unit="ms"),
+           dict(name="cold check (new shape, holds), median CPU time", measured=cold, target=TARGETS["cold"],
+                unit="ms")]
     for r in out:
         r["met"] = bool(r["measured"] <= r["target"])
     if args.json:

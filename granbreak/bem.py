@@ -61,8 +61,10 @@ class Operator:
     `intervals` are arc-length intervals (a, b) that get mesh nodes at their ends (contacts).
     """
 
+    G: np.ndarray
+
     def __init__(self, vertices, nu: float = 0.25, plane: str = "stress", elements: int | None = None,
-                 intervals=()):
+                 intervals=(), eager_G: bool = True):
         self.vertices = as_polygon(vertices)
         self.boundary = Boundary(self.vertices)
         self.nu = kernel_nu(nu, plane)
@@ -70,7 +72,9 @@ class Operator:
         if self.elements < 3:
             raise ValueError(f"elements must be at least 3, got {self.elements}.")
         self.mesh: Mesh = mesh_boundary(self.boundary, self.elements, intervals)
-        self.H, self.G = kernels.assemble(self.mesh.nodes, self.nu)
+        self.H, G = kernels.assemble(self.mesh.nodes, self.nu, eager_G)
+        if eager_G:
+            self.__dict__["G"] = G
         c = self.vertices.mean(axis=0)
         ell = self.boundary.perimeter / (2 * np.pi)
         n = self.mesh.n
@@ -80,6 +84,13 @@ class Operator:
         R[0::2, 2] = -(self.mesh.nodes[:, 1] - c[1]) / ell
         R[1::2, 2] = (self.mesh.nodes[:, 0] - c[0]) / ell
         self.rigid = R
+
+    @cached_property
+    def G(self) -> np.ndarray:
+        """(2N,4N) ∫U over the element ends at the nodes; built on first use if not at construction
+        (`eager_G=False`: a cached shape, whose loads bring their own, needs it only for fixed
+        contacts)."""
+        return kernels.assemble(self.mesh.nodes, self.nu)[1]
 
     @cached_property
     def _bordered_lu(self):
@@ -333,35 +344,33 @@ def load_pieces(op: Operator, contacts, thickness: float, intervals: np.ndarray)
     that each carry a constant traction, equilibrated; a contact narrower than an element stays as
     narrow as it is (`load` would spread it over the whole element)."""
     mesh = op.mesh
-    P, s0, ds = mesh.period, mesh.s, mesh.arcs
-    a, b = intervals[:, :1], intervals[:, 1:]
-    k_, e_, t0_, t1_ = [], [], [], []
-    for shift in (-P, 0.0, P):               # the interval may wrap around s = 0
-        lo = np.maximum(s0 + shift, a)
-        hi = np.minimum(s0 + shift + ds, b)
-        k, e = np.nonzero(hi > lo)
-        k_.append(k)
-        e_.append(e)
-        t0_.append((lo[k, e] - s0[e] - shift) / ds[e])
-        t1_.append((hi[k, e] - s0[e] - shift) / ds[e])
-    k, e, t0, t1 = (np.concatenate(x) for x in (k_, e_, t0_, t1_))
-    for j in np.flatnonzero(np.bincount(k, minlength=len(intervals)) == 0)[:1]:
-        raise ValueError(f"contact {j} covers no boundary element; give it a larger width.")
-    A, B = mesh.nodes[e], np.roll(mesh.nodes, -1, axis=0)[e]
-    pa, pb = A + t0[:, None] * (B - A), A + t1[:, None] * (B - A)
-    frac = (t1 - t0) * ds[e] / (b - a)[k, 0]                    # share of its contact's force
+    P, n = mesh.period, mesh.n
+    s_ext = np.concatenate([mesh.s, mesh.s + P, [2 * P]])      # element starts over two turns
+    start = np.mod(intervals[:, 0], P)
+    end = start + (intervals[:, 1] - intervals[:, 0])
+    first_e = np.searchsorted(s_ext, start, side="right") - 1
+    last_e = np.searchsorted(s_ext, end, side="left") - 1
+    k = np.repeat(np.arange(len(intervals)), last_e - first_e + 1)
+    e = np.concatenate([np.arange(f, l + 1) for f, l in zip(first_e, last_e)])   # along s, per contact
+    lo, hi = np.maximum(s_ext[e], start[k]), np.minimum(s_ext[e + 1], end[k])
+    keep = hi > lo
+    k, e, lo, hi = k[keep], e[keep], lo[keep], hi[keep]
+    for c in np.flatnonzero(np.bincount(k, minlength=len(intervals)) == 0)[:1]:
+        raise ValueError(f"contact {c} covers no boundary element; give it a larger width.")
+    arc = s_ext[e + 1] - s_ext[e]
+    A, B = mesh.nodes[e % n], mesh.nodes[(e + 1) % n]
+    pa = A + ((lo - s_ext[e]) / arc)[:, None] * (B - A)
+    pb = A + ((hi - s_ext[e]) / arc)[:, None] * (B - A)
+    frac = (hi - lo) / (end - start)[k]                          # share of its contact's force
     forces = np.array([c.force for c in contacts], dtype=float).reshape(-1, 2)
     where = np.zeros((len(intervals), 2))
     np.add.at(where, k, frac[:, None] * 0.5 * (pa + pb))
     forces, residual = _equilibrate_at(op, forces, where)
     length = np.hypot(*(pb - pa).T)
     traction = forces[k] * (frac / (length * thickness))[:, None]
-    order = np.lexsort((np.mod(s0[e] + t0 * ds[e] - a[k, 0], P), k))   # each contact's pieces along s
-    k, pa, pb, traction = k[order], pa[order], pb[order], traction[order]
     seg = pb - pa
     cross = seg[:-1, 0] * seg[1:, 1] - seg[:-1, 1] * seg[1:, 0]
-    joined = (k[1:] == k[:-1]) & (np.abs(cross) <= 1e-9 * length[order][:-1] * length[order][1:]) & \
-        (np.hypot(*(pa[1:] - pb[:-1]).T) <= 1e-12 * P)
+    joined = (k[1:] == k[:-1]) & (np.abs(cross) <= 1e-9 * length[:-1] * length[1:])   # collinear neighbours
     first = np.flatnonzero(np.concatenate([[True], ~joined]))    # a piece starts where one does not join
     last = np.append(first[1:], len(k)) - 1
     return PieceLoading(np.column_stack([pa[first], pb[last]]), traction[first], k[first], forces, residual)
@@ -438,12 +447,14 @@ class Analysis:
         """(M,3) direct term ∫D t of the piece loads at interior points (checked by the caller)."""
         return kernels.load_stress(points, self.pieces.pieces, self.pieces.traction, self.op.nu)
 
-    def stress(self, points) -> np.ndarray:
-        pts = self.op.check_points(points)
+    def stress(self, points, checked: bool = False) -> np.ndarray:
+        """(M,3) stress at interior points (M,2); checked: the caller has made sure they are
+        finite, contiguous float and strictly inside."""
+        pts = points if checked else self.op.check_points(points)
         if self.u is None:
             return np.zeros((len(pts), 3))
         if self.pieces is not None:
-            S = self.op.interior_maps(pts, direct=False)[1]
+            S = kernels.interior(pts, self.op.mesh.nodes, self.op.nu, False, False)[1]
             return self.direct(pts) - (S @ self.u.reshape(-1)).reshape(-1, 3)
         D, S = self.op.interior_maps(pts)
         return (D @ self.t.reshape(-1) - S @ self.u.reshape(-1)).reshape(-1, 3)

@@ -119,7 +119,8 @@ def seed_masks(points, h, contact_points, radius):
 def joins(points, psi, indptr, indices, mask, h, field=None):
     """All joins in decreasing level, with connection points refined to ∇ψ = 0 (Eq. 7).
 
-    field(points) -> ψ evaluates the landscape at new points; without it levels stay at samples.
+    field(points) -> ψ evaluates the landscape at new points (NaN outside the particle;
+    field(points, predict=True) only marks them: NaN outside); without it levels stay at samples.
     """
     raw, edges = merge_tree(psi, indptr, indices, mask)
     bits = lambda m: [k for k in range(int(m).bit_length()) if (int(m) >> k) & 1]
@@ -130,7 +131,7 @@ def joins(points, psi, indptr, indices, mask, h, field=None):
             for (v, ma, mb), p, level in zip(raw, *found)], edges
 
 
-STENCIL = np.array([[0, 0], [1, 0], [-1, 0], [0, 1], [0, -1], [1, 1], [-1, -1], [1, -1], [-1, 1]], dtype=float)
+STENCIL = np.array([[0, 0], [1, 0], [-1, 0], [0, 1], [0, -1], [1, 1]], dtype=float)   # (spacings)
 POLISH_STEPS = 1         # Newton iterations on the exact ψ after the fit to the samples
 
 
@@ -138,9 +139,11 @@ def refine_saddles(points, psi, samples, h, field, iterations: int = POLISH_STEP
     """Connection points (J,2) near the samples where ∇ψ = 0, and ψ there (J,).
 
     First the stationary point of a least-squares quadratic of the sampled ψ within 2.5 h, then
-    Newton iterations with ψ evaluated exactly (`field`, NaN outside the particle) on a 9-point
-    stencil of spacing h/4 (the fit is only as good as a quadratic over 2.5 spacings: at grid 16
-    it left the load factor up to 26 % off, one stencil step 7 %; at grid 24 1.5 % and 0.0 %). A
+    Newton iterations with ψ evaluated exactly (`field`, NaN outside the particle) on a 6-point
+    stencil of spacing h/4; the last step takes the level of the stencil's quadratic, ψ0 + ½ g·s,
+    without an evaluation (`field(x, predict=True)` only says which points are inside: NaN
+    outside) (the fit is only as good as a quadratic over 2.5 spacings: at grid 16 it left the load factor
+    up to 26 % off, one stencil step 7 %; at grid 24 1.5 % and 0.0 %). A
     point keeps its last accepted estimate where the fit is singular or steps more than 1.5 h, the
     stencil is not a saddle (det H ≥ 0) or steps more than h, the point leaves the particle, or
     the level would change by more than 25 % from the sample's (a saddle moves its level little).
@@ -153,25 +156,25 @@ def refine_saddles(points, psi, samples, h, field, iterations: int = POLISH_STEP
     x = best.copy()
     x[fit] += step[fit]
     d = 0.25 * h
-    for _ in range(iterations):
-        v = _values(field, (x[:, None, :] + d * STENCIL[None]).reshape(-1, 2)).reshape(-1, 9)
+    for it in range(iterations):
+        v = _values(field, (x[:, None, :] + d * STENCIL[None]).reshape(-1, 2)).reshape(-1, len(STENCIL))
         seen = np.all(np.isfinite(v), axis=1) & (np.abs(v[:, 0] - start) <= 0.25 * start)
         best[seen], level[seen] = x[seen], v[seen, 0]
         g = np.column_stack([v[:, 1] - v[:, 2], v[:, 3] - v[:, 4]]) / (2 * d)
         hxx = (v[:, 1] - 2 * v[:, 0] + v[:, 2]) / d**2
         hyy = (v[:, 3] - 2 * v[:, 0] + v[:, 4]) / d**2
-        hxy = (v[:, 5] + v[:, 6] - v[:, 7] - v[:, 8]) / (4 * d**2)
+        hxy = (v[:, 5] - v[:, 1] - v[:, 3] + v[:, 0]) / d**2        # one-sided: O(d) is enough for a step
         det = hxx * hyy - hxy**2
         with np.errstate(divide="ignore", invalid="ignore"):
             step = -np.column_stack([hyy * g[:, 0] - hxy * g[:, 1], hxx * g[:, 1] - hxy * g[:, 0]]) / det[:, None]
         go = seen & (det < 0) & (np.hypot(*step.T) <= h)
         x = best.copy()
         x[go] += step[go]
-    go = np.flatnonzero(np.any(x != best, axis=1))
-    if len(go):
-        v = _values(field, x[go])
-        seen = np.isfinite(v) & (np.abs(v - start[go]) <= 0.25 * start[go])
-        best[go[seen]], level[go[seen]] = x[go[seen]], v[seen]
+        if it == iterations - 1:             # the last step's level from the stencil's quadratic,
+            ahead = level + 0.5 * np.einsum("ij,ij->i", g, step)      # ψ0 + ½ g·s, no evaluation,
+            go &= np.abs(ahead - start) <= 0.25 * start
+            go[go] = np.isfinite(field(x[go], predict=True)) if go.any() else go[go]
+            best[go], level[go] = x[go], ahead[go]
     return best, level
 
 

@@ -21,8 +21,8 @@ GAUSS6_W = 0.5 * _G6w
 _G4x, _G4w = np.polynomial.legendre.leggauss(4)
 GAUSS4_T = 0.5 * (_G4x + 1.0)
 GAUSS4_W = 0.5 * _G4w
-VERY_FAR = 10.0  # element length below distance / VERY_FAR: one 4-point rule (error ~1e-13)
-FAR = 4.0        # below distance / FAR: one 6-point rule
+VERY_FAR = 6.0   # element length below distance / VERY_FAR: one 4-point rule (error ~ (L/2r)^8 < 1e-8)
+FAR = 2.5        # below distance / FAR: one 6-point rule (error < 1e-8)
 NEAR = 0.5       # otherwise it is bisected until each piece is no longer than NEAR x its distance
 MAX_INTERVALS = 256
 
@@ -109,15 +109,16 @@ def _seen_from(px, py, ax, ay, bx, by, nx, ny, t):
     return r, drx, dry, drx * nx + dry * ny
 
 
-def _assemble(nodes, nu):
-    """Collocation matrices H (2N,2N) and G (2N,4N) of c u + ∫T u = ∫U t at the nodes.
+def _assemble(nodes, nu, with_G):
+    """Collocation matrices H (2N,2N) and G (2N,4N) ((2N,0) unless with_G) of c u + ∫T u = ∫U t
+    at the nodes.
 
     H's diagonal blocks come from the rigid-body condition; integrals on the two elements
     adjacent to a collocation node are analytic.
     """
     N = nodes.shape[0]
     H = np.zeros((2 * N, 2 * N))
-    G = np.zeros((2 * N, 4 * N))
+    G = np.zeros((2 * N, 4 * N if with_G else 0))
     cu = 1.0 / (8.0 * np.pi * (1.0 - nu))
     ct = 1.0 / (4.0 * np.pi * (1.0 - nu))
     c34 = 3.0 - 4.0 * nu
@@ -140,8 +141,9 @@ def _assemble(nodes, nu):
                 for l in range(2):
                     for k in range(2):
                         dlk = 1.0 if l == k else 0.0
-                        G[2 * i + l, 4 * e + 2 * a0 + k] += cu * L * (-c34 * dlk * (0.5 * lnL - 0.75) + 0.5 * tau[l] * tau[k])
-                        G[2 * i + l, 4 * e + 2 * a1 + k] += cu * L * (-c34 * dlk * (0.5 * lnL - 0.25) + 0.5 * tau[l] * tau[k])
+                        if with_G:
+                            G[2 * i + l, 4 * e + 2 * a0 + k] += cu * L * (-c34 * dlk * (0.5 * lnL - 0.75) + 0.5 * tau[l] * tau[k])
+                            G[2 * i + l, 4 * e + 2 * a1 + k] += cu * L * (-c34 * dlk * (0.5 * lnL - 0.25) + 0.5 * tau[l] * tau[k])
                         H[2 * i + l, 2 * jfar + k] += c12 * ct * (tau[l] * n_[k] - tau[k] * n_[l])
                 continue
             ts, ws = _rule(px, py, ax, ay, bx, by, buf)
@@ -155,10 +157,11 @@ def _assemble(nodes, nu):
                 for l in range(2):
                     for k in range(2):
                         dlk = 1.0 if l == k else 0.0
-                        u = cu * (-c34 * lnr * dlk + dr[l] * dr[k]) * w
                         tt = -ct / r * (drdn * (c12 * dlk + 2.0 * dr[l] * dr[k]) - c12 * (dr[l] * n_[k] - dr[k] * n_[l])) * w
-                        G[2 * i + l, 4 * e + k] += u * N0
-                        G[2 * i + l, 4 * e + 2 + k] += u * N1
+                        if with_G:
+                            u = cu * (-c34 * lnr * dlk + dr[l] * dr[k]) * w
+                            G[2 * i + l, 4 * e + k] += u * N0
+                            G[2 * i + l, 4 * e + 2 + k] += u * N1
                         H[2 * i + l, 2 * j0 + k] += tt * N0
                         H[2 * i + l, 2 * j1 + k] += tt * N1
     for i in range(N):
@@ -230,6 +233,71 @@ def _interior(points, nodes, nu, per_element, direct):
     return D, S
 
 
+def _double_layer(points, nodes, nu):
+    """S (3M, 2N) of `_interior` alone, the (c, k) components written out (the same S kernel with
+    its common factors taken once: what a cached shape builds at its samples, half the time)."""
+    M = points.shape[0]
+    N = nodes.shape[0]
+    S = np.zeros((3 * M, 2 * N))
+    cs = 2.0 / (4.0 * np.pi * (1.0 - nu))
+    c12 = 1.0 - 2.0 * nu
+    c14 = 1.0 - 4.0 * nu
+    geo = np.empty((N, 7))                     # ax, ay, bx, by, L, nx, ny of each element
+    for e in range(N):
+        geo[e, 0], geo[e, 1], geo[e, 2], geo[e, 3], geo[e, 4], geo[e, 5], geo[e, 6] = _element(nodes, e)
+    far2 = VERY_FAR * VERY_FAR
+    for p in prange(M):
+        buf = np.empty((MAX_INTERVALS, 2))
+        px, py = points[p, 0], points[p, 1]
+        for e in range(N):
+            j0, j1 = e, (e + 1) % N
+            ax, ay, bx, by, L, a, b = geo[e, 0], geo[e, 1], geo[e, 2], geo[e, 3], geo[e, 4], geo[e, 5], geo[e, 6]
+            cx, cy = 0.5 * (ax + bx) - px, 0.5 * (ay + by) - py
+            if L * L * far2 <= cx * cx + cy * cy:       # `_rule`'s far case, without its square roots
+                ts, ws = GAUSS4_T, GAUSS4_W
+            else:
+                ts, ws = _rule(px, py, ax, ay, bx, by, buf)
+            s00 = s01 = s10 = s11 = s20 = s21 = 0.0          # ∫ S N0 (component c, k)
+            t00 = t01 = t10 = t11 = t20 = t21 = 0.0          # ∫ S N1
+            for q in range(ts.size):
+                t = ts[q]
+                r, X, Y, dn = _seen_from(px, py, ax, ay, bx, by, a, b, t)
+                f = cs / (r * r) * ws[q] * L
+                XX, YY, XY = X * X, Y * Y, X * Y
+                v00 = 2.0 * dn * (c12 * X + 2.0 * nu * X - 4.0 * XX * X) + 4.0 * nu * a * XX + c12 * (2.0 * a * XX + 2.0 * a) - c14 * a
+                v01 = 2.0 * dn * (c12 * Y - 4.0 * XX * Y) + 4.0 * nu * a * XY + 2.0 * c12 * b * XX - c14 * b
+                v10 = 2.0 * dn * (c12 * X - 4.0 * YY * X) + 4.0 * nu * b * XY + 2.0 * c12 * a * YY - c14 * a
+                v11 = 2.0 * dn * (c12 * Y + 2.0 * nu * Y - 4.0 * YY * Y) + 4.0 * nu * b * YY + c12 * (2.0 * b * YY + 2.0 * b) - c14 * b
+                v20 = 2.0 * dn * (nu * Y - 4.0 * XX * Y) + 2.0 * nu * (a * XY + b * XX) + c12 * (2.0 * a * XY + b)
+                v21 = 2.0 * dn * (nu * X - 4.0 * X * YY) + 2.0 * nu * (a * YY + b * XY) + c12 * (2.0 * b * XY + a)
+                f0, f1 = f * (1.0 - t), f * t
+                s00 += v00 * f0
+                s01 += v01 * f0
+                s10 += v10 * f0
+                s11 += v11 * f0
+                s20 += v20 * f0
+                s21 += v21 * f0
+                t00 += v00 * f1
+                t01 += v01 * f1
+                t10 += v10 * f1
+                t11 += v11 * f1
+                t20 += v20 * f1
+                t21 += v21 * f1
+            S[3 * p, 2 * j0] += s00
+            S[3 * p, 2 * j0 + 1] += s01
+            S[3 * p + 1, 2 * j0] += s10
+            S[3 * p + 1, 2 * j0 + 1] += s11
+            S[3 * p + 2, 2 * j0] += s20
+            S[3 * p + 2, 2 * j0 + 1] += s21
+            S[3 * p, 2 * j1] += t00
+            S[3 * p, 2 * j1 + 1] += t01
+            S[3 * p + 1, 2 * j1] += t10
+            S[3 * p + 1, 2 * j1 + 1] += t11
+            S[3 * p + 2, 2 * j1] += t20
+            S[3 * p + 2, 2 * j1 + 1] += t21
+    return S
+
+
 # Serial and threaded builds of the same kernels: launching threads costs more than a small
 # problem (a one-point interior evaluation took 20 ms threaded on a loaded machine, 20 µs serial).
 PARALLEL_WORK = 200_000         # (rows × elements) above which the threaded build is used
@@ -247,17 +315,20 @@ _assemble_serial = njit(cache=True)(_twin(_assemble, "_serial"))
 _assemble_parallel = njit(cache=True, parallel=True)(_twin(_assemble, "_parallel"))
 _interior_serial = njit(cache=True)(_twin(_interior, "_serial"))
 _interior_parallel = njit(cache=True, parallel=True)(_twin(_interior, "_parallel"))
+_double_layer_serial = njit(cache=True)(_twin(_double_layer, "_serial"))
+_double_layer_parallel = njit(cache=True, parallel=True)(_twin(_double_layer, "_parallel"))
 
 
-def assemble(nodes, nu):
-    """Collocation matrices H (2N,2N) and G (2N,4N) of c u + ∫T u = ∫U t at the nodes.
+def assemble(nodes, nu, with_G: bool = True):
+    """Collocation matrices H (2N,2N) and G (2N,4N) of c u + ∫T u = ∫U t at the nodes (G (2N,0)
+    unless with_G: a cached shape's loads bring their own ∫U t, `load_rhs`).
 
     H's diagonal blocks come from the rigid-body condition; integrals on the two elements
     adjacent to a collocation node are analytic.
     """
     n = nodes.shape[0]
     kernel = _assemble_parallel if n * n > PARALLEL_WORK else _assemble_serial
-    return kernel(nodes, nu)
+    return kernel(nodes, nu, bool(with_G))
 
 
 def interior(points, nodes, nu, per_element: bool = False, direct: bool = True):
@@ -268,8 +339,11 @@ def interior(points, nodes, nu, per_element: bool = False, direct: bool = True):
     term, `load_stress`) — and S (3M, 2N) on nodal displacements, rows 3p + c for c ∈ (xx, yy, xy).
     """
     work = points.shape[0] * nodes.shape[0]
+    if not direct:
+        kernel = _double_layer_parallel if work > PARALLEL_WORK else _double_layer_serial
+        return np.zeros((3 * points.shape[0], 0)), kernel(points, nodes, nu)
     kernel = _interior_parallel if work > PARALLEL_WORK else _interior_serial
-    return kernel(points, nodes, nu, bool(per_element), bool(direct))
+    return kernel(points, nodes, nu, bool(per_element), True)
 
 
 # ---- loads on parts of elements ----------------------------------------------------------

@@ -26,7 +26,7 @@ class _Shape:
     """
 
     def __init__(self, vertices, nu, plane, elements, grid):
-        self.op = bem.Operator(vertices, nu, plane, elements)
+        self.op = bem.Operator(vertices, nu, plane, elements, eager_G=False)
         self.grid = sample_grid(self.op.vertices, grid)
         self._S = None
 
@@ -40,12 +40,12 @@ class _Shape:
     def nbytes(self) -> int:
         """Most memory the shape will hold [bytes] (S after its first check), what the cache budgets
         for it."""
-        return 8 * 3 * len(self.grid.points) * 2 * self.op.mesh.n + self.op.H.nbytes + self.op.G.nbytes
+        return 8 * 3 * len(self.grid.points) * 2 * self.op.mesh.n + self.op.H.nbytes
 
     @property
     def held_bytes(self) -> int:
         """Memory the shape holds now [bytes]."""
-        arrays = [self.op.H, self.op.G, self._S]
+        arrays = [self.op.H, self.op.__dict__.get("G"), self._S]
         return sum(a.nbytes for a in arrays if a is not None)
 
 
@@ -247,10 +247,11 @@ class _Cutter:
         return line if fragments.smallest_piece(self.v, line) >= self.min_piece else None
 
     def _tree_end(self, join, side):
-        """The contact a join reaches on one side, and the spanning-tree path (samples) to it."""
-        bits = sum(1 << k for k in side)
-        path = criterion.tree_path(self.tree, join.sample, (self.mask & bits) != 0)
-        k = next(k for k in side if (int(self.mask[path[-1]]) >> k) & 1)
+        """The contact a join reaches on one side — of that side's contacts the nearest to the
+        connection point (the first the spanning tree reaches changed with the grid and, with it,
+        whether the join chips) — and the spanning-tree path (samples) to it."""
+        k = side[int(np.argmin(np.hypot(*(self.cpts[side] - join.point).T)))] if len(side) > 1 else side[0]
+        path = criterion.tree_path(self.tree, join.sample, (self.mask & (1 << k)) != 0)
         return k, self.grid.points[path[1:]]
 
     def _trace(self, join, ends):
@@ -265,13 +266,17 @@ class _Cutter:
 
 
 def _landscape_at(analysis, v, material):
-    """ψ at points (k,2) of a solved particle, NaN at those not strictly inside it."""
-    def field(x):
-        x = np.asarray(x, dtype=float).reshape(-1, 2)
+    """ψ at points (k,2) of a solved particle, NaN at those not strictly inside it (predict: 0 at
+    those inside, without evaluating ψ)."""
+    def field(x, predict=False):
+        x = np.ascontiguousarray(x, dtype=float).reshape(-1, 2)
         out = np.full(len(x), np.nan)
-        inside = points_inside(v, x)
-        if inside.any():
-            out[inside] = psi(analysis.stress(x[inside]), material.nu, material.plane)
+        inside = points_inside(v, x) & np.all(np.isfinite(x), axis=1)
+        if predict:
+            out[inside] = 0.0
+        elif inside.any():
+            out[inside] = psi(analysis.stress(np.ascontiguousarray(x[inside]), checked=True), material.nu,
+                              material.plane)
         return out
     return field
 

@@ -129,3 +129,13 @@ def test_per_element_interior_map_sums_the_two_ends():
     np.testing.assert_allclose(De, (ends[:, :, 0] + ends[:, :, 1]).reshape(len(D), -1), rtol=1e-13,
                                atol=1e-13 * np.abs(D).max())
     np.testing.assert_array_equal(Se, S)
+
+
+def test_double_layer_kernel_equals_the_interior_kernel():
+    """The S-only kernel a cached shape builds its map with is the interior kernel's S."""
+    rng = np.random.default_rng(4)
+    pts = rng.uniform(-0.4, 0.4, size=(40, 2))
+    _, S = kernels._interior_serial(pts, NODES, 0.3, False, True)
+    D0, S0 = kernels.interior(pts, NODES, 0.3, direct=False)
+    assert D0.shape == (3 * len(pts), 0)
+    np.testing.assert_allclose(S0, S, rtol=1e-12, atol=1e-13 * np.abs(S).max())

@@ -66,14 +66,18 @@ class Operator:
     `intervals` are arc-length intervals (a, b) that get mesh nodes at their ends (contacts).
     """
 
+    G: np.ndarray
+
     def __init__(self, vertices, nu: float = 0.25, plane: str = "stress", elements: int | None = None,
-                 intervals=()):
+                 intervals=(), eager_G: bool = True):
         self.vertices = as_polygon(vertices)
         self.boundary = Boundary(self.vertices)
         self.nu = kernel_nu(nu, plane)
         self.elements = check_elements(elements)
         self.mesh: Mesh = mesh_boundary(self.boundary, self.elements, intervals)
-        self.H, self.G = kernels.assemble(self.mesh.nodes, self.nu)
+        self.H, G = kernels.assemble(self.mesh.nodes, self.nu, eager_G)
+        if eager_G:
+            self.__dict__["G"] = G
         c = self.vertices.mean(axis=0)
         ell = self.boundary.perimeter / (2 * np.pi)
         n = self.mesh.n
@@ -83,6 +87,13 @@ class Operator:
         R[0::2, 2] = -(self.mesh.nodes[:, 1] - c[1]) / ell
         R[1::2, 2] = (self.mesh.nodes[:, 0] - c[0]) / ell
         self.rigid = R
+
+    @cached_property
+    def G(self) -> np.ndarray:
+        """(2N,4N) ∫U over the element ends at the nodes; built on first use if not at construction
+        (`eager_G=False`: a cached shape, whose loads bring their own, needs it only for fixed
+        contacts)."""
+        return kernels.assemble(self.mesh.nodes, self.nu)[1]
 
     @cached_property
     def _bordered_lu(self):
@@ -138,11 +149,11 @@ class Operator:
                 t[(j - 1) % n, 1] = x[j]
         return u, t
 
-    def interior_maps(self, points: np.ndarray, per_element: bool = False):
+    def interior_maps(self, points: np.ndarray, per_element: bool = False, direct: bool = True):
         """D (3M,4N) and S (3M,2N): σ at the points = D t − S u (D (3M,2N) on one constant
-        traction per element if per_element)."""
+        traction per element if per_element, none unless direct)."""
         pts = self.check_points(points)
-        return kernels.interior(pts, self.mesh.nodes, self.nu, per_element)
+        return kernels.interior(pts, self.mesh.nodes, self.nu, per_element, direct)
 
     def check_points(self, points) -> np.ndarray:
         """Points (M,2) strictly inside; those within NEAR_BOUNDARY × d_eq of the outline are moved
@@ -333,10 +344,14 @@ def resultant_matrix(arms) -> np.ndarray:
 def _equilibrate(op: Operator, forces, share):
     """Nearest (least-squares) contact forces in force and moment equilibrium, and the relative
     residual of the input: |(ΣF, ΣM/ℓ)| / Σ|F|."""
+    return _equilibrate_at(op, forces, share @ op.mesh.midpoints)
+
+
+def _equilibrate_at(op: Operator, forces, points):
+    """`_equilibrate` for forces (K,2) acting at points (K,2)."""
     K = len(forces)
     ell = op.boundary.perimeter / (2 * np.pi)
-    arm = (share @ (op.mesh.midpoints - op.vertices.mean(axis=0))) / ell     # where each force acts, per ell
-    C = resultant_matrix(arm)
+    C = resultant_matrix((points - op.vertices.mean(axis=0)) / ell)
     f = forces.reshape(-1)
     total = np.linalg.norm(forces, axis=1).sum()
     if total == 0.0:
@@ -344,6 +359,56 @@ def _equilibrate(op: Operator, forces, share):
     r = C @ f
     f_eq = f - C.T @ np.linalg.lstsq(C @ C.T, r, rcond=None)[0]     # (rank-deficient for one contact)
     return f_eq.reshape(K, 2), float(np.linalg.norm(r) / total)
+
+
+@dataclass
+class PieceLoading:
+    """Contacts as constant tractions on their exact parts of the mesh (a mesh that ignores the
+    contact edges): piece p is the straight segment pieces[p] = (ax, ay, bx, by) of contact
+    contact[p] (a contact's parts of consecutive collinear elements are one piece)."""
+
+    pieces: np.ndarray          # (P,4) segments on the mesh [m]
+    traction: np.ndarray        # (P,2) constant traction on each [Pa], projected onto equilibrium
+    contact: np.ndarray         # (P,) contact of each piece
+    forces: np.ndarray          # (K,2) contact forces used (after projection)
+    residual: float             # relative equilibrium residual of the input loads
+
+
+def load_pieces(op: Operator, contacts, thickness: float, intervals: np.ndarray) -> PieceLoading:
+    """Each contact's force spread uniformly over its interval, cut at the mesh nodes into pieces
+    that each carry a constant traction, equilibrated; a contact narrower than an element stays as
+    narrow as it is (`load` would spread it over the whole element)."""
+    mesh = op.mesh
+    P, n = mesh.period, mesh.n
+    s_ext = np.concatenate([mesh.s, mesh.s + P, [2 * P]])      # element starts over two turns
+    start = np.mod(intervals[:, 0], P)
+    end = start + (intervals[:, 1] - intervals[:, 0])
+    first_e = np.searchsorted(s_ext, start, side="right") - 1
+    last_e = np.searchsorted(s_ext, end, side="left") - 1
+    k = np.repeat(np.arange(len(intervals)), last_e - first_e + 1)
+    e = np.concatenate([np.arange(f, l + 1) for f, l in zip(first_e, last_e)])   # along s, per contact
+    lo, hi = np.maximum(s_ext[e], start[k]), np.minimum(s_ext[e + 1], end[k])
+    keep = hi > lo
+    k, e, lo, hi = k[keep], e[keep], lo[keep], hi[keep]
+    for c in np.flatnonzero(np.bincount(k, minlength=len(intervals)) == 0)[:1]:
+        raise ValueError(f"contact {c} covers no boundary element; give it a larger width.")
+    arc = s_ext[e + 1] - s_ext[e]
+    A, B = mesh.nodes[e % n], mesh.nodes[(e + 1) % n]
+    pa = A + ((lo - s_ext[e]) / arc)[:, None] * (B - A)
+    pb = A + ((hi - s_ext[e]) / arc)[:, None] * (B - A)
+    frac = (hi - lo) / (end - start)[k]                          # share of its contact's force
+    forces = np.array([c.force for c in contacts], dtype=float).reshape(-1, 2)
+    where = np.zeros((len(intervals), 2))
+    np.add.at(where, k, frac[:, None] * 0.5 * (pa + pb))
+    forces, residual = _equilibrate_at(op, forces, where)
+    length = np.hypot(*(pb - pa).T)
+    traction = forces[k] * (frac / (length * thickness))[:, None]
+    seg = pb - pa
+    cross = seg[:-1, 0] * seg[1:, 1] - seg[:-1, 1] * seg[1:, 0]
+    joined = (k[1:] == k[:-1]) & (np.abs(cross) <= 1e-9 * length[:-1] * length[1:])   # collinear neighbours
+    first = np.flatnonzero(np.concatenate([[True], ~joined]))    # a piece starts where one does not join
+    last = np.append(first[1:], len(k)) - 1
+    return PieceLoading(np.column_stack([pa[first], pb[last]]), traction[first], k[first], forces, residual)
 
 
 @dataclass
@@ -359,6 +424,10 @@ class Solution:
 class Analysis:
     """One particle under one set of contacts: boundary solved once, stress anywhere inside.
 
+    Without an operator the mesh is fitted to the contacts (nodes on their edges). With a cached
+    operator (a mesh that ignores them) the loads are integrated over their exact pieces of the
+    elements (`load_pieces`): `u` is then the nodal displacement and `direct(points)` the direct
+    term of Somigliana's identity, σ = direct − S u.
     contact_width: width of a contact without one, as a fraction of d_eq (Material.contact_width).
     """
 
@@ -367,7 +436,8 @@ class Analysis:
         if not (np.isfinite(thickness) and thickness > 0):
             raise ValueError(f"thickness must be a positive length, got {thickness!r}.")
         self.contacts = list(contacts)
-        if operator is None:
+        cached = operator is not None
+        if not cached:
             v = as_polygon(vertices)
             n_el = check_elements(elements)
             boundary = Boundary(v)
@@ -379,20 +449,30 @@ class Analysis:
                                    operator.d_eq)
         self.intervals = iv                     # (K,2) arc-length load intervals of the contacts
         self.op = operator
-        self.loading = load(operator, self.contacts, thickness, iv) if self.contacts else None
-        if self.loading is None:
-            self.u = self.t = None
-        else:
-            self.u, self.t = operator.displacement(self.loading.traction, self.loading.fixed)
         self.thickness = thickness
+        self.pieces = self.loading = None
+        self.u = self.t = None
+        if not self.contacts:
+            return
+        if cached and not any(c.fixed for c in self.contacts):
+            self.pieces = load_pieces(operator, self.contacts, thickness, iv)
+            rhs = np.zeros(2 * operator.mesh.n + 3)
+            rhs[:-3] = kernels.load_rhs(operator.mesh.nodes, self.pieces.pieces, self.pieces.traction, operator.nu)
+            self.u = sla.lu_solve(operator._bordered_lu, rhs, check_finite=False)[:-3].reshape(-1, 2)
+            return
+        self.loading = load(operator, self.contacts, thickness, iv)
+        self.u, self.t = operator.displacement(self.loading.traction, self.loading.fixed)
 
     @property
     def residual(self) -> float:
-        return 0.0 if self.loading is None else self.loading.residual
+        record = self.pieces or self.loading
+        return 0.0 if record is None else record.residual
 
     @cached_property
     def forces(self) -> np.ndarray:
         """(K,2) forces on the particle: the equilibrated inputs, reactions at fixed contacts."""
+        if self.pieces is not None:
+            return self.pieces.forces
         if self.loading is None:
             return np.zeros((0, 2))
         f = self.loading.forces.copy()
@@ -402,10 +482,19 @@ class Analysis:
             f[k] = self.thickness * (Lh[sel, None] * (self.t[sel, 0] + self.t[sel, 1])).sum(axis=0)
         return f
 
-    def stress(self, points) -> np.ndarray:
-        pts = self.op.check_points(points)
-        if self.loading is None:
+    def direct(self, points) -> np.ndarray:
+        """(M,3) direct term ∫D t of the piece loads at interior points (checked by the caller)."""
+        return kernels.load_stress(points, self.pieces.pieces, self.pieces.traction, self.op.nu)
+
+    def stress(self, points, checked: bool = False) -> np.ndarray:
+        """(M,3) stress at interior points (M,2); checked: the caller has made sure they are
+        finite, contiguous float and strictly inside."""
+        pts = points if checked else self.op.check_points(points)
+        if self.u is None:
             return np.zeros((len(pts), 3))
+        if self.pieces is not None:
+            S = kernels.interior(pts, self.op.mesh.nodes, self.op.nu, False, False)[1]
+            return self.direct(pts) - (S @ self.u.reshape(-1)).reshape(-1, 3)
         D, S = self.op.interior_maps(pts)
         return (D @ self.t.reshape(-1) - S @ self.u.reshape(-1)).reshape(-1, 3)
 

@@ -10,7 +10,7 @@ import numpy as np
 
 from . import bem, criterion, fragments, landscape
 from .contacts import as_contacts, prepared
-from .geometry import Boundary, area, as_polygon, centroid, equivalent_diameter, flush
+from .geometry import Boundary, area, as_polygon, centroid, equivalent_diameter, flush, points_inside
 from .landscape import psi, sample_grid
 from .records import BRAZILIAN_CENTRE, Contact, FewContactsWarning, Material, ShapeCacheWarning, Verdict
 
@@ -21,46 +21,40 @@ SAME_GRAIN = 20         # new shapes with one area and perimeter before the mode
 MIN_SAMPLES = 8         # a grain too thin for this many samples of its grid is refused
 ON_ERROR = ("raise", "skip")
 log = logging.getLogger("granbreak")
+DEFAULT_ELEMENTS = 128  # resolution at which the load factor is within 2 % of the converged one
+DEFAULT_GRID = 24       # (benchmarks/resolution.py; docs/method.md has the table)
 
 
 class _Shape:
     """What depends only on a particle's shape: BEM operator, samples and their graph, and — from
-    its second check on — the map from element tractions to stress at the samples.
+    its first check on — the map S (3M, 2N) from nodal displacements to stress at the samples.
 
-    Tractions on a cached shape are constant per element, so the map acts on one traction per
-    element: (3M, 2N), column-major so that a check reads only the loaded columns. A shape loaded
-    once (a passing fragment) never pays for it: its first check is a direct evaluation, whose
-    interior maps are kept to build the map at the second.
+    A check integrates its contact loads over their exact parts of the elements (the mesh ignores
+    where the contacts are): σ = ∫D t − S u, the direct term by `kernels.load_stress` over the few
+    loaded pieces, u from one solve with the cached LU.
     """
 
     def __init__(self, vertices, nu, plane, elements, grid):
-        self.op = bem.Operator(vertices, nu, plane, elements)
+        self.op = bem.Operator(vertices, nu, plane, elements, eager_G=False)
         self.grid = sample_grid(self.op.vertices, grid)
-        self._maps = None                    # (D per element, S) from the first check
-        self._map = None
+        self._S = None
 
     def stress(self, analysis) -> np.ndarray:
         """(M,3) stress at the samples."""
-        if self._map is None:
-            if self._maps is None:
-                D, S = self._maps = self.op.interior_maps(self.grid.points, per_element=True)
-                return (D @ analysis.t[:, 0, :].reshape(-1) - S @ analysis.u.reshape(-1)).reshape(-1, 3)
-            self._map = np.asfortranarray(self.op.element_traction_map(*self._maps))
-            self._maps = None
-        t = analysis.t[:, 0, :].reshape(-1)
-        loaded = np.flatnonzero(t)
-        return (self._map[:, loaded] @ t[loaded]).reshape(-1, 3)
+        if self._S is None:
+            self._S = self.op.interior_maps(self.grid.points, direct=False)[1]
+        return analysis.direct(self.grid.points) - (self._S @ analysis.u.reshape(-1)).reshape(-1, 3)
 
     @property
     def nbytes(self) -> int:
-        """Most memory the shape will hold [bytes] (the interior maps kept after its first check),
-        what the cache budgets for it."""
-        return 2 * 8 * 3 * len(self.grid.points) * 2 * self.op.mesh.n + self.op.H.nbytes + self.op.G.nbytes
+        """Most memory the shape will hold [bytes] (S after its first check), what the cache budgets
+        for it."""
+        return 8 * 3 * len(self.grid.points) * 2 * self.op.mesh.n + self.op.H.nbytes
 
     @property
     def held_bytes(self) -> int:
         """Memory the shape holds now [bytes]."""
-        arrays = [self.op.H, self.op.G, self._map, *(self._maps or ())]
+        arrays = [self.op.H, self.op.__dict__.get("G"), self._S]
         return sum(a.nbytes for a in arrays if a is not None)
 
 
@@ -68,8 +62,8 @@ class BreakageModel:
     """Energy-landscape breakage (Sections 2.2–2.3), or an averaged-stress baseline (Eq. 1).
 
     material: gb.Material; criterion: "landscape", "hydrostatic", "von_mises" or "max_principal";
-    elements: boundary elements per particle (default 64); grid: sample spacings across the
-    equivalent diameter (default 32); keep_landscape: attach the samples and ψ to each Verdict;
+    elements: boundary elements per particle (default DEFAULT_ELEMENTS); grid: sample spacings
+    across the equivalent diameter (default DEFAULT_GRID); keep_landscape: attach the samples and ψ to each Verdict;
     screen: skip the chip tests and lines of particles that provably hold — the highest join level
     bounds ψ* from above, so ε > (1 + SCREEN_MARGIN)·level means unbroken; their load_factor is
     then that bound (a lower bound of the exact one) and `Verdict.screened` is True.
@@ -80,7 +74,7 @@ class BreakageModel:
     relative equilibrium residual exceeds bem.RESIDUAL_TOL (0.05). See docs/integration.md.
     """
 
-    def __init__(self, material: Material, criterion: str = "landscape", elements: int = 64, grid: int = 32,
+    def __init__(self, material: Material, criterion: str = "landscape", elements: int = DEFAULT_ELEMENTS, grid: int = DEFAULT_GRID,
                  keep_landscape: bool = False, screen: bool = False, cache_bytes: int = 2 << 30,
                  cache_size: int = 100_000, on_residual: str = "warn"):
         if not isinstance(material, Material):
@@ -246,7 +240,7 @@ class BreakageModel:
         radius = 0.5 * (a.intervals[:, 1] - a.intervals[:, 0])[loaded]
         pts, h = grid.points, grid.h
         mask = criterion.seed_masks(pts, h, cpts, radius)
-        field = lambda x: psi(a.stress(x), m.nu, m.plane)
+        field = _landscape_at(a, v, m)
         joins, edges = criterion.joins(pts, values, grid.indptr, grid.indices, mask, h, field)
         top = max((j.level for j in joins), default=0.0)    # bounds ψ* from above
         if self.screen and not self.keep_landscape and eps > (1 + SCREEN_MARGIN) * top:
@@ -304,7 +298,15 @@ class BreakageModel:
 
 
 class _Cutter:
-    """Fragmenting line of a join (Section 2.3), or None when its cut would only chip a sliver."""
+    """Fragmenting line of a join (Section 2.3), or None when its cut would only chip a sliver.
+
+    Whether a join chips is decided on the chord between the two contacts it joins (extended past
+    the boundary), which does not depend on the resolution — not on the fragmenting line, whose
+    path through the samples wanders by a spacing (a grain whose chip sits near `min_fragment`
+    flipped its verdict with the grid: piece 3.2 % of the area at grid 32, 1.7 % at grid 64,
+    threshold 3 %), nor on the connection point, which a coarse grid can place at another saddle
+    (on 28 test grains, 2 of them broke at grid 24 through a join that at grid 32 chips).
+    """
 
     def __init__(self, v, grid, values, tree, mask, cpts, radius, min_fragment):
         self.v, self.grid, self.values, self.tree, self.mask = v, grid, values, tree, mask
@@ -315,14 +317,26 @@ class _Cutter:
 
     def __call__(self, join, trace: bool):
         ends = [self._tree_end(join, side) for side in (join.side_a, join.side_b)]
+        chord = self.chord(ends[0][0], ends[1][0])
+        if not self._whole(chord):
+            return None
         rough = np.vstack([self.cpts[ends[0][0]], ends[0][1][::-1], join.point, ends[1][1], self.cpts[ends[1][0]]])
-        rough = self._cut(fragments.simplify(rough, 0.75 * self.grid.h))
-        if rough is None or not trace:
+        rough = fragments.extend(fragments.simplify(rough, 0.75 * self.grid.h), self.reach)
+        if not trace:
             return rough
         # follow the ridge of ψ (Eq. 8), to within h/2 (finer than the samples); a traced ridge that
-        # only chips: keep the tree path
+        # cuts a sliver (it left the ridge) falls back to the tree path, and that to the chord, which
+        # the chip test passed: the line that cuts never leaves a piece below min_fragment
         traced = self._cut(fragments.simplify(self._trace(join, ends), 0.5 * self.grid.h))
-        return rough if traced is None else traced
+        return next(line for line in (traced, rough, chord) if line is not None and self._whole(line))
+
+    def chord(self, a: int, b: int) -> np.ndarray:
+        """The straight cut between contacts a and b, extended past the boundary."""
+        return fragments.extend(np.vstack([self.cpts[a], self.cpts[b]]), self.reach)
+
+    def _whole(self, line) -> bool:
+        """Whether a (extended) line's cut leaves no piece below min_fragment."""
+        return fragments.smallest_piece(self.v, line) >= self.min_piece
 
     def _cut(self, line):
         """The line extended past the boundary, or None if its cut only chips a sliver."""
@@ -330,10 +344,11 @@ class _Cutter:
         return line if fragments.smallest_piece(self.v, line) >= self.min_piece else None
 
     def _tree_end(self, join, side):
-        """The contact a join reaches on one side, and the spanning-tree path (samples) to it."""
-        bits = sum(1 << k for k in side)
-        path = criterion.tree_path(self.tree, join.sample, (self.mask & bits) != 0)
-        k = next(k for k in side if (int(self.mask[path[-1]]) >> k) & 1)
+        """The contact a join reaches on one side — of that side's contacts the nearest to the
+        connection point (the first the spanning tree reaches changed with the grid and, with it,
+        whether the join chips) — and the spanning-tree path (samples) to it."""
+        k = side[int(np.argmin(np.hypot(*(self.cpts[side] - join.point).T)))] if len(side) > 1 else side[0]
+        path = criterion.tree_path(self.tree, join.sample, (self.mask & (1 << k)) != 0)
         return k, self.grid.points[path[1:]]
 
     def _trace(self, join, ends):
@@ -430,6 +445,20 @@ def with_index(e: Exception, k: int) -> Exception:
     except Exception:                                  # noqa: BLE001 — an exception that needs other arguments
         err = RuntimeError(f"{type(e).__name__}: {msg}")
     return err
+def _landscape_at(analysis, v, material):
+    """ψ at points (k,2) of a solved particle, NaN at those not strictly inside it (predict: 0 at
+    those inside, without evaluating ψ)."""
+    def field(x, predict=False):
+        x = np.ascontiguousarray(x, dtype=float).reshape(-1, 2)
+        out = np.full(len(x), np.nan)
+        inside = points_inside(v, x) & np.all(np.isfinite(x), axis=1)
+        if predict:
+            out[inside] = 0.0
+        elif inside.any():
+            out[inside] = psi(analysis.stress(np.ascontiguousarray(x[inside]), checked=True), material.nu,
+                              material.plane)
+        return out
+    return field
 
 
 def _key(vertices) -> bytes | None:

@@ -8,7 +8,8 @@ exactly (parallel-axis theorem): replacement never injects energy.
 
 Also: the strength of a fragment from the size law ε(d) = ε (d/d_ref)^(−b) with optional Weibull
 scatter, and a convex decomposition for non-convex fragments (a physics engine collides convex
-shapes only).
+shapes only): exact (`convex_pieces`) or a cover of fewer convex pieces whose area exceeds the
+polygon's by at most a stated fraction (`convex_cover`).
 """
 from __future__ import annotations
 
@@ -202,6 +203,70 @@ def convex_pieces(v: np.ndarray, rtol: float = 1e-9) -> list[np.ndarray]:
                     grown = True
                     break
     return [v[ids] for ids, ok in zip(pieces, alive) if ok]
+
+
+def convex_hull(points: np.ndarray) -> np.ndarray:
+    """Convex hull (k,2) of points (n,2), counter-clockwise, collinear points dropped (Andrew's
+    monotone chain)."""
+    p = np.unique(np.asarray(points, dtype=float), axis=0)        # sorted by x, then y
+    if len(p) < 3:
+        return p
+
+    def chain(pts):
+        out = []
+        for q in pts:
+            while len(out) >= 2 and ((out[-1][0] - out[-2][0]) * (q[1] - out[-2][1])
+                                     - (out[-1][1] - out[-2][1]) * (q[0] - out[-2][0])) <= 0:
+                out.pop()
+            out.append(q)
+        return out[:-1]
+
+    return np.array(chain(p) + chain(p[::-1]))
+
+
+def convex_cover(v: np.ndarray, tolerance: float) -> list[np.ndarray]:
+    """Few convex CCW pieces whose union contains the simple polygon v and whose areas add up to
+    at most (1 + tolerance) × its area.
+
+    Starts from the exact `convex_pieces` and greedily replaces two pieces by the convex hull of
+    both, cheapest first, while the area added over all merges stays within tolerance × area. The
+    added area is counted as hull area − polygon area the hull covers, which also counts where
+    hulls overlap each other: the union exceeds the polygon by at most that. tolerance = 0: the
+    exact decomposition; a polygon whose own hull is within tolerance: its hull alone.
+
+    Why: a physics engine pays per shape (oedometer fragments average 2.9 exact pieces; a step
+    on them costs 1.8× a step on one shape per grain), while what the collision outline adds
+    to a grain is bounded here. Mass, moment and area stay those of the exact polygon.
+    """
+    if not (tolerance >= 0):
+        raise ValueError(f"tolerance must be a non-negative area fraction, got {tolerance!r}.")
+    pieces = convex_pieces(v)
+    if tolerance == 0 or len(pieces) == 1:
+        return pieces
+    v = _ccw(np.asarray(v, dtype=float))
+    budget = tolerance * polygon_area(v)
+    hull = convex_hull(v)
+    extra = polygon_area(hull) - polygon_area(v)
+    if extra <= budget:
+        return [hull]
+    # (vertices, hull area, polygon area covered)
+    ps = [(p, polygon_area(p), polygon_area(p)) for p in pieces]
+    used = 0.0
+    while len(ps) > 2:
+        best = None
+        for i in range(len(ps)):
+            for j in range(i + 1, len(ps)):
+                h = convex_hull(np.vstack([ps[i][0], ps[j][0]]))
+                ha = polygon_area(h)
+                cost = ha - ps[i][1] - ps[j][1]            # new excess minus the two old ones
+                if best is None or cost < best[0]:
+                    best = (cost, i, j, h, ha)
+        cost, i, j, h, ha = best
+        if used + cost > budget:
+            break
+        used += cost
+        ps = [p for k, p in enumerate(ps) if k not in (i, j)] + [(h, ha, ps[i][2] + ps[j][2])]
+    return [p for p, _, _ in ps]
 
 
 def _ccw(v: np.ndarray) -> np.ndarray:

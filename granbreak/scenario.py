@@ -83,6 +83,10 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "iterations": (int, 40, _positive),             # pymunk solver iterations
         "shape_tolerance": (float, 0.5, lambda v: 0 <= v <= 1),  # collision-shape simplification
                                                         # / collision_slop; 0: exact shapes
+        "hull_tolerance": (float, 0.02, lambda v: 0 <= v < 1),  # collision pieces' area excess
+                                                        # over a fragment's; 0: exact pieces
+        "hash_cell": (float, 0.0, _nonneg),             # spatial-hash cell / d_small; 0: pymunk's
+                                                        # bounding-box tree
     },
     "material": {
         "nu": (float, 0.2, lambda v: -1 < v < 0.5),

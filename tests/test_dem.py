@@ -353,3 +353,41 @@ def test_fragments_with_repeated_vertices_are_cleaned_not_fatal():
     assert all(rp.polygon_area(f) > 0 for f in v.fragments)
     assert not o._valid(g, Verdict(True, 0.5, fragments=[left]))
     assert o.result.rejected_fragments == 1
+
+
+def test_collision_cover_of_fragment_within_hull_tolerance_mass_exact():
+    """An L fragment (area 3, hull 3.5): with hull_tolerance ≥ 1/6 it collides as its hull, one
+    shape; below, as its two exact pieces. Mass and moment are the exact polygon's either way."""
+    ell = np.array([[0, 0], [2, 0], [2, 1], [1, 1], [1, 2], [0, 2.0]])
+    ell = ell - rp.polygon_mass_properties(ell)[1]
+    area, _, j = rp.polygon_mass_properties(ell)
+    for tol, n_shapes, collision_area in ((0.2, 1, 3.5), (0.1, 2, 3.0)):
+        w = World(width=10.0, wall_height=5.0, slop=0.01, hull_tolerance=tol)
+        g = w.add_grain(ell, (5.0, 2.0))
+        assert len(g.shapes) == n_shapes and w.n_shapes == n_shapes
+        assert sum(s.area for s in g.shapes) == pytest.approx(collision_area, rel=1e-12)
+        assert g.body.mass == pytest.approx(area, rel=1e-14) and g.area == g.body.mass
+        assert g.body.moment == pytest.approx(j, rel=1e-14)
+        w.remove_grain(g)
+        assert w.n_shapes == 0
+
+
+def test_spatial_hash_world_gives_the_same_resting_contact():
+    """With pymunk's spatial hash as broad phase the resting block's contact is still its weight."""
+    w = World(width=10.0, wall_height=5.0, friction=0.5, slop=1e-3, hash_cell=1.0)
+    g = w.add_grain(box(2.0, 1.0), (5.0, 0.5))
+    w.space.gravity = (0.0, -3.0)
+    w.set_timestep(0.01, bias=0.2, damping=0.02)
+    w.step(300)
+    _, f, _ = w.averaged_contacts(50)[g.gid]
+    np.testing.assert_allclose(f[0], [0.0, 6.0], rtol=1e-6, atol=1e-9)
+
+
+@pytest.mark.parametrize("kw, name", [({"width": -1.0}, "width"), ({"slop": 0.0}, "slop"),
+                                      ({"hull_tolerance": -0.1}, "hull_tolerance"),
+                                      ({"hash_cell": "big"}, "hash_cell")])
+def test_world_rejects_bad_arguments_by_name(kw, name):
+    args = dict(width=10.0, wall_height=5.0)
+    args.update(kw)
+    with pytest.raises(ValueError, match=name):
+        World(**args)

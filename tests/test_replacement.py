@@ -3,6 +3,7 @@ import math
 
 import numpy as np
 import pytest
+import shapely
 from shapely.geometry import Polygon
 
 from granbreak import replacement as rp
@@ -144,3 +145,58 @@ def test_convex_pieces_of_random_star_polygons(n, seed):
     union = shapely.union_all([Polygon(p) for p in pieces])
     assert union.symmetric_difference(Polygon(v)).area < 1e-12 * area
     assert len(pieces) <= n - 2                                      # at most the triangles
+
+
+def test_convex_hull_matches_shapely_ccw():
+    import shapely
+    rng = np.random.default_rng(4)
+    pts = rng.normal(size=(200, 2))
+    h = rp.convex_hull(np.vstack([pts, [[0.0, 0.0]] * 3]))          # repeated interior points
+    ref = shapely.convex_hull(shapely.MultiPoint(pts))
+    assert rp.polygon_area(h) == pytest.approx(ref.area, rel=1e-14)
+    assert rp.is_convex(h) and rp.polygon_area(h) > 0
+    assert len(h) == len(ref.exterior.coords) - 1
+    # collinear points on the hull are dropped
+    sq = np.array([[0, 0], [1, 0], [2, 0], [2, 2], [0, 2.0]])
+    assert len(rp.convex_hull(sq)) == 4
+
+
+def test_convex_cover_of_l_shape_within_tolerance():
+    """L of area 3 whose hull has area 3.5: tolerance ≥ 1/6 gives the hull alone; below, the two
+    exact pieces; a three-armed comb merges its two cheapest pieces first."""
+    ell = np.array([[0, 0], [2, 0], [2, 1], [1, 1], [1, 2], [0, 2.0]])
+    one = rp.convex_cover(ell, 0.5 / 3)
+    assert len(one) == 1 and rp.polygon_area(one[0]) == pytest.approx(3.5, rel=1e-14)
+    two = rp.convex_cover(ell, 0.16)
+    assert len(two) == 2 and sum(rp.polygon_area(p) for p in two) == pytest.approx(3.0, rel=1e-14)
+    assert len(rp.convex_cover(ell, 0.0)) == 2
+    # an E-shaped comb (area 7 + 2·0.1): spine 0..1 × 0..5, teeth of length 2, 1, 0.1 at y = 0, 2, 4
+    comb = np.array([[0, 0], [3, 0], [3, 1], [1, 1], [1, 2], [2, 2], [2, 3], [1, 3], [1, 4],
+                     [1.1, 4], [1.1, 5], [0, 5.0]])
+    area = rp.polygon_area(comb)
+    exact = rp.convex_cover(comb, 0.0)
+    cover = rp.convex_cover(comb, 0.02)
+    assert len(cover) < len(exact)
+    excess = sum(rp.polygon_area(p) for p in cover) - area
+    assert 0 <= excess <= 0.02 * area + 1e-12
+    union = shapely.union_all([Polygon(p) for p in cover])
+    assert union.contains(Polygon(comb).buffer(-1e-9))               # the cover holds the grain
+    assert all(rp.is_convex(p) and rp.polygon_area(p) > 0 for p in cover)
+    with pytest.raises(ValueError, match="tolerance"):
+        rp.convex_cover(ell, -0.1)
+
+
+@pytest.mark.parametrize("tol", [0.02, 0.1])
+def test_convex_cover_of_random_stars_bounded_excess(tol):
+    rng = np.random.default_rng(11)
+    for _ in range(10):
+        th = np.sort(rng.uniform(0, 2 * np.pi, 14))
+        r = 1 + 0.5 * rng.random(14)
+        v = np.column_stack([r * np.cos(th), r * np.sin(th)])
+        area = Polygon(v).area
+        cover = rp.convex_cover(v, tol)
+        union = shapely.union_all([Polygon(p) for p in cover])
+        assert union.area <= sum(rp.polygon_area(p) for p in cover) + 1e-12
+        assert sum(rp.polygon_area(p) for p in cover) <= (1 + tol) * area * (1 + 1e-12)
+        assert Polygon(v).difference(union).area < 1e-9 * area
+        assert len(cover) <= len(rp.convex_pieces(v))

@@ -129,7 +129,8 @@ class Oedometer:
         p, n = self.sc["packing"], self.sc["numerics"]
         return World(width, wall_height, friction=p["friction"], wall_friction=p["wall_friction"],
                      slop=n["slop"] * p["d_small"] / self.length, iterations=n["iterations"],
-                     shape_tolerance=n["shape_tolerance"] * n["slop"] * p["d_small"] / self.length)
+                     shape_tolerance=n["shape_tolerance"] * n["slop"] * p["d_small"] / self.length,
+                     hull_tolerance=n["hull_tolerance"], hash_cell=n["hash_cell"] * p["d_small"] / self.length)
 
     def _timestep(self, sigma_int, d_min_int):
         """dt with σ dt²/(ρ d_min²) = dt_factor (ρ = 1)."""

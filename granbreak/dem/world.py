@@ -11,6 +11,7 @@ arbiter's total impulse acts on its body A, the opposite on body B.
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -20,7 +21,7 @@ import pymunk.batch as pb
 import shapely
 from shapely.geometry import Polygon
 
-from granbreak.replacement import convex_pieces, equivalent_diameter, polygon_area, polygon_mass_properties
+from granbreak.replacement import convex_cover, equivalent_diameter, polygon_area, polygon_mass_properties
 
 # pymunk.batch writes the float fields asked for in the order its enums declare them (7.4 declares
 # ANGLE before POSITION, 7.3 after), so the columns are worked out from the enum, not assumed.
@@ -92,14 +93,29 @@ class World:
     width: box inner width; wall_height: height of the side walls; friction: grain–grain
     coefficient; wall_friction: grain–wall/piston coefficient (pymunk multiplies the two shapes'
     frictions, so grains carry √friction); slop: collision_slop (internal length);
-    iterations: solver iterations.
+    iterations: solver iterations; shape_tolerance: collision outlines simplified within this
+    distance (internal length); hull_tolerance: a non-convex grain collides as a few convex pieces
+    whose areas exceed its own by at most this fraction (`replacement.convex_cover`; 0: exact
+    pieces); hash_cell: > 0, pymunk's spatial hash with this cell size (internal length) as broad
+    phase instead of its bounding-box tree.
     """
 
     def __init__(self, width: float, wall_height: float, friction: float = 0.5,
                  wall_friction: float = 0.0, slop: float = 0.005, iterations: int = 20,
-                 shape_tolerance: float = 0.0):
+                 shape_tolerance: float = 0.0, hull_tolerance: float = 0.0, hash_cell: float = 0.0):
+        for name, val in (("width", width), ("wall_height", wall_height), ("slop", slop)):
+            if not (isinstance(val, numbers.Real) and val > 0):
+                raise ValueError(f"World {name} must be a positive length, got {val!r}.")
+        for name, val in (("shape_tolerance", shape_tolerance), ("hull_tolerance", hull_tolerance),
+                          ("hash_cell", hash_cell)):
+            if not (isinstance(val, numbers.Real) and val >= 0):
+                raise ValueError(f"World {name} must be a non-negative number, got {val!r}.")
         self.width = float(width)
         self.shape_tolerance = float(shape_tolerance)
+        self.hull_tolerance = float(hull_tolerance)
+        self.hash_cell = float(hash_cell)
+        self._hash_count = 0
+        self.n_shapes = 0
         self.space = pymunk.Space()
         self.space.gravity = (0.0, 0.0)
         self.space.sleep_time_threshold = math.inf          # no sleeping
@@ -156,8 +172,9 @@ class World:
                   mass=None, moment=None, generation=0, eps=math.inf, parent=-1) -> Grain:
         """Add a grain whose polygon `vertices` is given in its body frame (origin: centroid).
 
-        Non-convex polygons become several convex shapes on the one body. mass defaults to the
-        area (density 1), moment to the polygon's polar moment × density.
+        Non-convex polygons become a few convex shapes on the one body (`convex_cover` within
+        hull_tolerance). mass defaults to the area (density 1), moment to the polygon's polar
+        moment × density; the grain's area is its mass (density 1).
         """
         v = np.asarray(vertices, dtype=float)
         area, c, j = polygon_mass_properties(v)
@@ -171,12 +188,14 @@ class World:
         body.velocity = (float(velocity[0]), float(velocity[1]))
         body.angular_velocity = float(angular_velocity)
         shapes = []
-        for piece in convex_pieces(self.collision_polygon(v)):
+        for piece in convex_cover(self.collision_polygon(v), self.hull_tolerance):
             s = pymunk.Poly(body, [tuple(p) for p in piece])
             s.friction = self.grain_friction
             s.elasticity = 0.0
             shapes.append(s)
         self.space.add(body, *shapes)
+        self.n_shapes += len(shapes)
+        self._size_hash()
         g = Grain(gid=self.next_gid, body=body, vertices=v, area=float(mass), generation=generation,
                   eps=float(eps), parent=parent, shapes=shapes)
         self.next_gid += 1
@@ -195,7 +214,15 @@ class World:
 
     def remove_grain(self, g: Grain):
         self.space.remove(g.body, *g.shapes)
+        self.n_shapes -= len(g.shapes)
         del self.grains[g.body.id]
+
+    def _size_hash(self):
+        """With a spatial hash: keep its table at 10-20 cells per shape (pymunk's advice is about
+        10), resized by doubling as fragments are added."""
+        if self.hash_cell > 0 and self.n_shapes * 10 > self._hash_count:
+            self._hash_count = max(1000, 20 * self.n_shapes)
+            self.space.use_spatial_hash(self.hash_cell, self._hash_count)
 
     # --- stepping -----------------------------------------------------------------------------
     def set_timestep(self, dt: float, bias: float, damping: float):

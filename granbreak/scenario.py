@@ -87,6 +87,8 @@ SCHEMA: dict[str, dict[str, tuple]] = {
                                                         # over a fragment's; 0: exact pieces
         "hash_cell": (float, 0.0, _nonneg),             # spatial-hash cell / d_small; 0: pymunk's
                                                         # bounding-box tree
+        "d_scale": (float, 0.0, lambda v: 0 <= v <= 1),  # density scaling below d_scale·d_small
+                                                        # (time step of that size); 0: off
     },
     "material": {
         "nu": (float, 0.2, lambda v: -1 < v < 0.5),

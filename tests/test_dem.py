@@ -391,3 +391,50 @@ def test_world_rejects_bad_arguments_by_name(kw, name):
     args.update(kw)
     with pytest.raises(ValueError, match=name):
         World(**args)
+
+
+def test_density_scaling_fine_fragments_momentum_kept_energy_not_raised():
+    """numerics.d_scale = 1: fragments finer than d_small get inertia density (d_small/d)², the
+    time step follows d_small instead of the finest fragment; areas stay exact, the momentum of
+    the replaced grain is kept exactly and its kinetic energy is not raised."""
+    from shapely.geometry import Polygon, box as sbox
+    from granbreak.records import Verdict
+    from fake_model import FakeBreakageModel
+    sc = scenario.load("oedometer_small").replace(packing={"n_grains": 20}, numerics={"d_scale": 1.0},
+                                                  output={"progress": False})
+    oed = Oedometer(sc, model_factory=FakeBreakageModel)
+    oed.build()
+    w = oed.world
+    d_small = sc["packing"]["d_small"] / oed.length
+    assert w.d_scale == pytest.approx(d_small)
+    g = max(w.grains.values(), key=lambda g: g.area)
+    assert g.body.mass == g.area                          # initial grains are never finer than d_small
+    g.body.velocity, g.body.angular_velocity = (0.3, -0.2), 1.7
+    m, ke0 = g.body.mass, 0.5 * g.body.mass * 0.13 + 0.5 * g.body.moment * 1.7 ** 2
+    p0 = m * np.array([0.3, -0.2])
+    poly = Polygon(g.vertices * oed.length)
+    x0, y0, x1, y1 = poly.bounds
+    xm, ym = (x0 + x1) / 2, (y0 + y1) / 2
+    frags = [np.asarray(poly.intersection(sbox(*b)).exterior.coords)[:-1]
+             for b in ((x0, y0, xm, ym), (xm, y0, x1, ym), (xm, ym, x1, y1), (x0, ym, xm, y1))]
+    area0 = w.solid_area()
+    oed.replace(g, Verdict(broken=True, load_factor=0.5, fragments=frags), stage=0)
+    new = [x for x in w.grains.values() if x.parent == g.gid]
+    assert len(new) == 4 and sum(x.d < d_small for x in new) >= 2
+    assert w.solid_area() == pytest.approx(area0, rel=1e-14)              # areas exact
+    for x in new:                                                          # ρ = (d_small / d)²
+        rho = (d_small / x.d) ** 2 if x.d < d_small else 1.0
+        assert x.body.mass == pytest.approx(x.area * rho, rel=1e-12)
+        j = rp.polygon_mass_properties(x.vertices)[2]
+        assert x.body.moment == pytest.approx(j * rho, rel=1e-9)
+    p1 = sum(x.body.mass * np.array(x.body.velocity) for x in new)
+    np.testing.assert_allclose(p1, p0, rtol=1e-12, atol=1e-15)
+    ke1 = sum(0.5 * x.body.mass * x.body.velocity.dot(x.body.velocity)
+              + 0.5 * x.body.moment * x.body.angular_velocity ** 2 for x in new)
+    assert ke1 <= ke0 * (1 + 1e-12)
+    assert oed.result.conservation["momentum_rel_change"] < 1e-12
+    assert oed.result.conservation["max_ke_increase"] <= 0
+    # the time step is d_small's, not the finest fragment's
+    oed.set_stage_dt(1.0)
+    assert w.dt == pytest.approx(oed._timestep(1.0, d_small), rel=1e-14)
+    assert min(x.d for x in w.grains.values()) < d_small

@@ -130,7 +130,8 @@ class Oedometer:
         return World(width, wall_height, friction=p["friction"], wall_friction=p["wall_friction"],
                      slop=n["slop"] * p["d_small"] / self.length, iterations=n["iterations"],
                      shape_tolerance=n["shape_tolerance"] * n["slop"] * p["d_small"] / self.length,
-                     hull_tolerance=n["hull_tolerance"], hash_cell=n["hash_cell"] * p["d_small"] / self.length)
+                     hull_tolerance=n["hull_tolerance"], hash_cell=n["hash_cell"] * p["d_small"] / self.length,
+                     d_scale=n["d_scale"] * p["d_small"] / self.length)
 
     def _timestep(self, sigma_int, d_min_int):
         """dt with σ dt²/(ρ d_min²) = dt_factor (ρ = 1)."""
@@ -165,7 +166,10 @@ class Oedometer:
 
     # --- relaxation ---------------------------------------------------------------------------
     def _d_min(self):
-        return max(min(g.d for g in self.world.grains.values()), self.d_floor)
+        """The diameter that sets the time step: the smallest grain's, but not below d_floor nor
+        below the density-scaling diameter (finer grains are made heavier to match it)."""
+        w = self.world
+        return max(min(g.d for g in w.grains.values()), self.d_floor, w.d_scale)
 
     def set_stage_dt(self, sigma_int):
         n = self.sc["numerics"]
@@ -326,11 +330,15 @@ class Oedometer:
         scale = g.area / total                               # mass exactly conserved
         d_phys = replacement.equivalent_diameter([fb.area for fb in bodies]) * self.length
         eps = self.eps_of(d_phys)
+        rho_parent = b.mass / g.area                         # 1 unless density-scaled
         w.remove_grain(g)
         new = []
         for fb, e in zip(bodies, eps):
-            new.append(w.add_grain(fb.vertices, fb.position, fb.angle, fb.velocity,
-                                   fb.angular_velocity, mass=fb.mass * scale,
+            # a density-scaled fragment keeps the momentum its area had in the parent (so total
+            # momentum is kept, and kinetic energy can only drop): velocities × ρ_parent / ρ
+            k = rho_parent / w.inertia_density(fb.mass * scale)
+            new.append(w.add_grain(fb.vertices, fb.position, fb.angle, fb.velocity * k,
+                                   fb.angular_velocity * k, mass=fb.mass * scale,
                                    moment=fb.moment * scale, generation=g.generation + 1,
                                    eps=e, parent=g.gid))
         ke1 = sum(0.5 * n.body.mass * n.body.velocity.dot(n.body.velocity)

@@ -97,23 +97,27 @@ class World:
     distance (internal length); hull_tolerance: a non-convex grain collides as a few convex pieces
     whose areas exceed its own by at most this fraction (`replacement.convex_cover`; 0: exact
     pieces); hash_cell: > 0, pymunk's spatial hash with this cell size (internal length) as broad
-    phase instead of its bounding-box tree.
+    phase instead of its bounding-box tree; d_scale: > 0, density scaling — a grain of
+    area-equivalent diameter d < d_scale gets the inertia density (d_scale/d)², so that its
+    critical time step (∝ d √ρ) is that of a grain of diameter d_scale (internal length).
     """
 
     def __init__(self, width: float, wall_height: float, friction: float = 0.5,
                  wall_friction: float = 0.0, slop: float = 0.005, iterations: int = 20,
-                 shape_tolerance: float = 0.0, hull_tolerance: float = 0.0, hash_cell: float = 0.0):
+                 shape_tolerance: float = 0.0, hull_tolerance: float = 0.0, hash_cell: float = 0.0,
+                 d_scale: float = 0.0):
         for name, val in (("width", width), ("wall_height", wall_height), ("slop", slop)):
             if not (isinstance(val, numbers.Real) and val > 0):
                 raise ValueError(f"World {name} must be a positive length, got {val!r}.")
         for name, val in (("shape_tolerance", shape_tolerance), ("hull_tolerance", hull_tolerance),
-                          ("hash_cell", hash_cell)):
+                          ("hash_cell", hash_cell), ("d_scale", d_scale)):
             if not (isinstance(val, numbers.Real) and val >= 0):
                 raise ValueError(f"World {name} must be a non-negative number, got {val!r}.")
         self.width = float(width)
         self.shape_tolerance = float(shape_tolerance)
         self.hull_tolerance = float(hull_tolerance)
         self.hash_cell = float(hash_cell)
+        self.d_scale = float(d_scale)
         self._hash_count = 0
         self.n_shapes = 0
         self.space = pymunk.Space()
@@ -174,7 +178,8 @@ class World:
 
         Non-convex polygons become a few convex shapes on the one body (`convex_cover` within
         hull_tolerance). mass defaults to the area (density 1), moment to the polygon's polar
-        moment × density; the grain's area is its mass (density 1).
+        moment × density; the grain's area is its mass (density 1). Below d_scale the body's
+        mass and moment are these times `inertia_density` (the grain's area stays its mass).
         """
         v = np.asarray(vertices, dtype=float)
         area, c, j = polygon_mass_properties(v)
@@ -182,7 +187,8 @@ class World:
             mass = area
         if moment is None:
             moment = j * mass / area
-        body = pymunk.Body(float(mass), float(moment))
+        rho = self.inertia_density(mass)
+        body = pymunk.Body(float(mass) * rho, float(moment) * rho)
         body.position = (float(position[0]), float(position[1]))
         body.angle = float(angle)
         body.velocity = (float(velocity[0]), float(velocity[1]))
@@ -201,6 +207,13 @@ class World:
         self.next_gid += 1
         self.grains[body.id] = g
         return g
+
+    def inertia_density(self, area: float) -> float:
+        """Density scaling factor of a grain of this area: (d_scale/d)² below d_scale, else 1."""
+        if self.d_scale <= 0:
+            return 1.0
+        d = equivalent_diameter(area)
+        return 1.0 if d >= self.d_scale else (self.d_scale / d) ** 2
 
     def collision_polygon(self, v: np.ndarray) -> np.ndarray:
         """The polygon simplified within shape_tolerance (Douglas–Peucker, topology kept)."""

@@ -156,9 +156,11 @@ def bare_space(oed) -> tuple[pymunk.Space, pymunk.Body]:
     return s, pb
 
 
-def overhead(n_grains: int, steps: int, rounds: int, log=print) -> dict:
+def overhead(n_grains: int, steps: int, rounds: int, numerics=None, log=print) -> dict:
+    t0 = time.perf_counter()
     pk, gens = late_packing(n_grains)
-    oed = granbreak_world(pk, steps)
+    oed = granbreak_world(pk, steps, numerics)
+    log(f"  packing of {len(pk.polygons)} grains and its world built in {time.perf_counter() - t0:.0f} s")
     space, piston = bare_space(oed)
     w = oed.world
     n_shapes = sum(len(g.shapes) for g in w.grains.values())
@@ -166,22 +168,22 @@ def overhead(n_grains: int, steps: int, rounds: int, log=print) -> dict:
     force = -1.0 * w.width
     dt = w.dt
     t_gb, t_bare = [], []
-    for r in range(rounds):                              # interleaved rounds, median per step
-        t0 = time.perf_counter()
-        oed.relax(1.0)
-        t_gb.append((time.perf_counter() - t0) / steps)
-        t0 = time.perf_counter()
+    for r in range(rounds):                  # interleaved rounds, median per step; CPU time of
+        t0 = time.process_time()             # this process (both are single-threaded), which
+        oed.relax(1.0)                       # the other load on a shared machine disturbs less
+        t_gb.append((time.process_time() - t0) / steps)
+        t0 = time.process_time()
         for _ in range(steps):
             piston.force = (0.0, force)
             space.step(dt)
-        t_bare.append((time.perf_counter() - t0) / steps)
+        t_bare.append((time.process_time() - t0) / steps)
         log(f"  round {r}: granbreak {1e3 * t_gb[-1]:.1f} ms/step, bare {1e3 * t_bare[-1]:.1f} ms/step")
     gb_ms, bare_ms = 1e3 * statistics.median(t_gb), 1e3 * statistics.median(t_bare)
     return dict(n=len(w.grains), shapes_per_grain=n_shapes / len(w.grains), d_ratio=float(d.max() / d.min()),
                 generations=int(max(gens)), granbreak_ms=gb_ms, bare_ms=bare_ms, ratio=gb_ms / bare_ms)
 
 
-def exponent(sizes=(20, 40, 80), log=print) -> dict:
+def exponent(sizes=(40, 80, 160), log=print) -> dict:
     base = scenario.load("oedometer_small").replace(breakage={"control": False}, output={"progress": False},
                                                     loading={"n_stages": 4})
     rows = []
@@ -207,7 +209,7 @@ def main(argv=None):
     ap.add_argument("--grains", type=int, default=20000)
     ap.add_argument("--steps", type=int, default=60, help="steps per timed round")
     ap.add_argument("--rounds", type=int, default=3)
-    ap.add_argument("--sizes", default="20,40,80", help="initial grain counts of the exponent runs")
+    ap.add_argument("--sizes", default="40,80,160", help="initial grain counts of the exponent runs")
     ap.add_argument("--skip", default="", help="comma list of parts to skip: overhead, exponent")
     ap.add_argument("--json", help="write the target rows here")
     ns = ap.parse_args(argv)

@@ -143,8 +143,12 @@ def strength(d, eps: float, b: float = 0.0, d_ref: float | None = None, weibull_
 
 def _turns(v: np.ndarray) -> np.ndarray:
     """Cross products of consecutive edges of a closed polygon (n,)."""
-    e = np.roll(v, -1, axis=0) - v
-    return e[:, 0] * np.roll(e[:, 1], -1) - e[:, 1] * np.roll(e[:, 0], -1)
+    e = np.empty_like(v)                      # edges, without np.roll (its overhead dominated
+    e[:-1] = v[1:] - v[:-1]                   # the convex decomposition of a 20 000-grain packing)
+    e[-1] = v[0] - v[-1]
+    f = np.empty_like(e)
+    f[:-1], f[-1] = e[1:], e[0]
+    return e[:, 0] * f[:, 1] - e[:, 1] * f[:, 0]
 
 
 def is_convex(v: np.ndarray, rtol: float = 1e-9) -> bool:
@@ -207,10 +211,10 @@ def convex_pieces(v: np.ndarray, rtol: float = 1e-9) -> list[np.ndarray]:
 
 def convex_hull(points: np.ndarray) -> np.ndarray:
     """Convex hull (k,2) of points (n,2), counter-clockwise, collinear points dropped (Andrew's
-    monotone chain)."""
-    p = np.unique(np.asarray(points, dtype=float), axis=0)        # sorted by x, then y
+    monotone chain; plain Python, which beats numpy on the few dozen points of a grain)."""
+    p = sorted(set(map(tuple, np.asarray(points, dtype=float).tolist())))
     if len(p) < 3:
-        return p
+        return np.array(p)
 
     def chain(pts):
         out = []
@@ -249,24 +253,34 @@ def convex_cover(v: np.ndarray, tolerance: float) -> list[np.ndarray]:
     extra = polygon_area(hull) - polygon_area(v)
     if extra <= budget:
         return [hull]
-    # (vertices, hull area, polygon area covered)
-    ps = [(p, polygon_area(p), polygon_area(p)) for p in pieces]
+    ps = [(p, polygon_area(p)) for p in pieces]           # (vertices, hull area)
+    pair = {}                                             # (i, j) -> (cost, hull, hull area)
+
+    def merge_cost(i, j):
+        h = convex_hull(np.vstack([ps[i][0], ps[j][0]]))
+        ha = polygon_area(h)
+        return ha - ps[i][1] - ps[j][1], h, ha            # new excess minus the two old ones
+
+    alive = set(range(len(ps)))
+    for i in alive:
+        for j in alive:
+            if i < j:
+                pair[i, j] = merge_cost(i, j)
     used = 0.0
-    while len(ps) > 2:
-        best = None
-        for i in range(len(ps)):
-            for j in range(i + 1, len(ps)):
-                h = convex_hull(np.vstack([ps[i][0], ps[j][0]]))
-                ha = polygon_area(h)
-                cost = ha - ps[i][1] - ps[j][1]            # new excess minus the two old ones
-                if best is None or cost < best[0]:
-                    best = (cost, i, j, h, ha)
-        cost, i, j, h, ha = best
+    while len(alive) > 2:
+        (i, j), (cost, h, ha) = min(pair.items(), key=lambda kv: (kv[1][0], kv[0]))
         if used + cost > budget:
             break
         used += cost
-        ps = [p for k, p in enumerate(ps) if k not in (i, j)] + [(h, ha, ps[i][2] + ps[j][2])]
-    return [p for p, _, _ in ps]
+        alive -= {i, j}
+        pair = {k: v for k, v in pair.items() if i not in k and j not in k}
+        ps.append((h, ha))
+        n = len(ps) - 1
+        for k in alive:
+            pair[k, n] = merge_cost(k, n)
+        alive.add(n)
+    ps = [ps[k] for k in sorted(alive)]
+    return [p for p, _ in ps]
 
 
 def _ccw(v: np.ndarray) -> np.ndarray:

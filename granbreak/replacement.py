@@ -7,8 +7,9 @@ angular velocity ω, and moves with the parent's velocity field v + ω × r. Mas
 exactly (parallel-axis theorem): replacement never injects energy.
 
 Also: the strength of a fragment (`strength`, the formula behind `Material.strength`: size law
-ε(d) = ε (d/d_ref)^(−b) with optional Weibull scatter), and a convex decomposition for non-convex fragments (a physics engine collides convex
-shapes only).
+ε(d) = ε (d/d_ref)^(−b) with optional Weibull scatter), and a convex decomposition for non-convex
+fragments (a physics engine collides convex shapes only): exact (`convex_pieces`) or a cover of fewer
+convex pieces whose area exceeds the polygon's by at most a stated fraction (`convex_cover`).
 """
 from __future__ import annotations
 
@@ -127,8 +128,12 @@ def kinetic_energy(bodies) -> float:
 
 def _turns(v: np.ndarray) -> np.ndarray:
     """Cross products of consecutive edges of a closed polygon (n,)."""
-    e = np.roll(v, -1, axis=0) - v
-    return e[:, 0] * np.roll(e[:, 1], -1) - e[:, 1] * np.roll(e[:, 0], -1)
+    e = np.empty_like(v)                      # edges, without np.roll (its overhead dominated
+    e[:-1] = v[1:] - v[:-1]                   # the convex decomposition of a 20 000-grain packing)
+    e[-1] = v[0] - v[-1]
+    f = np.empty_like(e)
+    f[:-1], f[-1] = e[1:], e[0]
+    return e[:, 0] * f[:, 1] - e[:, 1] * f[:, 0]
 
 
 def is_convex(v: np.ndarray, rtol: float = 1e-9) -> bool:
@@ -187,6 +192,80 @@ def convex_pieces(v: np.ndarray, rtol: float = 1e-9) -> list[np.ndarray]:
                     grown = True
                     break
     return [v[ids] for ids, ok in zip(pieces, alive) if ok]
+
+
+def convex_hull(points: np.ndarray) -> np.ndarray:
+    """Convex hull (k,2) of points (n,2), counter-clockwise, collinear points dropped (Andrew's
+    monotone chain; plain Python, which beats numpy on the few dozen points of a grain)."""
+    p = sorted(set(map(tuple, np.asarray(points, dtype=float).tolist())))
+    if len(p) < 3:
+        return np.array(p)
+
+    def chain(pts):
+        out = []
+        for q in pts:
+            while len(out) >= 2 and ((out[-1][0] - out[-2][0]) * (q[1] - out[-2][1])
+                                     - (out[-1][1] - out[-2][1]) * (q[0] - out[-2][0])) <= 0:
+                out.pop()
+            out.append(q)
+        return out[:-1]
+
+    return np.array(chain(p) + chain(p[::-1]))
+
+
+def convex_cover(v: np.ndarray, tolerance: float) -> list[np.ndarray]:
+    """Few convex CCW pieces whose union contains the simple polygon v and whose areas add up to
+    at most (1 + tolerance) × its area.
+
+    Starts from the exact `convex_pieces` and greedily replaces two pieces by the convex hull of
+    both, cheapest first, while the area added over all merges stays within tolerance × area. The
+    added area is counted as hull area − polygon area the hull covers, which also counts where
+    hulls overlap each other: the union exceeds the polygon by at most that. tolerance = 0: the
+    exact decomposition; a polygon whose own hull is within tolerance: its hull alone.
+
+    Why: a physics engine pays per shape (oedometer fragments average 2.9 exact pieces; a step
+    on them costs 1.8× a step on one shape per grain), while what the collision outline adds
+    to a grain is bounded here. Mass, moment and area stay those of the exact polygon.
+    """
+    if not (tolerance >= 0):
+        raise ValueError(f"tolerance must be a non-negative area fraction, got {tolerance!r}.")
+    pieces = convex_pieces(v)
+    if tolerance == 0 or len(pieces) == 1:
+        return pieces
+    v = _ccw(np.asarray(v, dtype=float))
+    budget = tolerance * polygon_area(v)
+    hull = convex_hull(v)
+    extra = polygon_area(hull) - polygon_area(v)
+    if extra <= budget:
+        return [hull]
+    ps = [(p, polygon_area(p)) for p in pieces]           # (vertices, hull area)
+    pair = {}                                             # (i, j) -> (cost, hull, hull area)
+
+    def merge_cost(i, j):
+        h = convex_hull(np.vstack([ps[i][0], ps[j][0]]))
+        ha = polygon_area(h)
+        return ha - ps[i][1] - ps[j][1], h, ha            # new excess minus the two old ones
+
+    alive = set(range(len(ps)))
+    for i in alive:
+        for j in alive:
+            if i < j:
+                pair[i, j] = merge_cost(i, j)
+    used = 0.0
+    while len(alive) > 2:
+        (i, j), (cost, h, ha) = min(pair.items(), key=lambda kv: (kv[1][0], kv[0]))
+        if used + cost > budget:
+            break
+        used += cost
+        alive -= {i, j}
+        pair = {k: v for k, v in pair.items() if i not in k and j not in k}
+        ps.append((h, ha))
+        n = len(ps) - 1
+        for k in alive:
+            pair[k, n] = merge_cost(k, n)
+        alive.add(n)
+    ps = [ps[k] for k in sorted(alive)]
+    return [p for p, _ in ps]
 
 
 def _ccw(v: np.ndarray) -> np.ndarray:

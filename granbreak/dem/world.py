@@ -11,6 +11,7 @@ arbiter's total impulse acts on its body A, the opposite on body B.
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -20,7 +21,7 @@ import pymunk.batch as pb
 import shapely
 from shapely.geometry import Polygon
 
-from granbreak.replacement import area_diameter, convex_pieces, polygon_area, polygon_mass_properties
+from granbreak.replacement import area_diameter, convex_cover, polygon_area, polygon_mass_properties
 
 # pymunk.batch writes the float fields asked for in the order its enums declare them (7.4 declares
 # ANGLE before POSITION, 7.3 after), so the columns are worked out from the enum, not assumed.
@@ -92,14 +93,33 @@ class World:
     width: box inner width; wall_height: height of the side walls; friction: grain–grain
     coefficient; wall_friction: grain–wall/piston coefficient (pymunk multiplies the two shapes'
     frictions, so grains carry √friction); slop: collision_slop (internal length);
-    iterations: solver iterations.
+    iterations: solver iterations; shape_tolerance: collision outlines simplified within this
+    distance (internal length); hull_tolerance: a non-convex grain collides as a few convex pieces
+    whose areas exceed its own by at most this fraction (`replacement.convex_cover`; 0: exact
+    pieces); hash_cell: > 0, pymunk's spatial hash with this cell size (internal length) as broad
+    phase instead of its bounding-box tree; d_scale: > 0, density scaling — a grain of
+    area-equivalent diameter d < d_scale gets the inertia density (d_scale/d)², so that its
+    critical time step (∝ d √ρ) is that of a grain of diameter d_scale (internal length).
     """
 
     def __init__(self, width: float, wall_height: float, friction: float = 0.5,
                  wall_friction: float = 0.0, slop: float = 0.005, iterations: int = 20,
-                 shape_tolerance: float = 0.0):
+                 shape_tolerance: float = 0.0, hull_tolerance: float = 0.0, hash_cell: float = 0.0,
+                 d_scale: float = 0.0):
+        for name, val in (("width", width), ("wall_height", wall_height), ("slop", slop)):
+            if not (isinstance(val, numbers.Real) and val > 0):
+                raise ValueError(f"World {name} must be a positive length, got {val!r}.")
+        for name, val in (("shape_tolerance", shape_tolerance), ("hull_tolerance", hull_tolerance),
+                          ("hash_cell", hash_cell), ("d_scale", d_scale)):
+            if not (isinstance(val, numbers.Real) and val >= 0):
+                raise ValueError(f"World {name} must be a non-negative number, got {val!r}.")
         self.width = float(width)
         self.shape_tolerance = float(shape_tolerance)
+        self.hull_tolerance = float(hull_tolerance)
+        self.hash_cell = float(hash_cell)
+        self.d_scale = float(d_scale)
+        self._hash_count = 0
+        self.n_shapes = 0
         self.space = pymunk.Space()
         self.space.gravity = (0.0, 0.0)
         self.space.sleep_time_threshold = math.inf          # no sleeping
@@ -157,8 +177,10 @@ class World:
                   mass=None, moment=None, generation=0, eps=math.inf, parent=-1) -> Grain:
         """Add a grain whose polygon `vertices` is given in its body frame (origin: centroid).
 
-        Non-convex polygons become several convex shapes on the one body. mass defaults to the
-        area (density 1), moment to the polygon's polar moment × density.
+        Non-convex polygons become a few convex shapes on the one body (`convex_cover` within
+        hull_tolerance). mass defaults to the area (density 1), moment to the polygon's polar
+        moment × density; the grain's area is its mass (density 1). Below d_scale the body's
+        mass and moment are these times `inertia_density` (the grain's area stays its mass).
         """
         v = np.asarray(vertices, dtype=float)
         area, c, j = polygon_mass_properties(v)
@@ -166,23 +188,33 @@ class World:
             mass = area
         if moment is None:
             moment = j * mass / area
-        body = pymunk.Body(float(mass), float(moment))
+        rho = self.inertia_density(mass)
+        body = pymunk.Body(float(mass) * rho, float(moment) * rho)
         body.position = (float(position[0]), float(position[1]))
         body.angle = float(angle)
         body.velocity = (float(velocity[0]), float(velocity[1]))
         body.angular_velocity = float(angular_velocity)
         shapes = []
-        for piece in convex_pieces(self.collision_polygon(v)):
+        for piece in convex_cover(self.collision_polygon(v), self.hull_tolerance):
             s = pymunk.Poly(body, [tuple(p) for p in piece])
             s.friction = self.grain_friction
             s.elasticity = 0.0
             shapes.append(s)
         self.space.add(body, *shapes)
+        self.n_shapes += len(shapes)
+        self._size_hash()
         g = Grain(gid=self.next_gid, body=body, vertices=v, area=float(mass), generation=generation,
                   eps=float(eps), parent=parent, shapes=shapes)
         self.next_gid += 1
         self.grains[body.id] = g
         return g
+
+    def inertia_density(self, area: float) -> float:
+        """Density scaling factor of a grain of this area: (d_scale/d)² below d_scale, else 1."""
+        if self.d_scale <= 0:
+            return 1.0
+        d = area_diameter(area)
+        return 1.0 if d >= self.d_scale else (self.d_scale / d) ** 2
 
     def collision_polygon(self, v: np.ndarray) -> np.ndarray:
         """The polygon simplified within shape_tolerance (Douglas–Peucker, topology kept)."""
@@ -196,7 +228,15 @@ class World:
 
     def remove_grain(self, g: Grain):
         self.space.remove(g.body, *g.shapes)
+        self.n_shapes -= len(g.shapes)
         del self.grains[g.body.id]
+
+    def _size_hash(self):
+        """With a spatial hash: keep its table at 10-20 cells per shape (pymunk's advice is about
+        10), resized by doubling as fragments are added."""
+        if self.hash_cell > 0 and self.n_shapes * 10 > self._hash_count:
+            self._hash_count = max(1000, 20 * self.n_shapes)
+            self.space.use_spatial_hash(self.hash_cell, self._hash_count)
 
     # --- stepping -----------------------------------------------------------------------------
     def set_timestep(self, dt: float, bias: float, damping: float):

@@ -3,21 +3,51 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import json
 import sys
 import time
 
 
 def _run(ns) -> int:
     from granbreak import scenario
-    from granbreak.dem import run_scenario
-    sc = scenario.load(ns.scenario)
-    out = ns.out or f"out/{sc.name}"
+    from granbreak.dem import checkpoint, run_scenario
+    from granbreak.dem.faults import DEMFault
+    from granbreak.dem.run import check_out, run_status
+    resume = ns.resume is not None
+    if resume:
+        if ns.scenario is not None or ns.out is not None:
+            raise ValueError("--resume DIR takes the scenario and the output directory from DIR; "
+                             "give no SCENARIO and no --out with it.")
+        out = check_out(ns.resume, resume=True)
+        state = checkpoint.read(out)
+        if state is None and run_status(out) is None:
+            raise ValueError(f"--resume {ns.resume!r}: no checkpoint.pkl and no run.json there; "
+                             f"nothing to resume.")
+        if state is not None:
+            sc = scenario.validate(state["scenario"], state["source"])
+        else:                                   # stopped before its first stage ended: start over
+            info = json.loads((out / "run.json").read_text())
+            sc = scenario.validate(info["scenario"], info.get("source", str(out / "run.json")))
+    else:
+        sc = scenario.load(ns.scenario)
+        out = check_out(ns.out if ns.out is not None else f"out/{sc.name}")
+    progress = False if ns.quiet else None      # None: the scenario's [output] progress
     t0 = time.perf_counter()
-    res, sm, ctrl, csm = run_scenario(sc, out, progress=not ns.quiet)
+    try:
+        res, sm, ctrl, csm = run_scenario(sc, out, progress=progress, resume=resume)
+    except KeyboardInterrupt:
+        print(f"granbreak: interrupted; the completed stages are in {out}/ (run.json status "
+              f"'interrupted'); continue with: granbreak run --resume {out}", file=sys.stderr)
+        return 130
+    except DEMFault as fault:
+        print(f"granbreak: {fault}; run stopped, state in {out}/fault.pkl and fault.png "
+              f"(run.json status 'failed')", file=sys.stderr)
+        return 1
     wall = time.perf_counter() - t0
     c = res.conservation
     print(f"{sc.name}: {len(res.stages)} stages, {res.n_parents} breakages "
-          f"({res.n_initial} -> {res.stages[-1].n_grains} grains), wall time {wall:.1f} s")
+          f"({res.n_initial} -> {res.stages[-1].n_grains} grains), wall time {wall:.1f} s"
+          + (f" (resumed at stage {res.resumed_at[-1]})" if res.resumed_at else ""))
     print(f"  final e = {sm['final_void_ratio']:.4f}"
           + (f" (unbreakable control {csm['final_void_ratio']:.4f})" if csm else ""))
     print(f"  NCL slope d log e / d log sigma past yield (stage {sm['yield_stage']}): "
@@ -25,6 +55,10 @@ def _run(ns) -> int:
           f"{sm['fractal_dimension']:.3f}")
     print(f"  conservation: area_rel_error {c['area_rel_error']:.2e}, momentum_rel_change "
           f"{c['momentum_rel_change']:.2e}, max_ke_increase {c['max_ke_increase']:.2e} J")
+    unbalanced = [s.stage for s in res.stages if not s.balanced]
+    if unbalanced:
+        print(f"  NOT BALANCED: stage(s) {unbalanced} ended at max_cycles with grains still "
+              f"breaking (ncl.csv balanced = False)")
     print(f"  outputs in {out}/")
     return 0
 
@@ -37,7 +71,10 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("scenario", nargs="?", default=None,
                    help="TOML file or packaged scenario name (default: oedometer)")
     r.add_argument("--out", default=None, help="output directory (default: out/<scenario name>)")
-    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument("--quiet", action="store_true", help="no progress bar (overrides [output] "
+                   "progress)")
+    r.add_argument("--resume", default=None, metavar="DIR",
+                   help="continue the run in DIR from its last completed stage")
     r.set_defaults(func=_run)
     # listed for --help; main() hands `granbreak disc ...` to granbreak.disc_cli's own parser
     sub.add_parser("disc", help="single-particle (disc) figures: granbreak disc [NAMES...] --out DIR",
@@ -46,15 +83,27 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    """The command; an expected failure is one line on stderr and a non-zero exit: 2 bad input
+    or output location, 1 a DEM fault or an error inside the run, 130 Ctrl-C."""
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
         if argv[:1] == ["disc"]:              # its own parser: options may come first
             return importlib.import_module("granbreak.disc_cli").main(argv[1:]) or 0
         ns = parser().parse_args(argv)
         return ns.func(ns) or 0
-    except ValueError as err:
+    except (ValueError, TypeError) as err:
         print(f"granbreak: error: {err}", file=sys.stderr)
         return 2
+    except OSError as err:
+        print(f"granbreak: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("granbreak: interrupted", file=sys.stderr)
+        return 130
+    except Exception as err:                  # noqa: BLE001 — one line; run.json keeps the traceback
+        print(f"granbreak: error inside the run: {type(err).__name__}: {err} (traceback in the "
+              f"output directory's run.json when the run had started)", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

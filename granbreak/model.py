@@ -42,6 +42,15 @@ class _Shape:
         loaded = np.flatnonzero(t)
         return (self._map[:, loaded] @ t[loaded]).reshape(-1, 3)
 
+    def prime(self, checks: int):
+        """Hold what `checks` earlier checks would have left (the interior maps after one, the
+        traction map after two or more), so the next check is computed as it would have been."""
+        if checks >= 1 and self._map is None and self._maps is None:
+            self._maps = self.op.interior_maps(self.grid.points, per_element=True)
+        if checks >= 2 and self._map is None:
+            self._map = np.asfortranarray(self.op.element_traction_map(*self._maps))
+            self._maps = None
+
     @property
     def nbytes(self) -> int:
         """Most memory the shape will hold [bytes] (the interior maps kept after its first check),
@@ -113,6 +122,19 @@ class BreakageModel:
         """Verdicts for a list of (vertices, contacts, eps) — the checks of one DEM step."""
         with bem.one_blas_thread():
             return [self.check(*item) for item in items]
+
+    def prime(self, items) -> None:
+        """Warm the shape cache for a resumed DEM run: items (vertices, checks), the number of
+        checks each shape has had. A shape's first check and its later ones compute the stress
+        by different products (equal to ~1e-15 relative, not bitwise), so a cold model would
+        give last-bit different load factors from the model of the uninterrupted run."""
+        if self.criterion != "landscape":
+            return
+        with bem.one_blas_thread():
+            for vertices, checks in items:
+                if int(checks) >= 1:
+                    as_polygon(vertices)
+                    self._shape(vertices).prime(int(checks))
 
     # -- landscape ------------------------------------------------------------------------
     def _shape(self, vertices) -> _Shape:

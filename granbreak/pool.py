@@ -76,6 +76,21 @@ class CheckPool:
             raise error
         return out
 
+    def prime(self, items) -> None:
+        """BreakageModel.prime on the worker that checks each shape; items (vertices, checks)."""
+        parts = [[] for _ in self._conns]
+        for vertices, checks in items:
+            parts[_worker_of(vertices, self.workers)].append((vertices, checks))
+        for conn, part in zip(self._conns, parts):
+            conn.send(("prime", part))
+        for conn in self._conns:
+            try:
+                ok, value = conn.recv()
+            except EOFError:
+                raise RuntimeError("a granbreak check worker died; see its message above.") from None
+            if not ok:
+                raise value
+
     def close(self):
         self._finalizer()
 
@@ -94,9 +109,12 @@ def _worker_of(vertices, workers: int) -> int:
 
 def _serve(conn, material, model_kwargs):
     """Worker loop: lists of (index, (vertices, contacts, eps)) in, (index, ok, verdict or error) out."""
+    import signal
+
     import numba
     from threadpoolctl import threadpool_limits
 
+    signal.signal(signal.SIGINT, signal.SIG_IGN)     # Ctrl-C is the parent's: it closes the pool
     threadpool_limits(1)
     numba.set_num_threads(1)
     model = BreakageModel(material, **model_kwargs)
@@ -108,6 +126,13 @@ def _serve(conn, material, model_kwargs):
             return
         if batch is None:
             return
+        if isinstance(batch, tuple) and batch[0] == "prime":
+            try:
+                model.prime(batch[1])
+                conn.send((True, None))
+            except Exception as e:                     # noqa: BLE001 — handed back to the caller
+                conn.send((False, _picklable(e)))
+            continue
         answers = []
         for k, item in batch:
             try:

@@ -117,6 +117,10 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "snapshots": (int, 3, _nonneg),                 # packing pictures at a few stages
         "progress": (bool, True, None),
     },
+    "faults": {                                         # the run stops with status "failed"
+        "overlap_max": (float, 0.05, _fraction),        # overlap area / solid area
+        "ke_ratio_max": (float, 0.5, _positive),        # 2 KE / (M σ/ρ), when growing
+    },
 }
 
 
@@ -212,20 +216,34 @@ def packaged_names() -> list[str]:
 def load(path_or_name: str | Path | None = None) -> Scenario:
     """Load a scenario from a TOML file path, or by name from the packaged scenarios.
 
-    None loads the embedded default, "oedometer".
+    None loads the embedded default, "oedometer". Only a bare name (no directory part, no
+    `.toml` suffix) looks in the package; anything else is a path and must be an existing file,
+    so a mistyped path is an error instead of a packaged scenario of the same name.
     """
     if path_or_name is None:
         path_or_name = "oedometer"
+    if not isinstance(path_or_name, (str, Path)):
+        raise TypeError(f"scenario must be a file path or a packaged scenario name, "
+                        f"got {type(path_or_name).__name__}.")
+    text_arg = str(path_or_name)
+    if text_arg.strip() == "":
+        raise ValueError("scenario must be a file path or a packaged scenario name, got ''.")
     path = Path(path_or_name)
+    bare = (isinstance(path_or_name, str) and "/" not in text_arg and "\\" not in text_arg
+            and not text_arg.endswith(".toml"))
     if path.is_file():
         text, source = path.read_text(encoding="utf-8"), str(path)
+    elif not bare:
+        what = "is a directory, not a scenario file" if path.is_dir() else "does not exist"
+        hint = (f" (the packaged scenario of that name is '{path.name[:-5]}')"
+                if path.name.endswith(".toml") and path.name[:-5] in packaged_names() else "")
+        raise ValueError(f"Scenario file {text_arg!r} {what}{hint}.")
     else:
-        name = path.name[:-5] if path.name.endswith(".toml") else path.name
-        res = resources.files("granbreak") / "scenarios" / f"{name}.toml"
+        res = resources.files("granbreak") / "scenarios" / f"{text_arg}.toml"
         if not res.is_file():
-            raise ValueError(f"Scenario {str(path_or_name)!r} is neither a file nor a packaged "
+            raise ValueError(f"Scenario {text_arg!r} is neither a file nor a packaged "
                              f"scenario; packaged: {', '.join(packaged_names())}.")
-        text, source = res.read_text(encoding="utf-8"), f"<packaged {name}.toml>"
+        text, source = res.read_text(encoding="utf-8"), f"<packaged {text_arg}.toml>"
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:

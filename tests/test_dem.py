@@ -204,14 +204,14 @@ def test_small_outputs_contract(small_run):
     for name in ("ncl.csv", "psd.csv", "events.csv", "run.json", "ncl.png", "psd.png"):
         assert (out / name).stat().st_size > 0, name
     assert list(read_csv(out / "ncl.csv")[0]) == ["stage", "sigma_v", "void_ratio", "n_grains",
-                                                  "n_events", "relative_breakage"]
+                                                  "n_events", "relative_breakage", "balanced"]
     assert list(read_csv(out / "psd.csv")[0]) == ["stage", "sigma_v", "d", "percent_finer"]
     with open(out / "events.csv") as fh:
         assert fh.readline().strip() == "step,stage,parent,generation,d,load_factor,n_fragments"
     info = json.loads((out / "run.json").read_text())
     assert set(info["conservation"]) >= {"area_rel_error", "momentum_rel_change", "max_ke_increase"}
     assert info["seed"] == small_run["sc"]["packing"]["seed"] and info["versions"]["pymunk"]
-    assert info["scenario"]["name"] == "oedometer_small"
+    assert info["scenario"]["name"] == "oedometer_small" and info["status"] == "complete"
     assert (out / "control" / "ncl.csv").exists()
     assert list(out.glob("packing_stage*.png"))
 

@@ -17,6 +17,7 @@ import numpy as np
 from granbreak import replacement
 from granbreak.geometry import as_polygon
 from granbreak.records import Contact, Material
+from granbreak.dem import checkpoint, faults
 from granbreak.dem.contacts import sanitize
 from granbreak.dem.packing import Packing, auto_width, deposit, grain_shapes
 from granbreak.dem.world import World
@@ -57,6 +58,7 @@ class StageRecord:
     d: np.ndarray               # grain diameters [m]
     area: np.ndarray            # grain areas [m²]
     steps: int
+    balanced: bool = True       # False: the stage hit max_cycles with grains still breaking
 
 
 @dataclass
@@ -80,6 +82,7 @@ class RunResult:
     width: float = 0.0          # m
     packing: Packing | None = None
     wall_time: float = 0.0
+    resumed_at: list = field(default_factory=list)    # stages a resumed run started from
 
 
 class Oedometer:
@@ -111,6 +114,9 @@ class Oedometer:
         self.log = log or (lambda s: print(s, file=sys.stderr))
         self.result = RunResult()
         self.d_floor = max(0.2 * p["d_small"], m["d_min"]) / self.length
+        self.checks: dict[int, int] = {}          # gid -> checks handed to the model (its cache state)
+        self.stage = -1                            # the stage being run (fault messages)
+        self._ke_watch = faults.KineticWatch(scenario["faults"]["ke_ratio_max"])
 
     # --- units --------------------------------------------------------------------------------
     def to_force(self, f_int):
@@ -146,7 +152,8 @@ class Oedometer:
             self.packing = deposit(lambda h: self._world(width, h), polys, width, rng,
                                    p["deposit_steps"], dt, n["bias"], n["damping"])
         pk = self.packing
-        world = self._world(pk.width, pk.top * 1.5 + 5)
+        self.wall_height = pk.top * 1.5 + 5
+        world = self._world(pk.width, self.wall_height)
         d_phys = replacement.equivalent_diameter([replacement.polygon_mass_properties(v)[0]
                                                   for v in pk.polygons]) * self.length
         eps = self.eps_of(d_phys)
@@ -205,9 +212,11 @@ class Oedometer:
         rx = self.sc["relax"]
         w = self.world
         done = 0
+        self._ke_watch.reset()
         while done < rx["max_steps"]:
             w.step(rx["check_every"], sigma_int)
             done += rx["check_every"]
+            self.watch(sigma_int, held=True)
             if after_breakage:
                 ratio = 2 * w.kinetic_energy() / (w.solid_area() * sigma_int)
                 self.result.peak_ke_ratio = max(self.result.peak_ke_ratio, ratio)
@@ -274,6 +283,7 @@ class Oedometer:
         for (g, _, load), v in zip(cand, verdicts):
             if v is not None:
                 g.last_lf, g.last_load = float(v.load_factor), load
+                self.checks[g.gid] = self.checks.get(g.gid, 0) + 1
         broken = [(g, v) for (g, _, _), v in zip(cand, verdicts)
                   if v is not None and v.broken and len(v.fragments) > 1 and self._valid(g, v)]
         for g, v in broken:
@@ -348,6 +358,30 @@ class Oedometer:
         res.n_fragments += len(new)
         res.n_parents += 1
 
+    # --- faults -------------------------------------------------------------------------------
+    def watch(self, sigma_int, held: bool = False):
+        """Raise faults.DEMFault if the present state is unphysical: NaN anywhere, a grain outside
+        the box, or (held: the piston stress is being held) kinetic energy growing."""
+        w = self.world
+        grains, pos, ang, vel, om = w.grain_state()
+        what = faults.nonfinite(pos, ang, vel, om, w.piston_y)
+        if what is None:
+            what = faults.outside_box([g.gid for g in grains], pos, w.width, w.piston_y,
+                                      w.space.collision_slop)
+        if what is None and held:
+            what = self._ke_watch(2 * w.kinetic_energy() / (w.solid_area() * sigma_int))
+        if what is not None:
+            raise faults.DEMFault(self.stage, w.steps, what)
+
+    def watch_overlap(self):
+        """Raise faults.DEMFault when the grains overlap each other or the walls over more than
+        [faults] overlap_max of the solid area (a Shapely union: once per cycle, not per step)."""
+        w = self.world
+        polys, _ = w.world_polygons()
+        what = faults.overlap(polys, w.width, w.piston_y, self.sc["faults"]["overlap_max"])
+        if what is not None:
+            raise faults.DEMFault(self.stage, w.steps, what)
+
     # --- records ------------------------------------------------------------------------------
     def count_escaped(self) -> int:
         _, pos, _, _, _ = self.world.grain_state()
@@ -355,13 +389,14 @@ class Oedometer:
         out = (pos[:, 0] < 0) | (pos[:, 0] > self.world.width) | (pos[:, 1] < 0) | (pos[:, 1] > top)
         return int(out.sum())
 
-    def record(self, stage, sigma_v, n_events, steps) -> StageRecord:
+    def record(self, stage, sigma_v, n_events, steps, balanced: bool = True) -> StageRecord:
         w = self.world
         area = np.array([g.area for g in w.grains.values()]) * self.length ** 2
         d = replacement.equivalent_diameter(area)
         e = (w.box_area() - w.solid_area()) / w.solid_area()
         return StageRecord(stage=stage, sigma_v=sigma_v, void_ratio=float(e),
-                           n_grains=len(w.grains), n_events=n_events, d=d, area=area, steps=steps)
+                           n_grains=len(w.grains), n_events=n_events, d=d, area=area, steps=steps,
+                           balanced=balanced)
 
     def snapshot(self, stage, sigma_v):
         polys, gens = self.world.world_polygons()
@@ -374,54 +409,103 @@ class Oedometer:
         ld = self.sc["loading"]
         return np.geomspace(ld["sigma_min"], ld["sigma_max"], ld["n_stages"])
 
-    def run(self) -> RunResult:
+    def run(self, on_stage=None, resume: dict | None = None) -> RunResult:
+        """Run the stages; returns the RunResult.
+
+        At each stage end the World is rebuilt from its checkpoint state (see
+        granbreak.dem.checkpoint) and on_stage(self, state) is called with that state (the
+        caller writes the records and the checkpoint). resume: a checkpoint state to continue
+        from instead of building a new packing. A fault raises faults.DEMFault; the model's
+        worker processes are closed however the run ends.
+        """
+        try:
+            return self._run(on_stage, resume)
+        finally:
+            if hasattr(self.model, "close"):             # a pool's workers are done
+                self.model.close()
+
+    def _run(self, on_stage, resume) -> RunResult:
         from tqdm import tqdm
         t0 = time.perf_counter()
-        self.build()
+        if resume is None:
+            self.build()
+            first, sigma_prev, broken_total = 0, 0.0, 0
+        else:
+            checkpoint.restore(self, resume)
+            first, sigma_prev, broken_total = resume["next_stage"], resume["sigma_prev"], resume["broken_total"]
+            self.result.resumed_at.append(first)
+        wall0 = self.result.wall_time
         ld, bk = self.sc["loading"], self.sc["breakage"]
         sigmas = self.stresses()
         n_snap = self.sc["output"]["snapshots"]
         snap_at = set(np.unique(np.linspace(0, len(sigmas) - 1, n_snap).round().astype(int))) \
             if n_snap else set()
         label = self.sc.name + ("" if self.breakage else " (unbreakable)")
-        bar = tqdm(total=len(sigmas), desc=label, disable=not self.progress, file=sys.stderr,
-                   leave=True)
-        sigma_prev = 0.0
-        broken_total = 0
-        for stage, sigma_v in enumerate(sigmas):
-            sigma_int = sigma_v / self.stress
-            start = self.world.steps
-            self.set_stage_dt(sigma_int)
-            nr = ld["ramp_steps"]
-            for k in range(1, nr + 1):
-                self.world.step(1, sigma_prev / self.stress + (sigma_int - sigma_prev / self.stress) * k / nr)
-            self.relax(sigma_int)
-            n_events = 0
-            for cycle in range(bk["max_cycles"] if self.breakage else 0):
-                nb = self.check_and_replace(stage, sigma_v, sigma_int, screen=cycle > 0)
-                if nb == 0:
-                    break
-                n_events += nb
-                broken_total += nb
+        bar = tqdm(total=len(sigmas), initial=first, desc=label, disable=not self.progress,
+                   file=sys.stderr, leave=True)
+        every = self.sc["relax"]["check_every"]
+        try:
+            for stage in range(first, len(sigmas)):
+                sigma_v = sigmas[stage]
+                self.stage = stage
+                sigma_int = sigma_v / self.stress
+                start = self.world.steps
                 self.set_stage_dt(sigma_int)
-                self.relax(sigma_int, after_breakage=True)
-                e = (self.world.box_area() - self.world.solid_area()) / self.world.solid_area()
-                msg = (f"step {self.world.steps:8d}  stage {stage}  sigma_v {sigma_v:.3e} Pa  "
-                       f"cycle {cycle}  broken {nb:4d}  grains {len(self.world.grains):5d}  "
-                       f"e {e:.4f}")
-                (tqdm.write(msg, file=sys.stderr) if self.progress else self.log(msg))
-            rec = self.record(stage, float(sigma_v), n_events, self.world.steps - start)
-            self.result.stages.append(rec)
-            self.result.escaped = max(self.result.escaped, self.count_escaped())
-            if stage in snap_at:
-                self.snapshot(stage, float(sigma_v))
-            bar.set_postfix_str(f"stage={stage} σ_v={sigma_v:.2e} Pa e={rec.void_ratio:.4f} "
-                                f"broken={broken_total}")
-            bar.update(1)
-            sigma_prev = sigma_v
-        bar.close()
-        if hasattr(self.model, "close"):             # a pool's workers are done
-            self.model.close()
+                nr = ld["ramp_steps"]
+                for k in range(1, nr + 1):
+                    self.world.step(1, sigma_prev / self.stress + (sigma_int - sigma_prev / self.stress) * k / nr)
+                    if k % every == 0 or k == nr:
+                        self.watch(sigma_int)
+                self.relax(sigma_int)
+                n_events = 0
+                balanced = True
+                cycles = bk["max_cycles"] if self.breakage else 0
+                for cycle in range(cycles):
+                    nb = self.check_and_replace(stage, sigma_v, sigma_int, screen=cycle > 0)
+                    if nb == 0:
+                        break
+                    n_events += nb
+                    broken_total += nb
+                    self.set_stage_dt(sigma_int)
+                    self.relax(sigma_int, after_breakage=True)
+                    self.watch_overlap()
+                    e = (self.world.box_area() - self.world.solid_area()) / self.world.solid_area()
+                    msg = (f"step {self.world.steps:8d}  stage {stage}  sigma_v {sigma_v:.3e} Pa  "
+                           f"cycle {cycle}  broken {nb:4d}  grains {len(self.world.grains):5d}  "
+                           f"e {e:.4f}")
+                    (tqdm.write(msg, file=sys.stderr) if self.progress else self.log(msg))
+                else:
+                    # every cycle broke grains: the stage ends with grains still breaking
+                    balanced = cycles == 0
+                self.watch_overlap()
+                rec = self.record(stage, float(sigma_v), n_events, self.world.steps - start, balanced)
+                self.result.stages.append(rec)
+                self.result.escaped = max(self.result.escaped, self.count_escaped())
+                if stage in snap_at:
+                    self.snapshot(stage, float(sigma_v))
+                bar.set_postfix_str(f"stage={stage} σ_v={sigma_v:.2e} Pa e={rec.void_ratio:.4f} "
+                                    f"broken={broken_total}" + ("" if balanced else " UNBALANCED"))
+                bar.update(1)
+                if not balanced:
+                    msg = (f"stage {stage} (sigma_v {sigma_v:.3e} Pa) ended at max_cycles = "
+                           f"{cycles} with grains still breaking: recorded as not balanced")
+                    (tqdm.write(msg, file=sys.stderr) if self.progress else self.log(msg))
+                sigma_prev = sigma_v
+                self.result.wall_time = wall0 + time.perf_counter() - t0
+                self._conservation()
+                # the stage boundary: the run continues from its checkpoint state, as a resumed run would
+                state = checkpoint.capture(self, stage + 1, float(sigma_prev), broken_total)
+                self.world = checkpoint.rebuild(self, state)
+                if on_stage is not None:
+                    on_stage(self, state)
+        finally:
+            bar.close()
+        self.stage = len(sigmas)
+        self.result.wall_time = wall0 + time.perf_counter() - t0
+        self._conservation()
+        return self.result
+
+    def _conservation(self):
         area_now = math.fsum(replacement.polygon_mass_properties(g.vertices)[0]
                              for g in self.world.grains.values())
         cons = self.result.conservation
@@ -429,5 +513,3 @@ class Oedometer:
         cons["mass_rel_error"] = abs(self.world.solid_area() - self.initial_mass) / self.initial_mass
         cons.setdefault("momentum_rel_change", 0.0)
         cons.setdefault("max_ke_increase", 0.0)
-        self.result.wall_time = time.perf_counter() - t0
-        return self.result

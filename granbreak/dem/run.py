@@ -1,22 +1,39 @@
 """Run a scenario (and its unbreakable control) and write the output files.
 
 Output names are a contract: ncl.csv, psd.csv, events.csv, run.json, ncl.png, psd.png,
-packing_stageNN.png; the control run's files go to DIR/control/.
+packing_stageNN.png, checkpoint.pkl; the control run's files go to DIR/control/.
+
+Nothing is lost: the output directory is checked before the first step; every stage's records
+reach disk as the stage ends (each file rewritten atomically, with the stage's checkpoint);
+run.json says "status": "running" while the run goes on, then "complete", "interrupted" (Ctrl-C)
+or "failed" (a DEM fault or an error, with what and where). `resume=True` continues from the
+last completed stage's checkpoint to the same CSVs as an uninterrupted run.
 """
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
+import os
 import platform
+import signal
+import tempfile
+import threading
+import traceback
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 
 from granbreak import analysis
+from granbreak.dem import checkpoint
+from granbreak.dem.faults import DEMFault
 from granbreak.dem.oedometer import Oedometer, RunResult
 
-NCL_COLUMNS = ("stage", "sigma_v", "void_ratio", "n_grains", "n_events", "relative_breakage")
+STATUSES = ("running", "complete", "interrupted", "failed")
+NCL_COLUMNS = ("stage", "sigma_v", "void_ratio", "n_grains", "n_events", "relative_breakage",
+               "balanced")
 PSD_COLUMNS = ("stage", "sigma_v", "d", "percent_finer")
 EVENT_COLUMNS = ("step", "stage", "parent", "generation", "d", "load_factor", "n_fragments")
 
@@ -53,7 +70,8 @@ def summary(result: RunResult, scenario) -> dict:
         f = analysis.percent_finer(s.d, s.area, sizes)
         br = analysis.relative_breakage(sizes, f0, f, d_max)
         rows.append(dict(stage=s.stage, sigma_v=s.sigma_v, void_ratio=s.void_ratio,
-                         n_grains=s.n_grains, n_events=s.n_events, relative_breakage=br))
+                         n_grains=s.n_grains, n_events=s.n_events, relative_breakage=br,
+                         balanced=bool(getattr(s, "balanced", True))))
     sig = np.array([r["sigma_v"] for r in rows])
     e = np.array([r["void_ratio"] for r in rows])
     ys = analysis.yield_stage([r["n_events"] for r in rows])
@@ -73,44 +91,69 @@ def _fmt(v):
     return v
 
 
-def write_result(result: RunResult, scenario, out: Path, control: dict | None = None) -> dict:
-    """Write the CSVs, run.json and figures of one run into `out`; returns its summary."""
-    out.mkdir(parents=True, exist_ok=True)
-    sm = summary(result, scenario)
-    with open(out / "ncl.csv", "w", newline="") as fh:
-        wr = csv.writer(fh)
-        wr.writerow(NCL_COLUMNS)
-        for r in sm["rows"]:
-            wr.writerow([_fmt(r[c]) for c in NCL_COLUMNS])
-    with open(out / "psd.csv", "w", newline="") as fh:
-        wr = csv.writer(fh)
-        wr.writerow(PSD_COLUMNS)
-        for s in result.stages:
-            f = analysis.percent_finer(s.d, s.area, sm["sizes"])
-            for d, pf in zip(sm["sizes"], f):
-                wr.writerow([s.stage, _fmt(s.sigma_v), _fmt(float(d)), _fmt(float(pf))])
-    with open(out / "events.csv", "w", newline="") as fh:
-        wr = csv.writer(fh)
-        wr.writerow(EVENT_COLUMNS)
-        for ev in result.events:
-            wr.writerow([_fmt(ev[c]) for c in EVENT_COLUMNS])
+def _atomic_write(path: Path, text: str):
+    checkpoint.atomic_write(path, text.encode("utf-8"))
+
+
+def _csv_text(header, rows) -> str:
+    buf = io.StringIO()
+    wr = csv.writer(buf, lineterminator="\r\n")
+    wr.writerow(header)
+    wr.writerows(rows)
+    return buf.getvalue()
+
+
+def write_tables(result: RunResult, scenario, out: Path) -> dict | None:
+    """ncl.csv, psd.csv and events.csv of the stages recorded so far (headers only before the
+    first); returns the summary (None without stages)."""
+    sm = summary(result, scenario) if result.stages else None
+    ncl = [[_fmt(r[c]) for c in NCL_COLUMNS] for r in sm["rows"]] if sm else []
+    psd = []
+    for s in (result.stages if sm else []):
+        f = analysis.percent_finer(s.d, s.area, sm["sizes"])
+        psd += [[s.stage, _fmt(s.sigma_v), _fmt(float(d)), _fmt(float(pf))] for d, pf in zip(sm["sizes"], f)]
+    events = [[_fmt(ev[c]) for c in EVENT_COLUMNS] for ev in result.events]
+    _atomic_write(out / "ncl.csv", _csv_text(NCL_COLUMNS, ncl))
+    _atomic_write(out / "psd.csv", _csv_text(PSD_COLUMNS, psd))
+    _atomic_write(out / "events.csv", _csv_text(EVENT_COLUMNS, events))
+    return sm
+
+
+def write_info(result: RunResult, scenario, out: Path, sm: dict | None, status: str = "complete",
+               control: dict | None = None, problem: dict | None = None):
+    """run.json: the scenario as run, versions, status, counters and derived numbers."""
+    if status not in STATUSES:
+        raise ValueError(f"status must be one of {STATUSES}, got {status!r}.")
+    stages = result.stages
     info = dict(
-        scenario=scenario.as_toml_dict(), source=scenario.source, versions=_versions(),
+        status=status, scenario=scenario.as_toml_dict(), source=scenario.source, versions=_versions(),
         seed=scenario["packing"]["seed"], conservation=result.conservation,
-        n_initial=result.n_initial, n_final=result.stages[-1].n_grains,
+        n_stages_done=len(stages), n_stages=scenario["loading"]["n_stages"],
+        n_initial=result.n_initial, n_final=stages[-1].n_grains if stages else result.n_initial,
         n_parents=result.n_parents, n_fragments=result.n_fragments, escaped=result.escaped,
         check_errors=result.check_errors, rejected_fragments=result.rejected_fragments,
         n_checks=result.n_checks, n_screened=result.n_screened,
         box_width=result.width, wall_time_s=result.wall_time, model_time_s=result.model_time,
         peak_ke_ratio_after_breakage=result.peak_ke_ratio,
-        yield_stage=sm["yield_stage"], ncl_slope=sm["ncl_slope"],
-        ncl_slope_past_yield=sm["ncl_slope_past_yield"],
-        fractal_dimension_final=sm["fractal_dimension"], final_void_ratio=sm["final_void_ratio"],
-        steps=[s.steps for s in result.stages])
+        steps=[s.steps for s in stages],
+        balanced=[bool(getattr(s, "balanced", True)) for s in stages],
+        unbalanced_stages=[s.stage for s in stages if not getattr(s, "balanced", True)],
+        resumed_at=list(getattr(result, "resumed_at", [])))
+    if sm is not None:
+        info.update(yield_stage=sm["yield_stage"], ncl_slope=sm["ncl_slope"],
+                    ncl_slope_past_yield=sm["ncl_slope_past_yield"],
+                    fractal_dimension_final=sm["fractal_dimension"],
+                    final_void_ratio=sm["final_void_ratio"])
     if control is not None:
         info["control"] = {"final_void_ratio": control["final_void_ratio"],
                            "ncl_slope": control["ncl_slope"]}
-    (out / "run.json").write_text(json.dumps(_clean(info), indent=2, sort_keys=True) + "\n")
+    if problem is not None:
+        info.update(problem)
+    _atomic_write(out / "run.json", json.dumps(_clean(info), indent=2, sort_keys=True) + "\n")
+
+
+def write_figures(result: RunResult, scenario, out: Path, sm: dict, control: dict | None = None):
+    """ncl.png, psd.png and the packing snapshots."""
     curves = {scenario.name + ("" if scenario["breakage"]["enabled"] else " (unbreakable)"):
               (np.array([r["sigma_v"] for r in sm["rows"]]), np.array([r["void_ratio"] for r in sm["rows"]]))}
     if control is not None:
@@ -122,6 +165,17 @@ def write_result(result: RunResult, scenario, out: Path, control: dict | None = 
     for stage, sigma, polys, gens, w, h in result.snapshots:
         analysis.plot_packing(out / f"packing_stage{stage:02d}.png", polys, gens, w, h,
                               title=f"stage {stage}, σ_v = {sigma:.2e} Pa")
+
+
+def write_result(result: RunResult, scenario, out: Path, control: dict | None = None,
+                 status: str = "complete", problem: dict | None = None) -> dict | None:
+    """Write the CSVs, run.json and figures of one run into `out`; returns its summary."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    sm = write_tables(result, scenario, out)
+    write_info(result, scenario, out, sm, status, control, problem)
+    if sm is not None:
+        write_figures(result, scenario, out, sm, control)
     return sm
 
 
@@ -138,20 +192,176 @@ def _clean(x):
     return x
 
 
-def run_scenario(scenario, out: str | Path, model_factory=None, progress: bool | None = None):
+
+def _problem(err: BaseException) -> dict:
+    """run.json fields saying why a run stopped."""
+    if isinstance(err, DEMFault):
+        return {"fault": {"stage": err.stage, "step": err.step, "what": err.what}}
+    if isinstance(err, KeyboardInterrupt):
+        return {"interrupted": "stopped by SIGINT (Ctrl-C); the stages listed are complete"}
+    return {"error": f"{type(err).__name__}: {err}",
+            "traceback": "".join(traceback.format_exception(type(err), err, err.__traceback__))}
+
+
+@contextmanager
+def _deferred_sigint():
+    """Hold a second Ctrl-C while the files of a stopping run are written (main thread only)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    got = []
+    previous = signal.signal(signal.SIGINT, lambda *a: got.append(a))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def check_out(out, resume: bool = False) -> Path:
+    """The output directory, created and proven writable before any work; ValueError naming it
+    otherwise. Without resume, a directory holding an unfinished (running or interrupted) run
+    is refused: starting over would overwrite what `resume` would continue from."""
+    if not isinstance(out, (str, Path)):
+        raise TypeError(f"out must be a directory path, got {type(out).__name__}.")
+    if str(out).strip() == "":
+        raise ValueError("out must be a directory path, got ''.")
+    path = Path(out)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"output directory {str(path)!r} exists and is not a directory.")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".write-test-", dir=path)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as err:
+        raise ValueError(f"output directory {str(path)!r} cannot be written: "
+                         f"{err.strerror or err}.") from None
+    for name in ("ncl.csv", "psd.csv", "events.csv", "run.json", "control"):
+        target = path / name
+        if name == "control":
+            if target.exists() and not target.is_dir():
+                raise ValueError(f"{str(target)!r} exists and is not a directory (the control "
+                                 f"run's outputs go there).")
+        elif target.is_dir():
+            raise ValueError(f"{str(target)!r} is a directory; the run writes a file of that name.")
+    if not resume:
+        status = run_status(path)
+        if status in ("running", "interrupted") and (path / checkpoint.NAME).exists():
+            raise ValueError(f"output directory {str(path)!r} holds an unfinished run (status "
+                             f"{status!r}); continue it with resume (granbreak run --resume "
+                             f"{path}) or choose another output directory.")
+    return path
+
+
+def run_status(out) -> str | None:
+    """The "status" in out/run.json (None when there is no readable run.json)."""
+    try:
+        return json.loads((Path(out) / "run.json").read_text()).get("status")
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
+class _Recorder:
+    """Writes one run's files as it goes: headers at the start, tables + run.json ("running")
+    + checkpoint at each stage end, the final files with the status at the end."""
+
+    def __init__(self, scenario, out: Path):
+        self.sc, self.out = scenario, out
+        out.mkdir(parents=True, exist_ok=True)
+
+    def start(self, result: RunResult):
+        write_tables(result, self.sc, self.out)
+        write_info(result, self.sc, self.out, None, "running")
+
+    def stage(self, oed, state):
+        sm = write_tables(oed.result, self.sc, self.out)
+        write_info(oed.result, self.sc, self.out, sm, "running")
+        checkpoint.write(self.out, state)
+
+    def finish(self, result: RunResult, status: str, control=None, err=None, oed=None) -> dict | None:
+        problem = None if err is None else _problem(err)
+        if isinstance(err, DEMFault) and oed is not None:
+            problem["fault"]["state"] = self._fault_state(oed)
+        sm = write_tables(result, self.sc, self.out)
+        write_info(result, self.sc, self.out, sm, status, control, problem)
+        if sm is not None:
+            try:
+                write_figures(result, self.sc, self.out, sm, control)
+            except Exception as fig_err:            # noqa: BLE001 — the tables are what matters
+                if err is None:
+                    raise
+                oed.log(f"figures not written: {type(fig_err).__name__}: {fig_err}")
+        return sm
+
+    def _fault_state(self, oed) -> str:
+        """The failing state for inspection: fault.pkl (checkpoint layout) and fault.png."""
+        try:
+            state = checkpoint.capture(oed, oed.stage, float("nan"), oed.result.n_parents)
+            checkpoint.write(self.out, state, name="fault.pkl")
+            polys, gens = oed.world.world_polygons()
+            w = oed.world
+            ok = [np.all(np.isfinite(p)) for p in polys]
+            analysis.plot_packing(self.out / "fault.png",
+                                  [p * oed.length for p, k in zip(polys, ok) if k],
+                                  [g for g, k in zip(gens, ok) if k], w.width * oed.length,
+                                  w.piston_y * oed.length if math.isfinite(w.piston_y) else w.width * oed.length,
+                                  title=f"fault at stage {oed.stage}, step {w.steps}")
+            return "fault.pkl, fault.png"
+        except Exception as err:                    # noqa: BLE001 — the fault itself is reported
+            return f"not written ({type(err).__name__}: {err})"
+
+
+def _run_one(scenario, out: Path, make, resume: bool, packing=None):
+    """One Oedometer run into `out` (a finished one is read back from its checkpoint)."""
+    state = checkpoint.read(out) if resume else None
+    n_stages = scenario["loading"]["n_stages"]
+    if state is not None and state["next_stage"] >= n_stages:
+        return state["result"], None
+    rec = _Recorder(scenario, out)
+    oed = make(scenario, packing)
+    if state is None:
+        rec.start(oed.result)
+    try:
+        res = oed.run(on_stage=rec.stage, resume=state)
+    except BaseException as err:
+        with _deferred_sigint():
+            status = "interrupted" if isinstance(err, KeyboardInterrupt) else "failed"
+            rec.finish(oed.result, status, err=err, oed=oed)
+        raise
+    return res, rec
+
+
+def run_scenario(scenario, out: str | Path, model_factory=None, progress: bool | None = None,
+                 resume: bool = False):
     """Run `scenario` into directory `out`; with breakage.control, also the unbreakable control
     on the same packing (into out/control) and both NCLs on ncl.png.
 
-    Returns (result, summary, control_result or None, control_summary or None).
+    The directory is checked first (ValueError if it cannot be written). resume: continue from
+    out/checkpoint.pkl (and out/control/checkpoint.pkl), or start over when there is none.
+    Ctrl-C (KeyboardInterrupt) and faults (faults.DEMFault) propagate after run.json says
+    "interrupted" or "failed". Returns (result, summary, control_result or None,
+    control_summary or None).
     """
-    out = Path(out)
-    main = Oedometer(scenario, model_factory=model_factory, progress=progress)
-    res = main.run()
+    out = check_out(out, resume)
+    with_control = scenario["breakage"]["control"] and scenario["breakage"]["enabled"]
+    if with_control:
+        check_out(out / "control", resume)
+
+    def make(sc, packing):
+        return Oedometer(sc, model_factory=model_factory, packing=packing, progress=progress)
+
+    res, rec = _run_one(scenario, out, make, resume)
     ctrl_res = ctrl_sm = None
-    if scenario["breakage"]["control"] and scenario["breakage"]["enabled"]:
+    if with_control:
         csc = scenario.replace(breakage={"enabled": False, "control": False})
-        ctrl = Oedometer(csc, packing=res.packing, progress=progress)
-        ctrl_res = ctrl.run()
-        ctrl_sm = write_result(ctrl_res, csc, out / "control")
-    sm = write_result(res, scenario, out, control=ctrl_sm)
+        try:
+            ctrl_res, crec = _run_one(csc, out / "control", make, resume, packing=res.packing)
+        except BaseException as err:
+            with _deferred_sigint():
+                status = "interrupted" if isinstance(err, KeyboardInterrupt) else "failed"
+                sm = write_tables(res, scenario, out)
+                write_info(res, scenario, out, sm, status, problem={"control": _problem(err)})
+            raise
+        ctrl_sm = (crec or _Recorder(csc, out / "control")).finish(ctrl_res, "complete")
+    sm = (rec or _Recorder(scenario, out)).finish(res, "complete", control=ctrl_sm)
     return res, sm, ctrl_res, ctrl_sm

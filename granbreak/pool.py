@@ -7,9 +7,12 @@ thread each: the cores are shared out by processes, not by threads.
 """
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
 import pickle
+import signal
+import threading
 import weakref
 import zlib
 
@@ -38,13 +41,14 @@ class CheckPool:
             raise ValueError(f"workers must be at least 1, got {workers!r}.")
         ctx = multiprocessing.get_context("spawn")           # safe with threads (BLAS, numba) in the parent
         self._conns, procs = [], []
-        for _ in range(self.workers):
-            parent, child = ctx.Pipe()
-            p = ctx.Process(target=_serve, args=(child, material, model_kwargs), daemon=True)
-            p.start()
-            child.close()
-            self._conns.append(parent)
-            procs.append(p)
+        with _sigint_ignored():                              # inherited: Ctrl-C is the parent's
+            for _ in range(self.workers):
+                parent, child = ctx.Pipe()
+                p = ctx.Process(target=_serve, args=(child, material, model_kwargs), daemon=True)
+                p.start()
+                child.close()
+                self._conns.append(parent)
+                procs.append(p)
         self._finalizer = weakref.finalize(self, _shutdown, self._conns, procs)
 
     def check(self, vertices, contacts, eps: float | None = None):
@@ -102,6 +106,21 @@ class CheckPool:
         return False
 
 
+@contextlib.contextmanager
+def _sigint_ignored():
+    """SIGINT ignored while workers start: a spawned Python keeps an ignored SIGINT ignored, so a
+    Ctrl-C at the terminal (sent to the whole process group) reaches only the parent, which
+    closes the pool, instead of printing a KeyboardInterrupt from every worker."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def _worker_of(vertices, workers: int) -> int:
     key = _key(vertices)
     return zlib.crc32(key) % workers if key is not None else 0
@@ -109,8 +128,6 @@ def _worker_of(vertices, workers: int) -> int:
 
 def _serve(conn, material, model_kwargs):
     """Worker loop: lists of (index, (vertices, contacts, eps)) in, (index, ok, verdict or error) out."""
-    import signal
-
     import numba
     from threadpoolctl import threadpool_limits
 

@@ -1,0 +1,277 @@
+"""Running a scenario: status in run.json, records on disk at every stage end, stages that end
+unbalanced flagged, Ctrl-C ends cleanly, and each DEM fault detector stops the run saying where."""
+import csv
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from granbreak import scenario
+from granbreak.dem import Oedometer, run_scenario
+from granbreak.dem import faults
+from granbreak.dem.faults import DEMFault
+
+ROOT = Path(__file__).resolve().parents[1]
+TESTS = Path(__file__).resolve().parent
+
+
+def tiny(**sections):
+    """20 grains, 3 stages from 1 to 10 MPa: breakage from the second stage on, seconds to run."""
+    base = dict(packing={"n_grains": 20, "deposit_steps": 2000},
+                loading={"sigma_min": 1e6, "sigma_max": 1e7, "n_stages": 3, "ramp_steps": 100},
+                relax={"min_steps": 100, "max_steps": 600},
+                breakage={"control": False, "max_cycles": 2}, output={"snapshots": 0, "progress": False})
+    for k, v in sections.items():
+        base.setdefault(k, {}).update(v)
+    return scenario.load("oedometer_small").replace(**base)
+
+
+def read_csv(path):
+    with open(path) as fh:
+        return list(csv.DictReader(fh))
+
+
+def fake_factory(material, criterion, **resolution):
+    sys.path.insert(0, str(TESTS))
+    from fake_model import FakeBreakageModel
+    return FakeBreakageModel(material, criterion)
+
+
+# --- fault detectors, one by one ---------------------------------------------------------------
+@pytest.fixture
+def built():
+    oed = Oedometer(tiny(breakage={"enabled": False}), progress=False)
+    oed.build()
+    oed.stage = 0
+    oed.set_stage_dt(1.0)
+    return oed
+
+
+def test_sound_packing_has_no_fault(built):
+    built.watch(1.0, held=True)
+    built.watch_overlap()
+    polys, _ = built.world.world_polygons()
+    # the settled packing overlaps by about the collision slop only: far below the 5 % limit
+    assert faults.overlap_fraction(polys, built.world.width, built.world.piston_y) < 0.01
+
+
+def test_grain_outside_the_box_is_a_fault(built):
+    g = next(iter(built.world.grains.values()))
+    g.body.position = (-0.5, 1.0)                          # left of the left wall
+    with pytest.raises(DEMFault, match=rf"stage 0, step {built.world.steps}: 1 grain\(s\) left the box"
+                                       rf".*grain {g.gid} left of the left wall"):
+        built.watch(1.0)
+
+
+def test_nan_is_a_fault(built):
+    g = list(built.world.grains.values())[3]
+    g.body.velocity = (math.nan, 0.0)
+    with pytest.raises(DEMFault, match="NaN"):
+        built.watch(1.0)
+
+
+def test_overlap_above_limit_is_a_fault(built):
+    w = built.world
+    stack = list(w.grains.values())[:5]
+    for g in stack[1:]:
+        g.body.position = stack[0].body.position           # five grains on top of each other
+    polys, _ = w.world_polygons()
+    expected = (sum(g.area for g in stack) - polys_union_area(polys[:5])) / w.solid_area()
+    assert expected > 0.1
+    # plus the settled packing's own overlap (about the collision slop: well under 1 %)
+    assert expected <= faults.overlap_fraction(polys, w.width, w.piston_y) < expected + 0.01
+    with pytest.raises(DEMFault, match=r"overlap .* % of the solid area \(limit 5\.00 %"):
+        built.watch_overlap()
+
+
+def polys_union_area(polys):
+    import shapely
+    return shapely.union_all([shapely.Polygon(p) for p in polys]).area
+
+
+def test_kinetic_energy_growing_while_held_is_a_fault():
+    watch = faults.KineticWatch(limit=0.5, rises=5)
+    for r in [1e-2, 5e-3, 2e-3, 1e-3, 5e-4]:                # decaying: sound
+        assert watch(r) is None
+    watch.reset()
+    for r in [0.1, 0.2, 0.4, 0.8, 1.6]:                     # four rises only
+        assert watch(r) is None
+    assert "grew at 5 successive checks" in watch(3.2)
+    watch.reset()
+    for r in np.geomspace(1e-3, 0.4, 12):                   # growing but below the limit
+        assert watch(float(r)) is None
+
+
+def test_kinetic_fault_in_a_relaxation(built):
+    """A grain pushed harder at every check: the relaxation stops with the fault."""
+    w = built.world
+    g = list(w.grains.values())[5]
+    kick = []
+
+    def step_and_kick(n=1, stress=None, _step=w.step):
+        _step(n, stress)
+        kick.append(1)
+        g.body.velocity = (0.0, 0.05 * 1.5 ** len(kick))
+    w.step = step_and_kick
+    built.sc = built.sc.replace(faults={"ke_ratio_max": 1e-3})
+    built._ke_watch = faults.KineticWatch(1e-3)
+    with pytest.raises(DEMFault, match="kinetic energy grew"):
+        built.relax(1.0)
+
+
+# --- whole runs -----------------------------------------------------------------------------------
+def test_fault_stops_the_run_status_failed_state_written(tmp_path, capsys):
+    from granbreak import cli
+    sc = tiny(faults={"overlap_max": 1e-6})                # the slop's overlap exceeds it at once
+    path = tmp_path / "s.toml"
+    import tomllib  # noqa: F401 — the scenario is written back as TOML below
+    path.write_text(to_toml(sc.as_toml_dict()))
+    assert cli.main(["run", str(path), "--out", str(tmp_path / "o")]) == 1
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and "DEM fault at stage 0, step" in err and "overlap" in err
+    info = json.loads((tmp_path / "o" / "run.json").read_text())
+    assert info["status"] == "failed" and info["fault"]["stage"] == 0
+    assert info["fault"]["step"] > 0 and "overlap" in info["fault"]["what"]
+    assert (tmp_path / "o" / "fault.pkl").stat().st_size > 0
+    assert (tmp_path / "o" / "fault.png").stat().st_size > 0
+    assert read_csv(tmp_path / "o" / "ncl.csv") == []       # no stage was completed
+
+
+def to_toml(d) -> str:
+    lines = []
+    for k, v in d.items():
+        if not isinstance(v, dict):
+            lines.append(f"{k} = {json.dumps(v)}")
+    for k, v in d.items():
+        if isinstance(v, dict):
+            lines.append(f"[{k}]")
+            lines += [f"{kk} = {json.dumps(vv) if not isinstance(vv, float) else repr(vv)}"
+                      for kk, vv in v.items()]
+    return "\n".join(lines).replace("True", "true").replace("False", "false") + "\n"
+
+
+def test_stage_at_max_cycles_still_breaking_is_flagged(tmp_path):
+    """The fake model splits every grain whose nominal stress exceeds ε: at 10 MPa with one
+    cycle, grains are still breaking when the cycle limit ends the stage."""
+    sc = tiny(breakage={"max_cycles": 1}, material={"weibull_m": 0.0})
+    res, sm, _, _ = run_scenario(sc, tmp_path, model_factory=fake_factory, progress=False)
+    rows = read_csv(tmp_path / "ncl.csv")
+    info = json.loads((tmp_path / "run.json").read_text())
+    for s, row in zip(res.stages, rows):
+        assert row["balanced"] == str(s.n_events == 0)      # one cycle: balanced iff none broke
+    assert info["unbalanced_stages"] == [s.stage for s in res.stages if s.n_events > 0] != []
+    assert info["balanced"] == [r["balanced"] == "True" for r in rows]
+
+
+def test_records_on_disk_at_each_stage_end(tmp_path):
+    """After each stage the CSVs on disk hold exactly the stages so far and run.json says running."""
+    seen = []
+    import granbreak.dem.run as run_mod
+    real = run_mod._Recorder.stage
+
+    def spy(self, oed, state):
+        real(self, oed, state)
+        info = json.loads((self.out / "run.json").read_text())
+        seen.append((info["status"], len(read_csv(self.out / "ncl.csv")), info["n_stages_done"],
+                     len(read_csv(self.out / "events.csv")), len(oed.result.events)))
+    run_mod._Recorder.stage = spy
+    try:
+        run_scenario(tiny(), tmp_path, model_factory=fake_factory, progress=False)
+    finally:
+        run_mod._Recorder.stage = real
+    assert [s[:3] for s in seen] == [("running", k, k) for k in (1, 2, 3)]
+    assert all(s[3] == s[4] for s in seen)
+    assert json.loads((tmp_path / "run.json").read_text())["status"] == "complete"
+
+
+DRIVER = """
+import sys
+sys.path.insert(0, {tests!r})
+from granbreak import cli
+from granbreak.dem import run as run_mod
+import test_run
+run_mod.Oedometer = lambda sc, model_factory=None, **kw: test_run.Oedometer(
+    sc, model_factory={factory}, **kw)
+if __name__ == "__main__":                   # spawned check workers import this file too
+    sys.exit(cli.main(sys.argv[1:]))
+"""
+
+
+def cli_process(tmp_path, sc, out, factory="test_run.fake_factory"):
+    path = tmp_path / "s.toml"
+    path.write_text(to_toml(sc.as_toml_dict()))
+    script = tmp_path / "driver.py"
+    script.write_text(DRIVER.format(tests=str(TESTS), factory=factory))
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.Popen([sys.executable, str(script), "run", str(path), "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+
+
+def wait_for(pred, timeout=120.0):
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        if pred():
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def stages_done(out):
+    try:
+        return json.loads((out / "run.json").read_text())["n_stages_done"]
+    except (OSError, ValueError, KeyError):
+        return -1
+
+
+def children(pid):
+    try:
+        with open(f"/proc/{pid}/task/{pid}/children") as fh:
+            return [int(p) for p in fh.read().split()]
+    except OSError:
+        return []
+
+
+def alive(pid):
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().split(")")[-1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.parametrize("after", [0, 1])
+def test_sigint_ends_cleanly_interrupted_exit_130(tmp_path, after):
+    """Ctrl-C before the first stage ends (after = 0: the real model on a 2-worker CheckPool) or
+    after one (the stand-in model): one line, exit 130, run.json "interrupted", the CSVs valid
+    with the completed stages, the pool's workers gone."""
+    out = tmp_path / "o"
+    pooled = after == 0
+    sc = tiny(loading={"n_stages": 6, "sigma_max": 1e8}, model={"workers": 2 if pooled else 1},
+              relax={"max_steps": 4000, "tolerance": 1e-30})   # long stages: time to interrupt
+    p = cli_process(tmp_path, sc, out, factory="None" if pooled else "test_run.fake_factory")
+    try:
+        assert wait_for(lambda: stages_done(out) >= after and (not pooled or len(children(p.pid)) >= 2))
+        workers = children(p.pid)
+        p.send_signal(signal.SIGINT)
+        _, err = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 130, err
+    assert "Traceback" not in err and err.strip().splitlines()[-1].startswith("granbreak: interrupted")
+    assert len([ln for ln in err.splitlines() if ln.startswith("granbreak:")]) == 1
+    info = json.loads((out / "run.json").read_text())
+    assert info["status"] == "interrupted" and "SIGINT" in info["interrupted"]
+    rows = read_csv(out / "ncl.csv")
+    assert len(rows) == info["n_stages_done"] >= after
+    assert [int(r["stage"]) for r in rows] == list(range(len(rows)))
+    assert len(read_csv(out / "events.csv")) == info["n_parents"]
+    assert len(workers) == (2 if pooled else 0)
+    assert wait_for(lambda: not any(alive(w) for w in workers), timeout=10), "a check worker survived"

@@ -37,7 +37,8 @@ def capture(oed, next_stage: int, sigma_prev: float, broken_total: int) -> dict:
     rows = [dict(gid=g.gid, vertices=np.array(g.vertices, dtype=float), mass=float(g.body.mass),
                  moment=float(g.body.moment), generation=g.generation, eps=float(g.eps),
                  parent=g.parent, last_lf=g.last_lf, last_load=float(g.last_load),
-                 checks=int(oed.checks.get(g.gid, 0)))
+                 checks=int(oed.checks.get(g.gid, 0)),
+                 pieces=[np.array([tuple(q) for q in s.get_vertices()], dtype=float) for s in g.shapes])
             for g in grains]
     p = w.piston
     world = dict(width=w.width, wall_height=oed.wall_height, steps=w.steps, dt=w.dt,
@@ -54,14 +55,16 @@ def capture(oed, next_stage: int, sigma_prev: float, broken_total: int) -> dict:
 
 def rebuild(oed, state: dict):
     """A new World for `oed` holding exactly the state of a checkpoint (grains in the same order,
-    with the same gids, masses, moments, positions, angles and velocities, piston and stepping)."""
+    with the same gids, collision shapes, masses, moments, positions, angles and velocities,
+    piston and stepping). The collision shapes are taken as they were, not cut again from the
+    polygons: convex decomposition was 4.9 s of a 6.7 s rebuild of 840 grains."""
     ws = state["world"]
     w = oed._world(ws["width"], ws["wall_height"])
     for k, row in enumerate(state["grains"]):
         g = w.add_grain(row["vertices"], state["position"][k], float(state["angle"][k]),
                         state["velocity"][k], float(state["angular_velocity"][k]), mass=row["mass"],
                         moment=row["moment"], generation=row["generation"], eps=row["eps"],
-                        parent=row["parent"])
+                        parent=row["parent"], pieces=row["pieces"])
         g.gid, g.last_lf, g.last_load = row["gid"], row["last_lf"], row["last_load"]
     w.next_gid = ws["next_gid"]
     pk = ws["piston"]

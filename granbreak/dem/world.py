@@ -153,11 +153,13 @@ class World:
 
     # --- grains -------------------------------------------------------------------------------
     def add_grain(self, vertices, position, angle=0.0, velocity=(0.0, 0.0), angular_velocity=0.0,
-                  mass=None, moment=None, generation=0, eps=math.inf, parent=-1) -> Grain:
+                  mass=None, moment=None, generation=0, eps=math.inf, parent=-1,
+                  pieces=None) -> Grain:
         """Add a grain whose polygon `vertices` is given in its body frame (origin: centroid).
 
         Non-convex polygons become several convex shapes on the one body. mass defaults to the
-        area (density 1), moment to the polygon's polar moment × density.
+        area (density 1), moment to the polygon's polar moment × density. pieces: the convex
+        collision shapes (body frame) when already known, e.g. from a checkpoint.
         """
         v = np.asarray(vertices, dtype=float)
         area, c, j = polygon_mass_properties(v)
@@ -171,7 +173,7 @@ class World:
         body.velocity = (float(velocity[0]), float(velocity[1]))
         body.angular_velocity = float(angular_velocity)
         shapes = []
-        for piece in convex_pieces(self.collision_polygon(v)):
+        for piece in convex_pieces(self.collision_polygon(v)) if pieces is None else pieces:
             s = pymunk.Poly(body, [tuple(p) for p in piece])
             s.friction = self.grain_friction
             s.elasticity = 0.0

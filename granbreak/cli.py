@@ -40,7 +40,8 @@ def _run(ns) -> int:
               f"'interrupted'); continue with: granbreak run --resume {out}", file=sys.stderr)
         return 130
     except DEMFault as fault:
-        print(f"granbreak: {fault}; run stopped, state in {out}/fault.pkl and fault.png "
+        where = getattr(fault, "out", out)
+        print(f"granbreak: {fault}; run stopped, state in {where}/fault.pkl and fault.png "
               f"(run.json status 'failed')", file=sys.stderr)
         return 1
     wall = time.perf_counter() - t0

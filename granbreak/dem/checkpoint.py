@@ -64,7 +64,7 @@ def rebuild(oed, state: dict):
         g = w.add_grain(row["vertices"], state["position"][k], float(state["angle"][k]),
                         state["velocity"][k], float(state["angular_velocity"][k]), mass=row["mass"],
                         moment=row["moment"], generation=row["generation"], eps=row["eps"],
-                        parent=row["parent"], pieces=row["pieces"])
+                        parent=row["parent"], pieces=row.get("pieces"))
         g.gid, g.last_lf, g.last_load = row["gid"], row["last_lf"], row["last_load"]
     w.next_gid = ws["next_gid"]
     pk = ws["piston"]

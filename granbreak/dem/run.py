@@ -290,7 +290,8 @@ class _Recorder:
             except Exception as fig_err:            # noqa: BLE001 — the tables are what matters
                 if err is None:
                     raise
-                oed.log(f"figures not written: {type(fig_err).__name__}: {fig_err}")
+                problem["figures"] = f"not written: {type(fig_err).__name__}: {fig_err}"
+                write_info(result, self.sc, self.out, sm, status, control, problem)
         return sm
 
     def _fault_state(self, oed) -> str:
@@ -318,15 +319,19 @@ def _run_one(scenario, out: Path, make, resume: bool, packing=None):
     if state is not None and state["next_stage"] >= n_stages:
         return state["result"], None
     rec = _Recorder(scenario, out)
-    oed = make(scenario, packing)
     if state is None:
-        rec.start(oed.result)
+        rec.start(RunResult())
+    oed = None
     try:
+        oed = make(scenario, packing)
         res = oed.run(on_stage=rec.stage, resume=state)
     except BaseException as err:
         with _deferred_sigint():
             status = "interrupted" if isinstance(err, KeyboardInterrupt) else "failed"
-            rec.finish(oed.result, status, err=err, oed=oed)
+            result = oed.result if oed is not None else (state["result"] if state else RunResult())
+            rec.finish(result, status, err=err, oed=oed)
+        if isinstance(err, DEMFault):
+            err.out = out
         raise
     return res, rec
 

@@ -275,3 +275,54 @@ def test_sigint_ends_cleanly_interrupted_exit_130(tmp_path, after):
     assert len(read_csv(out / "events.csv")) == info["n_parents"]
     assert len(workers) == (2 if pooled else 0)
     assert wait_for(lambda: not any(alive(w) for w in workers), timeout=10), "a check worker survived"
+
+
+# --- the 1e9 Pa case: grains left the box, two "identical" runs differed -------------------------
+def test_contact_averaging_does_not_depend_on_pymunk_arbiter_order():
+    """pymunk lists arbiters in memory-address order, which differs between processes. Entries
+    of one pair that tie in impulse and first contact point but differ otherwise (several
+    arbiters when a fragment's convex pieces touch one neighbour) must still sum in one order:
+    the averaged contact is bitwise the same for any order of the list."""
+    from granbreak.dem.world import ArbiterData, World
+    w = World(width=10.0, wall_height=5.0)
+    a = w.add_grain(np.array([[-1, -1], [1, -1], [1, 1], [-1, 1.0]]), (3.0, 2.0))
+    b = w.add_grain(np.array([[-1, -1], [1, -1], [1, 1], [-1, 1.0]]), (5.0, 2.0))
+    ids = np.array([[a.body.id, b.body.id]] * 5, dtype=np.uintp)
+    imp = np.array([[0.3, 0.1], [0.0, 0.0], [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]])
+    pa = np.zeros((5, 2, 2))
+    pa[:, 0] = [4.0, 0.0]                                  # one first point on A for all
+    # second points: the rows' mean points 0.1, 0.2, 0.3 add to 0.6000000000000001 in this order
+    # and to 0.6 in the reverse one
+    pa[:, 1] = [[4.0, 0.0], [4.0, 0.2], [4.0, 0.4], [4.0, 0.6], [4.0, 0.0]]
+    pb = pa.copy()
+    rows = ArbiterData(ids=ids, impulse=imp, point_a=pa, point_b=pb, count=np.full(5, 2))
+    results = []
+    for order in ([0, 1, 2, 3, 4], [0, 4, 3, 2, 1], [3, 1, 4, 0, 2]):
+        w.step = lambda n=1, stress=None: None
+        w.arbiters = lambda o=order: ArbiterData(rows.ids[o], rows.impulse[o], rows.point_a[o],
+                                                 rows.point_b[o], rows.count[o])
+        pts, f, wd = w.averaged_contacts(1)[a.gid]
+        results.append(pts.tobytes() + f.tobytes() + wd.tobytes())
+    assert len(set(results)) == 1
+
+
+@pytest.mark.slow
+def test_escape_case_no_silent_escape_fragments_below_dt_floor_reported(tmp_path):
+    """The 20-grain, Weibull m = 1 case taken to 1e9 Pa (tests/data/escape_at_1e9.toml; once 154
+    grains left the box, counted in the void ratio, rc 0), shortened to its last two stages: a
+    grain outside the box now stops the run (status failed, the fault named) and otherwise none
+    is outside; the grains finer than the diameter the time step is set for are counted
+    (measured on the full case at 1e9 Pa: 715 of 840, the finest 1/21 of it)."""
+    sc = scenario.load(TESTS / "data" / "escape_at_1e9.toml").replace(
+        loading={"sigma_min": 1e8, "sigma_max": 1e9, "n_stages": 2, "ramp_steps": 100},
+        relax={"min_steps": 100, "max_steps": 400}, breakage={"max_cycles": 2},
+        output={"snapshots": 0})
+    try:
+        res, _, _, _ = run_scenario(sc, tmp_path, progress=False)
+    except DEMFault as fault:
+        info = json.loads((tmp_path / "run.json").read_text())
+        assert info["status"] == "failed" and info["fault"]["what"] == fault.what
+        return
+    info = json.loads((tmp_path / "run.json").read_text())
+    assert info["status"] == "complete" and res.escaped == 0 == info["escaped"]
+    assert info["n_below_dt_floor"][-1] > 0 and res.stages[-1].n_below_dt_floor > 0

@@ -59,6 +59,7 @@ class StageRecord:
     area: np.ndarray            # grain areas [m²]
     steps: int
     balanced: bool = True       # False: the stage hit max_cycles with grains still breaking
+    n_below_dt_floor: int = 0   # grains smaller than the diameter the time step is set for
 
 
 @dataclass
@@ -394,9 +395,10 @@ class Oedometer:
         area = np.array([g.area for g in w.grains.values()]) * self.length ** 2
         d = replacement.equivalent_diameter(area)
         e = (w.box_area() - w.solid_area()) / w.solid_area()
+        below = int(np.count_nonzero(d / self.length < self.d_floor))
         return StageRecord(stage=stage, sigma_v=sigma_v, void_ratio=float(e),
                            n_grains=len(w.grains), n_events=n_events, d=d, area=area, steps=steps,
-                           balanced=balanced)
+                           balanced=balanced, n_below_dt_floor=below)
 
     def snapshot(self, stage, sigma_v):
         polys, gens = self.world.world_polygons()

@@ -138,6 +138,7 @@ def write_info(result: RunResult, scenario, out: Path, sm: dict | None, status: 
         steps=[s.steps for s in stages],
         balanced=[bool(getattr(s, "balanced", True)) for s in stages],
         unbalanced_stages=[s.stage for s in stages if not getattr(s, "balanced", True)],
+        n_below_dt_floor=[getattr(s, "n_below_dt_floor", 0) for s in stages],
         resumed_at=list(getattr(result, "resumed_at", [])))
     if sm is not None:
         info.update(yield_stage=sm["yield_stage"], ncl_slope=sm["ncl_slope"],

@@ -271,11 +271,11 @@ class World:
         imp[swap] = -imp[swap]
         pa[swap], pb_[swap] = pb_[swap], pa[swap].copy()
         # pymunk iterates its arbiter hash set in address order: sort the entries by value so
-        # the sums below add in the same order in every run. By every column: two arbiters of one
-        # pair (a fragment's two convex pieces on one neighbour) can agree in impulse and first
-        # point A (zero impulse, a shared vertex) and differ in the rest, and such a tie left in
-        # address order gave one grain of 374 a contact differing in the last bit between two
-        # processes, and from there a different trajectory.
+        # the sums below add in the same order in every run. By every column: entries of one pair
+        # (several arbiters when a fragment's convex pieces touch one neighbour) that agree in the
+        # columns sorted on but not in the others stay in address order; sorted on impulse and
+        # first point only, one grain's contact differed in the last bit between two processes
+        # at 1e9 Pa (and from there the whole trajectory).
         order = np.lexsort((pb_[:, 1, 1], pb_[:, 1, 0], pb_[:, 0, 1], pb_[:, 0, 0], pa[:, 1, 1],
                             pa[:, 1, 0], pa[:, 0, 1], pa[:, 0, 0], imp[:, 1], imp[:, 0],
                             keys[:, 1], keys[:, 0]))

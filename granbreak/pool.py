@@ -7,10 +7,13 @@ thread each: the cores are shared out by processes, not by threads.
 """
 from __future__ import annotations
 
+import contextlib
 import logging
 import multiprocessing
 import os
 import pickle
+import signal
+import threading
 import weakref
 import zlib
 
@@ -41,13 +44,14 @@ class CheckPool:
             raise ValueError(f"workers must be at least 1, got {workers!r}.")
         ctx = multiprocessing.get_context("spawn")           # safe with threads (BLAS, numba) in the parent
         self._conns, procs = [], []
-        for _ in range(self.workers):
-            parent, child = ctx.Pipe()
-            p = ctx.Process(target=_serve, args=(child, material, model_kwargs), daemon=True)
-            p.start()
-            child.close()
-            self._conns.append(parent)
-            procs.append(p)
+        with _sigint_ignored():                              # inherited: Ctrl-C is the parent's
+            for _ in range(self.workers):
+                parent, child = ctx.Pipe()
+                p = ctx.Process(target=_serve, args=(child, material, model_kwargs), daemon=True)
+                p.start()
+                child.close()
+                self._conns.append(parent)
+                procs.append(p)
         self._finalizer = weakref.finalize(self, _shutdown, self._conns, procs)
         self.errors: list[tuple[int, Exception]] = []      # (item index, error) of the last check_many
         self._first = None
@@ -116,6 +120,21 @@ class CheckPool:
         return False
 
 
+@contextlib.contextmanager
+def _sigint_ignored():
+    """SIGINT ignored while workers start: a spawned Python keeps an ignored SIGINT ignored, so a
+    Ctrl-C at the terminal (sent to the whole process group) reaches only the parent, which
+    closes the pool, instead of printing a KeyboardInterrupt from every worker."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def _worker_of(vertices, workers: int) -> int:
     key = _key(vertices)
     return zlib.crc32(key) % workers if key is not None else 0
@@ -126,6 +145,7 @@ def _serve(conn, material, model_kwargs):
     import numba
     from threadpoolctl import threadpool_limits
 
+    signal.signal(signal.SIGINT, signal.SIG_IGN)     # Ctrl-C is the parent's: it closes the pool
     threadpool_limits(1)
     numba.set_num_threads(1)
     model = BreakageModel(material, **model_kwargs)
@@ -154,7 +174,7 @@ def _warm_up(material, model_kwargs):
     v = disc_polygon(1.0, 8)
     contacts = [Contact(v[0], -v[0]), Contact(v[4], -v[4])]
     warm = BreakageModel(material, **model_kwargs)
-    for _ in range(2):                                 # the second check builds the traction map
+    for _ in range(2):                                 # the first check builds the shape's maps
         try:
             warm.check(v, contacts, eps=1e-9)
         except Exception:                              # noqa: BLE001 — only a warm-up

@@ -205,7 +205,7 @@ def test_small_outputs_contract(small_run):
         assert (out / name).stat().st_size > 0, name
     assert list(read_csv(out / "ncl.csv")[0]) == ["stage", "sigma_v", "void_ratio", "n_grains",
                                                   "n_events", "relative_breakage", "fractal_dimension",
-                                                  "fractal_d_lo", "fractal_d_hi", "fractal_r2"]
+                                                  "fractal_d_lo", "fractal_d_hi", "fractal_r2", "balanced"]
     rows = read_csv(out / "ncl.csv")
     last = rows[-1]
     # the last stage's fit is the one run.json reports; its range lies below d_small, R² in [0, 1]
@@ -217,7 +217,7 @@ def test_small_outputs_contract(small_run):
     info = json.loads((out / "run.json").read_text())
     assert set(info["conservation"]) >= {"area_rel_error", "momentum_rel_change", "max_ke_increase"}
     assert info["seed"] == small_run["sc"]["packing"]["seed"] and info["versions"]["pymunk"]
-    assert info["scenario"]["name"] == "oedometer_small"
+    assert info["scenario"]["name"] == "oedometer_small" and info["status"] == "complete"
     assert info["fractal_dimension_final"] == pytest.approx(float(last["fractal_dimension"]))
     assert info["yield_rule"] == "control" and info["yield_stage"] <= len(rows)
     assert (out / "control" / "ncl.csv").exists()

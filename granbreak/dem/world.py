@@ -174,13 +174,15 @@ class World:
 
     # --- grains -------------------------------------------------------------------------------
     def add_grain(self, vertices, position, angle=0.0, velocity=(0.0, 0.0), angular_velocity=0.0,
-                  mass=None, moment=None, generation=0, eps=math.inf, parent=-1) -> Grain:
+                  mass=None, moment=None, generation=0, eps=math.inf, parent=-1,
+                  pieces=None) -> Grain:
         """Add a grain whose polygon `vertices` is given in its body frame (origin: centroid).
 
         Non-convex polygons become a few convex shapes on the one body (`convex_cover` within
         hull_tolerance). mass defaults to the area (density 1), moment to the polygon's polar
         moment × density; the grain's area is its mass (density 1). Below d_scale the body's
         mass and moment are these times `inertia_density` (the grain's area stays its mass).
+        pieces: the convex collision shapes (body frame) when already known, e.g. from a checkpoint.
         """
         v = np.asarray(vertices, dtype=float)
         area, c, j = polygon_mass_properties(v)
@@ -195,7 +197,7 @@ class World:
         body.velocity = (float(velocity[0]), float(velocity[1]))
         body.angular_velocity = float(angular_velocity)
         shapes = []
-        for piece in convex_cover(self.collision_polygon(v), self.hull_tolerance):
+        for piece in convex_cover(self.collision_polygon(v), self.hull_tolerance) if pieces is None else pieces:
             s = pymunk.Poly(body, [tuple(p) for p in piece])
             s.friction = self.grain_friction
             s.elasticity = 0.0
@@ -312,8 +314,14 @@ class World:
         imp[swap] = -imp[swap]
         pa[swap], pb_[swap] = pb_[swap], pa[swap].copy()
         # pymunk iterates its arbiter hash set in address order: sort the entries by value so
-        # the sums below add in the same order in every run
-        order = np.lexsort((pa[:, 0, 1], pa[:, 0, 0], imp[:, 1], imp[:, 0], keys[:, 1], keys[:, 0]))
+        # the sums below add in the same order in every run. By every column: entries of one pair
+        # (several arbiters when a fragment's convex pieces touch one neighbour) that agree in the
+        # columns sorted on but not in the others stay in address order; sorted on impulse and
+        # first point only, one grain's contact differed in the last bit between two processes
+        # at 1e9 Pa (and from there the whole trajectory).
+        order = np.lexsort((pb_[:, 1, 1], pb_[:, 1, 0], pb_[:, 0, 1], pb_[:, 0, 0], pa[:, 1, 1],
+                            pa[:, 1, 0], pa[:, 0, 1], pa[:, 0, 0], imp[:, 1], imp[:, 0],
+                            keys[:, 1], keys[:, 0]))
         keys, imp, pa, pb_ = keys[order], imp[order], pa[order], pb_[order]
         pairs, inv, cnt = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
         inv = inv.ravel()

@@ -125,6 +125,32 @@ class Boundary:
         rows = np.arange(len(k))
         return self.s_vertex[k] + t[rows, k] * np.linalg.norm(ab[k], axis=1), d[rows, k]
 
+    def chord_share(self, sa: float, sb: float) -> float:
+        """Area share of the smaller of the two parts the chord between boundary points sa and sb
+        (arc lengths) cuts a convex polygon into: the boundary from sa to sb closed by the chord
+        (shoelace, the vertices' part from prefix sums)."""
+        P, n = self.perimeter, len(self.vertices)
+        sa, sb = float(np.mod(sa, P)), float(np.mod(sb, P))
+        if sb < sa:
+            sa, sb = sb, sa                      # the share is symmetric: walk from the smaller
+        v, cum = self._closed, self._cross_sums
+        ia = min(int(np.searchsorted(self.s_vertex, sa, side="right")) - 1, n - 1)
+        ib = min(int(np.searchsorted(self.s_vertex, sb, side="right")) - 1, n - 1)
+        pa, pb = self.point([sa])[0], self.point([sb])[0]
+        cross = lambda p, q: p[0] * q[1] - p[1] * q[0]
+        if ia == ib:
+            twice = 0.0
+        else:
+            twice = cross(pa, v[ia + 1]) + (cum[ib] - cum[ia + 1]) + cross(v[ib], pb) + cross(pb, pa)
+        part, whole = 0.5 * abs(twice), 0.5 * abs(cum[n])
+        return min(part, whole - part) / whole
+
+    @cached_property
+    def _cross_sums(self) -> np.ndarray:
+        """(n+1,) prefix sums of the shoelace terms x_i y_{i+1} − x_{i+1} y_i."""
+        a, b = self._closed[:-1], self._closed[1:]
+        return np.concatenate([[0.0], np.cumsum(a[:, 0] * b[:, 1] - b[:, 0] * a[:, 1])])
+
     def turning(self) -> np.ndarray:
         """(n,) angle [rad] by which the tangent turns at each vertex (either way)."""
         v = self.vertices

@@ -6,7 +6,7 @@ from collections import OrderedDict
 import numpy as np
 
 from . import bem, criterion, fragments, landscape
-from .geometry import area, as_polygon, centroid, equivalent_diameter, flush, points_inside
+from .geometry import Boundary, area, as_polygon, centroid, equivalent_diameter, flush, points_inside
 from .landscape import psi, sample_grid
 from .records import BRAZILIAN_CENTRE, Contact, Material, Verdict
 
@@ -222,6 +222,11 @@ class _Cutter:
         self.min_piece = max(min_fragment, 1e-6)
         self.reach = 0.05 * equivalent_diameter(v)      # lines are extended this far past the boundary
         self._slopes = None
+        bd = Boundary(v)
+        e_in, e_out = v - np.roll(v, 1, axis=0), np.roll(v, -1, axis=0) - v
+        turn = e_in[:, 0] * e_out[:, 1] - e_in[:, 1] * e_out[:, 0]
+        self._convex = bd if np.all(turn >= -1e-12 * np.abs(turn).max()) else None
+        self._s = bd.project_many(cpts)[0] if self._convex is not None and len(cpts) else None
 
     def __call__(self, join, trace: bool):
         ends = [self._tree_end(join, side) for side in (join.side_a, join.side_b)]
@@ -238,6 +243,8 @@ class _Cutter:
 
     def chips(self, join, a: int, b: int) -> bool:
         """Whether the cut of a join between contacts a and b only chips a piece below min_fragment."""
+        if self._convex is not None:             # the chord stays inside: the arc it closes
+            return self._convex.chord_share(self._s[a], self._s[b]) < self.min_piece
         chord = fragments.extend(np.vstack([self.cpts[a], self.cpts[b]]), self.reach)
         return fragments.smallest_piece(self.v, chord) < self.min_piece
 

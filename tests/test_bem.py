@@ -29,7 +29,7 @@ def test_brazilian_disc_against_distributed_michell():
     np.testing.assert_allclose(centre[0], [2 / (np.pi * 2 * R), -6 / (np.pi * 2 * R), 0], atol=1e-4)
     err = rel_error(sig, exact, centre)
     assert err.max() <= 5e-3             # measured 1.4e-3
-    assert err[r <= 0.5].max() <= 1.5e-4  # measured 1.1e-4 (the goal is 1e-4)
+    assert err[r <= 0.5].max() <= 1.5e-4  # measured 1.1e-4 (1e-4 is reached from about 600 elements)
 
 
 @pytest.mark.parametrize("K,tangential,seed", [(3, False, 1), (4, True, 2), (5, True, 3), (3, True, 4)])

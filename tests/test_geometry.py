@@ -59,3 +59,20 @@ def test_most_corners_keeps_the_sharpest():
     assert len(kept) == 4
     sharpest = np.sort(b.s_vertex[:-1][np.argsort(-turn)[:4]])
     np.testing.assert_allclose(kept, sharpest)
+
+
+def test_chord_share_is_the_piece_a_chord_cuts_off():
+    """On convex grains, the chord's smaller part by prefix sums equals the Shapely-sized cut,
+    also from a vertex (a corner contact) and for chords along one edge (nothing cut off)."""
+    from granbreak import fragments, testing
+    rng = np.random.default_rng(0)
+    for i in range(60):
+        v = testing.grain("packing" if i % 2 else "smooth", rng)
+        b = Boundary(v)
+        sa, sb = rng.uniform(0, b.perimeter, 2)
+        if i % 3 == 0:
+            sa = b.s_vertex[rng.integers(len(v))]
+        if i % 7 == 0:
+            sb = sa + 1e-4 * b.perimeter
+        line = fragments.extend(np.vstack([b.point([sa])[0], b.point([sb])[0]]), 0.05 * geometry.equivalent_diameter(v))
+        assert b.chord_share(sa, sb) == pytest.approx(fragments.smallest_piece(v, line), abs=1e-9)

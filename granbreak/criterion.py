@@ -142,11 +142,11 @@ def refine_saddles(points, psi, samples, h, field, iterations: int = POLISH_STEP
     Newton iterations with ψ evaluated exactly (`field`, NaN outside the particle) on a 6-point
     stencil of spacing h/4; the last step takes the level of the stencil's quadratic, ψ0 + ½ g·s,
     without an evaluation (`field(x, predict=True)` only says which points are inside: NaN
-    outside) (the fit is only as good as a quadratic over 2.5 spacings: at grid 16 it left the load factor
-    up to 26 % off, one stencil step 7 %; at grid 24 1.5 % and 0.0 %). A
-    point keeps its last accepted estimate where the fit is singular or steps more than 1.5 h, the
-    stencil is not a saddle (det H ≥ 0) or steps more than h, the point leaves the particle, or
-    the level would change by more than 25 % from the sample's (a saddle moves its level little).
+    outside). The fit is only as good as a quadratic over 2.5 spacings: on 12 packing grains at grid
+    24 it left the load factor up to 0.8 % off, the stencil step 0.35 %. A point keeps its last
+    accepted estimate where the fit is singular or steps more than 1.5 h, the stencil is not a
+    saddle (det H ≥ 0) or steps more than h, the point leaves the particle, or the level would
+    change by more than 25 % from the sample's (a saddle moves its level little).
     """
     samples = np.asarray(samples, dtype=np.int64)
     start = psi[samples].astype(float)

@@ -53,8 +53,10 @@ class BreakageModel:
     """Energy-landscape breakage (Sections 2.2–2.3), or an averaged-stress baseline (Eq. 1).
 
     material: gb.Material; criterion: "landscape", "hydrostatic", "von_mises" or "max_principal";
-    elements: boundary elements per particle (default DEFAULT_ELEMENTS); grid: sample spacings
-    across the equivalent diameter (default DEFAULT_GRID); keep_landscape: attach the samples and ψ to each Verdict;
+    elements: boundary elements per particle (default 128); grid: sample spacings across the
+    equivalent diameter (default 24) — the load factor there is within 2 % of the converged one on
+    packing grains (docs/method.md, "Resolution"); keep_landscape: attach the samples and ψ to each
+    Verdict;
     screen: skip the chip tests and lines of particles that provably hold — the highest join level
     bounds ψ* from above, so ε > (1 + SCREEN_MARGIN)·level means unbroken; their load_factor is
     then that bound (a lower bound of the exact one) and `Verdict.screened` is True.
@@ -63,8 +65,8 @@ class BreakageModel:
     the cache keeps the most recently used shapes, at most cache_size of them in cache_bytes.
     """
 
-    def __init__(self, material: Material, criterion: str = "landscape", elements: int = DEFAULT_ELEMENTS, grid: int = DEFAULT_GRID,
-                 keep_landscape: bool = False, screen: bool = False, cache_bytes: int = 2 << 30,
+    def __init__(self, material: Material, criterion: str = "landscape", elements: int = DEFAULT_ELEMENTS,
+                 grid: int = DEFAULT_GRID, keep_landscape: bool = False, screen: bool = False, cache_bytes: int = 2 << 30,
                  cache_size: int = 100_000):
         if not isinstance(material, Material):
             raise TypeError("material must be a granbreak.Material.")

@@ -62,8 +62,10 @@ class BreakageModel:
     """Energy-landscape breakage (Sections 2.2–2.3), or an averaged-stress baseline (Eq. 1).
 
     material: gb.Material; criterion: "landscape", "hydrostatic", "von_mises" or "max_principal";
-    elements: boundary elements per particle (default DEFAULT_ELEMENTS); grid: sample spacings
-    across the equivalent diameter (default DEFAULT_GRID); keep_landscape: attach the samples and ψ to each Verdict;
+    elements: boundary elements per particle (default 128); grid: sample spacings across the
+    equivalent diameter (default 24) — the load factor there is within 2 % of the converged one on
+    packing grains (docs/method.md, "Resolution"); keep_landscape: attach the samples and ψ to each
+    Verdict;
     screen: skip the chip tests and lines of particles that provably hold — the highest join level
     bounds ψ* from above, so ε > (1 + SCREEN_MARGIN)·level means unbroken; their load_factor is
     then that bound (a lower bound of the exact one) and `Verdict.screened` is True.
@@ -74,9 +76,9 @@ class BreakageModel:
     relative equilibrium residual exceeds bem.RESIDUAL_TOL (0.05). See docs/integration.md.
     """
 
-    def __init__(self, material: Material, criterion: str = "landscape", elements: int = DEFAULT_ELEMENTS, grid: int = DEFAULT_GRID,
-                 keep_landscape: bool = False, screen: bool = False, cache_bytes: int = 2 << 30,
-                 cache_size: int = 100_000, on_residual: str = "warn"):
+    def __init__(self, material: Material, criterion: str = "landscape", elements: int = DEFAULT_ELEMENTS,
+                 grid: int = DEFAULT_GRID, keep_landscape: bool = False, screen: bool = False,
+                 cache_bytes: int = 2 << 30, cache_size: int = 100_000, on_residual: str = "warn"):
         if not isinstance(material, Material):
             raise TypeError("material must be a granbreak.Material.")
         if criterion not in CRITERIA:
@@ -314,11 +316,15 @@ class _Cutter:
         self.min_piece = max(min_fragment, 1e-6)
         self.reach = 0.05 * equivalent_diameter(v)      # lines are extended this far past the boundary
         self._slopes = None
+        bd = Boundary(v)
+        e_in, e_out = v - np.roll(v, 1, axis=0), np.roll(v, -1, axis=0) - v
+        turn = e_in[:, 0] * e_out[:, 1] - e_in[:, 1] * e_out[:, 0]
+        self._convex = bd if np.all(turn >= -1e-12 * np.abs(turn).max()) else None
+        self._s = bd.project_many(cpts)[0] if self._convex is not None and len(cpts) else None
 
     def __call__(self, join, trace: bool):
         ends = [self._tree_end(join, side) for side in (join.side_a, join.side_b)]
-        chord = self.chord(ends[0][0], ends[1][0])
-        if not self._whole(chord):
+        if self.chips(join, ends[0][0], ends[1][0]):
             return None
         rough = np.vstack([self.cpts[ends[0][0]], ends[0][1][::-1], join.point, ends[1][1], self.cpts[ends[1][0]]])
         rough = fragments.extend(fragments.simplify(rough, 0.75 * self.grid.h), self.reach)
@@ -328,20 +334,28 @@ class _Cutter:
         # cuts a sliver (it left the ridge) falls back to the tree path, and that to the chord, which
         # the chip test passed: the line that cuts never leaves a piece below min_fragment
         traced = self._cut(fragments.simplify(self._trace(join, ends), 0.5 * self.grid.h))
-        return next(line for line in (traced, rough, chord) if line is not None and self._whole(line))
+        if traced is not None:
+            return traced
+        return rough if self._whole(rough) else self.chord(ends[0][0], ends[1][0])
+
+    def chips(self, join, a: int, b: int) -> bool:
+        """Whether the cut of a join between contacts a and b only chips a piece below min_fragment."""
+        if self._convex is not None:             # the chord stays inside: the arc it closes
+            return self._convex.chord_share(self._s[a], self._s[b]) < self.min_piece
+        return not self._whole(self.chord(a, b))
 
     def chord(self, a: int, b: int) -> np.ndarray:
         """The straight cut between contacts a and b, extended past the boundary."""
         return fragments.extend(np.vstack([self.cpts[a], self.cpts[b]]), self.reach)
 
     def _whole(self, line) -> bool:
-        """Whether a (extended) line's cut leaves no piece below min_fragment."""
+        """Whether an (extended) line's cut leaves no piece below min_fragment."""
         return fragments.smallest_piece(self.v, line) >= self.min_piece
 
     def _cut(self, line):
         """The line extended past the boundary, or None if its cut only chips a sliver."""
         line = fragments.extend(line, self.reach)
-        return line if fragments.smallest_piece(self.v, line) >= self.min_piece else None
+        return line if self._whole(line) else None
 
     def _tree_end(self, join, side):
         """The contact a join reaches on one side — of that side's contacts the nearest to the

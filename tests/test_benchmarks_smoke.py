@@ -1,4 +1,6 @@
-"""Smoke test of benchmarks/run.py: sections 1–3 and 5 at tiny sizes print their tables with finite numbers.
+"""Smoke test of the benchmarks: every section of benchmarks/run.py at tiny sizes, in-process, prints
+its tables with finite numbers; the target rows keep their meaning; one run of the script itself
+checks the command line, --json and --out (notes below the mark survive a rewrite).
 
 No timing assertions: the numbers depend on the machine and its load.
 """
@@ -12,48 +14,54 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-SCRIPT = ROOT / "benchmarks" / "run.py"
+BENCH = ROOT / "benchmarks"
+SCRIPT = BENCH / "run.py"
 HEADERS = {
     "## 1. BEM solver": "| elements | cold 500 pts | cold 1000 pts | operator | traction map 1000 | warm eval 1000 |",
     "## 2. Hook cost per check": "| grain | elements | grid | cold | cached | cold / cached | cached / averaged |",
     "## 3. Scaling": "| N grains | total [s] | per grain [ms] |",
+    "## 4. BEM vs FEM": "| BEM elements | error | time [ms] |",
     "## 5. End to end": "| criterion | wall [s] | breakages | final grains | DEM steps | checks |",
 }
-NOTES_MARK = "<!-- notes: everything from this line on is hand-written and kept when run.py rewrites the file -->"
 NUMBER = re.compile(r"^[-+]?(\d+(\.\d*)?|\.\d+)([eE][-+]?\d+)?$")
 
 
 @pytest.fixture(scope="module")
-def report(tmp_path_factory):
-    out = tmp_path_factory.mktemp("bench") / "performance.md"
-    out.write_text("stale table\n" + NOTES_MARK + "\nhand-written notes\n")
-    rows = out.with_name("targets.json")
-    proc = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--tiny", "--sections", "1,2,3,5", "--out", str(out),
-                           "--json", str(rows)], capture_output=True, text=True, timeout=240, cwd=ROOT)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    return proc.stdout, out.read_text(), json.loads(rows.read_text())
+def bench():
+    """The benchmark modules, imported as run.py imports them (its folder on the path)."""
+    sys.path.insert(0, str(BENCH))
+    try:
+        import run
+        import scaling
+        yield run, scaling
+    finally:
+        sys.path.remove(str(BENCH))
+
+
+@pytest.fixture(scope="module")
+def report(bench):
+    run, _ = bench
+    cfg = run.config(quick=True, tiny=True)
+    res, parts = run.run_sections(list(run.SECTIONS), cfg, echo=lambda *a, **k: None)
+    return "\n\n".join(parts), run.target_rows(res), res
 
 
 def table_rows(text):
-    rows = []
-    for line in text.splitlines():
-        if line.startswith("|") and not line.startswith("|---"):
-            rows.append([c.strip() for c in line.strip().strip("|").split("|")])
-    return rows
+    return [[c.strip() for c in line.strip().strip("|").split("|")]
+            for line in text.splitlines() if line.startswith("|") and not line.startswith("|---")]
 
 
-def test_headers_and_machine(report):
-    stdout, doc, _ = report
-    for text in (stdout, doc):
-        assert "## Machine" in text and "nproc:" in text and "numba" in text
-        for section, header in HEADERS.items():
-            assert section in text
-            assert header in text
+def test_headers(report):
+    text, _, _ = report
+    for section, header in HEADERS.items():
+        if section.startswith("## 4.") and "scikit-fem is not installed" in text:
+            continue
+        assert section in text and header in text
 
 
 def test_numbers_are_finite(report):
-    stdout, _, _ = report
-    rows = table_rows(stdout)
+    text, _, _ = report
+    rows = table_rows(text)
     assert len(rows) > 10
     numbers = [c for r in rows for c in r if NUMBER.match(c)]
     assert len(numbers) > 30
@@ -61,25 +69,86 @@ def test_numbers_are_finite(report):
     for r in rows:
         for c in r:
             assert c.lower() not in ("nan", "inf", "-inf"), r
-    m = re.search(r"Fitted exponent of time vs N: \*\*([^*]+)\*\*", stdout)
+    m = re.search(r"Fitted exponent of time vs N: \*\*([^*]+)\*\*", text)
     assert m and math.isfinite(float(m.group(1)))
-    m = re.search(r"landscape cached \(\d+ el\.\) / averaged = \*\*([^*]+)\*\*", stdout)
+    m = re.search(r"landscape cached \(\d+ el\.\) / averaged = \*\*([^*]+)\*\*", text)
     assert m and float(m.group(1)) > 0
-    m = re.search(r"Wall-time ratio landscape / averaged: \*\*([^*]+)\*\*", stdout)
+    m = re.search(r"Wall-time ratio landscape / averaged: \*\*([^*]+)\*\*", text)
     assert m and float(m.group(1)) > 0
 
 
-def test_notes_survive_rewrite(report):
-    _, doc, _ = report
-    assert "stale table" not in doc
-    assert doc.count(NOTES_MARK) == 1 and doc.rstrip().endswith("hand-written notes")
-
-
-def test_json_target_rows(report):
-    """--json: every target row of the printed Targets table, as data."""
-    stdout, _, rows = report
-    assert {"warm", "cold", "exponent"} <= {w for r in rows for w in ("warm", "cold", "exponent") if w in r["name"]}
+def test_target_rows_of_a_tiny_run(report):
+    """At tiny sizes: the hook rows at 32 elements, the cold disc at 64, the exponent, end to end (the
+    556-element rows and the FEM ratio need sizes tiny does not run)."""
+    text, rows, res = report
+    names = [r["name"] for r in rows]
+    assert names == ["warm (cached) DEM-size check, 32 el., grain holds",
+                     "warm (cached) DEM-size check, 32 el., grain breaks, fragments cut",
+                     "cold hook check, disc 64 el.",
+                     "scaling exponent of check_many over grains",
+                     "end to end, landscape / averaged-stress wall time"]
     for r in rows:
         assert set(r) == {"name", "measured", "target", "unit", "met"}
-        assert math.isfinite(r["measured"]) and isinstance(r["met"], bool)
-        assert r["name"] in stdout
+        assert math.isfinite(r["measured"]) and r["measured"] > 0 and isinstance(r["met"], bool)
+    assert rows[2]["measured"] == pytest.approx(1e3 * res["hook"]["cold_disc64"])
+    assert rows[3]["measured"] == res["scaling"]["slope_med"]
+
+
+def test_target_semantics(bench):
+    """≤, ≥ and ≈ (met within 20 % above the goal); rows of the 556-element solve in ms."""
+    import harness
+    import bem_solver
+    assert harness.target("a", 2.0, 2.0, "ms")["met"] and not harness.target("a", 2.01, 2.0, "ms")["met"]
+    assert harness.target("b", 20.0, 20.0, "x", "min")["met"] and not harness.target("b", 19.9, 20.0, "x", "min")["met"]
+    assert harness.target("c", 1.2, 1.0, "ms", "approx")["met"] and not harness.target("c", 1.21, 1.0, "ms", "approx")["met"]
+    assert harness.target("c", 1.0, 1.0, "ms", "approx")["target"] == "≈ 1"
+    with pytest.raises(ValueError, match="kind"):
+        harness.target("d", 1.0, 1.0, "ms", "about")
+    rows = bem_solver.targets({"bem": {556: {"cold500": 0.31, "loaded": 7e-5}}})
+    assert [(r["measured"], r["target"], r["met"]) for r in rows] == [
+        (pytest.approx(310.0), "≈ 250", False), (pytest.approx(0.07), "≈ 1", True)]
+    assert bem_solver.targets({"bem": {100: {}}}) == []
+
+
+def test_cache_size_from_public_info(bench):
+    """The cache size comes from a public `cache_info` when the model has one, else from the growth of
+    resident memory; never from private attributes."""
+    _, scaling = bench
+
+    class WithInfo:
+        cache_info = {"shapes": 3, "held_bytes": 12345}
+
+    class WithTuple:
+        class cache_info:
+            shapes, held_bytes = 3, 6789
+
+    assert scaling.cache_held(WithInfo(), 1.0) == (12345.0, "`BreakageModel.cache_info`")
+    assert scaling.cache_held(WithTuple(), 1.0)[0] == 6789.0
+    assert scaling.cache_held(object(), 4.0e6) == (4.0e6, "growth of resident memory while the cache filled")
+
+
+def test_script_json_and_notes(tmp_path):
+    """The script on its cheapest section: --json rows, --out report, notes below the mark kept."""
+    mark = "<!-- notes: everything from this line on is hand-written and kept when run.py rewrites the file -->"
+    out = tmp_path / "performance.md"
+    out.write_text("stale table\n" + mark + "\nhand-written notes\n")
+    rows_file = tmp_path / "targets.json"
+    proc = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--tiny", "--sections", "3", "--out", str(out),
+                           "--json", str(rows_file)], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    doc = out.read_text()
+    for text in (proc.stdout, doc):
+        assert "## Machine" in text and "nproc:" in text and "numba" in text and "reference workload" in text
+        assert "## 3. Scaling" in text and HEADERS["## 3. Scaling"] in text and "## Targets" in text
+    assert "stale table" not in doc
+    assert doc.count(mark) == 1 and doc.rstrip().endswith("hand-written notes")
+    rows = json.loads(rows_file.read_text())
+    assert [r["name"] for r in rows] == ["scaling exponent of check_many over grains"]
+    assert rows[0]["name"] in proc.stdout and rows[0]["target"] == "≤ 1.1" and rows[0]["unit"] == "-"
+
+
+def test_unknown_section_is_refused(bench, capsys):
+    run, _ = bench
+    with pytest.raises(SystemExit) as e:
+        run.main(["--sections", "1,9"])
+    assert e.value.code == 2 and "unknown sections ['9']; choose from 1,2,3,4,5" in capsys.readouterr().err

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import gc
 import inspect
-import os
 import statistics
 import time
+import tracemalloc
 
 import numpy as np
 
@@ -18,6 +18,7 @@ SIZES = {"full": dict(scaling=(500, 1000, 2000, 4000), repeats_scaling=2, chunk=
          "quick": dict(scaling=(50, 100, 200, 400), repeats_scaling=1, chunk=10),
          "tiny": dict(scaling=(4, 8, 16), repeats_scaling=1, chunk=4)}
 TARGETS = {"exponent": 1.1}   # scaling exponent of check_many (≤)
+SAMPLE = 20                   # grains the cache-size estimate fills a fresh model with
 
 
 def big_cache_model(mat, n):
@@ -31,24 +32,31 @@ def big_cache_model(mat, n):
     return gb.BreakageModel(mat, elements=SCENARIO_ELEMENTS, grid=SCENARIO_GRID, **kw)
 
 
-def resident_bytes() -> float:
-    """Resident memory of this process [bytes] (NaN where /proc is not there)."""
-    try:
-        with open("/proc/self/statm") as f:
-            return float(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
-    except (OSError, ValueError, IndexError):
-        return float("nan")
-
-
-def cache_held(model, rss_growth: float) -> tuple[float, str]:
+def cache_held(model, pool, mat) -> tuple[float, str]:
     """Bytes the model's shape cache holds and where the number comes from: the model's public
-    `cache_info.held_bytes` when it has one, else the growth of resident memory while the cache filled."""
+    `cache_info.held_bytes` when it has one, else an estimate from the live allocations (tracemalloc,
+    which numpy reports to) of a fresh model filled with the first SAMPLE grains of the pool, scaled
+    to the pool. (The growth of resident memory is no estimate: the allocator reuses what earlier
+    sections freed — it gave 0.12 MB per grain where the cache holds 0.37.)"""
     info = getattr(model, "cache_info", None)
     if info is not None:
         held = info["held_bytes"] if isinstance(info, dict) else getattr(info, "held_bytes", None)
         if held is not None:
             return float(held), "`BreakageModel.cache_info`"
-    return rss_growth, "growth of resident memory while the cache filled"
+    sample = pool[:SAMPLE]
+    gc.collect()
+    tracemalloc.start()
+    try:
+        fresh = big_cache_model(mat, len(sample))
+        base = tracemalloc.get_traced_memory()[0]
+        for v, c, _ in sample:
+            fresh.check(v, c)
+            fresh.check(v, c)
+        gc.collect()
+        held = (tracemalloc.get_traced_memory()[0] - base) * len(pool) / len(sample)
+    finally:
+        tracemalloc.stop()
+    return float(held), f"the live allocations of a fresh model holding the first {len(sample)} grains, scaled"
 
 
 def section(cfg, res):
@@ -59,8 +67,6 @@ def section(cfg, res):
     model = big_cache_model(mat, max(sizes))
     pool, failures = [], []
     t_first = 0.0
-    gc.collect()
-    rss0 = resident_bytes()
     while len(pool) < max(sizes):                 # first pass: builds every grain's cached shape
         v, c = dem_grain(rng)
         t0 = time.perf_counter()
@@ -72,8 +78,7 @@ def section(cfg, res):
         t_first += time.perf_counter() - t0
         model.check(v, c)                         # a shape may build its stress map on its 2nd check
         pool.append((v, c, None))
-    gc.collect()
-    held, source = cache_held(model, resident_bytes() - rss0)
+    held, source = cache_held(model, pool, mat)
     cache_mb = held / 1e6
     CH = cfg["chunk"]
     totals = {N: [] for N in sizes}

@@ -111,9 +111,14 @@ def test_target_semantics(bench):
 
 
 def test_cache_size_from_public_info(bench):
-    """The cache size comes from a public `cache_info` when the model has one, else from the growth of
-    resident memory; never from private attributes."""
+    """The cache size comes from a public `cache_info` when the model has one; else the live
+    allocations of a fresh model holding a few grains, which must be at least the traction maps'
+    3M x 2N doubles per grain (M samples, N = 32 elements) and at most a few times that."""
     _, scaling = bench
+    import numpy as np
+    import granbreak as gb
+    from granbreak.landscape import sample_grid
+    import problems
 
     class WithInfo:
         cache_info = {"shapes": 3, "held_bytes": 12345}
@@ -122,9 +127,17 @@ def test_cache_size_from_public_info(bench):
         class cache_info:
             shapes, held_bytes = 3, 6789
 
-    assert scaling.cache_held(WithInfo(), 1.0) == (12345.0, "`BreakageModel.cache_info`")
-    assert scaling.cache_held(WithTuple(), 1.0)[0] == 6789.0
-    assert scaling.cache_held(object(), 4.0e6) == (4.0e6, "growth of resident memory while the cache filled")
+    assert scaling.cache_held(WithInfo(), [], None) == (12345.0, "`BreakageModel.cache_info`")
+    assert scaling.cache_held(WithTuple(), [], None)[0] == 6789.0
+    mat = gb.Material(nu=problems.NU, eps=1.0)
+    rng = np.random.default_rng(5)
+    pool = [problems.dem_grain(rng) + (None,) for _ in range(3)]
+    warm = scaling.big_cache_model(mat, 1)              # kernels loaded before anything is traced
+    warm.check(*pool[2][:2])
+    held, source = scaling.cache_held(object(), pool[:2], mat)
+    maps = sum(8 * 3 * len(sample_grid(v, problems.SCENARIO_GRID).points) * 2 * problems.SCENARIO_ELEMENTS
+               for v, _, _ in pool[:2])
+    assert 1.0 <= held / maps <= 2.5 and "fresh model holding the first 2 grains" in source
 
 
 def test_script_json_and_notes(tmp_path):

@@ -5,6 +5,7 @@ import logging
 import math
 import warnings
 from collections import OrderedDict
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -15,6 +16,18 @@ from .landscape import psi, sample_grid
 from .records import BRAZILIAN_CENTRE, Contact, FewContactsWarning, Material, ShapeCacheWarning, Verdict
 
 CRITERIA = ("landscape",) + criterion.AVERAGED
+
+
+@dataclass(frozen=True)
+class CacheInfo:
+    """The shape cache of a BreakageModel: shapes held, held_bytes (now), budget_bytes (the most
+    they will hold, what the limit counts), max_shapes and max_bytes (its limits)."""
+
+    shapes: int
+    held_bytes: int
+    budget_bytes: int
+    max_shapes: int
+    max_bytes: int
 SCREEN_MARGIN = 0.05    # refining a saddle moves its level far less than this
 FAR = 4.0               # vertices farther than this × their extent from the origin are shifted to their centre
 SAME_GRAIN = 20         # new shapes with one area and perimeter before the model warns of world-frame input
@@ -132,6 +145,13 @@ class BreakageModel:
         verdict = self._verdict(vertices, v, contacts, d_eq, eps)
         verdict.contacts = contacts
         return _to_frame(verdict, origin, rot, shift)
+
+    @property
+    def cache_info(self) -> CacheInfo:
+        """How full the per-shape cache is: shapes held, bytes they hold now, bytes budgeted for
+        them (their most), and the limits cache_size and cache_bytes."""
+        return CacheInfo(len(self._shapes), sum(s.held_bytes for s in self._shapes.values()),
+                         self._cached_bytes, self.cache_size, self.cache_bytes)
 
     def check_many(self, items, on_error: str = "raise") -> list:
         """Verdicts for a list of (vertices, contacts[, eps[, pose]]) — the checks of one DEM step.

@@ -388,14 +388,20 @@ def load_pieces(op: Operator, contacts, thickness: float, intervals: np.ndarray)
     k = np.repeat(np.arange(len(intervals)), last_e - first_e + 1)
     e = np.concatenate([np.arange(f, l + 1) for f, l in zip(first_e, last_e)])   # along s, per contact
     lo, hi = np.maximum(s_ext[e], start[k]), np.minimum(s_ext[e + 1], end[k])
-    keep = hi > lo
+    # a contact edge within 1e-9 P of a node ends on it: the kernels decide "node on the piece"
+    # relative to the piece's length, and a 1e-10 m piece whose end missed a node by a rounding
+    # error put a quadrature point on that node (division by zero in load_rhs)
+    tol = 1e-9 * P
+    lo = np.where(lo - s_ext[e] < tol, s_ext[e], lo)
+    hi = np.where(s_ext[e + 1] - hi < tol, s_ext[e + 1], hi)
+    keep = hi - lo > tol
     k, e, lo, hi = k[keep], e[keep], lo[keep], hi[keep]
     for c in np.flatnonzero(np.bincount(k, minlength=len(intervals)) == 0)[:1]:
         raise ValueError(f"contact {c} covers no boundary element; give it a larger width.")
     arc = s_ext[e + 1] - s_ext[e]
     A, B = mesh.nodes[e % n], mesh.nodes[(e + 1) % n]
-    pa = A + ((lo - s_ext[e]) / arc)[:, None] * (B - A)
-    pb = A + ((hi - s_ext[e]) / arc)[:, None] * (B - A)
+    pa = np.where((lo == s_ext[e])[:, None], A, A + ((lo - s_ext[e]) / arc)[:, None] * (B - A))
+    pb = np.where((hi == s_ext[e + 1])[:, None], B, A + ((hi - s_ext[e]) / arc)[:, None] * (B - A))
     frac = (hi - lo) / (end - start)[k]                          # share of its contact's force
     forces = np.array([c.force for c in contacts], dtype=float).reshape(-1, 2)
     where = np.zeros((len(intervals), 2))

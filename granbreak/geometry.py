@@ -64,11 +64,14 @@ def ccw_ring(ring) -> np.ndarray:
 
 
 def _drop_repeats(v: np.ndarray) -> np.ndarray:
-    """Vertices without repeated consecutive ones (nor a closing repeat)."""
+    """Vertices without repeated consecutive ones (nor a closing repeat): a vertex within TOUCH × the
+    extent of the one before it is the same vertex (two 7e-15 m apart on a 1 mm fragment made
+    the next edge pass within a rounding error of the first, which the self-touch test refuses)."""
     if len(v) < 3:
         return v
     step = np.hypot(*(v - np.concatenate([v[-1:], v[:-1]])).T)
-    return v[step > 1e-12 * max(step.max(), 1e-300)]
+    keep = step > TOUCH * max(np.ptp(v, axis=0).max(), 1e-300)
+    return v[keep] if keep.any() else v[:1]
 
 
 def flush(a, scale: float) -> np.ndarray:

@@ -99,12 +99,14 @@ def centroid(v) -> np.ndarray:
 
 
 def area_diameter(a):
-    """Diameter of the disc of area a [m] (scalar or array): d = sqrt(4a/π)."""
+    """Diameter [m] of the disc of AREA a [m²] (scalar or array): d = sqrt(4a/π).
+    For a polygon's, `equivalent_diameter(vertices)`."""
     return np.sqrt(4.0 * np.asarray(a, dtype=float) / np.pi) if np.ndim(a) else float(np.sqrt(4.0 * a / np.pi))
 
 
 def equivalent_diameter(v) -> float:
-    """Diameter of the disc of the same area as polygon v [m]."""
+    """Area-equivalent diameter d_eq [m] of the POLYGON v (n,2): the disc of the same area.
+    For an area, `area_diameter(a)`."""
     return area_diameter(area(v))
 
 

@@ -53,6 +53,13 @@ def test_pool_hands_back_the_models_errors():
             assert [k for k, _ in checker.errors] == [0, 2, 3]
             assert str(checker.errors[1][1]).startswith("item 2: contact 0")
             assert isinstance(checker.errors[2][1], TypeError)
+        # pose: body-frame vertices, world-frame contacts and fragments, as on one model
+        R = np.array([[0.6, -0.8], [0.8, 0.6]])
+        world = [gb.Contact(np.asarray(c.point) @ R.T + 5.0, np.asarray(c.force) @ R.T) for c in contacts]
+        a, b = pool.check(v, world, 0.2, pose=((5.0, 5.0), np.arctan2(0.8, 0.6))), serial.check(v, contacts, 0.2)
+        assert a.load_factor == pytest.approx(b.load_factor, rel=1e-9) and len(a.fragments) == len(b.fragments)
+        for f, g in zip(a.fragments, b.fragments):
+            np.testing.assert_allclose(f, g @ R.T + 5.0, atol=1e-9)
     with pytest.raises(ValueError, match="workers"):
         gb.CheckPool(MAT, workers=0)
     with pytest.raises(ValueError, match="criterion"):

@@ -62,11 +62,12 @@ def ccw_ring(ring) -> np.ndarray:
 
 
 def _drop_repeats(v: np.ndarray) -> np.ndarray:
-    """Vertices without repeated consecutive ones (nor a closing repeat)."""
+    """Vertices without repeated consecutive ones (nor a closing repeat): closer than TOUCH × the
+    extent to the previous one (GEOS's noding leaves such pairs 4e-15 apart on a 1.6e-3 fragment)."""
     if len(v) < 3:
         return v
     step = np.hypot(*(v - np.concatenate([v[-1:], v[:-1]])).T)
-    return v[step > 1e-12 * max(step.max(), 1e-300)]
+    return v[step > max(TOUCH * float(np.ptp(v, axis=0).max()), 1e-12 * step.max(), 1e-300)]
 
 
 def flush(a, scale: float) -> np.ndarray:

@@ -173,9 +173,12 @@ def test_default_contact_width_is_physical_not_numerical():
     for n in (32, 128, 512):
         a = gb.bem.Analysis(DISC, cs, 0.25, elements=n)
         np.testing.assert_allclose(a.intervals[:, 1] - a.intervals[:, 0], 0.1 * d_eq, rtol=1e-12)
+        share = gb.bem.overlap_shares(a.op.mesh, a.intervals)             # (contacts, elements)
         Lh = 0.5 * a.op.mesh.lengths
-        total = (Lh[:, None] * (a.t[:, 0] + a.t[:, 1])).sum(axis=0)
-        np.testing.assert_allclose(total, 0.0, atol=1e-12)
+        for k, c in enumerate(cs):                                         # each load is its force
+            sel = share[k] > 0
+            np.testing.assert_allclose((Lh[sel, None] * (a.t[sel, 0] + a.t[sel, 1])).sum(axis=0), c.force,
+                                       atol=1e-12)
         centre = gb.sub_particle_stress(DISC, cs, [[0.0, 0.0]], 0.25, elements=n)[0]
         assert np.abs(centre - exact).max() < (0.02 if n == 32 else 0.002) * abs(exact[1]), (n, centre, exact)
     wide = gb.bem.Analysis(DISC, cs, 0.25, elements=64, contact_width=0.2)

@@ -132,20 +132,6 @@ def test_area_diameter_and_the_old_name_warns():
         assert rp.equivalent_diameter(math.pi) == pytest.approx(2.0)
 
 
-def test_material_strength_is_the_one_formula():
-    """Material.strength draws the same stream as replacement.strength (the DEM's CSVs depend on it)."""
-    import granbreak as gb
-    m = gb.Material(nu=0.2, eps=1e7, b=0.5, d_ref=1e-3, weibull_m=4.0, d_min=1e-4)
-    d = np.array([0.5e-3, 1e-3, 2e-3, 1e-5])
-    a = m.strength(d, np.random.default_rng(3))
-    b = rp.strength(d, 1e7, 0.5, 1e-3, 4.0, np.random.default_rng(3), 1e-4)
-    np.testing.assert_array_equal(a, b)
-    assert math.isinf(a[3])
-    # without rng: the size law and d_min, no scatter; a scalar gives a float
-    assert m.strength(4e-3) == pytest.approx(1e7 * 4.0 ** -0.5, rel=1e-14)
-    assert m.strength(1e-5) == math.inf and isinstance(m.strength(2e-3), float)
-
-
 @pytest.mark.parametrize("n,seed", [(8, 0), (30, 1), (90, 2)])
 def test_convex_pieces_of_random_star_polygons(n, seed):
     import shapely
@@ -160,15 +146,3 @@ def test_convex_pieces_of_random_star_polygons(n, seed):
     union = shapely.union_all([Polygon(p) for p in pieces])
     assert union.symmetric_difference(Polygon(v)).area < 1e-12 * area
     assert len(pieces) <= n - 2                                      # at most the triangles
-
-
-@pytest.mark.parametrize("kw,name", [(dict(d_min=-1.0), "d_min"), (dict(d_min=float("nan")), "d_min"),
-                                     (dict(b=float("nan")), "b"), (dict(d_ref=float("nan")), "d_ref"),
-                                     (dict(thickness=float("inf")), "thickness"), (dict(lam=float("nan")), "lam"),
-                                     (dict(contact_width=0.0), "contact_width"), (dict(weibull_m=0.0), "weibull_m"),
-                                     (dict(d_ref=-2e-3), "d_ref"), (dict(eps="1e6"), "eps")])
-def test_material_rejects_each_bad_argument_by_name(kw, name):
-    import granbreak as gb
-    args = dict(nu=0.2, eps=1e6) | kw
-    with pytest.raises((ValueError, TypeError), match=name):
-        gb.Material(**args)

@@ -217,18 +217,16 @@ class Oedometer:
     # --- contacts -----------------------------------------------------------------------------
     def averaged_contacts(self, sigma_int):
         """Contacts of every grain, forces averaged over `average_steps` steps, in body frames
-        and physical units: dict gid -> list[Contact]. Widths narrower than one boundary element
-        of the model ([model] elements over the perimeter) are left to the model (None)."""
+        and physical units: dict gid -> list[Contact]. Widths narrower than the material's contact
+        width (Material.contact_width × d) are left to the model (None), which spreads them over that:
+        a pymunk point span is not a contact patch, and the load must not depend on the resolution."""
         raw = self.world.averaged_contacts(self.sc["relax"]["average_steps"], sigma_int)
-        elements = self.sc["model"]["elements"]
         by_gid = {g.gid: g for g in self.world.grains.values()}
         out = {}
         for gid, (pt, f, wd) in raw.items():
             v = by_gid[gid].vertices
             pt, f, wd = sanitize(v, pt, f, wd)
-            # a width under one boundary element covers none: use the model's default instead
-            element = np.sum(np.hypot(*(np.roll(v, -1, axis=0) - v).T)) / elements
-            wd = np.where(wd >= element, wd, 0.0)
+            wd = np.where(wd >= self.material.contact_width * by_gid[gid].d, wd, 0.0)
             pt, f, wd = pt * self.length, self.to_force(f), wd * self.length
             out[gid] = [Contact(point=p, force=ff, width=float(w) if w > 0 else None)
                         for p, ff, w in zip(pt, f, wd)]

@@ -213,7 +213,7 @@ class BreakageModel:
         if n == SAME_GRAIN:
             warnings.warn(f"{n} new shapes of one area and perimeter were built: the same grain given in "
                           f"moving coordinates? Give body-frame vertices with check(..., pose=(position, angle)) "
-                          f"so its operator is reused.", ShapeCacheWarning, stacklevel=5)
+                          f"so its operator is reused.", ShapeCacheWarning, stacklevel=7)
 
     def _solve(self, vertices, v, contacts):
         """BEM analysis, sample grid and ψ at the samples of one loaded particle (vertices as given,

@@ -25,6 +25,9 @@ DEFAULT_ELEMENTS = 128
 MIN_ELEMENTS = 16              # diametric disc: load factor 15 % off at 16 elements, 28 % at 12, 1e14 at 3
 CONTACT_TOL = 0.05             # contact points may lie this fraction of d_eq off the boundary
 NEAR_BOUNDARY = 1e-7           # stress points closer than this × d_eq to the outline are evaluated there
+MIN_WIDTH = 1e-3               # narrower contacts are spread over this × d_eq (a fixed support 1e-6 wide
+                               # took 72 s to mesh, 1e-9 ran out of memory; the stress differs only
+                               # within about that distance of the contact)
 RESIDUAL_TOL = 0.05            # above this relative load residual the loads are reported as unbalanced
 ON_RESIDUAL = ("warn", "raise", "ignore")
 _BLAS = None
@@ -241,7 +244,8 @@ class Loading:
 def contact_intervals(boundary: Boundary, contacts, default_width: float, d_eq: float) -> np.ndarray:
     """Arc-length intervals (a, b) (K,2) of the contacts, validated.
 
-    A contact without width gets `default_width` [m], shrunk so it stays clear of its neighbours.
+    A contact without width gets `default_width` [m], shrunk so it stays clear of its neighbours;
+    no width is below MIN_WIDTH × d_eq.
     Errors name the contact(s); `granbreak.contacts.prepare` projects, merges and caps raw contacts.
     """
     for k, c in enumerate(contacts):
@@ -269,6 +273,7 @@ def contact_intervals(boundary: Boundary, contacts, default_width: float, d_eq: 
         gap_prev[order] = gap[prev]
     w = np.array([min(default_width, 0.5 * gap[k], 0.5 * gap_prev[k]) if c.width is None else c.width
                   for k, c in enumerate(contacts)])
+    w = np.maximum(w, MIN_WIDTH * d_eq)
     if w.sum() >= P:
         raise ValueError(f"contact widths add up to {w.sum():.3g} m, more than the perimeter {P:.3g} m.")
     if K > 1:

@@ -208,6 +208,11 @@ def test_degenerate_and_far_away_grains():
             gb.BreakageModel(MAT, **bad)
     with pytest.raises(TypeError, match="pose"):
         m.check(d, two(0.0), pose=(1.0, 2.0, 3.0))
+    # a point-like fixed support: spread over bem.MIN_WIDTH × d_eq (1e-6 wide took 72 s to mesh, 1e-9
+    # ran out of memory), so any narrower width gives the same verdict
+    lf = [m.check(d, [gb.Contact((0, 1), (0, -1.0), width=w), gb.Contact((0, -1), fixed=True, width=w)],
+                  eps=0.1).load_factor for w in (1e-9, 1e-6, 1e-3)]
+    assert lf[0] == lf[1] == lf[2]
 
 
 def test_stress_points_at_the_boundary_are_evaluated_there():

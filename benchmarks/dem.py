@@ -32,8 +32,15 @@ CATEGORIES = [
     ("contact extraction", [("granbreak/dem/world.py", "arbiters"), ("granbreak/dem/contacts.py", "sanitize")]),
     ("breakage checks", [("granbreak/model.py", "check_many"), ("granbreak/pool.py", "check_many")]),
     ("replacement", [("granbreak/dem/oedometer.py", "replace")]),
-    ("output (CSV, JSON, figures)", [("granbreak/dem/run.py", "write_result"),
+    ("output (CSV, JSON, figures)", [("granbreak/dem/run.py", "write_tables"),
+                                     ("granbreak/dem/run.py", "write_info"),
+                                     ("granbreak/dem/run.py", "write_figures"),
                                      ("granbreak/dem/oedometer.py", "snapshot")]),
+    ("checkpoints and stage-boundary rebuilds", [("granbreak/dem/checkpoint.py", "capture"),
+                                                 ("granbreak/dem/checkpoint.py", "rebuild"),
+                                                 ("granbreak/dem/checkpoint.py", "write")]),
+    ("fault checks", [("granbreak/dem/oedometer.py", "watch"),
+                      ("granbreak/dem/oedometer.py", "watch_overlap")]),
 ]
 
 

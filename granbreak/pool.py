@@ -41,7 +41,7 @@ class CheckPool:
             raise ValueError(f"workers must be at least 1, got {workers!r}.")
         ctx = multiprocessing.get_context("spawn")           # safe with threads (BLAS, numba) in the parent
         self._conns, procs = [], []
-        with _sigint_ignored():                              # inherited: Ctrl-C is the parent's
+        with _sigint_held():                                 # inherited: Ctrl-C is the parent's
             for _ in range(self.workers):
                 parent, child = ctx.Pipe()
                 p = ctx.Process(target=_serve, args=(child, material, model_kwargs), daemon=True)
@@ -49,7 +49,7 @@ class CheckPool:
                 child.close()
                 self._conns.append(parent)
                 procs.append(p)
-        self._finalizer = weakref.finalize(self, _shutdown, self._conns, procs)
+            self._finalizer = weakref.finalize(self, _shutdown, self._conns, procs)
 
     def check(self, vertices, contacts, eps: float | None = None):
         return self.check_many([(vertices, contacts, eps)])[0]
@@ -107,18 +107,26 @@ class CheckPool:
 
 
 @contextlib.contextmanager
-def _sigint_ignored():
-    """SIGINT ignored while workers start: a spawned Python keeps an ignored SIGINT ignored, so a
-    Ctrl-C at the terminal (sent to the whole process group) reaches only the parent, which
-    closes the pool, instead of printing a KeyboardInterrupt from every worker."""
-    if threading.current_thread() is not threading.main_thread():
+def _sigint_held():
+    """SIGINT held while workers start. The main thread blocks it, and a spawned worker inherits
+    that mask, so a Ctrl-C at the terminal (sent to the whole process group) reaches only the
+    parent, which closes the pool, instead of printing a KeyboardInterrupt from every worker
+    still importing numba. A SIGINT the parent receives meanwhile (another thread may take it)
+    is only noted, so that no worker is left half-started (it would print an EOFError), and
+    raised as KeyboardInterrupt once the workers are up."""
+    if not hasattr(signal, "pthread_sigmask") or threading.current_thread() is not threading.main_thread():
         yield
         return
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    seen = []
+    previous_handler = signal.signal(signal.SIGINT, lambda *a: seen.append(a))
+    previous_mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous_mask)   # a pending SIGINT lands in `seen`
+        signal.signal(signal.SIGINT, previous_handler)
+    if seen:
+        raise KeyboardInterrupt
 
 
 def _worker_of(vertices, workers: int) -> int:

@@ -272,7 +272,9 @@ def test_sigint_ends_cleanly_interrupted_exit_130(tmp_path, after):
     rows = read_csv(out / "ncl.csv")
     assert len(rows) == info["n_stages_done"] >= after
     assert [int(r["stage"]) for r in rows] == list(range(len(rows)))
-    assert len(read_csv(out / "events.csv")) == info["n_parents"]
+    events = read_csv(out / "events.csv")
+    assert len(events) == info["n_parents"]
+    assert all(int(e["stage"]) < len(rows) for e in events)    # the stopped stage's are not there
     assert len(workers) >= 2 if pooled else workers == []     # (+ multiprocessing's resource tracker)
     assert wait_for(lambda: not any(alive(w) for w in workers), timeout=10), "a check worker survived"
 

@@ -313,6 +313,16 @@ class _Recorder:
             return f"not written ({type(err).__name__}: {err})"
 
 
+def _completed(out: Path) -> RunResult:
+    """The records of the completed stages: those of the last checkpoint (a stopped stage's
+    events are not in the tables, as they are not in what a resumed run continues from)."""
+    try:
+        state = checkpoint.read(out)
+    except ValueError:
+        state = None
+    return state["result"] if state is not None else RunResult()
+
+
 def _run_one(scenario, out: Path, make, resume: bool, packing=None):
     """One Oedometer run into `out` (a finished one is read back from its checkpoint)."""
     state = checkpoint.read(out) if resume else None
@@ -329,8 +339,7 @@ def _run_one(scenario, out: Path, make, resume: bool, packing=None):
     except BaseException as err:
         with _deferred_sigint():
             status = "interrupted" if isinstance(err, KeyboardInterrupt) else "failed"
-            result = oed.result if oed is not None else (state["result"] if state else RunResult())
-            rec.finish(result, status, err=err, oed=oed)
+            rec.finish(_completed(out), status, err=err, oed=oed)
         if isinstance(err, DEMFault):
             err.out = out
         raise

@@ -60,6 +60,10 @@ def _run(ns) -> int:
     if unbalanced:
         print(f"  NOT BALANCED: stage(s) {unbalanced} ended at max_cycles with grains still "
               f"breaking (ncl.csv balanced = False)")
+    fine = res.stages[-1].n_below_dt_floor
+    if fine:
+        print(f"  {fine} of {res.stages[-1].n_grains} grains finer than the diameter the time step "
+              f"is set for (run.json n_below_dt_floor)")
     print(f"  outputs in {out}/")
     return 0
 

@@ -3,7 +3,6 @@ model whose cache holds every shape: time against N (the exponent), and the memo
 from __future__ import annotations
 
 import gc
-import inspect
 import statistics
 import time
 
@@ -20,14 +19,9 @@ TARGETS = {"exponent": 1.1}   # scaling exponent of check_many (≤)
 
 
 def big_cache_model(mat, n):
-    """A landscape model whose shape cache holds n grains (the keyword has changed over versions)."""
-    params = inspect.signature(gb.BreakageModel).parameters
-    kw = {}
-    if "cache_size" in params:
-        kw["cache_size"] = n + 10
-    if "cache_bytes" in params:
-        kw["cache_bytes"] = max(n, 1) * (16 << 20)
-    return gb.BreakageModel(mat, elements=SCENARIO_ELEMENTS, grid=SCENARIO_GRID, **kw)
+    """A landscape model whose shape cache holds n grains."""
+    return gb.BreakageModel(mat, elements=SCENARIO_ELEMENTS, grid=SCENARIO_GRID, cache_size=n + 10,
+                            cache_bytes=max(n, 1) * (16 << 20))
 
 
 def cache_held(model, pool, mat) -> tuple[float, str]:

@@ -111,33 +111,27 @@ def test_target_semantics(bench):
 
 
 def test_cache_size_from_public_info(bench):
-    """The cache size comes from a public `cache_info` when the model has one; else the live
-    allocations of a fresh model holding a few grains, which must be at least the traction maps'
-    3M x 2N doubles per grain (M samples, N = 32 elements) and at most a few times that."""
+    """The scaling section's cache size is the model's public `cache_info`: two checked grains hold
+    at least their displacement-to-stress maps (3M x 2N doubles, M samples, N elements) and at most
+    the bytes budgeted for them."""
     _, scaling = bench
     import numpy as np
     import granbreak as gb
     from granbreak.landscape import sample_grid
     import problems
 
-    class WithInfo:
-        cache_info = {"shapes": 3, "held_bytes": 12345}
-
-    class WithTuple:
-        class cache_info:
-            shapes, held_bytes = 3, 6789
-
-    assert scaling.cache_held(WithInfo(), [], None) == (12345.0, "`BreakageModel.cache_info`")
-    assert scaling.cache_held(WithTuple(), [], None)[0] == 6789.0
     mat = gb.Material(nu=problems.NU, eps=1.0)
     rng = np.random.default_rng(5)
-    pool = [problems.dem_grain(rng) + (None,) for _ in range(3)]
-    warm = scaling.big_cache_model(mat, 1)              # kernels loaded before anything is traced
-    warm.check(*pool[2][:2])
-    held, source = scaling.cache_held(object(), pool[:2], mat)
+    pool = [problems.dem_grain(rng) for _ in range(2)]
+    model = scaling.big_cache_model(mat, 2)
+    for v, contacts in pool:
+        model.check(v, contacts)
+    info = model.cache_info
+    assert info.shapes == 2 and info.max_shapes == model.cache_size
     maps = sum(8 * 3 * len(sample_grid(v, problems.SCENARIO_GRID).points) * 2 * problems.SCENARIO_ELEMENTS
-               for v, _, _ in pool[:2])
-    assert 1.0 <= held / maps <= 2.5 and "fresh model holding the first 2 grains" in source
+               for v, _ in pool)
+    assert maps <= info.held_bytes <= info.budget_bytes
+    assert scaling.cache_held(model, pool, mat) == (float(info.held_bytes), "`BreakageModel.cache_info`")
 
 
 def test_script_json_and_notes(tmp_path):

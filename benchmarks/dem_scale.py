@@ -12,8 +12,9 @@ bare pymunk space with one convex shape per grain (the fragment's convex hull: s
 places, same masses, same solver settings and box). Both are stepped in interleaved rounds; the
 ratio of the median step times is the target row.
 
-**exponent** — the same crushing scenario (oedometer_small's grains and material) at three packing
-sizes, run end to end; the slope of log(wall time) against log(final grain count).
+**exponent** — the same crushing scenario (oedometer_small's grains and material, 4 stages, no
+control) at three packing sizes, run end to end; the slope of log(run time) against log(final
+grain count), run time as CPU time of this process (wall time is printed beside it).
 
 Ratios are measured side by side in one run (see benchmarks/README.md, "How it measures").
 """
@@ -22,7 +23,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -38,6 +41,7 @@ from granbreak.dem import Oedometer, run_scenario
 from granbreak.dem.packing import Packing
 from granbreak.replacement import equivalent_diameter, polygon_mass_properties
 
+_KEEP = []                  # worlds kept to the end: see main's note on exiting
 TARGET_OVERHEAD = 1.5       # granbreak step / bare pymunk step at 20 000 grains (≤)
 TARGET_EXPONENT = 1.2       # d log(wall) / d log(final grains) (≤)
 D_MIN = 1 / 20              # smallest fragment / largest grain
@@ -170,14 +174,15 @@ def overhead(n_grains: int, steps: int, rounds: int, numerics=None, log=print) -
     t_gb, t_bare = [], []
     for r in range(rounds):                  # interleaved rounds, median per step; CPU time of
         t0 = time.process_time()             # this process (both are single-threaded), which
-        oed.relax(1.0)                       # the other load on a shared machine disturbs less
-        t_gb.append((time.process_time() - t0) / steps)
+        done = oed.relax(1.0)                # the other load on a shared machine disturbs less
+        t_gb.append((time.process_time() - t0) / done)
         t0 = time.process_time()
-        for _ in range(steps):
+        for _ in range(done):                # relax steps in whole check_every blocks
             piston.force = (0.0, force)
             space.step(dt)
-        t_bare.append((time.process_time() - t0) / steps)
+        t_bare.append((time.process_time() - t0) / done)
         log(f"  round {r}: granbreak {1e3 * t_gb[-1]:.1f} ms/step, bare {1e3 * t_bare[-1]:.1f} ms/step")
+    _KEEP.append((oed, space))
     gb_ms, bare_ms = 1e3 * statistics.median(t_gb), 1e3 * statistics.median(t_bare)
     return dict(n=len(w.grains), shapes_per_grain=n_shapes / len(w.grains), d_ratio=float(d.max() / d.min()),
                 generations=int(max(gens)), granbreak_ms=gb_ms, bare_ms=bare_ms, ratio=gb_ms / bare_ms)
@@ -191,15 +196,17 @@ def exponent(sizes=(40, 80, 160), log=print) -> dict:
         run_scenario(base.replace(packing={"n_grains": 8, "deposit_steps": 300}), Path(tmp) / "warm",
                      progress=False)
         for n in sizes:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             res, _, _, _ = run_scenario(base.replace(packing={"n_grains": n}), Path(tmp) / f"n{n}",
                                         progress=False)
-            wall = time.perf_counter() - t0
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
             steps = sum(s.steps for s in res.stages)
-            rows.append(dict(n_initial=n, n_final=res.stages[-1].n_grains, wall=wall, steps=steps))
-            log(f"  {n} grains -> {rows[-1]['n_final']} final, {wall:.1f} s, {steps} steps")
+            rows.append(dict(n_initial=n, n_final=res.stages[-1].n_grains, wall=wall, cpu=cpu, steps=steps))
+            log(f"  {n} grains -> {rows[-1]['n_final']} final, {wall:.1f} s wall, {cpu:.1f} s CPU, {steps} steps")
+    # the slope of CPU time (all threads of this process): the wall time of a run on a shared
+    # machine moves with the other load far more than the run's own work does
     x = np.log([r["n_final"] for r in rows])
-    y = np.log([r["wall"] for r in rows])
+    y = np.log([r["cpu"] for r in rows])
     slope = float(np.polyfit(x, y, 1)[0])
     return dict(rows=rows, exponent=slope)
 
@@ -211,13 +218,16 @@ def main(argv=None):
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--sizes", default="40,80,160", help="initial grain counts of the exponent runs")
     ap.add_argument("--skip", default="", help="comma list of parts to skip: overhead, exponent")
+    ap.add_argument("--numerics", action="append", default=[], metavar="KEY=VALUE",
+                    help="a [numerics] key of granbreak's side, e.g. hull_tolerance=0 (the exact pieces)")
     ap.add_argument("--json", help="write the target rows here")
     ns = ap.parse_args(argv)
     skip = set(filter(None, ns.skip.split(",")))
     targets = []
     if "overhead" not in skip:
-        print(f"overhead at {ns.grains} grains:")
-        o = overhead(ns.grains, ns.steps, ns.rounds)
+        print(f"overhead at {ns.grains} grains{' ' + ' '.join(ns.numerics) if ns.numerics else ''}:")
+        numerics = {k: float(v) for k, v in (kv.split("=", 1) for kv in ns.numerics)}
+        o = overhead(ns.grains, ns.steps, ns.rounds, numerics)
         print(f"| grains | shapes/grain | d_max/d_min | generations | granbreak [ms/step] | bare pymunk [ms/step] | ratio |")
         print("|---|---|---|---|---|---|---|")
         print(f"| {o['n']} | {o['shapes_per_grain']:.2f} | {o['d_ratio']:.1f} | {o['generations']} "
@@ -229,12 +239,12 @@ def main(argv=None):
         sizes = tuple(int(s) for s in ns.sizes.split(","))
         print(f"exponent over initial sizes {sizes}:")
         e = exponent(sizes)
-        print("| initial grains | final grains | DEM steps | wall [s] |")
-        print("|---|---|---|---|")
+        print("| initial grains | final grains | DEM steps | wall [s] | CPU [s] |")
+        print("|---|---|---|---|---|")
         for r in e["rows"]:
-            print(f"| {r['n_initial']} | {r['n_final']} | {r['steps']} | {r['wall']:.1f} |")
-        print(f"wall-time exponent vs final grains: {e['exponent']:.2f}")
-        targets.append(dict(name="DEM run wall-time exponent vs final grain count", measured=e["exponent"],
+            print(f"| {r['n_initial']} | {r['n_final']} | {r['steps']} | {r['wall']:.1f} | {r['cpu']:.1f} |")
+        print(f"run-time exponent vs final grains (CPU time): {e['exponent']:.2f}")
+        targets.append(dict(name="DEM run time exponent vs final grain count (CPU time)", measured=e["exponent"],
                             target=TARGET_EXPONENT, unit="", met=bool(e["exponent"] <= TARGET_EXPONENT)))
     print("| target | measured | target | met |")
     print("|---|---|---|---|")
@@ -246,4 +256,8 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    # Exit without tearing the spaces down: pymunk removes shapes one by one, each removal
+    # filtering every cached arbiter, which at 20 000 grains takes longer than the benchmark.
+    code = main()
+    sys.stdout.flush()
+    os._exit(code)

@@ -39,7 +39,8 @@ from shapely.ops import split
 from granbreak import scenario
 from granbreak.dem import Oedometer, run_scenario
 from granbreak.dem.packing import Packing
-from granbreak.replacement import equivalent_diameter, polygon_mass_properties
+from granbreak.geometry import area_diameter
+from granbreak.replacement import polygon_mass_properties
 
 _KEEP = []                  # worlds kept to the end: see main's note on exiting
 TARGET_OVERHEAD = 1.5       # granbreak step / bare pymunk step at 20 000 grains (≤)
@@ -168,7 +169,7 @@ def overhead(n_grains: int, steps: int, rounds: int, numerics=None, log=print) -
     space, piston = bare_space(oed)
     w = oed.world
     n_shapes = sum(len(g.shapes) for g in w.grains.values())
-    d = equivalent_diameter(np.array([g.area for g in w.grains.values()]))
+    d = area_diameter(np.array([g.area for g in w.grains.values()]))
     force = -1.0 * w.width
     dt = w.dt
     t_gb, t_bare = [], []

@@ -15,7 +15,8 @@ nav:
   - ParaView and movies: outputs.md
   - Sweeps on Dask: sweeps.md
   - Single particle: single_particle.md
-  - Your own DEM loop: custom_loop.md
+  - DEM integration (your own loop): integration.md
+  - Custom loop example: custom_loop.md
   - Performance: performance.md
   - API reference:
       - api/index.md

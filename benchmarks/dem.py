@@ -1,5 +1,5 @@
 """End-to-end DEM cost: the energy-landscape criterion against the averaged-stress baseline on the
-same scenario and packing (issue 5, items 2 and 5), and where the time of a run goes.
+same scenario and packing, and where the time of a run goes.
 
 Section 5 of `python benchmarks/run.py`; alone:
 
@@ -24,7 +24,8 @@ from granbreak import scenario
 from granbreak.dem import run_scenario
 
 AVERAGED = "von_mises"
-TARGET = 3.0            # wall-time ratio landscape / averaged (≤)
+TARGET = 2.0            # wall-time ratio landscape / averaged (≤), at the accurate resolution below
+RESOLUTION = {"elements": 128, "grid": 24}   # BreakageModel's default: load factor within 2 % of converged
 
 # (label, [(file suffix, function name)]) — cumulative times of these functions
 CATEGORIES = [
@@ -69,7 +70,7 @@ def profile_split(sc, out):
 
 def section(cfg, res):
     """Markdown of the end-to-end comparison; res["dem"] gets the ratio."""
-    base = scenario.load(cfg["dem_scenario"]).replace(breakage={"control": False})
+    base = scenario.load(cfg["dem_scenario"]).replace(breakage={"control": False}, model=RESOLUTION)
     if cfg.get("dem_grains"):
         base = base.replace(packing={"n_grains": cfg["dem_grains"], "deposit_steps": 800},
                             loading={"n_stages": 3})

@@ -1,4 +1,4 @@
-"""Closed-form solutions the tests compare against (DESIGN.md, 'Oracles for tests')."""
+"""Closed-form solutions the tests compare against (Michell's point-load disc, Hondros' arc pressure, and superpositions of them)."""
 import numpy as np
 
 from granbreak.bem import resultant_matrix

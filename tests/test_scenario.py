@@ -1,5 +1,4 @@
 """Scenario files: validation errors name the key and the file; defaults; shipped copies."""
-import filecmp
 from pathlib import Path
 
 import pytest
@@ -82,14 +81,12 @@ def test_unknown_name_lists_packaged():
         scenario.load("no_such_scenario")
 
 
-def test_packaged_copies_identical_to_user_copies():
-    user = sorted(p.name for p in (ROOT / "scenarios").glob("*.toml"))
-    packaged = sorted(p.name for p in (ROOT / "granbreak" / "scenarios").glob("*.toml"))
-    assert user == packaged and {"oedometer.toml", "oedometer_small.toml",
-                                 "oedometer_unbreakable.toml"} <= set(user)
-    for name in user:
-        assert filecmp.cmp(ROOT / "scenarios" / name, ROOT / "granbreak" / "scenarios" / name,
-                           shallow=False), name
+def test_scenarios_folder_is_the_packaged_one():
+    """One copy in git: the top-level scenarios/ is the package's folder, what `load(name)` reads."""
+    assert (ROOT / "scenarios").resolve() == (ROOT / "granbreak" / "scenarios").resolve()
+    names = {p.stem for p in (ROOT / "scenarios").glob("*.toml")}
+    assert {"oedometer", "oedometer_small", "oedometer_unbreakable", "comminution"} <= names
+    assert names == set(scenario.packaged_names())
 
 
 def test_control_scenario_is_same_packing_without_breakage():

@@ -2,7 +2,7 @@
 from .records import (Contact, FewContactsWarning, GranbreakWarning, Material, ResidualWarning, ShapeCacheWarning,
                       Verdict)
 from .bem import solve, sub_particle_stress
-from .landscape import psi
+from .psi import psi
 from .geometry import disc_polygon
 from .model import BreakageModel
 from .pool import CheckPool

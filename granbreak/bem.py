@@ -19,7 +19,8 @@ import warnings
 
 from . import kernels
 from .geometry import Boundary, Mesh, as_polygon, equivalent_diameter, mesh_boundary, points_inside
-from .records import DEFAULT_CONTACT_WIDTH, Contact, ResidualWarning, check_nu, check_plane
+from .psi import check_nu, check_plane
+from .records import DEFAULT_CONTACT_WIDTH, Contact, ResidualWarning
 
 DEFAULT_ELEMENTS = 128
 MIN_ELEMENTS = 16              # diametric disc: load factor 15 % off at 16 elements, 28 % at 12, 1e14 at 3

@@ -12,8 +12,9 @@ import numpy as np
 from . import bem, criterion, fragments, landscape
 from .contacts import as_contacts, prepared
 from .geometry import Boundary, area, as_polygon, centroid, equivalent_diameter, flush, points_inside
-from .landscape import psi, sample_grid
-from .records import BRAZILIAN_CENTRE, Contact, FewContactsWarning, Material, ShapeCacheWarning, Verdict
+from .landscape import sample_grid
+from .psi import brazilian_psi, psi
+from .records import Contact, FewContactsWarning, Material, ShapeCacheWarning, Verdict
 
 CRITERIA = ("landscape",) + criterion.AVERAGED
 
@@ -510,4 +511,4 @@ def averaged_calibration(name: str, nu: float, plane: str) -> float:
     averaged stress of the same test is σ̄_yy = −2F/(πRt). Both scale alike, so the ratio is exact.
     """
     sbar = np.array([0.0, -2.0, 0.0])
-    return criterion.averaged_measure(sbar, name) / float(psi(np.array([BRAZILIAN_CENTRE]), nu, plane)[0])
+    return criterion.averaged_measure(sbar, name) / brazilian_psi(nu, plane)

@@ -7,8 +7,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-PLANES = ("stress", "strain")
-BRAZILIAN_CENTRE = (1.0, -3.0, 0.0)   # [sxx, syy, sxy] at a diametric test's centre, per F/(π r t)
+from .psi import brazilian_psi, check_nu, check_plane
+
 DEFAULT_CONTACT_WIDTH = 0.1   # contact width without a given one, as a fraction of the grain's d_eq
 REASONS = ("broken", "holds", "only_chips", "too_few_contacts", "unbreakable")
 
@@ -53,20 +53,6 @@ def strength(d, eps: float, b: float = 0.0, d_ref: float | None = None, weibull_
         e = e * rng.weibull(weibull_m, size=d.shape) / math.gamma(1 + 1 / weibull_m)
     e[d < d_min] = np.inf
     return e
-
-
-def check_nu(nu: float) -> float:
-    """Return ν as a float, or raise if it is outside (−1, 0.5)."""
-    nu = float(nu)
-    if not (-1.0 < nu < 0.5):
-        raise ValueError(f"Poisson's ratio nu={nu} is outside the admissible range (-1, 0.5).")
-    return nu
-
-
-def check_plane(plane: str) -> str:
-    if plane not in PLANES:
-        raise ValueError(f"plane={plane!r} is not one of {PLANES}.")
-    return plane
 
 
 @dataclass(frozen=True)
@@ -170,15 +156,13 @@ class Material:
         strength σ_t = F/(π r L) [Pa]. At breakage the centre (σxx, σyy) = σ_t (1, −3) has ψ = ε.
         d_ref defaults to the disc's diameter.
         """
-        from .landscape import psi
-
         if (force is None) == (tensile_strength is None):
             raise ValueError("give exactly one of force= or tensile_strength=.")
         st = tensile_strength if force is None else force / (np.pi * radius * thickness)
         if not (np.isfinite(st) and st > 0):
             raise ValueError(f"the Brazilian strength must be positive, got {st!r}.")
         plane = kw.get("plane", "stress")
-        eps = float(st * psi(np.array([BRAZILIAN_CENTRE]), nu, plane)[0])
+        eps = float(st * brazilian_psi(nu, plane))
         kw.setdefault("d_ref", 2.0 * radius)
         return cls(nu=nu, eps=eps, thickness=thickness, **kw)
 

@@ -1,5 +1,5 @@
 """granbreak: energy-landscape breakage of crushable grains for 2D DEM."""
-from .records import (Contact, FewContactsWarning, GranbreakWarning, Material, ResidualWarning, ShapeCacheWarning,
+from .records import (BreakageHook, Contact, FewContactsWarning, GranbreakWarning, Material, ResidualWarning, ShapeCacheWarning,
                       Verdict)
 from .bem import solve, sub_particle_stress
 from .psi import psi
@@ -9,6 +9,6 @@ from .pool import CheckPool
 from . import bem, contacts, geometry, landscape, criterion, fragments, disc, model, replacement
 
 __version__ = "0.1.0"
-__all__ = ["Contact", "Material", "Verdict", "BreakageModel", "CheckPool", "sub_particle_stress", "solve", "psi",
+__all__ = ["Contact", "Material", "Verdict", "BreakageHook", "BreakageModel", "CheckPool", "sub_particle_stress", "solve", "psi",
            "disc_polygon", "GranbreakWarning", "ResidualWarning", "FewContactsWarning", "ShapeCacheWarning",
            "bem", "contacts", "geometry", "landscape", "criterion", "fragments", "disc", "model", "replacement"]

@@ -147,6 +147,9 @@ class BreakageModel:
         verdict.contacts = contacts
         return _to_frame(verdict, origin, rot, shift)
 
+    def close(self) -> None:
+        """Nothing to release (the BreakageHook protocol; a CheckPool closes its workers)."""
+
     @property
     def cache_info(self) -> CacheInfo:
         """How full the per-shape cache is: shapes held, bytes they hold now, bytes budgeted for

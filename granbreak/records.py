@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -210,3 +211,20 @@ class Verdict:
     screened: bool = False
     reason: str = "holds"
     contacts: list = field(default_factory=list)
+
+
+@runtime_checkable
+class BreakageHook(Protocol):
+    """What a DEM loop calls, and what granbreak's own DEM calls: `BreakageModel` and `CheckPool`
+    both satisfy it (a stand-in for tests or another criterion only needs these three methods).
+
+    check(vertices, contacts, eps=None, pose=None) -> Verdict — one grain (docs/integration.md);
+    check_many(items, on_error="raise") -> list[Verdict | None] — the checks of one DEM step, items
+    (vertices, contacts[, eps[, pose]]); close() — release workers (a no-op without any).
+    """
+
+    def check(self, vertices, contacts, eps: float | None = None, pose=None) -> Verdict: ...
+
+    def check_many(self, items, on_error: str = "raise") -> list: ...
+
+    def close(self) -> None: ...

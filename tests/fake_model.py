@@ -22,7 +22,7 @@ class FakeBreakageModel:
         self.criterion = criterion
         self.calls = 0
 
-    def check(self, vertices, contacts, eps=None) -> Verdict:
+    def check(self, vertices, contacts, eps=None, pose=None) -> Verdict:
         self.calls += 1
         eps = self.material.eps if eps is None else eps
         v = np.asarray(vertices, dtype=float)
@@ -48,5 +48,8 @@ class FakeBreakageModel:
             frags.append(xy)
         return Verdict(broken=len(frags) > 1, load_factor=lf, fragments=frags if len(frags) > 1 else [])
 
-    def check_many(self, items):
-        return [self.check(v, c, e) for v, c, e in items]
+    def check_many(self, items, on_error="raise"):
+        return [self.check(*item) for item in items]
+
+    def close(self):
+        pass

@@ -64,3 +64,14 @@ def test_pool_hands_back_the_models_errors():
         gb.CheckPool(MAT, workers=0)
     with pytest.raises(ValueError, match="criterion"):
         gb.CheckPool(MAT, workers=2, criterion="nonsense")
+
+
+def test_model_and_pool_satisfy_the_hook_protocol():
+    """What a DEM loop (and granbreak's own) may call: check, check_many, close."""
+    import granbreak as gb
+    mat = gb.Material(nu=0.25, eps=1.0)
+    model = gb.BreakageModel(mat)
+    assert isinstance(model, gb.BreakageHook)
+    with gb.CheckPool(mat, workers=1) as pool:
+        assert isinstance(pool, gb.BreakageHook)
+    assert not isinstance(object(), gb.BreakageHook)

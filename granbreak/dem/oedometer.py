@@ -92,8 +92,8 @@ class RunResult:
 class Oedometer:
     """One oedometric compression run of a scenario.
 
-    model_factory(material, criterion, **resolution) -> object with check_many(items) ->
-    list[Verdict]; resolution is the scenario's [model] table
+    model_factory(material, criterion, **resolution) -> a granbreak.BreakageHook; resolution is
+    the scenario's [model] table
     (default: granbreak.BreakageModel). packing: reuse a settled Packing (the control run uses
     the packing of the main run). build_hooks / stage_hooks: callables run once the world is
     built (hook(oedometer)) and at each stage end (hook(oedometer, StageRecord)), e.g. the VTK
@@ -434,7 +434,7 @@ class Oedometer:
         try:
             return self._run(on_stage, resume)
         finally:
-            if hasattr(self.model, "close"):             # a pool's workers are done
+            if self.model is not None:                   # a pool's workers are done
                 self.model.close()
 
     def _run(self, on_stage, resume) -> RunResult:

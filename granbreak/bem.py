@@ -398,9 +398,16 @@ def load_pieces(op: Operator, contacts, thickness: float, intervals: np.ndarray)
     # relative to the piece's length, and a 1e-10 m piece whose end missed a node by a rounding
     # error put a quadrature point on that node (division by zero in load_rhs)
     tol = 1e-9 * P
+    raw = hi - lo
     lo = np.where(lo - s_ext[e] < tol, s_ext[e], lo)
     hi = np.where(s_ext[e + 1] - hi < tol, s_ext[e + 1], hi)
     keep = hi - lo > tol
+    # a contact none of whose pieces is longer than tol keeps its longest one as it was
+    for c in np.flatnonzero(np.bincount(k[keep], minlength=len(intervals)) == 0):
+        mine = np.flatnonzero((k == c) & (raw > 0))
+        if len(mine):
+            j = mine[np.argmax(raw[mine])]
+            lo[j], hi[j], keep[j] = np.maximum(s_ext[e[j]], start[c]), np.minimum(s_ext[e[j] + 1], end[c]), True
     k, e, lo, hi = k[keep], e[keep], lo[keep], hi[keep]
     for c in np.flatnonzero(np.bincount(k, minlength=len(intervals)) == 0)[:1]:
         raise ValueError(f"contact {c} covers no boundary element; give it a larger width.")

@@ -6,7 +6,7 @@ import shapely
 from numba import njit
 from shapely.geometry import LineString, Polygon
 
-from .geometry import as_polygon, ccw_ring, flush
+from .geometry import area, as_polygon, ccw_ring, flush
 
 
 def extend(line: np.ndarray, length: float) -> np.ndarray:
@@ -87,7 +87,9 @@ def split(vertices: np.ndarray, lines, min_area: float = 0.0) -> list[np.ndarray
     out = []
     for part in shapely.get_parts(faces):
         if part.geom_type == "Polygon" and part.area > 1e-12 * poly.area:
-            out.append(ccw_ring(shapely.get_coordinates(part.exterior)))
+            ring = ccw_ring(shapely.get_coordinates(part.exterior))
+            if len(ring) >= 3:                            # (a needle whose short side is a repeat: no area)
+                out.append(ring)
     return out
 
 
@@ -148,7 +150,7 @@ def smallest_piece_reference(vertices, line) -> float:
     parts = split(vertices, [line])
     if len(parts) < 2:
         return 0.0
-    a = np.array([abs(Polygon(p).area) for p in parts])
+    a = np.array([area(p) for p in parts])
     return float(a.min() / a.sum())
 
 

@@ -283,3 +283,25 @@ def test_cached_mesh_carries_a_contact_narrower_than_an_element(offset):
         sig = bem.Analysis(DISC, contacts, 0.25, operator=op).stress(pts)
         errors.append(rel_error(sig, exact, centre).max())
     assert errors[0] <= 1.5e-2 and errors[1] <= 4e-3
+
+
+def test_piece_loads_with_contact_edges_a_rounding_error_from_nodes():
+    """Cached-mesh loads whose contact edges miss a mesh node by 1e-13 of the perimeter (as DEM
+    contacts do by chance): no zero-length piece reaches the kernels (it divided by zero in a crushing
+    run), and the stress is that of the same contacts placed exactly on the nodes."""
+    import granbreak as gb
+    v = gb.geometry.disc_polygon(1.0, 64)
+    op = gb.bem.Operator(v, 0.25, "stress", 64)
+    s, P = op.mesh.s, op.mesh.period
+    pts = np.array([[0.0, 0.0], [0.3, 0.2]])
+    out = []
+    for eps in (0.0, 1e-13):
+        a, b = s[3] + eps * P, s[6] - eps * P          # contact 0 spans nodes 3..6, contact 1 opposite
+        c, d = s[35] - eps * P, s[38] + eps * P
+        cs = []
+        for lo, hi in ((a, b), (c, d)):
+            mid = op.boundary.point(0.5 * (lo + hi))[0]
+            cs.append(gb.Contact(tuple(mid), tuple(-mid / np.linalg.norm(mid)), width=hi - lo))
+        out.append(gb.bem.Analysis(v, cs, 0.25, operator=op).stress(pts))
+    assert np.all(np.isfinite(out[1]))
+    np.testing.assert_allclose(out[1], out[0], rtol=1e-9, atol=1e-9 * np.abs(out[0]).max())

@@ -85,3 +85,21 @@ def test_douglas_peucker_equals_geos():
         tol = float(rng.uniform(0.05, 2.0))
         ref = np.asarray(shapely.simplify(shapely.LineString(line), tol, preserve_topology=False).coords)
         np.testing.assert_array_equal(fragments.simplify(line, tol), ref)
+
+
+def test_crushing_run_fragment_with_a_needle_piece():
+    """A fragment from a crushing run whose chip test cut off a needle (its short side a repeated
+    vertex): the check completes, and the fragments tile the grain."""
+    import json
+    from pathlib import Path
+    import granbreak as gb
+    from granbreak import scenario
+    from granbreak.dem.oedometer import make_material
+    case = json.loads((Path(__file__).parent / "data" / "needle_split.json").read_text())
+    mat = make_material(scenario.load("comminution"))
+    contacts = [gb.Contact(tuple(p), tuple(f), w) for p, f, w in case["contacts"]]
+    v = np.array(case["vertices"])
+    verdict = gb.BreakageModel(mat, elements=128, grid=24).check(v, contacts, case["eps"])
+    assert verdict.broken and len(verdict.fragments) >= 2
+    total = sum(gb.geometry.area(f) for f in verdict.fragments)
+    assert total == pytest.approx(gb.geometry.area(v), rel=1e-9)

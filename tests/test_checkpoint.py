@@ -140,3 +140,24 @@ def test_killed_run_resumes_to_identical_csvs(tmp_path, uninterrupted, when, sta
     info = json.loads((out / "run.json").read_text())
     assert info["status"] == "complete" and info["resumed_at"] == [done]
     assert len(read_csv(out / "ncl.csv")) == 3
+
+
+def test_resumed_run_continues_its_paraview_series(tmp_path):
+    """Killed after stage 1 with VTK on, then resumed: grains.pvd lists one file per stage, in
+    stress order, each present and holding that stage's grains (the series is continued, not restarted)."""
+    from granbreak.dem.vtk import read_pvd
+    import meshio
+    path = tmp_path / "s.toml"
+    path.write_text(to_toml(tiny(output={"vtk": True}).as_toml_dict()))
+    (tmp_path / "killer.py").write_text(KILLER)
+    out = tmp_path / "o"
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    p = subprocess.run([sys.executable, str(tmp_path / "killer.py"), str(path), str(out), "1", "after"],
+                       env=env, capture_output=True, text=True, timeout=300)
+    assert p.returncode == -signal.SIGKILL, p.stderr
+    assert cli.main(["run", "--resume", str(out), "--quiet"]) == 0
+    series = read_pvd(out / "grains.pvd")
+    rows = read_csv(out / "ncl.csv")
+    assert [t for t, _ in series] == [float(r["sigma_v"]) for r in rows]
+    for (t, f), r in zip(series, rows):
+        assert sum(len(b.data) for b in meshio.read(f).cells) == int(r["n_grains"])

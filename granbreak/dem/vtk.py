@@ -184,10 +184,24 @@ class VtkWriter:
     def attach(self, oed):
         """Register on an Oedometer (and its World once built): called by run_scenario."""
         self._oed = oed
+        oed.build_hooks.append(self._continue)
         oed.stage_hooks.append(self.stage_end)
         if self.every > 0:
             oed.build_hooks.append(lambda o: o.world.step_hooks.append(self.step))
         return self
+
+    def _continue(self, oed):
+        """A resumed run (its world has stepped already) keeps the series of its completed stages:
+        the files up to the checkpoint's step (or stress), whose numbering it continues."""
+        pvd = self.out / "grains.pvd"
+        if oed.world.steps == 0 or not pvd.exists() or not oed.result.stages:
+            return
+        limit = oed.world.steps if self.every > 0 else oed.result.stages[-1].sigma_v * (1 + 1e-12)
+        grains, contacts = read_pvd(pvd), read_pvd(self.out / "contacts.pvd")
+        self.entries = [(t, str(g.relative_to(self.out)), str(c.relative_to(self.out)))
+                        for (t, g), (_, c) in zip(grains, contacts) if t <= limit]
+        self.stage = len(oed.result.stages)
+        self._next = (oed.world.steps // self.every + 1) * self.every if self.every > 0 else 0
 
     def step(self, world):
         if world.steps >= self._next and self._oed is not None:

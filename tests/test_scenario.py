@@ -73,7 +73,10 @@ def test_default_is_embedded_oedometer():
     assert sc.name == "oedometer"
     assert sc["breakage"]["criterion"] == "landscape" and sc["breakage"]["control"]
     ld = sc["loading"]
-    assert ld["sigma_max"] / ld["sigma_min"] >= 100          # two decades or more
+    # yield within the first decade (measured at 5.5 MPa), then half a decade of crushing
+    assert ld["sigma_max"] / ld["sigma_min"] >= 10 ** 1.5
+    assert sc["model"]["elements"] >= 128 and sc["model"]["grid"] >= 24    # the accurate resolution
+    assert sc["material"]["d_min"] <= sc["packing"]["d_small"] / 20
 
 
 def test_unknown_name_lists_packaged():

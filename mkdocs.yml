@@ -12,6 +12,7 @@ nav:
   - Home: index.md
   - The method: method.md
   - DEM runs: dem.md
+  - Comminution (the long run): comminution.md
   - ParaView and movies: outputs.md
   - Sweeps on Dask: sweeps.md
   - Single particle: single_particle.md

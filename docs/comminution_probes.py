@@ -21,10 +21,10 @@ from granbreak.dem.run import fractal_fit_of
 PROBES = {
     "base": {},
     "friction 0.1": {"packing": {"friction": 0.1}},
-    "chips kept (min_fragment 0.005)": {"material": {"min_fragment": 0.005}},
+    "chips of 3 % are not fragments (min_fragment 0.03)": {"material": {"min_fragment": 0.03}},
     "no scatter (weibull_m 0)": {"material": {"weibull_m": 0.0}},
     "b = 0.5": {"material": {"b": 0.5}},
-    "finer criterion (elements 64, grid 32)": {"model": {"elements": 64, "grid": 32}},
+    "coarse criterion (elements 32, grid 16)": {"model": {"elements": 32, "grid": 16}},
     "long relaxation, 10 cycles": {"relax": {"tolerance": 1e-10, "min_steps": 1000, "max_steps": 8000},
                                    "breakage": {"max_cycles": 10}},
 }

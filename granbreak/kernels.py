@@ -392,9 +392,8 @@ def load_rhs(nodes, pieces, traction, nu):
             for q in range(ts.size):
                 t = ts[q]
                 w = ws[q] * L
-                rx, ry = ax + t * (bx - ax) - px, ay + t * (by - ay) - py
-                r = np.sqrt(rx * rx + ry * ry)
-                dr = (rx / r, ry / r)
+                r, drx, dry, _ = _seen_from(px, py, ax, ay, bx, by, 0.0, 0.0, t)
+                dr = (drx, dry)
                 lnr = np.log(r)
                 for l in range(2):
                     for k in range(2):
@@ -423,9 +422,8 @@ def _load_stress(points, pieces, traction, nu):
             for q in range(ts.size):
                 t = ts[q]
                 w = ws[q] * L
-                rx, ry = ax + t * (bx - ax) - px, ay + t * (by - ay) - py
-                r = np.sqrt(rx * rx + ry * ry)
-                dr = (rx / r, ry / r)
+                r, drx, dry, _ = _seen_from(px, py, ax, ay, bx, by, 0.0, 0.0, t)
+                dr = (drx, dry)
                 for c in range(3):
                     i, j = ii[c], jj[c]
                     dij = 1.0 if i == j else 0.0

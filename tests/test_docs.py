@@ -30,3 +30,16 @@ def test_mkdocs_build_strict(tmp_path):
     assert "VtkWriter" in outputs and "run_sweep" in outputs
     assert "fragment_bodies" in (site / "custom_loop" / "index.html").read_text()   # the script
     assert '"material.b"' in (site / "sweeps" / "index.html").read_text().replace("&quot;", '"')
+
+
+def test_custom_loop_example_runs_conserving_mass(capsys):
+    """docs/custom_loop.py, the pymunk-free loop of the README: it breaks grains stage after stage and
+    the solid mass never changes by more than round-off."""
+    import re
+    import runpy
+    runpy.run_path(str(Path(__file__).parent.parent / "docs" / "custom_loop.py"), run_name="__main__")
+    lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("step")]
+    grains = [int(re.search(r"grains\s+(\d+)", ln).group(1)) for ln in lines]
+    changes = [float(re.search(r"mass change\s+(\S+)", ln).group(1)) for ln in lines]
+    assert len(lines) >= 5 and grains[-1] > grains[0]
+    assert max(abs(c) for c in changes) < 1e-12

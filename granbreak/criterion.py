@@ -339,6 +339,7 @@ def tree_path_reference(tree, start, targets):
 
 # ---- averaged-stress baselines (Eq. 1) ---------------------------------------------------
 AVERAGED = ("hydrostatic", "von_mises", "max_principal")
+CRITERIA = ("landscape",) + AVERAGED   # what BreakageModel(criterion=...) and a scenario accept
 
 
 def averaged_stress(vertices, points, forces, thickness=1.0):

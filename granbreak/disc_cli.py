@@ -15,12 +15,11 @@ from pathlib import Path
 import numpy as np
 
 from . import disc
-from .criterion import AVERAGED
+from .criterion import AVERAGED, CRITERIA
 from .geometry import disc_polygon
 from .model import BreakageModel
 from .records import Material
 
-CRITERIA = ("landscape",) + AVERAGED
 DIAMETRIC = "2"
 RADIUS = 1.0            # [m]; the unit disc of the paper's set-ups, thickness 1 m
 ELEMENTS, GRID, VERTICES = 256, 48, 2048

@@ -16,7 +16,7 @@ from .landscape import sample_grid
 from .psi import brazilian_psi, psi
 from .records import Contact, FewContactsWarning, Material, ShapeCacheWarning, Verdict
 
-CRITERIA = ("landscape",) + criterion.AVERAGED
+CRITERIA = criterion.CRITERIA
 
 
 @dataclass(frozen=True)

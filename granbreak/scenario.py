@@ -14,7 +14,8 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-CRITERIA = ("landscape", "hydrostatic", "von_mises", "max_principal")
+from granbreak.criterion import CRITERIA
+
 RELAX_CRITERIA = ("kinetic", "unbalanced")
 
 

@@ -196,7 +196,7 @@ class Oedometer:
         """
         w = self.world
         if self.sc["relax"]["criterion"] == "kinetic":
-            return 2 * w.kinetic_energy() / (w.solid_area() * sigma_int)
+            return w.kinetic_ratio(sigma_int)
         arb = w.arbiters()
         if len(arb.ids) == 0:
             return math.inf
@@ -229,7 +229,7 @@ class Oedometer:
             done += rx["check_every"]
             self.watch(sigma_int, held=True)
             if after_breakage:
-                ratio = 2 * w.kinetic_energy() / (w.solid_area() * sigma_int)
+                ratio = w.kinetic_ratio(sigma_int)
                 self.result.peak_ke_ratio = max(self.result.peak_ke_ratio, ratio)
             if done >= rx["min_steps"] and self.imbalance(sigma_int) < rx["tolerance"]:
                 break
@@ -381,7 +381,7 @@ class Oedometer:
             what = faults.outside_box([g.gid for g in grains], pos, w.width, w.piston_y,
                                       w.space.collision_slop)
         if what is None and held:
-            what = self._ke_watch(2 * w.kinetic_energy() / (w.solid_area() * sigma_int))
+            what = self._ke_watch(w.kinetic_ratio(sigma_int))
         if what is not None:
             raise faults.DEMFault(self.stage, w.steps, what)
 
@@ -405,7 +405,7 @@ class Oedometer:
         w = self.world
         area = np.array([g.area for g in w.grains.values()]) * self.length ** 2
         d = replacement.area_diameter(area)
-        e = (w.box_area() - w.solid_area()) / w.solid_area()
+        e = w.void_ratio()
         below = int(np.count_nonzero(d / self.length < self.d_floor))
         return StageRecord(stage=stage, sigma_v=sigma_v, void_ratio=float(e),
                            n_grains=len(w.grains), n_events=n_events, d=d, area=area, steps=steps,
@@ -484,7 +484,7 @@ class Oedometer:
                     self.set_stage_dt(sigma_int)
                     self.relax(sigma_int, after_breakage=True)
                     self.watch_overlap()
-                    e = (self.world.box_area() - self.world.solid_area()) / self.world.solid_area()
+                    e = self.world.void_ratio()
                     msg = (f"step {self.world.steps:8d}  stage {stage}  sigma_v {sigma_v:.3e} Pa  "
                            f"cycle {cycle}  broken {nb:4d}  grains {len(self.world.grains):5d}  "
                            f"e {e:.4f}")

@@ -394,6 +394,16 @@ class World:
     def box_area(self) -> float:
         return self.width * self.piston_y
 
+    def void_ratio(self) -> float:
+        """e = (A_box − A_solid) / A_solid of the sample below the piston."""
+        solid = self.solid_area()
+        return (self.box_area() - solid) / solid
+
+    def kinetic_ratio(self, stress: float) -> float:
+        """2 KE / (M σ/ρ): the mean squared speed over the squared stress-wave-speed scale (ρ = 1,
+        mass = area), the quasi-static measure of the relaxation."""
+        return 2 * self.kinetic_energy() / (self.solid_area() * stress)
+
     def world_polygons(self):
         """Grains' polygons in world coordinates (list of (k,2)) and their generations."""
         polys, gens = [], []

@@ -57,10 +57,25 @@ def _closest_approach(v: np.ndarray, tol: float):
 
 
 def ccw_ring(ring) -> np.ndarray:
-    """The exterior ring (k,2) of a polygon GEOS has validated, as `as_polygon` returns it (small
-    coordinates flushed, repeated vertices dropped, counter-clockwise) without validating it again."""
+    """The exterior ring (k,2) of a polygon GEOS has made (a cut's face), as `as_polygon` returns it
+    (small coordinates flushed, repeated vertices dropped, counter-clockwise) without validating it
+    again. GEOS's noding also leaves micro-spikes — on a 1 mm fragment a vertex 1.6e-12 from the one
+    before and 5.7e-13 from the edge before that, which the self-touch test of `as_polygon` refuses —
+    so a vertex within SNAP × TOUCH × the extent of the one before is dropped too when that changes
+    the area by less than 1e-10 of it (the fragments still tile their parent to 1e-9)."""
     v = _drop_repeats(flush(ring, np.abs(ring).max()))
+    if len(v) > 3:
+        prev, nxt = np.roll(v, 1, axis=0), np.roll(v, -1, axis=0)
+        near = np.hypot(*(v - prev).T) <= SNAP * TOUCH * np.ptp(v, axis=0).max()
+        a, b = v - prev, nxt - prev
+        tri = 0.5 * np.abs(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])
+        drop = near & (tri <= 1e-10 * abs(signed_area(v)))
+        if drop.any() and (~drop).sum() >= 3:
+            v = v[~drop]
     return v if signed_area(v) > 0 else v[::-1].copy()
+
+
+SNAP = 10        # a cut face's micro-spike: a vertex within SNAP × TOUCH × the extent of the one before
 
 
 def _drop_repeats(v: np.ndarray) -> np.ndarray:

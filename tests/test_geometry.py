@@ -76,3 +76,17 @@ def test_chord_share_is_the_piece_a_chord_cuts_off():
             sb = sa + 1e-4 * b.perimeter
         line = fragments.extend(np.vstack([b.point([sa])[0], b.point([sb])[0]]), 0.05 * geometry.equivalent_diameter(v))
         assert b.chord_share(sa, sb) == pytest.approx(fragments.smallest_piece(v, line), abs=1e-9)
+
+
+def test_cut_face_with_a_micro_spike_is_cleaned_not_refused():
+    """A cut face with a micro-spike from GEOS's noding (tests/data/micro_spike_ring.json) leaves
+    ccw_ring as a simple polygon that as_polygon accepts, with its area kept to 1e-10; the same ring
+    given as input is refused, naming the spike."""
+    import json
+    from pathlib import Path
+    ring = np.array(json.loads((Path(__file__).parent / "data" / "micro_spike_ring.json").read_text())["ring"])
+    with pytest.raises(ValueError, match="spike"):
+        geometry.as_polygon(ring)
+    clean = geometry.as_polygon(geometry.ccw_ring(ring))
+    assert len(clean) == len(ring) - 1
+    assert geometry.area(clean) == pytest.approx(geometry.area(ring), rel=1e-10)

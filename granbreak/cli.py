@@ -68,7 +68,7 @@ def _run(ns) -> int:
     fine = res.stages[-1].n_below_dt_floor
     if fine:
         print(f"  {fine} of {res.stages[-1].n_grains} grains finer than the diameter the time step "
-              f"is set for (run.json n_below_dt_floor)")
+              f"is set for (run.json n_below_dt_floor; [numerics] d_scale = 0.2 makes them stable)")
     print(f"  outputs in {out}/")
     return 0
 

@@ -62,7 +62,8 @@ class StageRecord:
     area: np.ndarray            # grain areas [m²]
     steps: int
     balanced: bool = True       # False: the stage hit max_cycles with grains still breaking
-    n_below_dt_floor: int = 0   # grains smaller than the diameter the time step is set for
+    n_below_dt_floor: int = 0   # grains smaller than the diameter the time step is set for,
+                                # not made as heavy as that diameter by density scaling
 
 
 @dataclass
@@ -406,7 +407,9 @@ class Oedometer:
         area = np.array([g.area for g in w.grains.values()]) * self.length ** 2
         d = replacement.area_diameter(area)
         e = w.void_ratio()
-        below = int(np.count_nonzero(d / self.length < self.d_floor))
+        # grains the step is too long for: finer than its floor, unless density scaling covers them
+        floor = self.d_floor if w.d_scale < self.d_floor * (1 - 1e-12) else 0.0
+        below = int(np.count_nonzero(d / self.length < floor))
         return StageRecord(stage=stage, sigma_v=sigma_v, void_ratio=float(e),
                            n_grains=len(w.grains), n_events=n_events, d=d, area=area, steps=steps,
                            balanced=balanced, n_below_dt_floor=below)

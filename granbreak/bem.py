@@ -13,6 +13,7 @@ from functools import cached_property
 
 import numpy as np
 import scipy.linalg as sla
+import shapely
 from threadpoolctl import ThreadpoolController
 
 import warnings
@@ -156,8 +157,7 @@ class Operator:
     def interior_maps(self, points: np.ndarray, per_element: bool = False, direct: bool = True):
         """D (3M,4N) and S (3M,2N): σ at the points = D t − S u (D (3M,2N) on one constant
         traction per element if per_element, none unless direct)."""
-        pts = self.check_points(points)
-        return kernels.interior(pts, self.mesh.nodes, self.nu, per_element, direct)
+        return kernels.interior(self.check_points(points), self.mesh.nodes, self.nu, per_element, direct)
 
     def check_points(self, points) -> np.ndarray:
         """Points (M,2) strictly inside; those within NEAR_BOUNDARY × d_eq of the outline are moved
@@ -173,13 +173,24 @@ class Operator:
             raise ValueError(f"{np.count_nonzero(~inside)} points are not strictly inside the particle "
                              f"(first: {bad.tolist()}); the stress is evaluated in the interior only.")
         delta = NEAR_BOUNDARY * self.d_eq
-        s, dist = self.boundary.project_many(pts)
-        near = np.flatnonzero(dist < delta)
-        if len(near):
-            q = self.boundary.point(s[near])
+        # only the points an edge passes within delta of are projected (a dense projection of 1000
+        # points onto a 4096-vertex outline took 0.23 s, more than the whole solve)
+        cand = np.unique(self._edges.query(shapely.points(pts), predicate="dwithin", distance=delta)[0])
+        if len(cand):
+            s, dist = self.boundary.project_many(pts[cand])
+            near = dist < delta
+            cand, s, dist = cand[near], s[near], dist[near]
+        if len(cand):
+            q = self.boundary.point(s)
             pts = pts.copy()
-            pts[near] = q + (pts[near] - q) * (delta / dist[near])[:, None]
+            pts[cand] = q + (pts[cand] - q) * (delta / dist)[:, None]
         return pts
+
+    @cached_property
+    def _edges(self):
+        """STRtree of the outline's edges (for the near-boundary points)."""
+        v = self.vertices
+        return shapely.STRtree(shapely.linestrings(np.stack([v, np.roll(v, -1, axis=0)], axis=1)))
 
     def stress(self, points, traction, fixed=None) -> np.ndarray:
         """(M,3) [sxx, syy, sxy] at interior points for element-end tractions (N,2,2)."""
@@ -514,7 +525,7 @@ class Analysis:
         if self.pieces is not None:
             S = kernels.interior(pts, self.op.mesh.nodes, self.op.nu, False, False)[1]
             return self.direct(pts) - (S @ self.u.reshape(-1)).reshape(-1, 3)
-        D, S = self.op.interior_maps(pts)
+        D, S = kernels.interior(pts, self.op.mesh.nodes, self.op.nu, False, True)
         return (D @ self.t.reshape(-1) - S @ self.u.reshape(-1)).reshape(-1, 3)
 
 

@@ -229,7 +229,7 @@ def main(argv=None):
         print(f"overhead at {ns.grains} grains{' ' + ' '.join(ns.numerics) if ns.numerics else ''}:")
         numerics = {k: float(v) for k, v in (kv.split("=", 1) for kv in ns.numerics)}
         o = overhead(ns.grains, ns.steps, ns.rounds, numerics)
-        print(f"| grains | shapes/grain | d_max/d_min | generations | granbreak [ms/step] | bare pymunk [ms/step] | ratio |")
+        print("| grains | shapes/grain | d_max/d_min | generations | granbreak [ms/step] | bare pymunk [ms/step] | ratio |")
         print("|---|---|---|---|---|---|---|")
         print(f"| {o['n']} | {o['shapes_per_grain']:.2f} | {o['d_ratio']:.1f} | {o['generations']} "
               f"| {o['granbreak_ms']:.1f} | {o['bare_ms']:.1f} | {o['ratio']:.2f} |")

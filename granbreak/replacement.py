@@ -21,7 +21,7 @@ import shapely
 from shapely.geometry import Polygon
 
 from . import geometry
-from .records import strength      # ε(d): size law, Weibull scatter, d_min (Material.strength calls it)
+from .records import strength  # noqa: F401 — ε(d) (size law, Weibull, d_min), re-exported for replacement users
 
 area_diameter = geometry.area_diameter           # d = sqrt(4A/π) [m] of an AREA A [m²], scalar or array
 polygon_area = geometry.signed_area              # [m²] of a polygon, positive when counter-clockwise

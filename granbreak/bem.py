@@ -426,7 +426,8 @@ def load_pieces(op: Operator, contacts, thickness: float, intervals: np.ndarray)
     A, B = mesh.nodes[e % n], mesh.nodes[(e + 1) % n]
     pa = np.where((lo == s_ext[e])[:, None], A, A + ((lo - s_ext[e]) / arc)[:, None] * (B - A))
     pb = np.where((hi == s_ext[e + 1])[:, None], B, A + ((hi - s_ext[e]) / arc)[:, None] * (B - A))
-    frac = (hi - lo) / (end - start)[k]                          # share of its contact's force
+    # share of its contact's force: over the pieces kept (snapped), so the shares add up to one
+    frac = (hi - lo) / np.bincount(k, weights=hi - lo, minlength=len(intervals))[k]
     forces = np.array([c.force for c in contacts], dtype=float).reshape(-1, 2)
     where = np.zeros((len(intervals), 2))
     np.add.at(where, k, frac[:, None] * 0.5 * (pa + pb))

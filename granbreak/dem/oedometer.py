@@ -336,7 +336,7 @@ class Oedometer:
         b = g.body
         pos, ang = np.array(b.position), float(b.angle)
         vel, om = np.array(b.velocity), float(b.angular_velocity)
-        ke0 = 0.5 * b.mass * vel.dot(vel) + 0.5 * b.moment * om * om
+        ke0 = replacement.kinetic_energy([b])
         p0 = b.mass * vel
         frags = [np.asarray(f, dtype=float) / self.length for f in verdict.fragments]
         bodies = replacement.fragment_bodies(frags, 1.0, pos, ang, vel, om)
@@ -355,8 +355,7 @@ class Oedometer:
                                    fb.angular_velocity * k, mass=fb.mass * scale,
                                    moment=fb.moment * scale, generation=g.generation + 1,
                                    eps=e, parent=g.gid))
-        ke1 = sum(0.5 * n.body.mass * n.body.velocity.dot(n.body.velocity)
-                  + 0.5 * n.body.moment * n.body.angular_velocity ** 2 for n in new)
+        ke1 = replacement.kinetic_energy([n.body for n in new])
         p1 = sum((n.body.mass * np.array(n.body.velocity) for n in new), np.zeros(2))
         scale_p = b.mass * (np.hypot(*vel) + abs(om) * g.d)
         cons = res.conservation

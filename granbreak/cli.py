@@ -87,7 +87,7 @@ def _scenarios(ns) -> int:
         names = scenario.packaged_names()
         width = max(len(n) for n in names)
         for name in names:
-            print(f"{name:<{width}}  {scenario.load(name).data['']['description']}")
+            print(f"{name:<{width}}  {scenario.load(name).description}")
         return 0
     if ns.name not in scenario.packaged_names():
         raise ValueError(f"no packaged scenario {ns.name!r}; packaged: "

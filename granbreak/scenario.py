@@ -1,16 +1,18 @@
 """TOML scenario files: load, validate, fill defaults.
 
-A scenario is a TOML file with a few top-level keys (`name`, `description`) and the tables
-listed in `SCHEMA`. Every key has a default, so an empty file is the default scenario. An unknown
-key, a value of the wrong type or a value out of range raises `ValueError` naming the key and the
-file. Lengths are in m, stresses in Pa, densities in kg/m³.
+A scenario is a TOML file with a few top-level keys (`name`, `description`) and one table per
+record below (`[packing]` → `PackingSpec`, ...); a validated one is a frozen `Scenario` of those
+records (`sc.packing.n_grains`). Every key has a default, so an empty file is the default scenario.
+An unknown key, a value of the wrong type or a value out of range raises `ValueError` naming the key
+and the file. `SCHEMA` is the same table as plain data (section -> key -> type, default, check), for
+sweeps and docs. Lengths are in m, stresses in Pa, densities in kg/m³.
 """
 from __future__ import annotations
 
 import copy
 import math
 import tomllib
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, field, fields
 from importlib import resources
 from pathlib import Path
 
@@ -40,119 +42,164 @@ def _one_of(options):
 
 _RULE_TEXT = {_positive: "> 0", _nonneg: ">= 0", _fraction: "in (0, 1)"}
 
-# section -> key -> (type, default, check or None). A check documents its range in _RULE_TEXT or
-# its docstring. float keys accept TOML integers.
-SCHEMA: dict[str, dict[str, tuple]] = {
-    "": {
-        "name": (str, "oedometer", None),
-        "description": (str, "", None),
-    },
-    "packing": {
-        "n_grains": (int, 300, _positive),
-        "d_small": (float, 1.0e-3, _positive),          # smallest area-equivalent diameter [m]
-        "d_large": (float, 2.0e-3, _positive),          # largest [m]; d uniform in [d_small, d_large]
-        "n_vertices_min": (int, 5, lambda v: v >= 3),
-        "n_vertices_max": (int, 10, lambda v: v >= 3),
-        "aspect_max": (float, 1.5, lambda v: v >= 1),   # largest axis ratio of a grain
-        "width": (float, 0.0, _nonneg),                 # box width [m]; 0: square packing
-        "density": (float, 2650.0, _positive),          # grain density [kg/m³]
-        "friction": (float, 0.5, _nonneg),              # grain–grain and grain–floor
-        "wall_friction": (float, 0.0, _nonneg),         # grain–side wall and grain–piston
-        "seed": (int, 1, _nonneg),
-        "deposit_steps": (int, 4000, _positive),        # gravity deposition
-    },
-    "loading": {
-        "sigma_min": (float, 1.0e5, _positive),         # first stage σ_v [Pa]
-        "sigma_max": (float, 1.0e7, _positive),         # last stage σ_v [Pa]
-        "n_stages": (int, 7, lambda v: v >= 2),         # log-spaced between the two
-        "ramp_steps": (int, 300, _positive),
-        "piston_mass_ratio": (float, 1.0, _positive),   # piston mass / total grain mass
-    },
-    "relax": {
-        "criterion": (str, "kinetic", _one_of(RELAX_CRITERIA)),
-        "tolerance": (float, 1.0e-8, _positive),        # KE ratio or unbalanced-force ratio
-        "min_steps": (int, 200, _nonneg),
-        "max_steps": (int, 4000, _positive),
-        "check_every": (int, 20, _positive),
-        "average_steps": (int, 40, _positive),          # contact forces averaged over these
-    },
-    "numerics": {
-        "dt_factor": (float, 0.03, _positive),          # σ dt² / (ρ d_min²)
-        "slop": (float, 0.005, _positive),              # collision_slop / d_small
-        "bias": (float, 0.2, _fraction),                # overlap fraction corrected per step
-        "damping": (float, 0.02, _fraction),            # velocity fraction lost per step
-        "iterations": (int, 40, _positive),             # pymunk solver iterations
-        "shape_tolerance": (float, 0.5, lambda v: 0 <= v <= 1),  # collision-shape simplification
-                                                        # / collision_slop; 0: exact shapes
-        "hull_tolerance": (float, 0.02, lambda v: 0 <= v < 1),  # collision pieces' area excess
-                                                        # over a fragment's; 0: exact pieces
-        "hash_cell": (float, 0.0, _nonneg),             # spatial-hash cell / d_small; 0: pymunk's
-                                                        # bounding-box tree
-        "d_scale": (float, 0.0, lambda v: 0 <= v <= 1),  # density scaling below d_scale·d_small
-                                                        # (time step of that size); 0: off
-    },
-    "material": {
-        "nu": (float, 0.2, lambda v: -1 < v < 0.5),
-        "eps": (float, 3.0e7, _positive),               # damage threshold ε at d_ref [Pa]
-        "tensile_strength": (float, 0.0, _nonneg),      # > 0: ε from a Brazilian test instead
-        "b": (float, 0.0, _nonneg),                     # size effect ε(d) = ε (d/d_ref)^(-b)
-        "d_ref": (float, 0.0, _nonneg),                 # [m]; 0: packing d_large
-        "lam": (float, 0.75, lambda v: 0 < v <= 1),
-        "plane": (str, "stress", _one_of(("stress", "strain"))),
-        "thickness": (float, 1.0e-3, _positive),        # out-of-plane thickness [m]
-        "weibull_m": (float, 0.0, _nonneg),             # 0: no strength scatter
-        "min_fragment": (float, 0.03, lambda v: 0 <= v < 0.5),
-        "d_min": (float, 2.5e-4, _nonneg),              # fragments below: unbreakable [m]
-        "seed": (int, -1, lambda v: v >= -1),           # strength scatter seed; -1: packing seed
-    },
-    "breakage": {
-        "enabled": (bool, True, None),
-        "criterion": (str, "landscape", _one_of(CRITERIA)),
-        "max_cycles": (int, 6, _nonneg),                # break/relax cycles per stage
-        "control": (bool, False, None),                 # also run with breakage off
-        "min_contacts": (int, 2, _positive),            # grains with fewer are not checked
-        "screen": (float, 0.0, _nonneg),                # re-checks within a stage skip grains
-                                                        # with extrapolated λ above; 0: off
-    },
-    "model": {                                          # resolution of gb.BreakageModel
-        "elements": (int, 48, lambda v: v >= 8),        # boundary elements per grain
-        "grid": (int, 24, lambda v: v >= 8),            # sample spacings across a grain
-        "screen": (bool, False, None),                  # skip provably holding grains' lines
-        "workers": (int, 0, _nonneg),                   # check processes (0: one per core, 1: none)
-    },
-    "output": {
-        "snapshots": (int, 3, _nonneg),                 # packing pictures at a few stages
-        "progress": (bool, True, None),
-        "vtk": (bool, False, None),                     # ParaView files at each stage end
-        "vtk_every": (int, 0, _nonneg),                 # and every so many steps; 0: stage ends
-        "movie": (bool, False, None),                   # compression.mp4 (.gif without ffmpeg)
-    },
-    "faults": {                                         # the run stops with status "failed"
-        "overlap_max": (float, 0.05, _fraction),        # overlap area / solid area
-        "ke_ratio_max": (float, 0.5, _positive),        # 2 KE / (M σ/ρ), when growing
-    },
-}
+
+def _key(default, check=None):
+    """A scenario key: its default and its admissible range (a predicate documented in _RULE_TEXT
+    or by its docstring; None: any value of the type). float keys accept TOML integers."""
+    return field(default=default, metadata={"check": check})
+
+
+# One frozen record per TOML table; the field's comment says what the key means.
+@dataclass(frozen=True)
+class PackingSpec:
+    """[packing]: the grains and their gravity deposition."""
+    n_grains: int = _key(300, _positive)
+    d_small: float = _key(1.0e-3, _positive)          # smallest area-equivalent diameter [m]
+    d_large: float = _key(2.0e-3, _positive)          # largest [m]; d uniform in [d_small, d_large]
+    n_vertices_min: int = _key(5, lambda v: v >= 3)
+    n_vertices_max: int = _key(10, lambda v: v >= 3)
+    aspect_max: float = _key(1.5, lambda v: v >= 1)   # largest axis ratio of a grain
+    width: float = _key(0.0, _nonneg)                 # box width [m]; 0: square packing
+    density: float = _key(2650.0, _positive)          # grain density [kg/m³]
+    friction: float = _key(0.5, _nonneg)              # grain–grain and grain–floor
+    wall_friction: float = _key(0.0, _nonneg)         # grain–side wall and grain–piston
+    seed: int = _key(1, _nonneg)
+    deposit_steps: int = _key(4000, _positive)        # gravity deposition
+
+
+@dataclass(frozen=True)
+class LoadingSpec:
+    """[loading]: the log-spaced stages of vertical stress."""
+    sigma_min: float = _key(1.0e5, _positive)         # first stage σ_v [Pa]
+    sigma_max: float = _key(1.0e7, _positive)         # last stage σ_v [Pa]
+    n_stages: int = _key(7, lambda v: v >= 2)         # log-spaced between the two
+    ramp_steps: int = _key(300, _positive)
+    piston_mass_ratio: float = _key(1.0, _positive)   # piston mass / total grain mass
+
+
+@dataclass(frozen=True)
+class RelaxSpec:
+    """[relax]: when a packing counts as balanced."""
+    criterion: str = _key("kinetic", _one_of(RELAX_CRITERIA))
+    tolerance: float = _key(1.0e-8, _positive)        # KE ratio or unbalanced-force ratio
+    min_steps: int = _key(200, _nonneg)
+    max_steps: int = _key(4000, _positive)
+    check_every: int = _key(20, _positive)
+    average_steps: int = _key(40, _positive)          # contact forces averaged over these
+
+
+@dataclass(frozen=True)
+class NumericsSpec:
+    """[numerics]: time step, contact solver and collision shapes."""
+    dt_factor: float = _key(0.03, _positive)          # σ dt² / (ρ d_min²)
+    slop: float = _key(0.005, _positive)              # collision_slop / d_small
+    bias: float = _key(0.2, _fraction)                # overlap fraction corrected per step
+    damping: float = _key(0.02, _fraction)            # velocity fraction lost per step
+    iterations: int = _key(40, _positive)             # pymunk solver iterations
+    shape_tolerance: float = _key(0.5, lambda v: 0 <= v <= 1)   # collision-shape simplification
+                                                      # / collision_slop; 0: exact shapes
+    hull_tolerance: float = _key(0.02, lambda v: 0 <= v < 1)    # collision pieces' area excess
+                                                      # over a fragment's; 0: exact pieces
+    hash_cell: float = _key(0.0, _nonneg)             # spatial-hash cell / d_small; 0: pymunk's
+                                                      # bounding-box tree
+    d_scale: float = _key(0.0, lambda v: 0 <= v <= 1)   # density scaling below d_scale·d_small
+                                                      # (time step of that size); 0: off
+
+
+@dataclass(frozen=True)
+class MaterialSpec:
+    """[material]: the grains' strength (granbreak.Material of the scenario: material_of)."""
+    nu: float = _key(0.2, lambda v: -1 < v < 0.5)
+    eps: float = _key(3.0e7, _positive)               # damage threshold ε at d_ref [Pa]
+    tensile_strength: float = _key(0.0, _nonneg)      # > 0: ε from a Brazilian test instead
+    b: float = _key(0.0, _nonneg)                     # size effect ε(d) = ε (d/d_ref)^(-b)
+    d_ref: float = _key(0.0, _nonneg)                 # [m]; 0: packing d_large
+    lam: float = _key(0.75, lambda v: 0 < v <= 1)
+    plane: str = _key("stress", _one_of(("stress", "strain")))
+    thickness: float = _key(1.0e-3, _positive)        # out-of-plane thickness [m]
+    weibull_m: float = _key(0.0, _nonneg)             # 0: no strength scatter
+    min_fragment: float = _key(0.03, lambda v: 0 <= v < 0.5)
+    d_min: float = _key(2.5e-4, _nonneg)              # fragments below: unbreakable [m]
+    seed: int = _key(-1, lambda v: v >= -1)           # strength scatter seed; -1: packing seed
+
+
+@dataclass(frozen=True)
+class BreakageSpec:
+    """[breakage]: which criterion, and how many check/replace/relax cycles a stage gets."""
+    enabled: bool = _key(True)
+    criterion: str = _key("landscape", _one_of(CRITERIA))
+    max_cycles: int = _key(6, _nonneg)                # break/relax cycles per stage
+    control: bool = _key(False)                       # also run with breakage off
+    min_contacts: int = _key(2, _positive)            # grains with fewer are not checked
+    screen: float = _key(0.0, _nonneg)                # re-checks within a stage skip grains
+                                                      # with extrapolated λ above; 0: off
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """[model]: the resolution of granbreak.BreakageModel (its keyword arguments)."""
+    elements: int = _key(48, lambda v: v >= 8)        # boundary elements per grain
+    grid: int = _key(24, lambda v: v >= 8)            # sample spacings across a grain
+    screen: bool = _key(False)                        # skip provably holding grains' lines
+    workers: int = _key(0, _nonneg)                   # check processes (0: one per core, 1: none)
+
+
+@dataclass(frozen=True)
+class OutputSpec:
+    """[output]: what a run writes besides its CSVs and plots."""
+    snapshots: int = _key(3, _nonneg)                 # packing pictures at a few stages
+    progress: bool = _key(True)
+    vtk: bool = _key(False)                           # ParaView files at each stage end
+    vtk_every: int = _key(0, _nonneg)                 # and every so many steps; 0: stage ends
+    movie: bool = _key(False)                         # compression.mp4 (.gif without ffmpeg)
+
+
+@dataclass(frozen=True)
+class FaultsSpec:
+    """[faults]: the run stops with status "failed" past these."""
+    overlap_max: float = _key(0.05, _fraction)        # overlap area / solid area
+    ke_ratio_max: float = _key(0.5, _positive)        # 2 KE / (M σ/ρ), when growing
+
+
+SECTIONS = {"packing": PackingSpec, "loading": LoadingSpec, "relax": RelaxSpec,
+            "numerics": NumericsSpec, "material": MaterialSpec, "breakage": BreakageSpec,
+            "model": ModelSpec, "output": OutputSpec, "faults": FaultsSpec}
+_TYPES = {"int": int, "float": float, "str": str, "bool": bool}
+
+
+def _schema(cls) -> dict:
+    return {f.name: (_TYPES[f.type], f.default, f.metadata.get("check")) for f in fields(cls)}
+
+
+# section -> key -> (type, default, check or None), derived from the records above; the
+# top-level keys are under section "".
+SCHEMA: dict[str, dict[str, tuple]] = {"": {"name": (str, "oedometer", None),
+                                            "description": (str, "", None)},
+                                       **{s: _schema(cls) for s, cls in SECTIONS.items()}}
 
 
 @dataclass(frozen=True)
 class Scenario:
-    """A validated scenario: `data[section][key]` (top-level keys under section ""), `source`."""
+    """A validated scenario: one typed record per table (sc.packing.n_grains), and the file it
+    came from."""
 
-    data: dict
-    source: str
-
-    @property
-    def name(self) -> str:
-        return self.data[""]["name"]
-
-    def __getitem__(self, section: str) -> dict:
-        return self.data[section]
+    name: str
+    description: str
+    packing: PackingSpec
+    loading: LoadingSpec
+    relax: RelaxSpec
+    numerics: NumericsSpec
+    material: MaterialSpec
+    breakage: BreakageSpec
+    model: ModelSpec
+    output: OutputSpec
+    faults: FaultsSpec
+    source: str = "<dict>"
 
     def as_toml_dict(self) -> dict:
         """Plain nested dict in the layout of the TOML file (top-level keys unnested)."""
-        out = dict(self.data[""])
-        out.update({s: dict(v) for s, v in self.data.items() if s})
-        return out
+        return {"name": self.name, "description": self.description,
+                **{s: asdict(getattr(self, s)) for s in SECTIONS}}
 
     def replace(self, **sections) -> "Scenario":
         """A copy with some keys changed: replace(breakage={"enabled": False}); re-validated."""
@@ -214,7 +261,8 @@ def validate(raw: dict, source: str = "<dict>") -> Scenario:
     for section, key, ok, rule in pairs:
         if not ok:
             raise ValueError(f"{source}: key '{key}' in [{section}] = {data[section][key]!r} {rule}.")
-    return Scenario(data=data, source=str(source))
+    top = data.pop("")
+    return Scenario(**top, **{s: SECTIONS[s](**data[s]) for s in SECTIONS}, source=str(source))
 
 
 def packaged_names() -> list[str]:

@@ -16,21 +16,21 @@ def test_scenarios_lists_names_with_descriptions(capsys):
     assert len(lines) == len(scenario.packaged_names())
     for name, line in zip(scenario.packaged_names(), lines):
         assert line.split()[0] == name
-        assert scenario.load(name).data[""]["description"] in line
+        assert scenario.load(name).description in line
 
 
 def test_scenarios_name_prints_its_toml(capsys):
     assert cli.main(["scenarios", "oedometer_small"]) == 0
     text = capsys.readouterr().out
-    assert tomllib.loads(text)["packing"]["n_grains"] == scenario.load("oedometer_small")["packing"]["n_grains"]
+    assert tomllib.loads(text)["packing"]["n_grains"] == scenario.load("oedometer_small").packing.n_grains
     assert cli.main(["scenarios", "no_such"]) == 2
     assert "no_such" in capsys.readouterr().err
 
 
 def test_shipped_scenarios_write_no_vtk_by_default():
     for name in ("oedometer", "oedometer_small"):
-        assert scenario.load(name)["output"]["vtk"] is False
-        assert scenario.load(name)["output"]["movie"] is False
+        assert scenario.load(name).output.vtk is False
+        assert scenario.load(name).output.movie is False
 
 
 def test_run_vtk_then_animate(tmp_path, capsys):

@@ -156,7 +156,7 @@ def test_small_conservation(small_run):
     assert res.conservation["momentum_rel_change"] < 1e-10
     # kinetic energy is never raised by a replacement beyond round-off (J)
     sc = small_run["sc"]
-    ke_scale = sc["loading"]["sigma_max"] * sc["packing"]["d_large"] ** 2 * sc["material"]["thickness"]
+    ke_scale = sc.loading.sigma_max * sc.packing.d_large ** 2 * sc.material.thickness
     assert res.conservation["max_ke_increase"] < 1e-12 * ke_scale
     # no overlap explosion: while relaxing after replacements the grains' rms speed stays
     # below 0.2 sqrt(σ/ρ) (measured peak 2 KE / (M σ/ρ) on this scenario: 4.5e-3 to 5.7e-3)
@@ -209,14 +209,14 @@ def test_small_outputs_contract(small_run):
     rows = read_csv(out / "ncl.csv")
     last = rows[-1]
     # the last stage's fit is the one run.json reports; its range lies below d_small, R² in [0, 1]
-    assert float(last["fractal_d_hi"]) == pytest.approx(small_run["sc"]["packing"]["d_small"])
+    assert float(last["fractal_d_hi"]) == pytest.approx(small_run["sc"].packing.d_small)
     assert float(last["fractal_d_lo"]) < float(last["fractal_d_hi"]) and 0 <= float(last["fractal_r2"]) <= 1
     assert list(read_csv(out / "psd.csv")[0]) == ["stage", "sigma_v", "d", "percent_finer"]
     with open(out / "events.csv") as fh:
         assert fh.readline().strip() == "step,stage,parent,generation,d,load_factor,n_fragments"
     info = json.loads((out / "run.json").read_text())
     assert set(info["conservation"]) >= {"area_rel_error", "momentum_rel_change", "max_ke_increase"}
-    assert info["seed"] == small_run["sc"]["packing"]["seed"] and info["versions"]["pymunk"]
+    assert info["seed"] == small_run["sc"].packing.seed and info["versions"]["pymunk"]
     assert info["scenario"]["name"] == "oedometer_small" and info["status"] == "complete"
     assert info["fractal_dimension_final"] == pytest.approx(float(last["fractal_dimension"]))
     assert info["yield_rule"] == "control" and info["yield_stage"] <= len(rows)
@@ -227,7 +227,7 @@ def test_small_outputs_contract(small_run):
 @pytest.mark.slow
 def test_small_same_seed_identical_csvs_serial_or_pooled(small_run, tmp_path):
     """The same seed gives the same CSVs whether the checks run in this process or on workers."""
-    assert small_run["sc"]["model"]["workers"] == 1                  # the fixture: in its own process
+    assert small_run["sc"].model.workers == 1                  # the fixture: in its own process
     other = 2
     sc = small_run["sc"].replace(breakage={"control": False}, model={"workers": other})
     run_scenario(sc, tmp_path, progress=False)
@@ -293,8 +293,8 @@ def test_material_from_scenario_and_brazilian_strength():
     from granbreak.dem import make_material
     sc = scenario.load("oedometer_small")
     m = make_material(sc)
-    assert m.eps == sc["material"]["eps"] and m.d_ref == sc["packing"]["d_large"]
-    assert m.weibull_m == 5.0 and m.seed == sc["packing"]["seed"]
+    assert m.eps == sc.material.eps and m.d_ref == sc.packing.d_large
+    assert m.weibull_m == 5.0 and m.seed == sc.packing.seed
     m2 = make_material(sc.replace(material={"tensile_strength": 5e6}))
     centre = np.array([[5e6, -15e6, 0.0]])                 # Brazilian centre at σ_t = 5 MPa
     assert m2.eps == pytest.approx(float(gb.psi(centre, m2.nu, m2.plane)[0]), rel=1e-12)
@@ -338,7 +338,7 @@ def test_invalid_fragments_are_rejected_not_replaced():
 @pytest.mark.slow
 def test_small_model_screen_changes_nothing(small_run, tmp_path):
     """The model's screen (provably holding grains skip their lines) leaves every CSV as is."""
-    assert small_run["sc"]["model"]["screen"] is False
+    assert small_run["sc"].model.screen is False
     sc = small_run["sc"].replace(breakage={"control": False}, model={"screen": True})
     run_scenario(sc, tmp_path, progress=False)
     for name in ("ncl.csv", "psd.csv", "events.csv"):
@@ -413,7 +413,7 @@ def test_density_scaling_fine_fragments_momentum_kept_energy_not_raised():
     oed = Oedometer(sc, model_factory=FakeBreakageModel)
     oed.build()
     w = oed.world
-    d_small = sc["packing"]["d_small"] / oed.length
+    d_small = sc.packing.d_small / oed.length
     assert w.d_scale == pytest.approx(d_small)
     g = max(w.grains.values(), key=lambda g: g.area)
     assert g.body.mass == g.area                          # initial grains are never finer than d_small

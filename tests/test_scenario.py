@@ -16,9 +16,11 @@ def write(tmp_path, text, name="s.toml"):
 
 def test_empty_file_is_all_defaults(tmp_path):
     sc = scenario.load(write(tmp_path, ""))
+    assert sc == scenario.validate({}, sc.source)
     for section, keys in scenario.SCHEMA.items():
-        for key, (_, default, _) in keys.items():
-            assert sc[section][key] == default
+        record = getattr(sc, section) if section else sc
+        for key, (typ, default, _) in keys.items():
+            assert getattr(record, key) == default and type(getattr(record, key)) is typ
 
 
 def test_unknown_key_names_key_and_file(tmp_path):
@@ -60,7 +62,7 @@ def test_out_of_range_names_key_and_file(tmp_path, text, key):
 
 def test_integers_accepted_for_floats(tmp_path):
     sc = scenario.load(write(tmp_path, "[loading]\nsigma_min = 1\nsigma_max = 100\n"))
-    assert sc["loading"]["sigma_min"] == 1.0 and isinstance(sc["loading"]["sigma_max"], float)
+    assert sc.loading.sigma_min == 1.0 and isinstance(sc.loading.sigma_max, float)
 
 
 def test_invalid_toml_names_file(tmp_path):
@@ -71,12 +73,12 @@ def test_invalid_toml_names_file(tmp_path):
 def test_default_is_embedded_oedometer():
     sc = scenario.load()
     assert sc.name == "oedometer"
-    assert sc["breakage"]["criterion"] == "landscape" and sc["breakage"]["control"]
-    ld = sc["loading"]
+    assert sc.breakage.criterion == "landscape" and sc.breakage.control
+    ld = sc.loading
     # yield within the first decade (measured at 5.5 MPa), then half a decade of crushing
-    assert ld["sigma_max"] / ld["sigma_min"] >= 10 ** 1.5
-    assert sc["model"]["elements"] >= 128 and sc["model"]["grid"] >= 24    # the accurate resolution
-    assert sc["material"]["d_min"] <= sc["packing"]["d_small"] / 20
+    assert ld.sigma_max / ld.sigma_min >= 10 ** 1.5
+    assert sc.model.elements >= 128 and sc.model.grid >= 24    # the accurate resolution
+    assert sc.material.d_min <= sc.packing.d_small / 20
 
 
 def test_unknown_name_lists_packaged():
@@ -94,14 +96,14 @@ def test_scenarios_folder_is_the_packaged_one():
 
 def test_control_scenario_is_same_packing_without_breakage():
     a, b = scenario.load("oedometer"), scenario.load("oedometer_unbreakable")
-    assert b["breakage"]["enabled"] is False
+    assert b.breakage.enabled is False
     for section in ("packing", "loading", "relax", "numerics", "material"):
-        assert a[section] == b[section], section
+        assert getattr(a, section) == getattr(b, section), section
 
 
 def test_replace_revalidates():
     sc = scenario.load("oedometer_small")
     off = sc.replace(breakage={"enabled": False})
-    assert off["breakage"]["enabled"] is False and sc["breakage"]["enabled"] is True
+    assert off.breakage.enabled is False and sc.breakage.enabled is True
     with pytest.raises(ValueError, match="'eps'"):
         sc.replace(material={"eps": -1.0})

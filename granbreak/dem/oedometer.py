@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
@@ -26,15 +26,15 @@ from granbreak.dem.world import World
 def make_material(sc) -> Material:
     """The breakage Material of a scenario (d_ref 0 → packing d_large; weibull_m 0 → None;
     tensile_strength > 0 → ε calibrated on the Brazilian test of a disc of diameter d_ref)."""
-    m, p = sc["material"], sc["packing"]
-    seed = p["seed"] if m["seed"] < 0 else m["seed"]
-    kw = dict(b=m["b"], d_ref=m["d_ref"] or p["d_large"], lam=m["lam"], plane=m["plane"],
-              weibull_m=m["weibull_m"] or None, seed=seed, min_fragment=m["min_fragment"],
-              d_min=m["d_min"])
-    if m["tensile_strength"] > 0:        # ε such that a disc of diameter d_ref breaks at σ_t
-        return Material.from_brazilian(m["nu"], kw["d_ref"] / 2, m["thickness"],
-                                       tensile_strength=m["tensile_strength"], **kw)
-    return Material(nu=m["nu"], eps=m["eps"], thickness=m["thickness"], **kw)
+    m, p = sc.material, sc.packing
+    seed = p.seed if m.seed < 0 else m.seed
+    kw = dict(b=m.b, d_ref=m.d_ref or p.d_large, lam=m.lam, plane=m.plane,
+              weibull_m=m.weibull_m or None, seed=seed, min_fragment=m.min_fragment,
+              d_min=m.d_min)
+    if m.tensile_strength > 0:        # ε such that a disc of diameter d_ref breaks at σ_t
+        return Material.from_brazilian(m.nu, kw["d_ref"] / 2, m.thickness,
+                                       tensile_strength=m.tensile_strength, **kw)
+    return Material(nu=m.nu, eps=m.eps, thickness=m.thickness, **kw)
 
 
 def default_model_factory(material, criterion, workers=1, **resolution):
@@ -104,27 +104,27 @@ class Oedometer:
     def __init__(self, scenario, model_factory=None, packing: Packing | None = None,
                  progress: bool | None = None, log=None):
         self.sc = scenario
-        p, m = scenario["packing"], scenario["material"]
-        self.length = p["d_large"]                   # ℓ: internal length unit [m]
-        self.stress = scenario["loading"]["sigma_min"]   # s: internal stress unit [Pa]
-        self.thickness = m["thickness"]
+        p, m = scenario.packing, scenario.material
+        self.length = p.d_large                   # ℓ: internal length unit [m]
+        self.stress = scenario.loading.sigma_min   # s: internal stress unit [Pa]
+        self.thickness = m.thickness
         self.material = make_material(scenario)
-        self.breakage = scenario["breakage"]["enabled"]
+        self.breakage = scenario.breakage.enabled
         self.model = None
         if self.breakage:
             factory = model_factory or default_model_factory
-            self.model = factory(self.material, scenario["breakage"]["criterion"],
-                                 **scenario["model"])
+            self.model = factory(self.material, scenario.breakage.criterion,
+                                 **asdict(scenario.model))
         self.rng = np.random.default_rng(self.material.seed)
         self.packing = packing
-        self.progress = scenario["output"]["progress"] if progress is None else progress
+        self.progress = scenario.output.progress if progress is None else progress
         self.log = log or (lambda s: print(s, file=sys.stderr))
         self.result = RunResult()
-        self.d_floor = max(0.2 * p["d_small"], m["d_min"]) / self.length
+        self.d_floor = max(0.2 * p.d_small, m.d_min) / self.length
         self.build_hooks: list = []     # f(oedometer) once the world is built (outputs attach)
         self.stage_hooks: list = []     # f(oedometer, StageRecord) at each stage end (VTK files)
         self.stage = -1                            # the stage being run (fault messages)
-        self._ke_watch = faults.KineticWatch(scenario["faults"]["ke_ratio_max"])
+        self._ke_watch = faults.KineticWatch(scenario.faults.ke_ratio_max)
 
     # --- units --------------------------------------------------------------------------------
     def to_force(self, f_int):
@@ -139,27 +139,27 @@ class Oedometer:
 
     # --- set-up -------------------------------------------------------------------------------
     def _world(self, width, wall_height):
-        p, n = self.sc["packing"], self.sc["numerics"]
-        return World(width, wall_height, friction=p["friction"], wall_friction=p["wall_friction"],
-                     slop=n["slop"] * p["d_small"] / self.length, iterations=n["iterations"],
-                     shape_tolerance=n["shape_tolerance"] * n["slop"] * p["d_small"] / self.length,
-                     hull_tolerance=n["hull_tolerance"], hash_cell=n["hash_cell"] * p["d_small"] / self.length,
-                     d_scale=n["d_scale"] * p["d_small"] / self.length)
+        p, n = self.sc.packing, self.sc.numerics
+        return World(width, wall_height, friction=p.friction, wall_friction=p.wall_friction,
+                     slop=n.slop * p.d_small / self.length, iterations=n.iterations,
+                     shape_tolerance=n.shape_tolerance * n.slop * p.d_small / self.length,
+                     hull_tolerance=n.hull_tolerance, hash_cell=n.hash_cell * p.d_small / self.length,
+                     d_scale=n.d_scale * p.d_small / self.length)
 
     def _timestep(self, sigma_int, d_min_int):
         """dt with σ dt²/(ρ d_min²) = dt_factor (ρ = 1)."""
-        return d_min_int * math.sqrt(self.sc["numerics"]["dt_factor"] / sigma_int)
+        return d_min_int * math.sqrt(self.sc.numerics.dt_factor / sigma_int)
 
     def build(self):
-        p, n = self.sc["packing"], self.sc["numerics"]
+        p, n = self.sc.packing, self.sc.numerics
         if self.packing is None:
-            rng = np.random.default_rng(p["seed"])
-            polys = grain_shapes(rng, p["n_grains"], p["d_small"] / self.length, 1.0,
-                                 p["n_vertices_min"], p["n_vertices_max"], p["aspect_max"])
-            width = p["width"] / self.length if p["width"] > 0 else auto_width(polys)
-            dt = self._timestep(1.0, p["d_small"] / self.length)
+            rng = np.random.default_rng(p.seed)
+            polys = grain_shapes(rng, p.n_grains, p.d_small / self.length, 1.0,
+                                 p.n_vertices_min, p.n_vertices_max, p.aspect_max)
+            width = p.width / self.length if p.width > 0 else auto_width(polys)
+            dt = self._timestep(1.0, p.d_small / self.length)
             self.packing = deposit(lambda h: self._world(width, h), polys, width, rng,
-                                   p["deposit_steps"], dt, n["bias"], n["damping"])
+                                   p.deposit_steps, dt, n.bias, n.damping)
         pk = self.packing
         self.wall_height = pk.top * 1.5 + 5
         world = self._world(pk.width, self.wall_height)
@@ -169,7 +169,7 @@ class Oedometer:
         for v, x, a, e in zip(pk.polygons, pk.positions, pk.angles, eps):
             world.add_grain(v, x, a, eps=e)
         total_mass = world.solid_area()
-        world.add_piston(pk.top + 0.02, self.sc["loading"]["piston_mass_ratio"] * total_mass)
+        world.add_piston(pk.top + 0.02, self.sc.loading.piston_mass_ratio * total_mass)
         self.world = world
         self.initial_area = math.fsum(replacement.polygon_mass_properties(g.vertices)[0]
                                       for g in world.grains.values())
@@ -186,8 +186,8 @@ class Oedometer:
         return max(min(g.d for g in w.grains.values()), self.d_floor, w.d_scale)
 
     def set_stage_dt(self, sigma_int):
-        n = self.sc["numerics"]
-        self.world.set_timestep(self._timestep(sigma_int, self._d_min()), n["bias"], n["damping"])
+        n = self.sc.numerics
+        self.world.set_timestep(self._timestep(sigma_int, self._d_min()), n.bias, n.damping)
 
     def imbalance(self, sigma_int) -> float:
         """The relaxation measure of the scenario at the present step.
@@ -196,7 +196,7 @@ class Oedometer:
         unbalanced: mean |net contact force| on grains / mean |contact force|.
         """
         w = self.world
-        if self.sc["relax"]["criterion"] == "kinetic":
+        if self.sc.relax.criterion == "kinetic":
             return w.kinetic_ratio(sigma_int)
         arb = w.arbiters()
         if len(arb.ids) == 0:
@@ -221,18 +221,18 @@ class Oedometer:
 
         after_breakage: also track the peak kinetic-energy ratio 2 KE / (M σ/ρ) of the
         relaxation (run.json peak_ke_ratio_after_breakage: no overlap explosion)."""
-        rx = self.sc["relax"]
+        rx = self.sc.relax
         w = self.world
         done = 0
         self._ke_watch.reset()
-        while done < rx["max_steps"]:
-            w.step(rx["check_every"], sigma_int)
-            done += rx["check_every"]
+        while done < rx.max_steps:
+            w.step(rx.check_every, sigma_int)
+            done += rx.check_every
             self.watch(sigma_int, held=True)
             if after_breakage:
                 ratio = w.kinetic_ratio(sigma_int)
                 self.result.peak_ke_ratio = max(self.result.peak_ke_ratio, ratio)
-            if done >= rx["min_steps"] and self.imbalance(sigma_int) < rx["tolerance"]:
+            if done >= rx.min_steps and self.imbalance(sigma_int) < rx.tolerance:
                 break
         return done
 
@@ -242,7 +242,7 @@ class Oedometer:
         and physical units: dict gid -> list[Contact]. Widths narrower than the material's contact
         width (Material.contact_width × d) are left to the model (None), which spreads them over that:
         a pymunk point span is not a contact patch, and the load must not depend on the resolution."""
-        raw = self.world.averaged_contacts(self.sc["relax"]["average_steps"], sigma_int)
+        raw = self.world.averaged_contacts(self.sc.relax.average_steps, sigma_int)
         by_gid = {g.gid: g for g in self.world.grains.values()}
         out = {}
         for gid, (pt, f, wd) in raw.items():
@@ -264,8 +264,8 @@ class Oedometer:
         """
         contacts = self.averaged_contacts(sigma_int)
         by_gid = {g.gid: g for g in self.world.grains.values()}
-        min_c = self.sc["breakage"]["min_contacts"]
-        factor = self.sc["breakage"]["screen"]
+        min_c = self.sc.breakage.min_contacts
+        factor = self.sc.breakage.screen
         cand = []
         for gid, cs in contacts.items():
             g = by_gid[gid]
@@ -390,7 +390,7 @@ class Oedometer:
         [faults] overlap_max of the solid area (a Shapely union: once per cycle, not per step)."""
         w = self.world
         polys, _ = w.world_polygons()
-        what = faults.overlap(polys, w.width, w.piston_y, self.sc["faults"]["overlap_max"])
+        what = faults.overlap(polys, w.width, w.piston_y, self.sc.faults.overlap_max)
         if what is not None:
             raise faults.DEMFault(self.stage, w.steps, what)
 
@@ -421,8 +421,8 @@ class Oedometer:
 
     # --- the protocol -------------------------------------------------------------------------
     def stresses(self) -> np.ndarray:
-        ld = self.sc["loading"]
-        return np.geomspace(ld["sigma_min"], ld["sigma_max"], ld["n_stages"])
+        ld = self.sc.loading
+        return np.geomspace(ld.sigma_min, ld.sigma_max, ld.n_stages)
 
     def run(self, on_stage=None, resume: dict | None = None) -> RunResult:
         """Run the stages; returns the RunResult.
@@ -452,15 +452,15 @@ class Oedometer:
         wall0 = self.result.wall_time
         for hook in self.build_hooks:
             hook(self)
-        ld, bk = self.sc["loading"], self.sc["breakage"]
+        ld, bk = self.sc.loading, self.sc.breakage
         sigmas = self.stresses()
-        n_snap = self.sc["output"]["snapshots"]
+        n_snap = self.sc.output.snapshots
         snap_at = set(np.unique(np.linspace(0, len(sigmas) - 1, n_snap).round().astype(int))) \
             if n_snap else set()
         label = self.sc.name + ("" if self.breakage else " (unbreakable)")
         bar = tqdm(total=len(sigmas), initial=first, desc=label, disable=not self.progress,
                    file=sys.stderr, leave=True)
-        every = self.sc["relax"]["check_every"]
+        every = self.sc.relax.check_every
         try:
             for stage in range(first, len(sigmas)):
                 sigma_v = sigmas[stage]
@@ -468,7 +468,7 @@ class Oedometer:
                 sigma_int = sigma_v / self.stress
                 start = self.world.steps
                 self.set_stage_dt(sigma_int)
-                nr = ld["ramp_steps"]
+                nr = ld.ramp_steps
                 for k in range(1, nr + 1):
                     self.world.step(1, sigma_prev / self.stress + (sigma_int - sigma_prev / self.stress) * k / nr)
                     if k % every == 0 or k == nr:
@@ -476,7 +476,7 @@ class Oedometer:
                 self.relax(sigma_int)
                 n_events = 0
                 balanced = True
-                cycles = bk["max_cycles"] if self.breakage else 0
+                cycles = bk.max_cycles if self.breakage else 0
                 for cycle in range(cycles):
                     nb = self.check_and_replace(stage, sigma_v, sigma_int, screen=cycle > 0)
                     if nb == 0:

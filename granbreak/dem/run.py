@@ -52,15 +52,15 @@ def _versions() -> dict:
 def sizes_of(result: RunResult, scenario) -> np.ndarray:
     """Sieve sizes of psd.csv: log-spaced from the smallest size considered (the unbreakable
     diameter, or a tenth of d_small) to the largest grain."""
-    p, m = scenario["packing"], scenario["material"]
-    lo = min(m["d_min"] or 0.1 * p["d_small"], min(float(s.d.min()) for s in result.stages))
-    return analysis.sieve_sizes(lo, p["d_large"], 40)
+    p, m = scenario.packing, scenario.material
+    lo = min(m.d_min or 0.1 * p.d_small, min(float(s.d.min()) for s in result.stages))
+    return analysis.sieve_sizes(lo, p.d_large, 40)
 
 
 def fractal_fit_of(stage, scenario) -> analysis.FractalFit:
     """The fractal fit of one stage's PSD: over the sizes finer than the initial smallest grain
     (d_small, where the fragments are) with at least 1 % finer, leaving out the sparse tail of chips."""
-    return analysis.fractal_fit(stage.d, stage.area, d_fit_max=scenario["packing"]["d_small"], f_min=1.0)
+    return analysis.fractal_fit(stage.d, stage.area, d_fit_max=scenario.packing.d_small, f_min=1.0)
 
 
 def summary(result: RunResult, scenario, control: dict | None = None) -> dict:
@@ -71,7 +71,7 @@ def summary(result: RunResult, scenario, control: dict | None = None) -> dict:
     void ratio."""
     sizes = sizes_of(result, scenario)
     f0 = analysis.percent_finer(result.stages[0].d, result.stages[0].area, sizes)
-    d_max = scenario["packing"]["d_large"]
+    d_max = scenario.packing.d_large
     rows, fits = [], []
     for s in result.stages:
         f = analysis.percent_finer(s.d, s.area, sizes)
@@ -87,7 +87,7 @@ def summary(result: RunResult, scenario, control: dict | None = None) -> dict:
     e_ctrl = None if control is None else [r["void_ratio"] for r in control["rows"]]
     ys = analysis.yield_stage([r["n_events"] for r in rows], e, e_ctrl)
     final = fits[-1]
-    nf = analysis.ncl_fit(sig, e, ys, final.dimension, scenario["material"]["b"])
+    nf = analysis.ncl_fit(sig, e, ys, final.dimension, scenario.material.b)
     return dict(rows=rows, sizes=sizes, fits=fits, yield_stage=ys, ncl_fit=nf,
                 ncl_slope_past_yield=nf.slope, ncl_slope=analysis.ncl_slope(sig, e, 0),
                 fractal_dimension=final.dimension, fractal_fit=final,
@@ -136,8 +136,8 @@ def write_info(result: RunResult, scenario, out: Path, sm: dict | None, status: 
     stages = result.stages
     info = dict(
         status=status, scenario=scenario.as_toml_dict(), source=scenario.source, versions=_versions(),
-        seed=scenario["packing"]["seed"], conservation=result.conservation,
-        n_stages_done=len(stages), n_stages=scenario["loading"]["n_stages"],
+        seed=scenario.packing.seed, conservation=result.conservation,
+        n_stages_done=len(stages), n_stages=scenario.loading.n_stages,
         n_initial=result.n_initial, n_final=stages[-1].n_grains if stages else result.n_initial,
         n_parents=result.n_parents, n_fragments=result.n_fragments, escaped=result.escaped,
         check_errors=result.check_errors, rejected_fragments=result.rejected_fragments,
@@ -169,12 +169,12 @@ def write_info(result: RunResult, scenario, out: Path, sm: dict | None, status: 
 
 def write_figures(result: RunResult, scenario, out: Path, sm: dict, control: dict | None = None):
     """ncl.png, psd.png and the packing snapshots."""
-    curves = {scenario.name + ("" if scenario["breakage"]["enabled"] else " (unbreakable)"):
+    curves = {scenario.name + ("" if scenario.breakage.enabled else " (unbreakable)"):
               (np.array([r["sigma_v"] for r in sm["rows"]]), np.array([r["void_ratio"] for r in sm["rows"]]))}
     if control is not None:
         curves["unbreakable control"] = (np.array([r["sigma_v"] for r in control["rows"]]),
                                          np.array([r["void_ratio"] for r in control["rows"]]))
-    analysis.plot_ncl(out / "ncl.png", curves, sm["ncl_fit"] if scenario["breakage"]["enabled"] else None)
+    analysis.plot_ncl(out / "ncl.png", curves, sm["ncl_fit"] if scenario.breakage.enabled else None)
     analysis.plot_psd(out / "psd.png", sm["sizes"],
                       [(s.sigma_v, analysis.percent_finer(s.d, s.area, sm["sizes"])) for s in result.stages],
                       sm["fits"])
@@ -341,7 +341,7 @@ def _completed(out: Path) -> RunResult:
 def _run_one(scenario, out: Path, make, resume: bool, packing=None):
     """One Oedometer run into `out` (a finished one is read back from its checkpoint)."""
     state = checkpoint.read(out) if resume else None
-    n_stages = scenario["loading"]["n_stages"]
+    n_stages = scenario.loading.n_stages
     if state is not None and state["next_stage"] >= n_stages:
         return state["result"], None
     rec = _Recorder(scenario, out)
@@ -373,17 +373,17 @@ def run_scenario(scenario, out: str | Path, model_factory=None, progress: bool |
     control_summary or None).
     """
     out = check_out(out, resume)
-    with_control = scenario["breakage"]["control"] and scenario["breakage"]["enabled"]
+    with_control = scenario.breakage.control and scenario.breakage.enabled
     if with_control:
         check_out(out / "control", resume)
 
-    outputs = scenario["output"]
+    outputs = scenario.output
 
     def make(sc, packing):
         oed = Oedometer(sc, model_factory=model_factory, packing=packing, progress=progress)
-        if sc is scenario and (outputs["vtk"] or outputs["movie"]):    # the movie's frames are the VTK files
+        if sc is scenario and (outputs.vtk or outputs.movie):    # the movie's frames are the VTK files
             from granbreak.dem.vtk import VtkWriter
-            VtkWriter(out, every=outputs["vtk_every"]).attach(oed)
+            VtkWriter(out, every=outputs.vtk_every).attach(oed)
         return oed
 
     res, rec = _run_one(scenario, out, make, resume)
@@ -400,7 +400,7 @@ def run_scenario(scenario, out: str | Path, model_factory=None, progress: bool |
             raise
         ctrl_sm = (crec or _Recorder(csc, out / "control")).finish(ctrl_res, "complete")
     sm = (rec or _Recorder(scenario, out)).finish(res, "complete", control=ctrl_sm)
-    if outputs["movie"]:
+    if outputs.movie:
         from granbreak.dem.animate import animate
         animate(out)
     return res, sm, ctrl_res, ctrl_sm

@@ -51,7 +51,7 @@ def grain_cells(oed):
     Returns (points (n,3) [m], cells: list of (\"polygon\", (k, m) int) blocks grouped by vertex
     count, cell_data: name -> list of per-block arrays, solid area [m²])."""
     w, ell = oed.world, oed.length
-    vel_scale = math.sqrt(oed.stress / oed.sc["packing"]["density"])    # internal speed → m/s
+    vel_scale = math.sqrt(oed.stress / oed.sc.packing.density)    # internal speed → m/s
     by_size: dict[int, list] = {}
     for g in w.grains.values():
         by_size.setdefault(len(g.vertices), []).append(g)

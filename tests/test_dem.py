@@ -108,12 +108,12 @@ def test_replacement_in_world_conserves_mass_momentum_energy():
     g.body.velocity = (0.3, -0.2)
     g.body.angular_velocity = 1.7
     m, v, om, inertia = g.body.mass, np.array(g.body.velocity), 1.7, g.body.moment
-    poly = Polygon(g.vertices * oed.length)
+    poly = Polygon(g.vertices * oed.units.length)
     quadrant = sbox(-1, -1, 0, 0)
     frags = [np.asarray(poly.difference(quadrant).exterior.coords)[:-1],     # non-convex (an L)
              np.asarray(poly.intersection(quadrant).exterior.coords)[:-1]]
     n0, mass0 = len(w.grains), w.solid_area()
-    oed.replace(g, Verdict(broken=True, load_factor=0.5, fragments=frags), stage=0)
+    oed.crusher.replace(oed.world, g, Verdict(broken=True, load_factor=0.5, fragments=frags), stage=0)
     assert len(w.grains) == n0 + 1
     assert w.solid_area() == pytest.approx(mass0, rel=1e-14)
     new = [x for x in w.grains.values() if x.parent == g.gid]
@@ -326,12 +326,12 @@ def test_invalid_fragments_are_rejected_not_replaced():
     oed = Oedometer(sc, model_factory=FakeBreakageModel, log=lambda s: None)
     oed.build()
     g = next(iter(oed.world.grains.values()))
-    g.model_vertices = g.vertices * oed.length
+    g.model_vertices = g.vertices * oed.units.length
     bowtie = np.array([[0, 0], [1, 1], [1, 0], [0, 1.0]]) * 1e-4          # self-intersecting
     half = [g.model_vertices[:3], bowtie]
-    assert not oed._valid(g, Verdict(True, 0.5, fragments=half))
+    assert not oed.crusher.valid(g, Verdict(True, 0.5, fragments=half))
     short = [g.model_vertices[:3]]                                         # does not tile
-    assert not oed._valid(g, Verdict(True, 0.5, fragments=short))
+    assert not oed.crusher.valid(g, Verdict(True, 0.5, fragments=short))
     assert oed.result.rejected_fragments == 2
 
 
@@ -356,10 +356,10 @@ def test_fragments_with_repeated_vertices_are_cleaned_not_fatal():
     left = np.array([[-1, -1], [0, -1], [0, -1], [0, 1], [-1, 1.0]])
     right = np.array([[0, -1], [0, 1], [1, 1], [1, -1.0]])                 # clockwise
     v = Verdict(True, 0.5, fragments=[left, right])
-    assert o._valid(g, v)
+    assert o.crusher.valid(g, v)
     assert [len(f) for f in v.fragments] == [4, 4]
     assert all(rp.polygon_area(f) > 0 for f in v.fragments)
-    assert not o._valid(g, Verdict(True, 0.5, fragments=[left]))
+    assert not o.crusher.valid(g, Verdict(True, 0.5, fragments=[left]))
     assert o.result.rejected_fragments == 1
 
 
@@ -413,20 +413,20 @@ def test_density_scaling_fine_fragments_momentum_kept_energy_not_raised():
     oed = Oedometer(sc, model_factory=FakeBreakageModel)
     oed.build()
     w = oed.world
-    d_small = sc.packing.d_small / oed.length
+    d_small = sc.packing.d_small / oed.units.length
     assert w.d_scale == pytest.approx(d_small)
     g = max(w.grains.values(), key=lambda g: g.area)
     assert g.body.mass == g.area                          # initial grains are never finer than d_small
     g.body.velocity, g.body.angular_velocity = (0.3, -0.2), 1.7
     m, ke0 = g.body.mass, 0.5 * g.body.mass * 0.13 + 0.5 * g.body.moment * 1.7 ** 2
     p0 = m * np.array([0.3, -0.2])
-    poly = Polygon(g.vertices * oed.length)
+    poly = Polygon(g.vertices * oed.units.length)
     x0, y0, x1, y1 = poly.bounds
     xm, ym = (x0 + x1) / 2, (y0 + y1) / 2
     frags = [np.asarray(poly.intersection(sbox(*b)).exterior.coords)[:-1]
              for b in ((x0, y0, xm, ym), (xm, y0, x1, ym), (xm, ym, x1, y1), (x0, ym, xm, y1))]
     area0 = w.solid_area()
-    oed.replace(g, Verdict(broken=True, load_factor=0.5, fragments=frags), stage=0)
+    oed.crusher.replace(oed.world, g, Verdict(broken=True, load_factor=0.5, fragments=frags), stage=0)
     new = [x for x in w.grains.values() if x.parent == g.gid]
     assert len(new) == 4 and sum(x.d < d_small for x in new) >= 2
     assert w.solid_area() == pytest.approx(area0, rel=1e-14)              # areas exact

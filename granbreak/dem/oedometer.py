@@ -15,12 +15,11 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from granbreak import replacement
-from granbreak.geometry import as_polygon
-from granbreak.records import Contact, Material
+from granbreak.records import Material
 from granbreak.dem import checkpoint, faults
-from granbreak.dem.contacts import sanitize
 from granbreak.dem.packing import Packing, auto_width, deposit, grain_shapes
-from granbreak.dem.world import World
+from granbreak.dem.crushing import Crusher
+from granbreak.dem.world import Units, World
 
 
 def make_material(sc) -> Material:
@@ -105,9 +104,8 @@ class Oedometer:
                  progress: bool | None = None, log=None):
         self.sc = scenario
         p, m = scenario.packing, scenario.material
-        self.length = p.d_large                   # ℓ: internal length unit [m]
-        self.stress = scenario.loading.sigma_min   # s: internal stress unit [Pa]
-        self.thickness = m.thickness
+        # internal units: ℓ the largest grain diameter, s the first stage's stress
+        self.units = Units(length=p.d_large, stress=scenario.loading.sigma_min, thickness=m.thickness)
         self.material = make_material(scenario)
         self.breakage = scenario.breakage.enabled
         self.model = None
@@ -119,32 +117,42 @@ class Oedometer:
         self.packing = packing
         self.progress = scenario.output.progress if progress is None else progress
         self.log = log or (lambda s: print(s, file=sys.stderr))
+        self.crusher = None
         self.result = RunResult()
-        self.d_floor = max(0.2 * p.d_small, m.d_min) / self.length
+        self.d_floor = max(0.2 * p.d_small, m.d_min) / self.units.length
         self.build_hooks: list = []     # f(oedometer) once the world is built (outputs attach)
         self.stage_hooks: list = []     # f(oedometer, StageRecord) at each stage end (VTK files)
         self.stage = -1                            # the stage being run (fault messages)
         self._ke_watch = faults.KineticWatch(scenario.faults.ke_ratio_max)
+        if self.breakage:
+            self.crusher = Crusher(self.model, self.material, self.units, scenario.breakage,
+                                   scenario.relax.average_steps, self.rng, self.result, self.log)
+
+    @property
+    def result(self) -> RunResult:
+        return self._result
+
+    @result.setter
+    def result(self, value: RunResult):          # a resumed run's records: the crusher's too
+        self._result = value
+        if self.crusher is not None:
+            self.crusher.result = value
 
     # --- units --------------------------------------------------------------------------------
-    def to_force(self, f_int):
-        """Internal force (per unit thickness) → N for the grain thickness."""
-        return f_int * self.stress * self.length * self.thickness
-
     def eps_of(self, d_phys) -> np.ndarray:
-        """Damage thresholds of grains of diameter d (size law, Weibull scatter, d_min)."""
-        if not self.breakage:
+        """Damage thresholds of grains of diameter d [m] (inf: the control run's unbreakable grains)."""
+        if self.crusher is None:
             return np.full(np.shape(np.atleast_1d(d_phys)), np.inf)
-        return self.material.strength(np.atleast_1d(d_phys), self.rng)
+        return self.crusher.strength(d_phys)
 
     # --- set-up -------------------------------------------------------------------------------
     def _world(self, width, wall_height):
         p, n = self.sc.packing, self.sc.numerics
         return World(width, wall_height, friction=p.friction, wall_friction=p.wall_friction,
-                     slop=n.slop * p.d_small / self.length, iterations=n.iterations,
-                     shape_tolerance=n.shape_tolerance * n.slop * p.d_small / self.length,
-                     hull_tolerance=n.hull_tolerance, hash_cell=n.hash_cell * p.d_small / self.length,
-                     d_scale=n.d_scale * p.d_small / self.length)
+                     slop=n.slop * p.d_small / self.units.length, iterations=n.iterations,
+                     shape_tolerance=n.shape_tolerance * n.slop * p.d_small / self.units.length,
+                     hull_tolerance=n.hull_tolerance, hash_cell=n.hash_cell * p.d_small / self.units.length,
+                     d_scale=n.d_scale * p.d_small / self.units.length)
 
     def _timestep(self, sigma_int, d_min_int):
         """dt with σ dt²/(ρ d_min²) = dt_factor (ρ = 1)."""
@@ -154,17 +162,17 @@ class Oedometer:
         p, n = self.sc.packing, self.sc.numerics
         if self.packing is None:
             rng = np.random.default_rng(p.seed)
-            polys = grain_shapes(rng, p.n_grains, p.d_small / self.length, 1.0,
+            polys = grain_shapes(rng, p.n_grains, p.d_small / self.units.length, 1.0,
                                  p.n_vertices_min, p.n_vertices_max, p.aspect_max)
-            width = p.width / self.length if p.width > 0 else auto_width(polys)
-            dt = self._timestep(1.0, p.d_small / self.length)
+            width = p.width / self.units.length if p.width > 0 else auto_width(polys)
+            dt = self._timestep(1.0, p.d_small / self.units.length)
             self.packing = deposit(lambda h: self._world(width, h), polys, width, rng,
                                    p.deposit_steps, dt, n.bias, n.damping)
         pk = self.packing
         self.wall_height = pk.top * 1.5 + 5
         world = self._world(pk.width, self.wall_height)
         d_phys = replacement.area_diameter([replacement.polygon_mass_properties(v)[0]
-                                                  for v in pk.polygons]) * self.length
+                                                  for v in pk.polygons]) * self.units.length
         eps = self.eps_of(d_phys)
         for v, x, a, e in zip(pk.polygons, pk.positions, pk.angles, eps):
             world.add_grain(v, x, a, eps=e)
@@ -175,7 +183,7 @@ class Oedometer:
                                       for g in world.grains.values())
         self.initial_mass = world.solid_area()
         self.result.n_initial = len(world.grains)
-        self.result.width = pk.width * self.length
+        self.result.width = pk.width * self.units.length
         self.result.packing = pk
 
     # --- relaxation ---------------------------------------------------------------------------
@@ -195,26 +203,9 @@ class Oedometer:
         kinetic: 2 KE / (M σ/ρ), the mean squared speed over the stress wave-speed scale;
         unbalanced: mean |net contact force| on grains / mean |contact force|.
         """
-        w = self.world
         if self.sc.relax.criterion == "kinetic":
-            return w.kinetic_ratio(sigma_int)
-        arb = w.arbiters()
-        if len(arb.ids) == 0:
-            return math.inf
-        ids = np.concatenate([arb.ids[:, 0], arb.ids[:, 1]])
-        f = np.concatenate([arb.impulse, -arb.impulse]) / w.dt
-        order = np.lexsort((f[:, 1], f[:, 0], ids))       # address-independent summation order
-        ids, f = ids[order], f[order]
-        uniq, inv = np.unique(ids, return_inverse=True)
-        net = np.zeros((len(uniq), 2))
-        np.add.at(net, inv, f)
-        grain_ids = np.array(list(w.grains.keys()), dtype=np.uintp)
-        is_grain = np.isin(uniq, grain_ids)
-        mean_contact = np.mean(np.sort(np.hypot(arb.impulse[:, 0], arb.impulse[:, 1]))) / w.dt
-        if mean_contact <= 0:
-            return math.inf
-        # grains with no contact at all are unbalanced by definition only if they move; ignore
-        return float(np.mean(np.hypot(net[is_grain, 0], net[is_grain, 1])) / mean_contact)
+            return self.world.kinetic_ratio(sigma_int)
+        return self.world.unbalanced_ratio()
 
     def relax(self, sigma_int, after_breakage: bool = False) -> int:
         """Step until the scenario's relaxation measure is below its tolerance; returns steps.
@@ -235,140 +226,6 @@ class Oedometer:
             if done >= rx.min_steps and self.imbalance(sigma_int) < rx.tolerance:
                 break
         return done
-
-    # --- contacts -----------------------------------------------------------------------------
-    def averaged_contacts(self, sigma_int):
-        """Contacts of every grain, forces averaged over `average_steps` steps, in body frames
-        and physical units: dict gid -> list[Contact]. Widths narrower than the material's contact
-        width (Material.contact_width × d) are left to the model (None), which spreads them over that:
-        a pymunk point span is not a contact patch, and the load must not depend on the resolution."""
-        raw = self.world.averaged_contacts(self.sc.relax.average_steps, sigma_int)
-        by_gid = {g.gid: g for g in self.world.grains.values()}
-        out = {}
-        for gid, (pt, f, wd) in raw.items():
-            v = by_gid[gid].vertices
-            pt, f, wd = sanitize(v, pt, f, wd)
-            wd = np.where(wd >= self.material.contact_width * by_gid[gid].d, wd, 0.0)
-            pt, f, wd = pt * self.length, self.to_force(f), wd * self.length
-            out[gid] = [Contact(point=p, force=ff, width=float(w) if w > 0 else None)
-                        for p, ff, w in zip(pt, f, wd)]
-        return out
-
-    # --- breakage -----------------------------------------------------------------------------
-    def check_and_replace(self, stage, sigma_v, sigma_int, screen: bool = False):
-        """One breakage check of all loaded breakable grains; replaces the broken ones.
-
-        screen: skip grains whose load factor, extrapolated from their last check by the
-        homogeneity of ψ in the loads (λ_now ≈ λ_last · F_last / F_now, F the largest contact
-        force), exceeds the scenario's `screen` factor. Returns the number of broken grains.
-        """
-        contacts = self.averaged_contacts(sigma_int)
-        by_gid = {g.gid: g for g in self.world.grains.values()}
-        min_c = self.sc.breakage.min_contacts
-        factor = self.sc.breakage.screen
-        cand = []
-        for gid, cs in contacts.items():
-            g = by_gid[gid]
-            if len(cs) < min_c or not math.isfinite(g.eps):
-                continue
-            load = max(math.hypot(*c.force) for c in cs)
-            if (screen and factor > 0 and g.last_lf is not None and load > 0
-                    and g.last_lf * g.last_load / load > factor):
-                self.result.n_screened += 1
-                continue
-            cand.append((g, cs, load))
-        if not cand:
-            return 0
-        self.result.n_checks += len(cand)
-        for g, _, _ in cand:
-            if g.model_vertices is None:
-                g.model_vertices = g.vertices * self.length
-        items = [(g.model_vertices, cs, g.eps) for g, cs, _ in cand]
-        t0 = time.perf_counter()
-        try:
-            verdicts = self.model.check_many(items)
-        except Exception:                        # find the grain(s) the model fails on
-            verdicts = [self._check_one(item) for item in items]
-        self.result.model_time += time.perf_counter() - t0
-        for (g, _, load), v in zip(cand, verdicts):
-            if v is not None:
-                g.last_lf, g.last_load = float(v.load_factor), load
-        broken = [(g, v) for (g, _, _), v in zip(cand, verdicts)
-                  if v is not None and v.broken and len(v.fragments) > 1 and self._valid(g, v)]
-        for g, v in broken:
-            self.replace(g, v, stage)
-        return len(broken)
-
-    def _valid(self, g, verdict) -> bool:
-        """Fragments are simple polygons whose areas sum to the parent's (1e-9 relative); they are
-        kept cleaned (repeated vertices dropped, counter-clockwise), whatever model made them.
-        Otherwise the breakage is rejected, counted (run.json rejected_fragments) and logged."""
-        parent = abs(replacement.polygon_area(g.model_vertices))
-        try:                                     # as_polygon: simple, nonzero area, counter-clockwise
-            frags = [as_polygon(f, "fragment") for f in verdict.fragments]
-            ok = abs(math.fsum(replacement.polygon_area(f) for f in frags) - parent) <= 1e-9 * parent
-        except (ValueError, TypeError):
-            ok = False
-        if ok:
-            verdict.fragments = frags
-        else:
-            res = self.result
-            res.rejected_fragments += 1
-            if res.rejected_fragments <= 5:
-                self.log(f"rejected the fragments of grain {g.gid}: not simple polygons tiling it")
-        return ok
-
-    def _check_one(self, item):
-        """One check; a model error on a grain is counted and reported (run.json check_errors),
-        and the grain survives this check, instead of aborting the run."""
-        try:
-            return self.model.check(*item)
-        except Exception as err:                 # noqa: BLE001 — reported, not hidden
-            res = self.result
-            res.check_errors += 1
-            if res.check_errors <= 5:
-                self.log(f"breakage check failed on a grain ({len(item[1])} contacts): "
-                         f"{type(err).__name__}: {err}")
-            return None
-
-    def replace(self, g, verdict, stage):
-        w, res = self.world, self.result
-        b = g.body
-        pos, ang = np.array(b.position), float(b.angle)
-        vel, om = np.array(b.velocity), float(b.angular_velocity)
-        ke0 = replacement.kinetic_energy([b])
-        p0 = b.mass * vel
-        frags = [np.asarray(f, dtype=float) / self.length for f in verdict.fragments]
-        bodies = replacement.fragment_bodies(frags, 1.0, pos, ang, vel, om)
-        total = math.fsum(fb.mass for fb in bodies)
-        scale = g.area / total                               # mass exactly conserved
-        d_phys = replacement.area_diameter([fb.area for fb in bodies]) * self.length
-        eps = self.eps_of(d_phys)
-        rho_parent = b.mass / g.area                         # 1 unless density-scaled
-        w.remove_grain(g)
-        new = []
-        for fb, e in zip(bodies, eps):
-            # a density-scaled fragment keeps the momentum its area had in the parent (so total
-            # momentum is kept, and kinetic energy can only drop): velocities × ρ_parent / ρ
-            k = rho_parent / w.inertia_density(fb.mass * scale)
-            new.append(w.add_grain(fb.vertices, fb.position, fb.angle, fb.velocity * k,
-                                   fb.angular_velocity * k, mass=fb.mass * scale,
-                                   moment=fb.moment * scale, generation=g.generation + 1,
-                                   eps=e, parent=g.gid))
-        ke1 = replacement.kinetic_energy([n.body for n in new])
-        p1 = sum((n.body.mass * np.array(n.body.velocity) for n in new), np.zeros(2))
-        scale_p = b.mass * (np.hypot(*vel) + abs(om) * g.d)
-        cons = res.conservation
-        cons["max_ke_increase"] = max(cons.get("max_ke_increase", 0.0),
-                                      (ke1 - ke0) * self.stress * self.length ** 2 * self.thickness)
-        dp = float(np.hypot(*(p1 - p0)))
-        cons["momentum_rel_change"] = max(cons.get("momentum_rel_change", 0.0),
-                                          dp / scale_p if scale_p > 0 else (0.0 if dp == 0 else math.inf))
-        res.events.append(dict(step=w.steps, stage=stage, parent=g.gid, generation=g.generation,
-                               d=g.d * self.length, load_factor=float(verdict.load_factor),
-                               n_fragments=len(new)))
-        res.n_fragments += len(new)
-        res.n_parents += 1
 
     # --- faults -------------------------------------------------------------------------------
     def watch(self, sigma_int, held: bool = False):
@@ -403,21 +260,21 @@ class Oedometer:
 
     def record(self, stage, sigma_v, n_events, steps, balanced: bool = True) -> StageRecord:
         w = self.world
-        area = np.array([g.area for g in w.grains.values()]) * self.length ** 2
+        area = np.array([g.area for g in w.grains.values()]) * self.units.length ** 2
         d = replacement.area_diameter(area)
         e = w.void_ratio()
         # grains the step is too long for: finer than its floor, unless density scaling covers them
         floor = self.d_floor if w.d_scale < self.d_floor * (1 - 1e-12) else 0.0
-        below = int(np.count_nonzero(d / self.length < floor))
+        below = int(np.count_nonzero(d / self.units.length < floor))
         return StageRecord(stage=stage, sigma_v=sigma_v, void_ratio=float(e),
                            n_grains=len(w.grains), n_events=n_events, d=d, area=area, steps=steps,
                            balanced=balanced, n_below_dt_floor=below)
 
     def snapshot(self, stage, sigma_v):
         polys, gens = self.world.world_polygons()
-        self.result.snapshots.append((stage, sigma_v, [p * self.length for p in polys], gens,
-                                      self.world.width * self.length,
-                                      self.world.piston_y * self.length))
+        self.result.snapshots.append((stage, sigma_v, [p * self.units.length for p in polys], gens,
+                                      self.world.width * self.units.length,
+                                      self.world.piston_y * self.units.length))
 
     # --- the protocol -------------------------------------------------------------------------
     def stresses(self) -> np.ndarray:
@@ -465,12 +322,12 @@ class Oedometer:
             for stage in range(first, len(sigmas)):
                 sigma_v = sigmas[stage]
                 self.stage = stage
-                sigma_int = sigma_v / self.stress
+                sigma_int = sigma_v / self.units.stress
                 start = self.world.steps
                 self.set_stage_dt(sigma_int)
                 nr = ld.ramp_steps
                 for k in range(1, nr + 1):
-                    self.world.step(1, sigma_prev / self.stress + (sigma_int - sigma_prev / self.stress) * k / nr)
+                    self.world.step(1, sigma_prev / self.units.stress + (sigma_int - sigma_prev / self.units.stress) * k / nr)
                     if k % every == 0 or k == nr:
                         self.watch(sigma_int)
                 self.relax(sigma_int)
@@ -478,7 +335,7 @@ class Oedometer:
                 balanced = True
                 cycles = bk.max_cycles if self.breakage else 0
                 for cycle in range(cycles):
-                    nb = self.check_and_replace(stage, sigma_v, sigma_int, screen=cycle > 0)
+                    nb = self.crusher.cycle(self.world, stage, sigma_int, screen=cycle > 0)
                     if nb == 0:
                         break
                     n_events += nb

@@ -319,9 +319,9 @@ class _Recorder:
             w = oed.world
             ok = [np.all(np.isfinite(p)) for p in polys]
             analysis.plot_packing(self.out / "fault.png",
-                                  [p * oed.length for p, k in zip(polys, ok) if k],
-                                  [g for g, k in zip(gens, ok) if k], w.width * oed.length,
-                                  w.piston_y * oed.length if math.isfinite(w.piston_y) else w.width * oed.length,
+                                  [p * oed.units.length for p, k in zip(polys, ok) if k],
+                                  [g for g, k in zip(gens, ok) if k], w.width * oed.units.length,
+                                  w.piston_y * oed.units.length if math.isfinite(w.piston_y) else w.width * oed.units.length,
                                   title=f"fault at stage {oed.stage}, step {w.steps}")
             return "fault.pkl, fault.png"
         except Exception as err:                    # noqa: BLE001 — the fault itself is reported

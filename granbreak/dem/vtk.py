@@ -50,8 +50,8 @@ def grain_cells(oed):
 
     Returns (points (n,3) [m], cells: list of (\"polygon\", (k, m) int) blocks grouped by vertex
     count, cell_data: name -> list of per-block arrays, solid area [m²])."""
-    w, ell = oed.world, oed.length
-    vel_scale = math.sqrt(oed.stress / oed.sc.packing.density)    # internal speed → m/s
+    w, ell = oed.world, oed.units.length
+    vel_scale = math.sqrt(oed.units.stress / oed.sc.packing.density)    # internal speed → m/s
     by_size: dict[int, list] = {}
     for g in w.grains.values():
         by_size.setdefault(len(g.vertices), []).append(g)
@@ -86,7 +86,7 @@ def contact_lines(oed):
     """Contact-force network of the world's last step, in SI units.
 
     Returns (points (2n,3) [m], lines (n,2) int, cell_data: name -> (n,) array)."""
-    w, ell = oed.world, oed.length
+    w, ell = oed.world, oed.units.length
     buf = pb.Buffer()
     pb.get_space_arbiters(w.space, _FIELDS, buf)
     ints = np.frombuffer(buf.int_buf(), dtype=np.uintp).reshape(-1, 3)
@@ -114,8 +114,8 @@ def contact_lines(oed):
             grain_end, other = (centre[a], pb_) if a in centre else (centre[b], pa)
             ends.append((grain_end, other))
             kind.append(KIND_PISTON if piston in (a, b) else KIND_WALL)
-        force.append(oed.to_force(mag))
-        normal.append(oed.to_force(abs(float(np.dot(imp, row[_COL["NORMAL"]])))))
+        force.append(oed.units.force(mag))
+        normal.append(oed.units.force(abs(float(np.dot(imp, row[_COL["NORMAL"]])))))
     n = len(ends)
     pts = _xyz(np.array(ends).reshape(-1, 2) * ell) if n else np.zeros((0, 3))
     lines = np.arange(2 * n, dtype=np.int64).reshape(n, 2)
@@ -206,7 +206,7 @@ class VtkWriter:
     def step(self, world):
         if world.steps >= self._next and self._oed is not None:
             self._next = (world.steps // self.every + 1) * self.every
-            sigma = -world.piston_force / world.width * self._oed.stress
+            sigma = -world.piston_force / world.width * self._oed.units.stress
             self.write(self._oed, self.stage, sigma, final=False)
 
     def stage_end(self, oed, record):
@@ -219,13 +219,13 @@ class VtkWriter:
         folder = self.out / "vtk"
         folder.mkdir(parents=True, exist_ok=True)
         pts, cells, data, solid = grain_cells(oed)
-        box = w.width * w.piston_y * oed.length ** 2
+        box = w.width * w.piston_y * oed.units.length ** 2
         e = (box - solid) / solid if void_ratio is None else void_ratio
         fields = dict(stage=int(stage), stage_end=int(final), step=int(w.steps),
                       sigma_v=float(sigma_v), void_ratio=float(e), solid_area=float(solid),
-                      box_width=float(w.width * oed.length),
-                      box_height=float(w.piston_y * oed.length),
-                      thickness=float(oed.thickness))
+                      box_width=float(w.width * oed.units.length),
+                      box_height=float(w.piston_y * oed.units.length),
+                      thickness=float(oed.units.thickness))
         g_name, c_name = f"vtk/grains_{k:04d}.vtu", f"vtk/contacts_{k:04d}.vtu"
         write_vtu(self.out / g_name, pts, cells, data, fields)
         cp, lines, cdata = contact_lines(oed)

@@ -30,6 +30,23 @@ _FLOAT_WIDTH = {"POSITION": 2, "ANGLE": 1, "VELOCITY": 2, "ANGULAR_VELOCITY": 1,
                 "POINT_A_2": 2, "POINT_B_2": 2, "DISTANCE_2": 1}
 
 
+@dataclass(frozen=True)
+class Units:
+    """Internal units of a World in physical ones: length ℓ [m], stress s [Pa], grain thickness t [m]."""
+
+    length: float
+    stress: float
+    thickness: float
+
+    def force(self, f_int):
+        """Internal force (per unit thickness) → N for the grain thickness."""
+        return f_int * self.stress * self.length * self.thickness
+
+    def energy(self, e_int):
+        """Internal energy (per unit thickness) → J for the grain thickness."""
+        return e_int * self.stress * self.length ** 2 * self.thickness
+
+
 def _columns(enum, fields) -> dict:
     """name -> slice of the float columns pymunk.batch writes for `fields` (a flag of `enum`)."""
     out, at = {}, 0
@@ -403,6 +420,26 @@ class World:
         """2 KE / (M σ/ρ): the mean squared speed over the squared stress-wave-speed scale (ρ = 1,
         mass = area), the quasi-static measure of the relaxation."""
         return 2 * self.kinetic_energy() / (self.solid_area() * stress)
+
+    def unbalanced_ratio(self) -> float:
+        """Mean |net contact force| on the grains / mean |contact force| (inf without contacts)."""
+        arb = self.arbiters()
+        if len(arb.ids) == 0:
+            return math.inf
+        ids = np.concatenate([arb.ids[:, 0], arb.ids[:, 1]])
+        f = np.concatenate([arb.impulse, -arb.impulse]) / self.dt
+        order = np.lexsort((f[:, 1], f[:, 0], ids))       # address-independent summation order
+        ids, f = ids[order], f[order]
+        uniq, inv = np.unique(ids, return_inverse=True)
+        net = np.zeros((len(uniq), 2))
+        np.add.at(net, inv, f)
+        grain_ids = np.array(list(self.grains.keys()), dtype=np.uintp)
+        is_grain = np.isin(uniq, grain_ids)
+        mean_contact = np.mean(np.sort(np.hypot(arb.impulse[:, 0], arb.impulse[:, 1]))) / self.dt
+        if mean_contact <= 0:
+            return math.inf
+        # grains with no contact at all are unbalanced by definition only if they move; ignore
+        return float(np.mean(np.hypot(net[is_grain, 0], net[is_grain, 1])) / mean_contact)
 
     def world_polygons(self):
         """Grains' polygons in world coordinates (list of (k,2)) and their generations."""

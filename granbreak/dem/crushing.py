@@ -1,0 +1,174 @@
+"""One breakage cycle of an oedometer stage, and the replacement of a broken grain.
+
+A cycle reads every grain's contacts (forces averaged over a few steps, in physical units),
+hands the loaded breakable grains to the breakage hook (granbreak.BreakageHook: a
+BreakageModel or a CheckPool), checks that the fragments it returns tile their parent, and
+replaces each broken grain by its fragments in the World, keeping mass exactly and momentum and
+kinetic energy within round-off (the figures go to the RunResult's conservation record).
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from granbreak import replacement
+from granbreak.geometry import as_polygon
+from granbreak.records import Contact, Material
+from granbreak.scenario import BreakageSpec
+from granbreak.dem.contacts import sanitize
+from granbreak.dem.world import Units
+
+
+class Crusher:
+    """Checks and replaces grains of a World for one oedometer run.
+
+    model: the breakage hook; material: the run's Material (contact width, strengths of new
+    fragments); units: the World's units; spec: the scenario's [breakage] table; average_steps:
+    steps the contact forces are averaged over; rng: the strength scatter's generator; result:
+    the RunResult the counts and conservation figures go to; log: one-line messages.
+    """
+
+    def __init__(self, model, material: Material, units: Units, spec: BreakageSpec, average_steps: int,
+                 rng: np.random.Generator, result, log):
+        self.model, self.material, self.units, self.spec = model, material, units, spec
+        self.average_steps, self.rng, self.result, self.log = average_steps, rng, result, log
+
+    def strength(self, d_phys) -> np.ndarray:
+        """Damage thresholds of grains of diameter d [m] (size law, Weibull scatter, d_min)."""
+        return self.material.strength(np.atleast_1d(d_phys), self.rng)
+
+    def averaged_contacts(self, world, sigma_int):
+        """Contacts of every grain, forces averaged over `average_steps` steps, in body frames
+        and physical units: dict gid -> list[Contact]. Widths narrower than the material's contact
+        width (Material.contact_width × d) are left to the model (None), which spreads them over that:
+        a pymunk point span is not a contact patch, and the load must not depend on the resolution."""
+        raw = world.averaged_contacts(self.average_steps, sigma_int)
+        by_gid = {g.gid: g for g in world.grains.values()}
+        out = {}
+        for gid, (pt, f, wd) in raw.items():
+            v = by_gid[gid].vertices
+            pt, f, wd = sanitize(v, pt, f, wd)
+            wd = np.where(wd >= self.material.contact_width * by_gid[gid].d, wd, 0.0)
+            pt, f, wd = pt * self.units.length, self.units.force(f), wd * self.units.length
+            out[gid] = [Contact(point=p, force=ff, width=float(w) if w > 0 else None)
+                        for p, ff, w in zip(pt, f, wd)]
+        return out
+
+    def cycle(self, world, stage, sigma_int, screen: bool = False) -> int:
+        """One breakage check of all loaded breakable grains; replaces the broken ones.
+
+        screen: skip grains whose load factor, extrapolated from their last check by the
+        homogeneity of ψ in the loads (λ_now ≈ λ_last · F_last / F_now, F the largest contact
+        force), exceeds the scenario's `screen` factor. Returns the number of broken grains.
+        """
+        contacts = self.averaged_contacts(world, sigma_int)
+        by_gid = {g.gid: g for g in world.grains.values()}
+        min_c = self.spec.min_contacts
+        factor = self.spec.screen
+        cand = []
+        for gid, cs in contacts.items():
+            g = by_gid[gid]
+            if len(cs) < min_c or not math.isfinite(g.eps):
+                continue
+            load = max(math.hypot(*c.force) for c in cs)
+            if (screen and factor > 0 and g.last_lf is not None and load > 0
+                    and g.last_lf * g.last_load / load > factor):
+                self.result.n_screened += 1
+                continue
+            cand.append((g, cs, load))
+        if not cand:
+            return 0
+        self.result.n_checks += len(cand)
+        for g, _, _ in cand:
+            if g.model_vertices is None:
+                g.model_vertices = g.vertices * self.units.length
+        items = [(g.model_vertices, cs, g.eps) for g, cs, _ in cand]
+        t0 = time.perf_counter()
+        try:
+            verdicts = self.model.check_many(items)
+        except Exception:                        # find the grain(s) the model fails on
+            verdicts = [self._check_one(item) for item in items]
+        self.result.model_time += time.perf_counter() - t0
+        for (g, _, load), v in zip(cand, verdicts):
+            if v is not None:
+                g.last_lf, g.last_load = float(v.load_factor), load
+        broken = [(g, v) for (g, _, _), v in zip(cand, verdicts)
+                  if v is not None and v.broken and len(v.fragments) > 1 and self.valid(g, v)]
+        for g, v in broken:
+            self.replace(world, g, v, stage)
+        return len(broken)
+
+    def valid(self, g, verdict) -> bool:
+        """Fragments are simple polygons whose areas sum to the parent's (1e-9 relative); they are
+        kept cleaned (repeated vertices dropped, counter-clockwise), whatever model made them.
+        Otherwise the breakage is rejected, counted (run.json rejected_fragments) and logged."""
+        parent = abs(replacement.polygon_area(g.model_vertices))
+        try:                                     # as_polygon: simple, nonzero area, counter-clockwise
+            frags = [as_polygon(f, "fragment") for f in verdict.fragments]
+            ok = abs(math.fsum(replacement.polygon_area(f) for f in frags) - parent) <= 1e-9 * parent
+        except (ValueError, TypeError):
+            ok = False
+        if ok:
+            verdict.fragments = frags
+        else:
+            res = self.result
+            res.rejected_fragments += 1
+            if res.rejected_fragments <= 5:
+                self.log(f"rejected the fragments of grain {g.gid}: not simple polygons tiling it")
+        return ok
+
+    def _check_one(self, item):
+        """One check; a model error on a grain is counted and reported (run.json check_errors),
+        and the grain survives this check, instead of aborting the run."""
+        try:
+            return self.model.check(*item)
+        except Exception as err:                 # noqa: BLE001 — reported, not hidden
+            res = self.result
+            res.check_errors += 1
+            if res.check_errors <= 5:
+                self.log(f"breakage check failed on a grain ({len(item[1])} contacts): "
+                         f"{type(err).__name__}: {err}")
+            return None
+
+    def replace(self, w, g, verdict, stage):
+        """Grain g of World w → its fragments: mass exactly, momentum and kinetic energy kept
+        (bookkept in result.conservation), strengths drawn for the fragments' sizes."""
+        res = self.result
+        b = g.body
+        pos, ang = np.array(b.position), float(b.angle)
+        vel, om = np.array(b.velocity), float(b.angular_velocity)
+        ke0 = replacement.kinetic_energy([b])
+        p0 = b.mass * vel
+        frags = [np.asarray(f, dtype=float) / self.units.length for f in verdict.fragments]
+        bodies = replacement.fragment_bodies(frags, 1.0, pos, ang, vel, om)
+        total = math.fsum(fb.mass for fb in bodies)
+        scale = g.area / total                               # mass exactly conserved
+        d_phys = replacement.area_diameter([fb.area for fb in bodies]) * self.units.length
+        eps = self.strength(d_phys)
+        rho_parent = b.mass / g.area                         # 1 unless density-scaled
+        w.remove_grain(g)
+        new = []
+        for fb, e in zip(bodies, eps):
+            # a density-scaled fragment keeps the momentum its area had in the parent (so total
+            # momentum is kept, and kinetic energy can only drop): velocities × ρ_parent / ρ
+            k = rho_parent / w.inertia_density(fb.mass * scale)
+            new.append(w.add_grain(fb.vertices, fb.position, fb.angle, fb.velocity * k,
+                                   fb.angular_velocity * k, mass=fb.mass * scale,
+                                   moment=fb.moment * scale, generation=g.generation + 1,
+                                   eps=e, parent=g.gid))
+        ke1 = replacement.kinetic_energy([n.body for n in new])
+        p1 = sum((n.body.mass * np.array(n.body.velocity) for n in new), np.zeros(2))
+        scale_p = b.mass * (np.hypot(*vel) + abs(om) * g.d)
+        cons = res.conservation
+        cons["max_ke_increase"] = max(cons.get("max_ke_increase", 0.0),
+                                      self.units.energy(ke1 - ke0))
+        dp = float(np.hypot(*(p1 - p0)))
+        cons["momentum_rel_change"] = max(cons.get("momentum_rel_change", 0.0),
+                                          dp / scale_p if scale_p > 0 else (0.0 if dp == 0 else math.inf))
+        res.events.append(dict(step=w.steps, stage=stage, parent=g.gid, generation=g.generation,
+                               d=g.d * self.units.length, load_factor=float(verdict.load_factor),
+                               n_fragments=len(new)))
+        res.n_fragments += len(new)
+        res.n_parents += 1

@@ -6,9 +6,7 @@ angular velocity ω, and moves with the parent's velocity field v + ω × r. Mas
 (areas sum to the parent's), so total mass and momentum are kept, and kinetic energy is kept
 exactly (parallel-axis theorem): replacement never injects energy.
 
-Also: the strength of a fragment (`strength`, the formula behind `Material.strength`: size law
-ε(d) = ε (d/d_ref)^(−b) with optional Weibull scatter), and a convex decomposition for non-convex
-fragments (a physics engine collides convex shapes only): exact (`convex_pieces`) or a cover of fewer
+Also: a convex decomposition for non-convex fragments (a physics engine collides convex shapes only): exact (`convex_pieces`) or a cover of fewer
 convex pieces whose area exceeds the polygon's by at most a stated fraction (`convex_cover`).
 """
 from __future__ import annotations
@@ -21,20 +19,6 @@ import shapely
 from shapely.geometry import Polygon
 
 from . import geometry
-from .records import strength  # noqa: F401 — ε(d) (size law, Weibull, d_min), re-exported for replacement users
-
-area_diameter = geometry.area_diameter           # d = sqrt(4A/π) [m] of an AREA A [m²], scalar or array
-polygon_area = geometry.signed_area              # [m²] of a polygon, positive when counter-clockwise
-
-
-def __getattr__(name):
-    if name == "equivalent_diameter":            # the old name hid that it takes an area, not a polygon
-        import warnings
-        warnings.warn("granbreak.replacement.equivalent_diameter(area) is now area_diameter(area); "
-                      "for a polygon use granbreak.geometry.equivalent_diameter(vertices).",
-                      DeprecationWarning, stacklevel=2)
-        return geometry.area_diameter
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def polygon_mass_properties(v: np.ndarray) -> tuple[float, np.ndarray, float]:
@@ -140,7 +124,7 @@ def is_convex(v: np.ndarray, rtol: float = 1e-9) -> bool:
     """True when the polygon turns the same way at every vertex (collinear vertices allowed,
     within rtol of the squared size)."""
     v = np.asarray(v, dtype=float)
-    t = _turns(v) * math.copysign(1.0, polygon_area(v))
+    t = _turns(v) * math.copysign(1.0, geometry.signed_area(v))
     return bool(np.all(t >= -rtol * float(np.ptp(v, axis=0).max()) ** 2))
 
 
@@ -162,7 +146,7 @@ def convex_pieces(v: np.ndarray, rtol: float = 1e-9) -> list[np.ndarray]:
     pieces = []
     for tri in shapely.get_parts(shapely.constrained_delaunay_triangles(poly)):
         ids = [index[(float(x), float(y))] for x, y in np.asarray(tri.exterior.coords)[:-1]]
-        if polygon_area(v[ids]) < 0:
+        if geometry.signed_area(v[ids]) < 0:
             ids = ids[::-1]
         pieces.append(ids)
     tol = rtol * float(np.ptp(v, axis=0).max()) ** 2
@@ -233,17 +217,17 @@ def convex_cover(v: np.ndarray, tolerance: float) -> list[np.ndarray]:
     if tolerance == 0 or len(pieces) == 1:
         return pieces
     v = _ccw(np.asarray(v, dtype=float))
-    budget = tolerance * polygon_area(v)
+    budget = tolerance * geometry.signed_area(v)
     hull = convex_hull(v)
-    extra = polygon_area(hull) - polygon_area(v)
+    extra = geometry.signed_area(hull) - geometry.signed_area(v)
     if extra <= budget:
         return [hull]
-    ps = [(p, polygon_area(p)) for p in pieces]           # (vertices, hull area)
+    ps = [(p, geometry.signed_area(p)) for p in pieces]           # (vertices, hull area)
     pair = {}                                             # (i, j) -> (cost, hull, hull area)
 
     def merge_cost(i, j):
         h = convex_hull(np.vstack([ps[i][0], ps[j][0]]))
-        ha = polygon_area(h)
+        ha = geometry.signed_area(h)
         return ha - ps[i][1] - ps[j][1], h, ha            # new excess minus the two old ones
 
     alive = set(range(len(ps)))
@@ -272,4 +256,4 @@ def _ccw(v: np.ndarray) -> np.ndarray:
     v = np.asarray(v, dtype=float)
     if len(v) > 1 and np.allclose(v[0], v[-1]):
         v = v[:-1]
-    return v if polygon_area(v) > 0 else v[::-1].copy()
+    return v if geometry.signed_area(v) > 0 else v[::-1].copy()

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from granbreak import replacement as rp
+from granbreak.geometry import signed_area
 from granbreak import scenario
 from granbreak.dem import Oedometer, run_scenario
 from granbreak.dem.world import World
@@ -358,7 +359,7 @@ def test_fragments_with_repeated_vertices_are_cleaned_not_fatal():
     v = Verdict(True, 0.5, fragments=[left, right])
     assert o.crusher.valid(g, v)
     assert [len(f) for f in v.fragments] == [4, 4]
-    assert all(rp.polygon_area(f) > 0 for f in v.fragments)
+    assert all(signed_area(f) > 0 for f in v.fragments)
     assert not o.crusher.valid(g, Verdict(True, 0.5, fragments=[left]))
     assert o.result.rejected_fragments == 1
 

@@ -90,3 +90,11 @@ def test_cut_face_with_a_micro_spike_is_cleaned_not_refused():
     clean = geometry.as_polygon(geometry.ccw_ring(ring))
     assert len(clean) == len(ring) - 1
     assert geometry.area(clean) == pytest.approx(geometry.area(ring), rel=1e-10)
+
+
+def test_area_diameter_takes_an_area_equivalent_diameter_a_polygon():
+    import math
+    from granbreak.geometry import area_diameter, disc_polygon, equivalent_diameter
+    assert area_diameter(math.pi / 4) == pytest.approx(1.0)
+    np.testing.assert_allclose(area_diameter(np.array([math.pi, 4 * math.pi])), [2, 4])
+    assert equivalent_diameter(disc_polygon(1.0, 4096)) == pytest.approx(2.0, rel=1e-6)

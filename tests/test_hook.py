@@ -227,7 +227,7 @@ def test_stress_points_at_the_boundary_are_evaluated_there():
 
 def test_public_names_the_readme_uses():
     assert {"disc_polygon", "replacement", "contacts", "solve", "GranbreakWarning"} <= set(gb.__all__)
-    assert gb.disc_polygon is gb.geometry.disc_polygon and gb.replacement.area_diameter(np.pi) == 2.0
+    assert gb.disc_polygon is gb.geometry.disc_polygon and gb.geometry.area_diameter(np.pi) == 2.0
 
 
 def test_penalty_dem_example_runs_and_breaks_a_grain_conserving_area(capsys):

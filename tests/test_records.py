@@ -5,15 +5,15 @@ import numpy as np
 import pytest
 
 import granbreak as gb
-from granbreak import replacement as rp
+from granbreak.records import strength
 
 
 def test_material_strength_is_the_one_formula():
-    """Material.strength draws the same stream as replacement.strength (the DEM's CSVs depend on it)."""
+    """Material.strength draws the same stream as records.strength, the size law with its Weibull scatter (the DEM's CSVs depend on it)."""
     m = gb.Material(nu=0.2, eps=1e7, b=0.5, d_ref=1e-3, weibull_m=4.0, d_min=1e-4)
     d = np.array([0.5e-3, 1e-3, 2e-3, 1e-5])
     a = m.strength(d, np.random.default_rng(3))
-    b = rp.strength(d, 1e7, 0.5, 1e-3, 4.0, np.random.default_rng(3), 1e-4)
+    b = strength(d, 1e7, 0.5, 1e-3, 4.0, np.random.default_rng(3), 1e-4)
     np.testing.assert_array_equal(a, b)
     assert math.isinf(a[3])
     # without rng: the size law and d_min, no scatter; a scalar gives a float

@@ -7,6 +7,8 @@ import shapely
 from shapely.geometry import Polygon
 
 from granbreak import replacement as rp
+from granbreak.geometry import signed_area
+from granbreak.records import strength
 
 
 def rectangle(a, b, x0=0.0, y0=0.0):
@@ -90,19 +92,19 @@ def test_fragment_bodies_rejects_bad_input():
 
 def test_strength_size_law_and_unbreakable():
     d = np.array([0.5e-3, 1e-3, 2e-3, 1e-5])
-    e = rp.strength(d, eps=1e7, b=0.5, d_ref=1e-3, d_min=1e-4)
+    e = strength(d, eps=1e7, b=0.5, d_ref=1e-3, d_min=1e-4)
     np.testing.assert_allclose(e[:3], 1e7 * (d[:3] / 1e-3) ** -0.5, rtol=1e-14)
     assert math.isinf(e[3])
     with pytest.raises(ValueError, match="d_ref"):
-        rp.strength(d, eps=1e7, b=0.5)
+        strength(d, eps=1e7, b=0.5)
     with pytest.raises(ValueError, match="rng"):
-        rp.strength(d, eps=1e7, weibull_m=3.0)
+        strength(d, eps=1e7, weibull_m=3.0)
 
 
 def test_weibull_scatter_seeded_mean_one():
     d = np.full(20000, 1e-3)
-    a = rp.strength(d, 1e7, weibull_m=4.0, rng=np.random.default_rng(7))
-    b = rp.strength(d, 1e7, weibull_m=4.0, rng=np.random.default_rng(7))
+    a = strength(d, 1e7, weibull_m=4.0, rng=np.random.default_rng(7))
+    b = strength(d, 1e7, weibull_m=4.0, rng=np.random.default_rng(7))
     np.testing.assert_array_equal(a, b)
     assert np.mean(a) / 1e7 == pytest.approx(1.0, abs=0.01)
     # Weibull modulus from the coefficient of variation: CV(m=4) = 0.2805
@@ -113,9 +115,9 @@ def test_convex_pieces_of_l_shape():
     ell = np.array([[0, 0], [2, 0], [2, 1], [1, 1], [1, 2], [0, 2.0]])
     pieces = rp.convex_pieces(ell)
     assert len(pieces) == 2
-    assert sum(rp.polygon_area(p) for p in pieces) == pytest.approx(3.0, rel=1e-14)
+    assert sum(signed_area(p) for p in pieces) == pytest.approx(3.0, rel=1e-14)
     for p in pieces:
-        assert rp.polygon_area(p) > 0 and rp.is_convex(p)
+        assert signed_area(p) > 0 and rp.is_convex(p)
     union = Polygon(pieces[0]).union(Polygon(pieces[1]))
     assert union.symmetric_difference(Polygon(ell)).area < 1e-12
 
@@ -123,14 +125,8 @@ def test_convex_pieces_of_l_shape():
 def test_convex_polygon_is_one_piece():
     sq = rectangle(1, 1)[::-1]
     pieces = rp.convex_pieces(sq)
-    assert len(pieces) == 1 and rp.polygon_area(pieces[0]) == pytest.approx(1.0)
+    assert len(pieces) == 1 and signed_area(pieces[0]) == pytest.approx(1.0)
 
-
-def test_area_diameter_and_the_old_name_warns():
-    assert rp.area_diameter(math.pi / 4) == pytest.approx(1.0)
-    np.testing.assert_allclose(rp.area_diameter(np.array([math.pi, 4 * math.pi])), [2, 4])
-    with pytest.warns(DeprecationWarning, match="area_diameter"):
-        assert rp.equivalent_diameter(math.pi) == pytest.approx(2.0)
 
 
 @pytest.mark.parametrize("n,seed", [(8, 0), (30, 1), (90, 2)])
@@ -142,8 +138,8 @@ def test_convex_pieces_of_random_star_polygons(n, seed):
     v = np.column_stack([r * np.cos(th), r * np.sin(th)])[::-1]      # clockwise input
     pieces = rp.convex_pieces(v)
     area = Polygon(v).area
-    assert sum(rp.polygon_area(p) for p in pieces) == pytest.approx(area, rel=1e-12)
-    assert all(rp.polygon_area(p) > 0 and rp.is_convex(p) for p in pieces)
+    assert sum(signed_area(p) for p in pieces) == pytest.approx(area, rel=1e-12)
+    assert all(signed_area(p) > 0 and rp.is_convex(p) for p in pieces)
     union = shapely.union_all([Polygon(p) for p in pieces])
     assert union.symmetric_difference(Polygon(v)).area < 1e-12 * area
     assert len(pieces) <= n - 2                                      # at most the triangles
@@ -155,8 +151,8 @@ def test_convex_hull_matches_shapely_ccw():
     pts = rng.normal(size=(200, 2))
     h = rp.convex_hull(np.vstack([pts, [[0.0, 0.0]] * 3]))          # repeated interior points
     ref = shapely.convex_hull(shapely.MultiPoint(pts))
-    assert rp.polygon_area(h) == pytest.approx(ref.area, rel=1e-14)
-    assert rp.is_convex(h) and rp.polygon_area(h) > 0
+    assert signed_area(h) == pytest.approx(ref.area, rel=1e-14)
+    assert rp.is_convex(h) and signed_area(h) > 0
     assert len(h) == len(ref.exterior.coords) - 1
     # collinear points on the hull are dropped
     sq = np.array([[0, 0], [1, 0], [2, 0], [2, 2], [0, 2.0]])
@@ -168,22 +164,22 @@ def test_convex_cover_of_l_shape_within_tolerance():
     exact pieces; a three-armed comb merges its two cheapest pieces first."""
     ell = np.array([[0, 0], [2, 0], [2, 1], [1, 1], [1, 2], [0, 2.0]])
     one = rp.convex_cover(ell, 0.5 / 3)
-    assert len(one) == 1 and rp.polygon_area(one[0]) == pytest.approx(3.5, rel=1e-14)
+    assert len(one) == 1 and signed_area(one[0]) == pytest.approx(3.5, rel=1e-14)
     two = rp.convex_cover(ell, 0.16)
-    assert len(two) == 2 and sum(rp.polygon_area(p) for p in two) == pytest.approx(3.0, rel=1e-14)
+    assert len(two) == 2 and sum(signed_area(p) for p in two) == pytest.approx(3.0, rel=1e-14)
     assert len(rp.convex_cover(ell, 0.0)) == 2
     # an E-shaped comb (area 7 + 2·0.1): spine 0..1 × 0..5, teeth of length 2, 1, 0.1 at y = 0, 2, 4
     comb = np.array([[0, 0], [3, 0], [3, 1], [1, 1], [1, 2], [2, 2], [2, 3], [1, 3], [1, 4],
                      [1.1, 4], [1.1, 5], [0, 5.0]])
-    area = rp.polygon_area(comb)
+    area = signed_area(comb)
     exact = rp.convex_cover(comb, 0.0)
     cover = rp.convex_cover(comb, 0.02)
     assert len(cover) < len(exact)
-    excess = sum(rp.polygon_area(p) for p in cover) - area
+    excess = sum(signed_area(p) for p in cover) - area
     assert 0 <= excess <= 0.02 * area + 1e-12
     union = shapely.union_all([Polygon(p) for p in cover])
     assert union.contains(Polygon(comb).buffer(-1e-9))               # the cover holds the grain
-    assert all(rp.is_convex(p) and rp.polygon_area(p) > 0 for p in cover)
+    assert all(rp.is_convex(p) and signed_area(p) > 0 for p in cover)
     with pytest.raises(ValueError, match="tolerance"):
         rp.convex_cover(ell, -0.1)
 
@@ -198,7 +194,7 @@ def test_convex_cover_of_random_stars_bounded_excess(tol):
         area = Polygon(v).area
         cover = rp.convex_cover(v, tol)
         union = shapely.union_all([Polygon(p) for p in cover])
-        assert union.area <= sum(rp.polygon_area(p) for p in cover) + 1e-12
-        assert sum(rp.polygon_area(p) for p in cover) <= (1 + tol) * area * (1 + 1e-12)
+        assert union.area <= sum(signed_area(p) for p in cover) + 1e-12
+        assert sum(signed_area(p) for p in cover) <= (1 + tol) * area * (1 + 1e-12)
         assert Polygon(v).difference(union).area < 1e-9 * area
         assert len(cover) <= len(rp.convex_pieces(v))

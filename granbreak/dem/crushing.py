@@ -14,6 +14,7 @@ import time
 import numpy as np
 
 from granbreak import replacement
+from granbreak.geometry import area_diameter, signed_area
 from granbreak.geometry import as_polygon
 from granbreak.records import Contact, Material
 from granbreak.scenario import BreakageSpec
@@ -104,10 +105,10 @@ class Crusher:
         """Fragments are simple polygons whose areas sum to the parent's (1e-9 relative); they are
         kept cleaned (repeated vertices dropped, counter-clockwise), whatever model made them.
         Otherwise the breakage is rejected, counted (run.json rejected_fragments) and logged."""
-        parent = abs(replacement.polygon_area(g.model_vertices))
+        parent = abs(signed_area(g.model_vertices))
         try:                                     # as_polygon: simple, nonzero area, counter-clockwise
             frags = [as_polygon(f, "fragment") for f in verdict.fragments]
-            ok = abs(math.fsum(replacement.polygon_area(f) for f in frags) - parent) <= 1e-9 * parent
+            ok = abs(math.fsum(signed_area(f) for f in frags) - parent) <= 1e-9 * parent
         except (ValueError, TypeError):
             ok = False
         if ok:
@@ -145,7 +146,7 @@ class Crusher:
         bodies = replacement.fragment_bodies(frags, 1.0, pos, ang, vel, om)
         total = math.fsum(fb.mass for fb in bodies)
         scale = g.area / total                               # mass exactly conserved
-        d_phys = replacement.area_diameter([fb.area for fb in bodies]) * self.units.length
+        d_phys = area_diameter([fb.area for fb in bodies]) * self.units.length
         eps = self.strength(d_phys)
         rho_parent = b.mass / g.area                         # 1 unless density-scaled
         w.remove_grain(g)

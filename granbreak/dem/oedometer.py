@@ -15,6 +15,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from granbreak import replacement
+from granbreak.geometry import area_diameter
 from granbreak.records import Material
 from granbreak.dem import checkpoint, faults
 from granbreak.dem.packing import Packing, auto_width, deposit, grain_shapes
@@ -171,7 +172,7 @@ class Oedometer:
         pk = self.packing
         self.wall_height = pk.top * 1.5 + 5
         world = self._world(pk.width, self.wall_height)
-        d_phys = replacement.area_diameter([replacement.polygon_mass_properties(v)[0]
+        d_phys = area_diameter([replacement.polygon_mass_properties(v)[0]
                                                   for v in pk.polygons]) * self.units.length
         eps = self.eps_of(d_phys)
         for v, x, a, e in zip(pk.polygons, pk.positions, pk.angles, eps):
@@ -261,7 +262,7 @@ class Oedometer:
     def record(self, stage, sigma_v, n_events, steps, balanced: bool = True) -> StageRecord:
         w = self.world
         area = np.array([g.area for g in w.grains.values()]) * self.units.length ** 2
-        d = replacement.area_diameter(area)
+        d = area_diameter(area)
         e = w.void_ratio()
         # grains the step is too long for: finer than its floor, unless density scaling covers them
         floor = self.d_floor if w.d_scale < self.d_floor * (1 - 1e-12) else 0.0

@@ -21,7 +21,8 @@ import pymunk.batch as pb
 import shapely
 from shapely.geometry import Polygon
 
-from granbreak.replacement import area_diameter, convex_cover, polygon_area, polygon_mass_properties
+from granbreak.geometry import area_diameter, signed_area
+from granbreak.replacement import convex_cover, polygon_mass_properties
 
 # pymunk.batch writes the float fields asked for in the order its enums declare them (7.4 declares
 # ANGLE before POSITION, 7.3 after), so the columns are worked out from the enum, not assumed.
@@ -240,7 +241,7 @@ class World:
         if self.shape_tolerance <= 0 or len(v) <= 4:
             return v
         p = shapely.simplify(Polygon(v), self.shape_tolerance, preserve_topology=True)
-        if p.geom_type != "Polygon" or p.is_empty or p.area < 0.9 * abs(polygon_area(v)):
+        if p.geom_type != "Polygon" or p.is_empty or p.area < 0.9 * abs(signed_area(v)):
             return v
         w = np.asarray(p.exterior.coords)[:-1]
         return w if len(w) >= 3 else v

@@ -3,7 +3,9 @@
     python docs/comminution_probes.py [--grains 60] [--sigma-max 1.9e7] [--only NAME,...]
 
 Every probe is the `comminution` scenario shrunk to a few dozen grains and two decades of stress
-(no control run, checks in this process), with one key changed. It prints, per probe, the void
+(no control run, checks in this process), with the material and relaxation the probes were measured
+on (b = 1, Weibull m = 2, eps 2e7 Pa, KE tolerance 1e-8 within 2000 steps, 4 cycles: PROBED) and
+one key changed. It prints, per probe, the void
 ratio at each stage, the number of grains, the final fractal fit (D, R², decades below d_small) and
 the compaction per breakage Δe/event over the last two stages: which lever moves the void ratio,
 which moves the grading. Each probe takes one to three minutes on two shared cores.
@@ -17,6 +19,9 @@ import time
 from granbreak import scenario
 from granbreak.dem.oedometer import Oedometer
 from granbreak.dem.run import fractal_fit_of
+
+PROBED = {"material": {"eps": 2.0e7, "b": 1.0, "weibull_m": 2.0},
+          "relax": {"tolerance": 1.0e-8, "max_steps": 2000}, "breakage": {"max_cycles": 4, "control": False}}
 
 PROBES = {
     "base": {},
@@ -53,7 +58,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     base = scenario.load("comminution").replace(
         packing={"n_grains": args.grains}, loading={"sigma_max": args.sigma_max, "n_stages": args.stages},
-        breakage={"control": False}, model={"workers": 1}, output={"progress": False, "snapshots": 0})
+        model={"workers": 1}, output={"progress": False, "snapshots": 0, "vtk": False}, **PROBED)
     wanted = [p.strip() for p in args.only.split(",") if p.strip()] or list(PROBES)
     print("| probe | e per stage | grains | events | D (R², decades) | Δe per event (last 2 stages) | wall [s] |")
     print("|---|---|---|---|---|---|---|")

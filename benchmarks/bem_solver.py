@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 import granbreak as gb
-from harness import BLAS, ORACLES, clock, ms, rounds, table, target
+from granbreak.testing import disc_points
+from harness import BLAS, clock, ms, rounds, table, target
 from problems import NU, R, brazilian, michell, rel_error
 
 SIZES = {"full": dict(bem_elements=(100, 200, 556)),
@@ -20,7 +21,7 @@ def section(cfg, res):
     """Markdown of section 1; res["bem"][n] gets the median times [s] at n elements."""
     v = gb.geometry.disc_polygon(R, 4096)
     contacts = brazilian(0.01)
-    pts1000, r1000 = ORACLES.disc_points(1000, 0.9 * R, seed=0)
+    pts1000, r1000 = disc_points(1000, 0.9 * R, seed=0)
     pts500 = pts1000[:500]
     exact, centre = michell(pts1000, 0.01)
     gb.bem.solve(v, contacts, pts500[:10], NU, elements=32)      # numba compile / load

@@ -7,7 +7,8 @@ import time
 import numpy as np
 
 import granbreak as gb
-from harness import ORACLES, ms, rounds, table, target
+from granbreak.testing import disc_points
+from harness import ms, rounds, table, target
 from problems import NU, R, brazilian, michell, rel_error
 
 SIZES = {"full": dict(repeats_fem=3, fem_bem_elements=(16, 24, 32, 48, 64, 96, 128, 192, 256),
@@ -84,7 +85,7 @@ def section(cfg, res):
         return ("## 4. BEM vs FEM\n\nSkipped: scikit-fem is not installed "
                 "(`pip install scikit-fem`, the `bench` extra).")
     goal = GOAL
-    pts, _ = ORACLES.disc_points(1000, 0.5 * R, seed=3)
+    pts, _ = disc_points(1000, 0.5 * R, seed=3)
     exact, centre = michell(pts, W_FEM)
     v = gb.geometry.disc_polygon(R, 4096)
     contacts = brazilian(W_FEM)

@@ -1,5 +1,5 @@
 """What every benchmark section shares: the clock, interleaved rounds with a reference workload,
-markdown tables, target rows, the machine description and the closed-form oracles.
+markdown tables, target rows and the machine description (the closed-form oracles are granbreak.testing's).
 
 The machine this runs on is small and shared, so a section times the things it compares side by
 side, in interleaved rounds of one run, and reports medians together with ratios. The reference
@@ -9,8 +9,6 @@ compared between runs as multiples of it.
 from __future__ import annotations
 
 import datetime
-import importlib
-import importlib.util
 import json
 import os
 import platform
@@ -146,27 +144,6 @@ def write_json(rows, path: Path) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(rows, indent=1) + "\n")
-
-
-# --------------------------------------------------------------------------------------------
-# oracles
-# --------------------------------------------------------------------------------------------
-def _oracles():
-    """The closed-form solutions (Michell, Hondros, disc points): granbreak.testing when it carries
-    them, else tests/oracles.py — the one place the benchmarks load a file by path."""
-    try:
-        mod = importlib.import_module("granbreak.testing")
-        if all(hasattr(mod, f) for f in ("michell_spread", "disc_points")):
-            return mod
-    except ImportError:
-        pass
-    spec = importlib.util.spec_from_file_location("granbreak_oracles", ROOT / "tests" / "oracles.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-ORACLES = _oracles()
 
 
 # --------------------------------------------------------------------------------------------

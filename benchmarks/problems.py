@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 import granbreak as gb
-from harness import ORACLES
+from granbreak.testing import michell_spread
 
 R = 1.0                                     # disc radius
 NU = 0.25
@@ -20,8 +20,8 @@ def brazilian(w=0.01):
 def michell(pts, w):
     """Exact stress (M,3) of `brazilian(w)` at pts, and (1,3) at the centre."""
     angles, forces = [np.pi / 2, -np.pi / 2], [(0, -1.0), (0, 1.0)]
-    return (ORACLES.michell_spread(pts, angles, forces, R, w),
-            ORACLES.michell_spread(np.zeros((1, 2)), angles, forces, R, w))
+    return (michell_spread(pts, angles, forces, R, w),
+            michell_spread(np.zeros((1, 2)), angles, forces, R, w))
 
 
 def rel_error(sigma, exact, centre):

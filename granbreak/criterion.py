@@ -63,31 +63,6 @@ def merge_tree(psi, indptr, indices, seed_mask):
     return joins[:nj], edges[:ne]
 
 
-def merge_tree_reference(psi, indptr, indices, seed_mask):
-    """Plain-Python twin of `merge_tree` (same tie order), for the tests."""
-    order = np.argsort(-psi, kind="quicksort")
-    parent = list(range(len(psi)))
-    mask = [int(m) for m in seed_mask]
-
-    def find(a):
-        while parent[a] != a:
-            a = parent[a]
-        return a
-
-    done = set()
-    joins = []
-    for v in order:
-        done.add(v)
-        for u in indices[indptr[v]:indptr[v + 1]]:
-            if u in done and find(u) != find(v):
-                ru, rv = find(u), find(v)
-                if mask[ru] and mask[rv] and not (mask[ru] & mask[rv]):
-                    joins.append((v, mask[ru], mask[rv]))
-                parent[ru] = rv
-                mask[rv] |= mask[ru]
-    return joins
-
-
 @dataclass
 class Join:
     """Two groups of contacts whose damaged domains join at `level` (ψ of the connection point)."""
@@ -315,26 +290,6 @@ def _bfs_path(indptr, indices, start, is_target):
         path[k] = v
         v = pred[v]
     return path
-
-
-def tree_path_reference(tree, start, targets):
-    """`tree_path` by scipy's breadth-first search, for the tests."""
-    from scipy.sparse import csr_matrix
-    from scipy.sparse.csgraph import breadth_first_order
-
-    indptr, indices = tree
-    n = len(indptr) - 1
-    adj = csr_matrix((np.ones(len(indices)), indices, indptr), shape=(n, n))
-    order, pred = breadth_first_order(adj, start, directed=False, return_predecessors=True)
-    is_target = np.zeros(n, dtype=bool)
-    is_target[np.asarray(targets, dtype=np.int64)] = True
-    hits = order[is_target[order]]
-    if hits.size == 0:
-        return [start]
-    path = [int(hits[0])]
-    while path[-1] != start:
-        path.append(int(pred[path[-1]]))
-    return path[::-1]
 
 
 # ---- averaged-stress baselines (Eq. 1) ---------------------------------------------------

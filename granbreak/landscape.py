@@ -34,38 +34,6 @@ class Grid:
         return _derivatives(np.ascontiguousarray(values, dtype=float), self.ij, self.table, self.indptr,
                             self.indices, self.h)
 
-    def derivatives_reference(self, values):
-        """Plain-numpy twin of `derivatives`, for the tests."""
-        nx, ny = self.table.shape
-        V = np.full((nx + 2, ny + 2), np.nan)
-        I, J = self.ij[:, 0] + 1, self.ij[:, 1] + 1
-        V[I, J] = values
-        c, h = V[I, J], self.h
-        xp, xm, yp, ym = V[I + 1, J], V[I - 1, J], V[I, J + 1], V[I, J - 1]
-        hxx = (xp - 2 * c + xm) / h**2
-        hyy = (yp - 2 * c + ym) / h**2
-        hxy = (V[I + 1, J + 1] - V[I + 1, J - 1] - V[I - 1, J + 1] + V[I - 1, J - 1]) / (4 * h * h)
-        hess = np.stack([np.stack([hxx, hxy], -1), np.stack([hxy, hyy], -1)], -2)
-        M = len(self.points)
-        nb = np.repeat(np.arange(M)[:, None], 8, axis=1)   # k-th listed neighbour, the sample itself if none
-        counts = np.diff(self.indptr)
-        nb[np.repeat(np.arange(M), counts), np.arange(len(self.indices)) - np.repeat(self.indptr[:-1], counts)] = \
-            self.indices
-        for _ in range(3):
-            if not np.isnan(hess).any():
-                break
-            for src in nb.T:
-                take = np.isnan(hess) & ~np.isnan(hess[src])
-                hess[take] = hess[src][take]
-        hess = np.nan_to_num(hess)
-
-        def first(p, m, curvature):
-            one_sided = np.where(np.isnan(p), (c - m) / h + 0.5 * h * curvature, (p - c) / h - 0.5 * h * curvature)
-            return np.nan_to_num(np.where(np.isnan(p) | np.isnan(m), one_sided, 0.5 * (p - m) / h))
-
-        grad = np.column_stack([first(xp, xm, hess[:, 0, 0]), first(yp, ym, hess[:, 1, 1])])
-        return grad, hess
-
     def interpolate(self, field, x):
         """Bilinear interpolation of a per-sample field at x (2,); None outside the samples."""
         f = (np.asarray(x) - self.origin) / self.h
@@ -289,39 +257,3 @@ def _trace_ridge(table, origin, h, grad, hess, start, target, stop, heading, ste
         x, y = nx, ny
     path[n] = target
     return path[:n + 1]
-
-
-def trace_ridge_reference(grid: Grid, grad, hess, start, target, stop: float, heading=None,
-                          steer: float = np.cos(np.deg2rad(60))):
-    """Plain-numpy twin of `trace_ridge`, for the tests."""
-    x = np.asarray(start, float)
-    target = np.asarray(target, float)
-    step = 0.5 * grid.h
-    path = [x]
-    heading = target - x if heading is None else np.asarray(heading, float)
-    for _ in range(int(4 * np.linalg.norm(target - x) / step) + 4):
-        to = target - x
-        dist = np.linalg.norm(to)
-        if dist <= max(stop, step):
-            break
-        to /= dist
-        g, H = grid.interpolate(grad, x), grid.interpolate(hess, x)
-        if g is None:
-            t, c, u = to, 0.0, to
-        else:
-            w, V = np.linalg.eigh(H)
-            u = V[:, np.argmax(np.abs(w))]
-            t = np.array([-u[1], u[0]])
-            if t @ heading < 0:
-                t = -t
-            uHu = u @ H @ u
-            c = -(u @ g + step * (u @ H @ t)) / uHu if uHu < 0 else 0.0
-            c = float(np.clip(c, -step, step))
-            if t @ to < steer:
-                t, c = to, 0.0
-        x_new = x + step * t + c * u
-        heading = x_new - x
-        path.append(x_new)
-        x = x_new
-    path.append(target)
-    return np.array(path)

@@ -4,7 +4,7 @@ from hypothesis import given, settings, strategies as st
 
 import granbreak as gb
 from granbreak import bem, geometry
-from oracles import disc_points, equilibrated, hondros_horizontal, hondros_vertical, michell_spread
+from granbreak.testing import disc_points, equilibrated, hondros_horizontal, hondros_vertical, michell_spread
 
 R = 1.0
 DISC = geometry.disc_polygon(R, 8192)

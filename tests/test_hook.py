@@ -7,7 +7,7 @@ import pytest
 import shapely
 
 import granbreak as gb
-from oracles import michell_spread
+from granbreak.testing import michell_spread
 
 MAT = gb.Material(nu=0.25, eps=1.0)
 DISC = gb.disc_polygon(1.0, 2048)

@@ -3,6 +3,7 @@ import pytest
 
 import granbreak as gb
 from granbreak import landscape
+from granbreak.testing import derivatives_reference, trace_ridge_reference
 
 SQUARE = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1.0]])
 
@@ -84,7 +85,7 @@ def test_compiled_ridge_trace_equals_its_numpy_twin():
         start, target = g.points[rng.choice(len(x), 2, replace=False)]
         heading = rng.normal(size=2)
         fast = landscape.trace_ridge(g, grad, hess, start, target, 0.1, heading=heading)
-        ref = landscape.trace_ridge_reference(g, grad, hess, start, target, 0.1, heading=heading)
+        ref = trace_ridge_reference(g, grad, hess, start, target, 0.1, heading=heading)
         assert fast.shape == ref.shape
         np.testing.assert_allclose(fast, ref, atol=1e-12)
 
@@ -95,5 +96,5 @@ def test_compiled_derivatives_equal_their_numpy_twin():
                  (gb.geometry.disc_polygon(1.0, 7), 12)):
         g = landscape.sample_grid(v, n)
         f = rng.normal(size=len(g.points))
-        for a, b in zip(g.derivatives(f), g.derivatives_reference(f)):
+        for a, b in zip(g.derivatives(f), derivatives_reference(g, f)):
             np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)

@@ -5,8 +5,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 
 import granbreak as gb
 from granbreak import criterion, landscape
-from granbreak.testing import D_GRAIN, cases, random_contacts
-from oracles import michell
+from granbreak.testing import D_GRAIN, cases, merge_tree_reference, michell, random_contacts, tree_path_reference
 
 R = 1.0
 DISC = gb.geometry.disc_polygon(R, 2048)
@@ -108,7 +107,7 @@ def test_merge_tree_matches_reference():
     for k, i in enumerate(rng.choice(len(pts), 5, replace=False)):
         seeds[i] = 1 << k
     fast, _ = criterion.merge_tree(psi, indptr, indices, seeds)
-    ref = criterion.merge_tree_reference(psi, indptr, indices, seeds)
+    ref = merge_tree_reference(psi, indptr, indices, seeds)
     assert [tuple(map(int, r)) for r in fast] == [tuple(map(int, r)) for r in ref]
     assert len(ref) == 4                                       # five seeds, four joins
 
@@ -317,7 +316,7 @@ def test_compiled_tree_path_is_a_shortest_path_like_scipys():
         for start in rng.choice(len(psi), 5):
             targets = rng.choice(len(psi), 4, replace=False)
             fast = criterion.tree_path(tree, start, targets)
-            ref = criterion.tree_path_reference(tree, start, targets)
+            ref = tree_path_reference(tree, start, targets)
             assert len(fast) == len(ref) and fast[0] == start and fast[-1] in targets
             hops = {tuple(sorted(e)) for e in edges.tolist()}
             assert all(tuple(sorted(p)) in hops for p in zip(fast, fast[1:]))

@@ -224,15 +224,22 @@ def test_small_outputs_contract(small_run):
     assert list(out.glob("packing_stage*.png"))
 
 
-@pytest.mark.slow
-def test_small_same_seed_identical_csvs_serial_or_pooled(small_run, tmp_path):
-    """The same seed gives the same CSVs whether the checks run in this process or on workers."""
-    assert small_run["sc"]["model"]["workers"] == 1                  # the fixture: in its own process
-    other = 2
-    sc = small_run["sc"].replace(breakage={"control": False}, model={"workers": other})
-    run_scenario(sc, tmp_path, progress=False)
+def test_same_seed_identical_csvs_serial_or_pooled_screened_or_not(tmp_path, monkeypatch):
+    """The same seed gives the same CSVs whether the checks run in this process or on two workers,
+    and whether the model screens provably holding grains or not: the tiny run (12 grains, 8 of
+    them breaking in its last stage) with workers = 2 and screen = true against the shared one
+    (workers = 1, no screen). Verdict by verdict the same is held in test_pool and test_model."""
+    import granbreak.dem.run as dem_run
+    from tiny_run import ALL_OUTPUTS, tiny_run, tiny_scenario
+    alone = tiny_run(**ALL_OUTPUTS)
+    sc = tiny_scenario()
+    assert sc["model"]["workers"] == 1 and sc["model"]["screen"] is False
+    monkeypatch.setattr(dem_run, "write_figures", lambda *a, **k: None)      # only the CSVs compared
+    run_scenario(sc.replace(model={"workers": 2, "screen": True}), tmp_path, progress=False)
+    events = read_csv(alone / "events.csv")
+    assert len(events) > 0                                               # grains did break
     for name in ("ncl.csv", "psd.csv", "events.csv"):
-        assert (tmp_path / name).read_text() == (small_run["out"] / name).read_text(), name
+        assert (tmp_path / name).read_text() == (alone / name).read_text(), name
 
 
 def test_sanitize_contacts_on_boundary_merged_and_clear():
@@ -333,16 +340,6 @@ def test_invalid_fragments_are_rejected_not_replaced():
     short = [g.model_vertices[:3]]                                         # does not tile
     assert not oed._valid(g, Verdict(True, 0.5, fragments=short))
     assert oed.result.rejected_fragments == 2
-
-
-@pytest.mark.slow
-def test_small_model_screen_changes_nothing(small_run, tmp_path):
-    """The model's screen (provably holding grains skip their lines) leaves every CSV as is."""
-    assert small_run["sc"]["model"]["screen"] is False
-    sc = small_run["sc"].replace(breakage={"control": False}, model={"screen": True})
-    run_scenario(sc, tmp_path, progress=False)
-    for name in ("ncl.csv", "psd.csv", "events.csv"):
-        assert (tmp_path / name).read_text() == (small_run["out"] / name).read_text(), name
 
 
 def test_fragments_with_repeated_vertices_are_cleaned_not_fatal():

@@ -71,15 +71,16 @@ def profile_split(sc, out):
 def section(cfg, res):
     """Markdown of the end-to-end comparison; res["dem"] gets the ratio."""
     base = scenario.load(cfg["dem_scenario"]).replace(breakage={"control": False}, model=RESOLUTION)
-    if cfg.get("dem_grains"):
-        base = base.replace(packing={"n_grains": cfg["dem_grains"], "deposit_steps": 800},
-                            loading={"n_stages": 3})
+    if cfg.get("dem_grains"):                              # tiny: a few grains, short ramps and relaxations
+        base = base.replace(packing={"n_grains": cfg["dem_grains"], "deposit_steps": 300},
+                            loading={"n_stages": 3, "ramp_steps": 100}, relax={"max_steps": 400, "min_steps": 50},
+                            output={"snapshots": 0})
     crits = ("landscape", AVERAGED)
     runs = {c: base.replace(breakage={"criterion": c}) for c in crits}
     tiny = base.replace(packing={"n_grains": 8, "deposit_steps": 300}, loading={"n_stages": 3})
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        for c in crits:                                   # warm-up: numba compiled, matplotlib imported
+        for c in crits if cfg.get("dem_warmup", True) else ():   # warm-up: numba compiled, matplotlib imported
             run_scenario(tiny.replace(breakage={"criterion": c}), tmp / f"warm_{c}", progress=False)
         order = []
         for k in range(cfg["repeats_dem"]):
@@ -104,7 +105,8 @@ def section(cfg, res):
     share = {label: t / total for label, t in split}
     out = [f"## 5. End to end: `{base.name}`, landscape vs averaged-stress criterion ({AVERAGED}, Eq. 1)", "",
            f"Same scenario and packing, control runs off, {len(order)} timed runs in the order "
-           f"{', '.join(order)} after a warm-up of each criterion on an 8-grain packing; each criterion's "
+           f"{', '.join(order)}" + (" after a warm-up of each criterion on an 8-grain packing" if cfg.get("dem_warmup", True)
+                                     else " without a warm-up") + "; each criterion's "
            "fastest run. *checks* = grains handed to the model; *model time* = time inside it.", "",
            "| criterion | wall [s] | breakages | final grains | DEM steps | checks | model time [s] "
            "| wall per step [ms] | final e |",

@@ -6,9 +6,9 @@ from __future__ import annotations
 import dem
 from harness import target
 
-SIZES = {"full": dict(dem_scenario="oedometer_small", dem_grains=None, repeats_dem=2),
+SIZES = {"full": dict(dem_scenario="oedometer_small", dem_grains=None, repeats_dem=2, dem_warmup=True),
          "quick": dict(repeats_dem=1),
-         "tiny": dict(dem_grains=10, repeats_dem=1)}
+         "tiny": dict(dem_grains=8, repeats_dem=1, dem_warmup=False)}   # the code path only
 TARGETS = {"dem_ratio": dem.TARGET}   # end-to-end wall time, landscape / averaged stress (≤)
 
 

@@ -1,13 +1,12 @@
 """Smoke test of the benchmarks: every section of benchmarks/run.py at tiny sizes, in-process, prints
 its tables with finite numbers; the target rows keep their meaning; one run of the script itself
-checks the command line, --json and --out (notes below the mark survive a rewrite).
+checks the command line (its main, in this process), --json and --out (notes below the mark survive a rewrite).
 
 No timing assertions: the numbers depend on the machine and its load.
 """
 import json
 import math
 import re
-import subprocess
 import sys
 from pathlib import Path
 
@@ -40,9 +39,14 @@ def bench():
 
 @pytest.fixture(scope="module")
 def report(bench):
+    """Every section at tiny sizes. The DEM runs of section 5 write no figures: they were 65-75 % of
+    its time there, and test_dem's output contract checks the figures of a run."""
+    import granbreak.dem.run as dem_run
     run, _ = bench
     cfg = run.config(quick=True, tiny=True)
-    res, parts = run.run_sections(list(run.SECTIONS), cfg, echo=lambda *a, **k: None)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(dem_run, "write_figures", lambda *a, **k: None)
+        res, parts = run.run_sections(list(run.SECTIONS), cfg, echo=lambda *a, **k: None)
     return "\n\n".join(parts), run.target_rows(res), res
 
 
@@ -134,24 +138,25 @@ def test_cache_size_from_public_info(bench):
     assert scaling.cache_held(model, pool, mat) == (float(info.held_bytes), "`BreakageModel.cache_info`")
 
 
-def test_script_json_and_notes(tmp_path):
-    """The script on its cheapest section: --json rows, --out report, notes below the mark kept."""
+def test_script_json_and_notes(bench, tmp_path, capsys):
+    """The script's main on its cheapest section (in this process: a subprocess would pay the
+    imports again for the same lines): --json rows, --out report, notes below the mark kept."""
     mark = "<!-- notes: everything from this line on is hand-written and kept when run.py rewrites the file -->"
     out = tmp_path / "performance.md"
     out.write_text("stale table\n" + mark + "\nhand-written notes\n")
     rows_file = tmp_path / "targets.json"
-    proc = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--tiny", "--sections", "3", "--out", str(out),
-                           "--json", str(rows_file)], capture_output=True, text=True, timeout=120, cwd=ROOT)
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    run, _ = bench
+    run.main(["--quick", "--tiny", "--sections", "3", "--out", str(out), "--json", str(rows_file)])
+    stdout = capsys.readouterr().out
     doc = out.read_text()
-    for text in (proc.stdout, doc):
+    for text in (stdout, doc):
         assert "## Machine" in text and "nproc:" in text and "numba" in text and "reference workload" in text
         assert "## 3. Scaling" in text and HEADERS["## 3. Scaling"] in text and "## Targets" in text
     assert "stale table" not in doc
     assert doc.count(mark) == 1 and doc.rstrip().endswith("hand-written notes")
     rows = json.loads(rows_file.read_text())
     assert [r["name"] for r in rows] == ["scaling exponent of check_many over grains"]
-    assert rows[0]["name"] in proc.stdout and rows[0]["target"] == "≤ 1.1" and rows[0]["unit"] == "-"
+    assert rows[0]["name"] in stdout and rows[0]["target"] == "≤ 1.1" and rows[0]["unit"] == "-"
 
 
 def test_unknown_section_is_refused(bench, capsys):

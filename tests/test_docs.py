@@ -34,10 +34,14 @@ def test_mkdocs_build_strict(tmp_path):
 
 def test_custom_loop_example_runs_conserving_mass(capsys):
     """docs/custom_loop.py, the pymunk-free loop of the README: it breaks grains stage after stage and
-    the solid mass never changes by more than round-off."""
+    the solid mass never changes by more than round-off. Run through its first 6 of 11 pressures
+    (4 grains -> about 70; the last 5 pressures repeat the same code on up to 260 grains, 6 of 7 s)."""
     import re
-    import runpy
-    runpy.run_path(str(Path(__file__).parent.parent / "docs" / "custom_loop.py"), run_name="__main__")
+    path = Path(__file__).parent.parent / "docs" / "custom_loop.py"
+    source = path.read_text()
+    pressures = "np.geomspace(1e6, 1e8, 11)"
+    assert source.count(pressures) == 1
+    exec(compile(source.replace(pressures, pressures + "[:6]"), str(path), "exec"), {"__name__": "__main__"})
     lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("step")]
     grains = [int(re.search(r"grains\s+(\d+)", ln).group(1)) for ln in lines]
     changes = [float(re.search(r"mass change\s+(\S+)", ln).group(1)) for ln in lines]

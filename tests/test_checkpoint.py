@@ -15,6 +15,7 @@ import pytest
 import granbreak as gb
 from granbreak import cli
 from granbreak.dem import Oedometer, checkpoint, run_scenario
+import granbreak.dem.run as run_module
 from granbreak.dem.packing import random_grain
 
 from test_run import read_csv, tiny, to_toml
@@ -113,17 +114,25 @@ if __name__ == "__main__":
 @pytest.fixture(scope="module")
 def uninterrupted(tmp_path_factory):
     out = tmp_path_factory.mktemp("whole")
-    res, _, _, _ = run_scenario(tiny(), out, progress=False)
+    with pytest.MonkeyPatch.context() as mp:           # the CSVs are compared, not the figures
+        mp.setattr(run_module, "write_figures", lambda *a, **k: None)
+        res, _, _, _ = run_scenario(tiny(), out, progress=False)
     assert [s.n_events > 0 for s in res.stages][1:] == [True, True]   # breakage before the kill
     return out
 
 
 @pytest.mark.parametrize("when,stage", [("after", 1), ("during_write", 1)])
-def test_killed_run_resumes_to_identical_csvs(tmp_path, uninterrupted, when, stage):
+def test_killed_run_resumes_to_identical_csvs(tmp_path, uninterrupted, when, stage, monkeypatch):
     """SIGKILL after stage 1's checkpoint, or while writing stage 1's checkpoint (stage 0's then
-    stays the valid one), then `granbreak run --resume`: ncl, psd and events CSVs byte-identical."""
+    stays the valid one), then `granbreak run --resume`: ncl, psd and events CSVs byte-identical.
+    The run killed after stage 1 writes VTK (which only reads the DEM state): its resumed grains.pvd
+    lists one file per stage, in stress order, each holding that stage's grains (the series is
+    continued, not restarted)."""
+    from granbreak.dem.vtk import read_pvd
+    import meshio
+    vtk = when == "after"
     path = tmp_path / "s.toml"
-    path.write_text(to_toml(tiny().as_toml_dict()))
+    path.write_text(to_toml(tiny(output={"vtk": vtk}).as_toml_dict()))
     (tmp_path / "killer.py").write_text(KILLER)
     out = tmp_path / "o"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
@@ -133,31 +142,18 @@ def test_killed_run_resumes_to_identical_csvs(tmp_path, uninterrupted, when, sta
     state = checkpoint.read(out)
     done = stage + 1 if when == "after" else stage
     assert state["next_stage"] == done
+    monkeypatch.setattr(run_module, "write_figures", lambda *a, **k: None)
     assert cli.main(["run", "--resume", str(out), "--quiet"]) == 0
     for name in ("ncl.csv", "psd.csv", "events.csv"):
         assert (out / name).read_bytes() == (uninterrupted / name).read_bytes(), name
     import json
     info = json.loads((out / "run.json").read_text())
     assert info["status"] == "complete" and info["resumed_at"] == [done]
-    assert len(read_csv(out / "ncl.csv")) == 3
-
-
-def test_resumed_run_continues_its_paraview_series(tmp_path):
-    """Killed after stage 1 with VTK on, then resumed: grains.pvd lists one file per stage, in
-    stress order, each present and holding that stage's grains (the series is continued, not restarted)."""
-    from granbreak.dem.vtk import read_pvd
-    import meshio
-    path = tmp_path / "s.toml"
-    path.write_text(to_toml(tiny(output={"vtk": True}).as_toml_dict()))
-    (tmp_path / "killer.py").write_text(KILLER)
-    out = tmp_path / "o"
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    p = subprocess.run([sys.executable, str(tmp_path / "killer.py"), str(path), str(out), "1", "after"],
-                       env=env, capture_output=True, text=True, timeout=300)
-    assert p.returncode == -signal.SIGKILL, p.stderr
-    assert cli.main(["run", "--resume", str(out), "--quiet"]) == 0
-    series = read_pvd(out / "grains.pvd")
     rows = read_csv(out / "ncl.csv")
-    assert [t for t, _ in series] == [float(r["sigma_v"]) for r in rows]
-    for (t, f), r in zip(series, rows):
-        assert sum(len(b.data) for b in meshio.read(f).cells) == int(r["n_grains"])
+    assert len(rows) == 3
+    assert (out / "grains.pvd").exists() == vtk
+    if vtk:
+        series = read_pvd(out / "grains.pvd")
+        assert [t for t, _ in series] == [float(r["sigma_v"]) for r in rows]
+        for (t, f), r in zip(series, rows):
+            assert sum(len(b.data) for b in meshio.read(f).cells) == int(r["n_grains"])

@@ -19,6 +19,7 @@ import granbreak.dem.run as run_module
 from granbreak.dem.packing import random_grain
 
 from test_run import read_csv, tiny, to_toml
+from tiny_run import skip_figures
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -115,14 +116,14 @@ if __name__ == "__main__":
 def uninterrupted(tmp_path_factory):
     out = tmp_path_factory.mktemp("whole")
     with pytest.MonkeyPatch.context() as mp:           # the CSVs are compared, not the figures
-        mp.setattr(run_module, "write_figures", lambda *a, **k: None)
+        mp.setattr(run_module, "write_figures", skip_figures)
         res, _, _, _ = run_scenario(tiny(), out, progress=False)
     assert [s.n_events > 0 for s in res.stages][1:] == [True, True]   # breakage before the kill
     return out
 
 
 @pytest.mark.parametrize("when,stage", [("after", 1), ("during_write", 1)])
-def test_killed_run_resumes_to_identical_csvs(tmp_path, uninterrupted, when, stage, monkeypatch):
+def test_killed_run_resumes_to_identical_csvs(tmp_path, uninterrupted, when, stage, no_figures):
     """SIGKILL after stage 1's checkpoint, or while writing stage 1's checkpoint (stage 0's then
     stays the valid one), then `granbreak run --resume`: ncl, psd and events CSVs byte-identical.
     The run killed after stage 1 writes VTK (which only reads the DEM state): its resumed grains.pvd
@@ -142,7 +143,6 @@ def test_killed_run_resumes_to_identical_csvs(tmp_path, uninterrupted, when, sta
     state = checkpoint.read(out)
     done = stage + 1 if when == "after" else stage
     assert state["next_stage"] == done
-    monkeypatch.setattr(run_module, "write_figures", lambda *a, **k: None)
     assert cli.main(["run", "--resume", str(out), "--quiet"]) == 0
     for name in ("ncl.csv", "psd.csv", "events.csv"):
         assert (out / name).read_bytes() == (uninterrupted / name).read_bytes(), name

@@ -224,17 +224,15 @@ def test_small_outputs_contract(small_run):
     assert list(out.glob("packing_stage*.png"))
 
 
-def test_same_seed_identical_csvs_serial_or_pooled_screened_or_not(tmp_path, monkeypatch):
+def test_same_seed_identical_csvs_serial_or_pooled_screened_or_not(tmp_path, no_figures):
     """The same seed gives the same CSVs whether the checks run in this process or on two workers,
     and whether the model screens provably holding grains or not: the tiny run (12 grains, 8 of
     them breaking in its last stage) with workers = 2 and screen = true against the shared one
     (workers = 1, no screen). Verdict by verdict the same is held in test_pool and test_model."""
-    import granbreak.dem.run as dem_run
     from tiny_run import ALL_OUTPUTS, tiny_run, tiny_scenario
     alone = tiny_run(**ALL_OUTPUTS)
     sc = tiny_scenario()
     assert sc["model"]["workers"] == 1 and sc["model"]["screen"] is False
-    monkeypatch.setattr(dem_run, "write_figures", lambda *a, **k: None)      # only the CSVs compared
     run_scenario(sc.replace(model={"workers": 2, "screen": True}), tmp_path, progress=False)
     events = read_csv(alone / "events.csv")
     assert len(events) > 0                                               # grains did break

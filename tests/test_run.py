@@ -157,7 +157,7 @@ def to_toml(d) -> str:
     return "\n".join(lines).replace("True", "true").replace("False", "false") + "\n"
 
 
-def test_stage_at_max_cycles_still_breaking_is_flagged(tmp_path):
+def test_stage_at_max_cycles_still_breaking_is_flagged(tmp_path, no_figures):
     """The fake model splits every grain whose nominal stress exceeds ε: at 10 MPa with one
     cycle, grains are still breaking when the cycle limit ends the stage."""
     sc = tiny(breakage={"max_cycles": 1}, material={"weibull_m": 0.0})
@@ -170,7 +170,7 @@ def test_stage_at_max_cycles_still_breaking_is_flagged(tmp_path):
     assert info["balanced"] == [r["balanced"] == "True" for r in rows]
 
 
-def test_records_on_disk_at_each_stage_end(tmp_path):
+def test_records_on_disk_at_each_stage_end(tmp_path, no_figures):
     """After each stage the CSVs on disk hold exactly the stages so far and run.json says running."""
     seen = []
     import granbreak.dem.run as run_mod
@@ -320,7 +320,7 @@ def test_contact_averaging_does_not_depend_on_pymunk_arbiter_order():
 
 
 @pytest.mark.slow
-def test_escape_case_no_silent_escape_fragments_below_dt_floor_reported(tmp_path):
+def test_escape_case_no_silent_escape_fragments_below_dt_floor_reported(tmp_path, no_figures):
     """The 20-grain, Weibull m = 1 case taken to 1e9 Pa (tests/data/escape_at_1e9.toml; once 154
     grains left the box, counted in the void ratio, rc 0), shortened to its last two stages: a
     grain outside the box now stops the run (status failed, the fault named) and otherwise none

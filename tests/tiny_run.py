@@ -1,4 +1,4 @@
-"""A DEM run small enough for output tests (12 grains, 3 stages, ~3 s), shared by the test
+"""A DEM run small enough for output tests (12 grains, 3 stages, ~4 s), shared by the test
 modules of the outputs (VTK, movie, CLI) so that it runs once per test session."""
 from __future__ import annotations
 
@@ -45,6 +45,12 @@ progress = false
 """
 
 
+def skip_figures(*args, **kwargs):
+    """Stand-in for granbreak.dem.run.write_figures: the ncl/psd/packing PNGs take most of a small
+    run's time (3.5 of 7.4 s of this tiny run); tests that read only CSVs, run.json or VTK skip
+    them (the `no_figures` fixture). test_dem's output contract and test_analysis check figures."""
+
+
 # the one tiny run with every output on, shared by test_vtk, test_animate and test_sweep
 ALL_OUTPUTS = dict(vtk=True, vtk_every=150, movie=True)
 
@@ -59,8 +65,12 @@ def tiny_scenario(**output):
 
 @functools.cache
 def tiny_run(**output) -> Path:
-    """Run the tiny scenario once per session (per set of [output] keys); its output folder."""
-    from granbreak.dem import run_scenario
+    """Run the tiny scenario once per session (per set of [output] keys); its output folder. No
+    figures: its readers take the CSVs, VTK files and movie (test_dem checks a run's figures)."""
+    import pytest
+    import granbreak.dem.run as dem_run
     out = Path(tempfile.mkdtemp(prefix="granbreak-tiny-"))
-    run_scenario(tiny_scenario(**output), out)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(dem_run, "write_figures", skip_figures)
+        dem_run.run_scenario(tiny_scenario(**output), out)
     return out

@@ -21,57 +21,59 @@ def grains(n, seed=0):
     return out
 
 
-def test_pool_verdicts_equal_one_models_on_first_and_later_checks():
-    items = grains(12)
+@pytest.fixture(scope="module")
+def pool():
+    """One 2-worker pool for the module: each start spawns processes that import granbreak (2-3 s)."""
+    with gb.CheckPool(MAT, workers=2, elements=32, grid=16) as p:
+        yield p
+
+
+def test_pool_verdicts_equal_one_models_on_first_and_later_checks(pool):
+    items = grains(12, seed=1)
     model = gb.BreakageModel(MAT, elements=32, grid=16)
-    with gb.CheckPool(MAT, workers=2, elements=32, grid=16) as pool:
-        for _ in range(3):                      # direct solve, then the traction map, then cached
-            serial, parallel = model.check_many(items), pool.check_many(items)
-            for a, b in zip(serial, parallel):
-                assert a.broken == b.broken and a.load_factor == b.load_factor
-                assert len(a.fragments) == len(b.fragments)
-                for f, g in zip(a.fragments, b.fragments):
-                    np.testing.assert_array_equal(f, g)
-        assert sum(v.broken for v in serial) not in (0, len(items))     # both kinds of verdict seen
+    for _ in range(3):                          # direct solve, then the traction map, then cached
+        serial, parallel = model.check_many(items), pool.check_many(items)
+        for a, b in zip(serial, parallel):
+            assert a.broken == b.broken and a.load_factor == b.load_factor
+            assert len(a.fragments) == len(b.fragments)
+            for f, g in zip(a.fragments, b.fragments):
+                np.testing.assert_array_equal(f, g)
+    assert sum(v.broken for v in serial) not in (0, len(items))         # both kinds of verdict seen
 
 
-def test_pool_hands_back_the_models_errors():
+def test_pool_hands_back_the_models_errors(pool):
     v, contacts, eps = grains(1)[0]
     bad = [gb.Contact((5.0, 5.0), (1.0, 0.0))] + contacts[1:]
-    with gb.CheckPool(MAT, workers=2, elements=32, grid=16) as pool:
-        with pytest.raises(ValueError, match=r"item 1: contact 0 .* d_eq .* from the grain's outline"):
-            pool.check_many([(v, contacts, eps), (v, bad, eps)])
-        with pytest.raises(ValueError, match=r"^contact 0 .* from the grain's outline"):
-            pool.check(v, bad, eps)                                  # one check: the error itself
-        assert pool.check(v, contacts, eps).load_factor > 0         # still serving after an error
-        # skip: the failing items give None, their errors are kept by index, the others are verdicts
-        serial = gb.BreakageModel(MAT, elements=32, grid=16)
-        for checker in (pool, serial):
-            out = checker.check_many([(v, bad, eps), (v, contacts, eps), (v, bad, eps), ("x",)], on_error="skip")
-            assert out[0] is None and out[2] is None and out[3] is None
-            assert out[1].load_factor == serial.check(v, contacts, eps).load_factor
-            assert [k for k, _ in checker.errors] == [0, 2, 3]
-            assert str(checker.errors[1][1]).startswith("item 2: contact 0")
-            assert isinstance(checker.errors[2][1], TypeError)
-        # pose: body-frame vertices, world-frame contacts and fragments, as on one model
-        R = np.array([[0.6, -0.8], [0.8, 0.6]])
-        world = [gb.Contact(np.asarray(c.point) @ R.T + 5.0, np.asarray(c.force) @ R.T) for c in contacts]
-        a, b = pool.check(v, world, 0.2, pose=((5.0, 5.0), np.arctan2(0.8, 0.6))), serial.check(v, contacts, 0.2)
-        assert a.load_factor == pytest.approx(b.load_factor, rel=1e-9) and len(a.fragments) == len(b.fragments)
-        for f, g in zip(a.fragments, b.fragments):
-            np.testing.assert_allclose(f, g @ R.T + 5.0, atol=1e-9)
+    with pytest.raises(ValueError, match=r"item 1: contact 0 .* d_eq .* from the grain's outline"):
+        pool.check_many([(v, contacts, eps), (v, bad, eps)])
+    with pytest.raises(ValueError, match=r"^contact 0 .* from the grain's outline"):
+        pool.check(v, bad, eps)                                  # one check: the error itself
+    assert pool.check(v, contacts, eps).load_factor > 0         # still serving after an error
+    # skip: the failing items give None, their errors are kept by index, the others are verdicts
+    serial = gb.BreakageModel(MAT, elements=32, grid=16)
+    for checker in (pool, serial):
+        out = checker.check_many([(v, bad, eps), (v, contacts, eps), (v, bad, eps), ("x",)], on_error="skip")
+        assert out[0] is None and out[2] is None and out[3] is None
+        assert out[1].load_factor == serial.check(v, contacts, eps).load_factor
+        assert [k for k, _ in checker.errors] == [0, 2, 3]
+        assert str(checker.errors[1][1]).startswith("item 2: contact 0")
+        assert isinstance(checker.errors[2][1], TypeError)
+    # pose: body-frame vertices, world-frame contacts and fragments, as on one model
+    R = np.array([[0.6, -0.8], [0.8, 0.6]])
+    world = [gb.Contact(np.asarray(c.point) @ R.T + 5.0, np.asarray(c.force) @ R.T) for c in contacts]
+    a, b = pool.check(v, world, 0.2, pose=((5.0, 5.0), np.arctan2(0.8, 0.6))), serial.check(v, contacts, 0.2)
+    assert a.load_factor == pytest.approx(b.load_factor, rel=1e-9) and len(a.fragments) == len(b.fragments)
+    for f, g in zip(a.fragments, b.fragments):
+        np.testing.assert_allclose(f, g @ R.T + 5.0, atol=1e-9)
     with pytest.raises(ValueError, match="workers"):
         gb.CheckPool(MAT, workers=0)
     with pytest.raises(ValueError, match="criterion"):
         gb.CheckPool(MAT, workers=2, criterion="nonsense")
 
 
-def test_model_and_pool_satisfy_the_hook_protocol():
+def test_model_and_pool_satisfy_the_hook_protocol(pool):
     """What a DEM loop (and granbreak's own) may call: check, check_many, close."""
-    import granbreak as gb
-    mat = gb.Material(nu=0.25, eps=1.0)
-    model = gb.BreakageModel(mat)
+    model = gb.BreakageModel(MAT)
     assert isinstance(model, gb.BreakageHook)
-    with gb.CheckPool(mat, workers=1) as pool:
-        assert isinstance(pool, gb.BreakageHook)
+    assert isinstance(pool, gb.BreakageHook)
     assert not isinstance(object(), gb.BreakageHook)

@@ -3,6 +3,7 @@ oedometer_small scenario end to end (conservation, breakage, NCL, PSD, reproduci
 import csv
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -136,9 +137,20 @@ def test_replacement_in_world_conserves_mass_momentum_energy():
 # --- the small scenario, end to end --------------------------------------------------------------
 @pytest.fixture(scope="module")
 def small_run(tmp_path_factory):
+    """The shipped oedometer_small with its control, once for the module. The control's figures are
+    not drawn (no test reads them; they were a quarter of the fixture's time), the run's are."""
+    import granbreak.dem.run as dem_run
     sc = scenario.load("oedometer_small")
     out = tmp_path_factory.mktemp("small")
-    res, sm, ctrl, csm = run_scenario(sc, out, progress=False)
+    real = dem_run.write_figures
+
+    def main_run_only(result, scenario, where, *args, **kwargs):
+        if Path(where) != out / "control":
+            real(result, scenario, where, *args, **kwargs)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(dem_run, "write_figures", main_run_only)
+        res, sm, ctrl, csm = run_scenario(sc, out, progress=False)
+    assert (out / "ncl.png").exists() and not (out / "control" / "ncl.png").exists()
     return dict(sc=sc, out=out, res=res, sm=sm, ctrl=ctrl, csm=csm)
 
 

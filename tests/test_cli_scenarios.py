@@ -33,7 +33,7 @@ def test_shipped_scenarios_write_no_vtk_by_default():
         assert scenario.load(name)["output"]["movie"] is False
 
 
-def test_run_vtk_then_animate(tmp_path, capsys):
+def test_run_vtk_then_animate(tmp_path, capsys, no_figures):
     toml = tmp_path / "tiny.toml"
     toml.write_text(TINY_TOML)
     out = tmp_path / "run"

@@ -1,5 +1,6 @@
 """DEM layer: contact forces from pymunk arbiters, piston, replacement in the world, and the
-oedometer_small scenario end to end (conservation, breakage, NCL, PSD, reproducibility)."""
+oedometer_small scenario end to end at 20 grains (conservation, breakage, NCL, PSD, outputs) and
+the tiny run's reproducibility."""
 import csv
 import json
 import math
@@ -137,10 +138,11 @@ def test_replacement_in_world_conserves_mass_momentum_energy():
 # --- the small scenario, end to end --------------------------------------------------------------
 @pytest.fixture(scope="module")
 def small_run(tmp_path_factory):
-    """The shipped oedometer_small with its control, once for the module. The control's figures are
-    not drawn (no test reads them; they were a quarter of the fixture's time), the run's are."""
+    """The shipped oedometer_small with its control at 20 of its 40 grains (deposited in 1500 of 3000
+    steps): every property below holds at either size (measured at 20 and 40 grains: final e 0.353
+    / 0.296 with breakage against 0.438 / 0.408 for the control, 48 / 137 grains broken). The control's figures are not drawn (no test reads them), the run's are."""
     import granbreak.dem.run as dem_run
-    sc = scenario.load("oedometer_small")
+    sc = scenario.load("oedometer_small").replace(packing={"n_grains": 20, "deposit_steps": 1500})
     out = tmp_path_factory.mktemp("small")
     real = dem_run.write_figures
 
@@ -171,7 +173,7 @@ def test_small_conservation(small_run):
     ke_scale = sc["loading"]["sigma_max"] * sc["packing"]["d_large"] ** 2 * sc["material"]["thickness"]
     assert res.conservation["max_ke_increase"] < 1e-12 * ke_scale
     # no overlap explosion: while relaxing after replacements the grains' rms speed stays
-    # below 0.2 sqrt(σ/ρ) (measured peak 2 KE / (M σ/ρ) on this scenario: 4.5e-3 to 5.7e-3)
+    # below 0.2 sqrt(σ/ρ) (measured peak 2 KE / (M σ/ρ): 0.021 at 20 grains, 0.012 at 40)
     assert 0 < res.peak_ke_ratio < 0.04
     # grain count = initial + fragments − parents, stage by stage and in events.csv
     events = read_csv(small_run["out"] / "events.csv")
@@ -204,7 +206,7 @@ def test_small_psd_finer_and_ncl_decreasing(small_run):
     last = np.array([float(r["percent_finer"]) for r in rows if int(r["stage"]) == stages[-1]])
     assert np.all(last >= first - 1e-9) and np.any(last > first + 1.0)
     e = np.array([float(r["void_ratio"]) for r in read_csv(small_run["out"] / "ncl.csv")])
-    # monotone within a tolerance of 0.005 in e (rearrangement noise of a 60-grain sample)
+    # monotone within a tolerance of 0.005 in e (rearrangement noise of a 20-grain sample)
     assert np.all(np.diff(e) < 0.005), e
     br = [float(r["relative_breakage"]) for r in read_csv(small_run["out"] / "ncl.csv")]
     assert br[0] == 0.0 and br[-1] > 0

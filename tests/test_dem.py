@@ -1,8 +1,10 @@
 """DEM layer: contact forces from pymunk arbiters, piston, replacement in the world, and the
-oedometer_small scenario end to end (conservation, breakage, NCL, PSD, reproducibility)."""
+oedometer_small scenario end to end at 20 grains (conservation, breakage, NCL, PSD, outputs) and
+the tiny run's reproducibility."""
 import csv
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -137,9 +139,21 @@ def test_replacement_in_world_conserves_mass_momentum_energy():
 # --- the small scenario, end to end --------------------------------------------------------------
 @pytest.fixture(scope="module")
 def small_run(tmp_path_factory):
-    sc = scenario.load("oedometer_small")
+    """The shipped oedometer_small with its control at 20 of its 40 grains (deposited in 1500 of 3000
+    steps): every property below holds at either size (measured at 20 and 40 grains: final e 0.353
+    / 0.296 with breakage against 0.438 / 0.408 for the control, 48 / 137 grains broken). The control's figures are not drawn (no test reads them), the run's are."""
+    import granbreak.dem.run as dem_run
+    sc = scenario.load("oedometer_small").replace(packing={"n_grains": 20, "deposit_steps": 1500})
     out = tmp_path_factory.mktemp("small")
-    res, sm, ctrl, csm = run_scenario(sc, out, progress=False)
+    real = dem_run.write_figures
+
+    def main_run_only(result, scenario, where, *args, **kwargs):
+        if Path(where) != out / "control":
+            real(result, scenario, where, *args, **kwargs)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(dem_run, "write_figures", main_run_only)
+        res, sm, ctrl, csm = run_scenario(sc, out, progress=False)
+    assert (out / "ncl.png").exists() and not (out / "control" / "ncl.png").exists()
     return dict(sc=sc, out=out, res=res, sm=sm, ctrl=ctrl, csm=csm)
 
 
@@ -160,7 +174,7 @@ def test_small_conservation(small_run):
     ke_scale = sc.loading.sigma_max * sc.packing.d_large ** 2 * sc.material.thickness
     assert res.conservation["max_ke_increase"] < 1e-12 * ke_scale
     # no overlap explosion: while relaxing after replacements the grains' rms speed stays
-    # below 0.2 sqrt(σ/ρ) (measured peak 2 KE / (M σ/ρ) on this scenario: 4.5e-3 to 5.7e-3)
+    # below 0.2 sqrt(σ/ρ) (measured peak 2 KE / (M σ/ρ): 0.021 at 20 grains, 0.012 at 40)
     assert 0 < res.peak_ke_ratio < 0.04
     # grain count = initial + fragments − parents, stage by stage and in events.csv
     events = read_csv(small_run["out"] / "events.csv")
@@ -193,7 +207,7 @@ def test_small_psd_finer_and_ncl_decreasing(small_run):
     last = np.array([float(r["percent_finer"]) for r in rows if int(r["stage"]) == stages[-1]])
     assert np.all(last >= first - 1e-9) and np.any(last > first + 1.0)
     e = np.array([float(r["void_ratio"]) for r in read_csv(small_run["out"] / "ncl.csv")])
-    # monotone within a tolerance of 0.005 in e (rearrangement noise of a 60-grain sample)
+    # monotone within a tolerance of 0.005 in e (rearrangement noise of a 20-grain sample)
     assert np.all(np.diff(e) < 0.005), e
     br = [float(r["relative_breakage"]) for r in read_csv(small_run["out"] / "ncl.csv")]
     assert br[0] == 0.0 and br[-1] > 0
@@ -225,15 +239,20 @@ def test_small_outputs_contract(small_run):
     assert list(out.glob("packing_stage*.png"))
 
 
-@pytest.mark.slow
-def test_small_same_seed_identical_csvs_serial_or_pooled(small_run, tmp_path):
-    """The same seed gives the same CSVs whether the checks run in this process or on workers."""
-    assert small_run["sc"].model.workers == 1                  # the fixture: in its own process
-    other = 2
-    sc = small_run["sc"].replace(breakage={"control": False}, model={"workers": other})
-    run_scenario(sc, tmp_path, progress=False)
+def test_same_seed_identical_csvs_serial_or_pooled_screened_or_not(tmp_path, no_figures):
+    """The same seed gives the same CSVs whether the checks run in this process or on two workers,
+    and whether the model screens provably holding grains or not: the tiny run (12 grains, 8 of
+    them breaking in its last stage) with workers = 2 and screen = true against the shared one
+    (workers = 1, no screen). Verdict by verdict the same is held in test_pool and test_model."""
+    from tiny_run import ALL_OUTPUTS, tiny_run, tiny_scenario
+    alone = tiny_run(**ALL_OUTPUTS)
+    sc = tiny_scenario()
+    assert sc.model.workers == 1 and sc.model.screen is False
+    run_scenario(sc.replace(model={"workers": 2, "screen": True}), tmp_path, progress=False)
+    events = read_csv(alone / "events.csv")
+    assert len(events) > 0                                               # grains did break
     for name in ("ncl.csv", "psd.csv", "events.csv"):
-        assert (tmp_path / name).read_text() == (small_run["out"] / name).read_text(), name
+        assert (tmp_path / name).read_text() == (alone / name).read_text(), name
 
 
 def test_sanitize_contacts_on_boundary_merged_and_clear():
@@ -334,16 +353,6 @@ def test_invalid_fragments_are_rejected_not_replaced():
     short = [g.model_vertices[:3]]                                         # does not tile
     assert not oed.crusher.valid(g, Verdict(True, 0.5, fragments=short))
     assert oed.result.rejected_fragments == 2
-
-
-@pytest.mark.slow
-def test_small_model_screen_changes_nothing(small_run, tmp_path):
-    """The model's screen (provably holding grains skip their lines) leaves every CSV as is."""
-    assert small_run["sc"].model.screen is False
-    sc = small_run["sc"].replace(breakage={"control": False}, model={"screen": True})
-    run_scenario(sc, tmp_path, progress=False)
-    for name in ("ncl.csv", "psd.csv", "events.csv"):
-        assert (tmp_path / name).read_text() == (small_run["out"] / name).read_text(), name
 
 
 def test_fragments_with_repeated_vertices_are_cleaned_not_fatal():

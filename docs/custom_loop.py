@@ -19,6 +19,7 @@ from shapely.geometry import LineString, Polygon
 
 import granbreak
 from granbreak import replacement as rp
+from granbreak.geometry import area_diameter, signed_area
 from granbreak.records import Contact, Material
 
 material = Material(nu=0.2, eps=5e6, b=0.3, d_ref=2e-3, thickness=1e-3, weibull_m=5.0, seed=0,
@@ -55,7 +56,7 @@ for step, p in enumerate(np.geomspace(1e6, 1e8, 11)):
     # contacts in each grain's body frame: top and bottom faces pressed by ±F (world y)
     items, checked = [], [g for g in grains if math.isfinite(g["eps"])]   # inf: unbreakable
     for g in checked:
-        force = p * rp.area_diameter(rp.polygon_area(g["vertices"])) * material.thickness
+        force = p * area_diameter(abs(signed_area(g["vertices"]))) * material.thickness
         c, s = math.cos(g["angle"]), math.sin(g["angle"])
         to_body = np.array([[c, s], [-s, c]])            # world → body rotation
         up = to_body @ np.array([0.0, 1.0])              # world vertical in the body frame
@@ -70,7 +71,7 @@ for step, p in enumerate(np.geomspace(1e6, 1e8, 11)):
             continue
         bodies = rp.fragment_bodies(vd.fragments, density, g["position"], g["angle"],
                                     g["velocity"], g["omega"])
-        d = np.array([rp.area_diameter(b.area) for b in bodies])
+        d = np.array([area_diameter(b.area) for b in bodies])
         eps = material.strength(d, rng)
         for b, e in zip(bodies, eps):
             born.append(dict(vertices=b.vertices, position=b.position, angle=b.angle,

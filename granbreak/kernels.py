@@ -147,23 +147,53 @@ def _assemble(nodes, nu, with_G):
                         H[2 * i + l, 2 * jfar + k] += c12 * ct * (tau[l] * n_[k] - tau[k] * n_[l])
                 continue
             ts, ws = _rule(px, py, ax, ay, bx, by, buf)
+            ex, ey = bx - ax, by - ay
+            ox, oy = ax - px, ay - py
+            h00 = h01 = h10 = h11 = k00 = k01 = k10 = k11 = 0.0      # ∫ T N0, ∫ T N1 (l, k)
             for q in range(ts.size):
                 t = ts[q]
                 w = ws[q] * L
-                r, drx, dry, drdn = _seen_from(px, py, ax, ay, bx, by, nx, ny, t)
-                dr = (drx, dry)
-                lnr = np.log(r)
-                N0, N1 = 1.0 - t, t
-                for l in range(2):
-                    for k in range(2):
-                        dlk = 1.0 if l == k else 0.0
-                        tt = -ct / r * (drdn * (c12 * dlk + 2.0 * dr[l] * dr[k]) - c12 * (dr[l] * n_[k] - dr[k] * n_[l])) * w
-                        if with_G:
-                            u = cu * (-c34 * lnr * dlk + dr[l] * dr[k]) * w
+                # T in r = y − x itself (no square root): −ct/|r|² (c12 r·n δ + 2 (r·n) r r/|r|²
+                # − c12 (r n − n r))
+                rx, ry = ox + t * ex, oy + t * ey
+                rr = rx * rx + ry * ry
+                iq = 1.0 / rr
+                rn = rx * nx + ry * ny
+                f = -ct * iq * w
+                g = 2.0 * rn * iq
+                skew = c12 * (rx * ny - ry * nx)
+                v00 = c12 * rn + g * rx * rx
+                v11 = c12 * rn + g * ry * ry
+                v01 = g * rx * ry - skew
+                v10 = g * rx * ry + skew
+                f1 = f * t
+                f0 = f - f1
+                h00 += v00 * f0
+                h01 += v01 * f0
+                h10 += v10 * f0
+                h11 += v11 * f0
+                k00 += v00 * f1
+                k01 += v01 * f1
+                k10 += v10 * f1
+                k11 += v11 * f1
+                if with_G:
+                    lnr = 0.5 * np.log(rr)
+                    N0, N1 = 1.0 - t, t
+                    dr = (rx, ry)
+                    for l in range(2):
+                        for k in range(2):
+                            dlk = 1.0 if l == k else 0.0
+                            u = cu * (-c34 * lnr * dlk + dr[l] * dr[k] * iq) * w
                             G[2 * i + l, 4 * e + k] += u * N0
                             G[2 * i + l, 4 * e + 2 + k] += u * N1
-                        H[2 * i + l, 2 * j0 + k] += tt * N0
-                        H[2 * i + l, 2 * j1 + k] += tt * N1
+            H[2 * i, 2 * j0] += h00
+            H[2 * i, 2 * j0 + 1] += h01
+            H[2 * i + 1, 2 * j0] += h10
+            H[2 * i + 1, 2 * j0 + 1] += h11
+            H[2 * i, 2 * j1] += k00
+            H[2 * i, 2 * j1 + 1] += k01
+            H[2 * i + 1, 2 * j1] += k10
+            H[2 * i + 1, 2 * j1 + 1] += k11
     for i in range(N):
         for l in range(2):
             for k in range(2):
@@ -234,14 +264,21 @@ def _interior(points, nodes, nu, per_element, direct):
 
 
 def _double_layer(points, nodes, nu):
-    """S (3M, 2N) of `_interior` alone, the (c, k) components written out (the same S kernel with
-    its common factors taken once: what a cached shape builds at its samples, half the time)."""
+    """S (3M, 2N) of `_interior` alone, the (c, k) components written out (what a cached shape
+    builds at its samples, and the saddle refinement at its stencil points).
+
+    The same S kernel on the same quadrature points, written in r = y − x itself instead of r̂ and
+    |r|: every term is even in r̂, so 1/|r|² is the only inverse and no square root is taken
+    (with `FASTMATH`: 2.8 ms instead of 6.3 ms at 413 samples × 128 elements; equal to 1e-15).
+    With ν + (1 − 2ν)/2 = 1/2 and 2(1 − 2ν) − (1 − 4ν) = 1 the diagonal terms lose their ν.
+    """
     M = points.shape[0]
     N = nodes.shape[0]
     S = np.zeros((3 * M, 2 * N))
     cs = 2.0 / (4.0 * np.pi * (1.0 - nu))
     c12 = 1.0 - 2.0 * nu
     c14 = 1.0 - 4.0 * nu
+    nu2, nu4, c12x2 = 2.0 * nu, 4.0 * nu, 2.0 * c12
     geo = np.empty((N, 7))                     # ax, ay, bx, by, L, nx, ny of each element
     for e in range(N):
         geo[e, 0], geo[e, 1], geo[e, 2], geo[e, 3], geo[e, 4], geo[e, 5], geo[e, 6] = _element(nodes, e)
@@ -257,20 +294,26 @@ def _double_layer(points, nodes, nu):
                 ts, ws = GAUSS4_T, GAUSS4_W
             else:
                 ts, ws = _rule(px, py, ax, ay, bx, by, buf)
+            ex, ey = bx - ax, by - ay
+            ox, oy = ax - px, ay - py
             s00 = s01 = s10 = s11 = s20 = s21 = 0.0          # ∫ S N0 (component c, k)
             t00 = t01 = t10 = t11 = t20 = t21 = 0.0          # ∫ S N1
             for q in range(ts.size):
                 t = ts[q]
-                r, X, Y, dn = _seen_from(px, py, ax, ay, bx, by, a, b, t)
-                f = cs / (r * r) * ws[q] * L
-                XX, YY, XY = X * X, Y * Y, X * Y
-                v00 = 2.0 * dn * (c12 * X + 2.0 * nu * X - 4.0 * XX * X) + 4.0 * nu * a * XX + c12 * (2.0 * a * XX + 2.0 * a) - c14 * a
-                v01 = 2.0 * dn * (c12 * Y - 4.0 * XX * Y) + 4.0 * nu * a * XY + 2.0 * c12 * b * XX - c14 * b
-                v10 = 2.0 * dn * (c12 * X - 4.0 * YY * X) + 4.0 * nu * b * XY + 2.0 * c12 * a * YY - c14 * a
-                v11 = 2.0 * dn * (c12 * Y + 2.0 * nu * Y - 4.0 * YY * Y) + 4.0 * nu * b * YY + c12 * (2.0 * b * YY + 2.0 * b) - c14 * b
-                v20 = 2.0 * dn * (nu * Y - 4.0 * XX * Y) + 2.0 * nu * (a * XY + b * XX) + c12 * (2.0 * a * XY + b)
-                v21 = 2.0 * dn * (nu * X - 4.0 * X * YY) + 2.0 * nu * (a * YY + b * XY) + c12 * (2.0 * b * XY + a)
-                f0, f1 = f * (1.0 - t), f * t
+                rx, ry = ox + t * ex, oy + t * ey
+                iq = 1.0 / (rx * rx + ry * ry)                 # 1/r²
+                rn = (rx * a + ry * b) * iq
+                dnx, dny = rn * rx, rn * ry                    # (∂r/∂n) r̂x, (∂r/∂n) r̂y
+                ux, uy, uxy = rx * rx * iq, ry * ry * iq, rx * ry * iq      # r̂x², r̂y², r̂x r̂y
+                v00 = 2.0 * dnx - 8.0 * dnx * ux + 2.0 * a * ux + a
+                v01 = c12x2 * dny - 8.0 * dny * ux + nu4 * a * uxy + c12x2 * b * ux - c14 * b
+                v10 = c12x2 * dnx - 8.0 * dnx * uy + nu4 * b * uxy + c12x2 * a * uy - c14 * a
+                v11 = 2.0 * dny - 8.0 * dny * uy + 2.0 * b * uy + b
+                v20 = nu2 * dny - 8.0 * dny * ux + nu2 * (a * uxy + b * ux) + c12 * (2.0 * a * uxy + b)
+                v21 = nu2 * dnx - 8.0 * dnx * uy + nu2 * (a * uy + b * uxy) + c12 * (2.0 * b * uxy + a)
+                f = cs * iq * ws[q] * L
+                f1 = f * t
+                f0 = f - f1
                 s00 += v00 * f0
                 s01 += v01 * f0
                 s10 += v10 * f0
@@ -301,6 +344,10 @@ def _double_layer(points, nodes, nu):
 # Serial and threaded builds of the same kernels: launching threads costs more than a small
 # problem (a one-point interior evaluation took 20 ms threaded on a loaded machine, 20 µs serial).
 PARALLEL_WORK = 200_000         # (rows × elements) above which the threaded build is used
+# The hot kernels may fuse multiply-adds and reorder sums (round-off only: no assumption that
+# values are finite, no approximate functions); the S map at the samples took 3.0 ms with fused
+# multiply-adds alone, 2.8 ms with reordering too, 3.8 ms with neither.
+FASTMATH = {"contract", "arcp", "nsz", "reassoc"}
 
 
 def _twin(f, suffix):
@@ -311,12 +358,12 @@ def _twin(f, suffix):
     return g
 
 
-_assemble_serial = njit(cache=True)(_twin(_assemble, "_serial"))
-_assemble_parallel = njit(cache=True, parallel=True)(_twin(_assemble, "_parallel"))
+_assemble_serial = njit(cache=True, fastmath=FASTMATH)(_twin(_assemble, "_serial"))
+_assemble_parallel = njit(cache=True, parallel=True, fastmath=FASTMATH)(_twin(_assemble, "_parallel"))
 _interior_serial = njit(cache=True)(_twin(_interior, "_serial"))
 _interior_parallel = njit(cache=True, parallel=True)(_twin(_interior, "_parallel"))
-_double_layer_serial = njit(cache=True)(_twin(_double_layer, "_serial"))
-_double_layer_parallel = njit(cache=True, parallel=True)(_twin(_double_layer, "_parallel"))
+_double_layer_serial = njit(cache=True, fastmath=FASTMATH)(_twin(_double_layer, "_serial"))
+_double_layer_parallel = njit(cache=True, parallel=True, fastmath=FASTMATH)(_twin(_double_layer, "_parallel"))
 
 
 def assemble(nodes, nu, with_G: bool = True):
@@ -403,13 +450,15 @@ def load_rhs(nodes, pieces, traction, nu):
 
 
 def _load_stress(points, pieces, traction, nu):
-    """∫D t over the pieces at interior points: (M,3) [sxx, syy, sxy] (the direct term of Eq. 4–6)."""
+    """∫D t over the pieces at interior points: (M,3) [sxx, syy, sxy] (the direct term of Eq. 4–6).
+
+    D in r = y − x itself, as in `_double_layer`: (c12 (δki r̂j + δkj r̂i − δij r̂k) + 2 r̂i r̂j r̂k)/|r|
+    is odd in r̂, so r/|r|² and r r r/|r|⁴ take no square root.
+    """
     M, P = points.shape[0], pieces.shape[0]
     out = np.zeros((M, 3))
     cd = 1.0 / (4.0 * np.pi * (1.0 - nu))
     c12 = 1.0 - 2.0 * nu
-    ii = (0, 1, 0)
-    jj = (0, 1, 1)
     for p in prange(M):
         buf = np.empty((MAX_INTERVALS, 2))
         px, py = points[p, 0], points[p, 1]
@@ -419,26 +468,27 @@ def _load_stress(points, pieces, traction, nu):
             if L == 0.0:
                 continue
             ts, ws = _rule(px, py, ax, ay, bx, by, buf)
+            ex, ey = bx - ax, by - ay
+            ox, oy = ax - px, ay - py
+            t0, t1 = traction[e, 0], traction[e, 1]
+            sxx = syy = sxy = 0.0
             for q in range(ts.size):
                 t = ts[q]
-                w = ws[q] * L
-                r, drx, dry, _ = _seen_from(px, py, ax, ay, bx, by, 0.0, 0.0, t)
-                dr = (drx, dry)
-                for c in range(3):
-                    i, j = ii[c], jj[c]
-                    dij = 1.0 if i == j else 0.0
-                    acc = 0.0
-                    for k in range(2):
-                        dki = 1.0 if k == i else 0.0
-                        dkj = 1.0 if k == j else 0.0
-                        acc += cd / r * (c12 * (dki * dr[j] + dkj * dr[i] - dij * dr[k])
-                                         + 2.0 * dr[i] * dr[j] * dr[k]) * traction[e, k]
-                    out[p, c] += acc * w
+                rx, ry = ox + t * ex, oy + t * ey
+                iq = 1.0 / (rx * rx + ry * ry)
+                ux, uy = 2.0 * rx * rx * iq, 2.0 * ry * ry * iq
+                f = ws[q] * iq
+                sxx += ((c12 + ux) * rx * t0 + (ux - c12) * ry * t1) * f
+                syy += ((uy - c12) * rx * t0 + (c12 + uy) * ry * t1) * f
+                sxy += ((c12 + ux) * ry * t0 + (c12 + uy) * rx * t1) * f
+            out[p, 0] += cd * L * sxx
+            out[p, 1] += cd * L * syy
+            out[p, 2] += cd * L * sxy
     return out
 
 
-_load_stress_serial = njit(cache=True)(_twin(_load_stress, "_serial"))
-_load_stress_parallel = njit(cache=True, parallel=True)(_twin(_load_stress, "_parallel"))
+_load_stress_serial = njit(cache=True, fastmath=FASTMATH)(_twin(_load_stress, "_serial"))
+_load_stress_parallel = njit(cache=True, parallel=True, fastmath=FASTMATH)(_twin(_load_stress, "_parallel"))
 
 
 def load_stress(points, pieces, traction, nu):

@@ -71,21 +71,24 @@ def prepared(boundary: Boundary, d_eq: float, contacts: list[Contact], tolerance
         raise ValueError(f"contact {k} at {list(contacts[k].point)} lies {dist[k] / d_eq:.3g} d_eq "
                          f"({dist[k]:.3g} m) from the grain's outline, farther than the tolerance {tolerance} d_eq "
                          f"(d_eq = {d_eq:.3g} m); is it in the grain's frame (see pose=)?")
-    out = []
+    merged = []                                          # (force, width, fixed, arc length) per contact
+    fixed_of = np.array([c.fixed for c in contacts], dtype=bool)
     for fixed in (False, True):
-        idx = np.flatnonzero([c.fixed == fixed for c in contacts])
+        idx = np.flatnonzero(fixed_of == fixed)
         for group in _groups(s[idx], merge * P, P):
-            out.append(_merged([contacts[i] for i in idx[group]], s[idx[group]], P, boundary))
-    out.sort(key=lambda c: c[1])
-    if any(c.fixed for c, _ in out) and any(not c.fixed for c, _ in out):
-        ss = np.array([x for _, x in out])
-        fx = np.array([c.fixed for c, _ in out])
+            merged.append(_merged([contacts[i] for i in idx[group]], s[idx[group]], P))
+    merged.sort(key=lambda m: m[3])
+    ss = np.array([m[3] for m in merged])
+    fx = np.array([m[2] for m in merged])
+    if fx.any() and not fx.all():
         gap = np.mod(np.roll(ss, -1) - ss, P)
         clash = np.flatnonzero((gap < merge * P) & (fx != np.roll(fx, -1)))
         if len(clash):
             raise ValueError(f"a fixed support and a loaded contact meet at boundary arc length {ss[clash[0]]:.3g} m "
                              f"(closer than {merge} x perimeter); give one of them only.")
-    return _capped(out, P, fill)
+    points = boundary.point(ss)
+    return [Contact(point=(float(x), float(y)), force=f, width=w, fixed=fixed)
+            for (x, y), (f, _, fixed, _), w in zip(points, merged, _capped([m[1] for m in merged], ss, P, fill))]
 
 
 def _groups(s: np.ndarray, gap: float, P: float) -> list[np.ndarray]:
@@ -93,55 +96,53 @@ def _groups(s: np.ndarray, gap: float, P: float) -> list[np.ndarray]:
     n = len(s)
     if n == 0:
         return []
+    if n == 1:
+        return [np.zeros(1, dtype=np.int64)]
     order = np.argsort(s, kind="stable")
     ss = s[order]
     gaps = np.diff(np.append(ss, ss[0] + P))            # gaps[i]: from i to i+1, cyclic
     big = np.flatnonzero(gaps >= gap)
-    if n == 1:
-        return [order]
     if len(big) == 0:                                   # all within `gap` of each other round the outline
         return [order]
+    if len(big) == n:                                   # no two close (the common case): one each
+        return [order[i:i + 1] for i in range(n)]
     start = (big[0] + 1) % n
-    rolled = np.roll(np.arange(n), -start)
+    rolled = (np.arange(n) + start) % n                 # np.roll(arange(n), −start)
     unwrapped = ss[rolled].copy()
     unwrapped[unwrapped < unwrapped[0]] += P
     cuts = np.flatnonzero(np.diff(unwrapped) >= gap) + 1
     return [order[rolled[g]] for g in np.split(np.arange(n), cuts)]
 
 
-def _merged(members: list[Contact], s: np.ndarray, P: float, boundary: Boundary):
-    """One contact from a group (on the boundary) and its arc length."""
+def _merged(members: list[Contact], s: np.ndarray, P: float):
+    """One contact from a group (on the boundary): (force, width, fixed, arc length)."""
+    if len(members) == 1:
+        c = members[0]
+        width = None if c.width is None else (float(s[0]) + 0.5 * c.width) - (float(s[0]) - 0.5 * c.width)
+        return c.force, width, c.fixed, float(s[0]) % P
     s = s.copy()
     s[s < s[0] - 0.5 * P] += P                          # a group across s = 0: unwrapped about its first
     s[s > s[0] + 0.5 * P] -= P
     f = np.array([c.force for c in members])
     mag = np.hypot(f[:, 0], f[:, 1])
     w = mag / mag.sum() if mag.sum() > 0 else np.full(len(members), 1.0 / len(members))
-    at = float(np.dot(w, s)) if len(members) > 1 else float(s[0])
+    at = float(np.dot(w, s))
     widths = [c.width for c in members]
     if all(x is None for x in widths):
         width = None
     else:
         half = np.array([0.5 * (x or 0.0) for x in widths])
         width = float(np.max(s + half) - np.min(s - half))
-    at = float(np.mod(at, P))
-    point = boundary.point(at)[0]
-    return Contact(point=point, force=tuple(f.sum(axis=0)), width=width, fixed=members[0].fixed), at
+    force = f.sum(axis=0)
+    return (float(force[0]), float(force[1])), width, members[0].fixed, float(np.mod(at, P))
 
 
-def _capped(out, P: float, fill: float) -> list[Contact]:
-    """Given widths capped at fill × the gap to either neighbour (and below the perimeter)."""
-    if len(out) == 1:
-        c = out[0][0]
-        if c.width is not None and c.width > 0.5 * P:
-            return [Contact(c.point, c.force, 0.5 * P, c.fixed)]
-        return [c]
-    ss = np.array([x for _, x in out])
-    gap_next = np.mod(np.roll(ss, -1) - ss, P)
-    cap = fill * np.minimum(gap_next, np.roll(gap_next, 1))
-    res = []
-    for (c, _), limit in zip(out, cap):
-        if c.width is not None and c.width > limit:
-            c = Contact(c.point, c.force, float(limit), c.fixed)
-        res.append(c)
-    return res
+def _capped(widths: list, ss: np.ndarray, P: float, fill: float) -> list:
+    """Given widths capped at fill × the gap to either neighbour along the boundary (arc lengths ss,
+    sorted), and below half the perimeter."""
+    if len(widths) == 1:
+        w = widths[0]
+        return [0.5 * P if w is not None and w > 0.5 * P else w]
+    gap_next = np.mod(np.append(ss[1:], ss[0]) - ss, P)
+    cap = fill * np.minimum(gap_next, np.append(gap_next[-1], gap_next[:-1]))
+    return [float(limit) if w is not None and w > limit else w for w, limit in zip(widths, cap)]

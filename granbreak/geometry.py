@@ -6,6 +6,7 @@ from functools import cached_property
 
 import numpy as np
 import shapely
+from numba import njit
 
 CORNER_ANGLE = np.deg2rad(15.0)  # vertices turning less than this are samples of a smooth curve (or a
                                  # nearly straight cut): the mesh chords them instead of stopping there
@@ -162,6 +163,11 @@ class Boundary:
 
     def project_many(self, points) -> tuple[np.ndarray, np.ndarray]:
         """Arc lengths (K,) of the boundary points nearest to points (K,2), and the distances (K,)."""
+        pts = np.ascontiguousarray(points, dtype=float).reshape(-1, 2)
+        return _project(pts, self._closed, self.s_vertex)
+
+    def project_many_reference(self, points) -> tuple[np.ndarray, np.ndarray]:
+        """Plain-numpy twin of `project_many`, for the tests."""
         a, b = self._closed[:-1], self._closed[1:]
         ab = b - a
         ap = np.asarray(points, dtype=float)[:, None, :] - a[None]               # (K,n,2)
@@ -196,6 +202,15 @@ class Boundary:
         """(n+1,) prefix sums of the shoelace terms x_i y_{i+1} − x_{i+1} y_i."""
         a, b = self._closed[:-1], self._closed[1:]
         return np.concatenate([[0.0], np.cumsum(a[:, 0] * b[:, 1] - b[:, 0] * a[:, 1])])
+
+    @cached_property
+    def convex(self) -> bool:
+        """Whether the (CCW) polygon is convex: no vertex turns right by more than 1e-12 of the
+        largest turn."""
+        v = self.vertices
+        e_in, e_out = v - np.roll(v, 1, axis=0), np.roll(v, -1, axis=0) - v
+        turn = e_in[:, 0] * e_out[:, 1] - e_in[:, 1] * e_out[:, 0]
+        return bool(np.all(turn >= -1e-12 * np.abs(turn).max()))
 
     def turning(self) -> np.ndarray:
         """(n,) angle [rad] by which the tangent turns at each vertex (either way)."""
@@ -340,3 +355,28 @@ def _far_size(total, elements: int, period: float) -> float:
         else:
             hi = mid_h
     return hi
+
+
+@njit(cache=True)
+def _project(points, closed, s_vertex):
+    """`Boundary.project_many` in one pass over the edges per point (the numpy version built
+    (K, n, 2) arrays: 50 µs for 4 contacts on a 400-vertex outline, three times a check)."""
+    K, n = points.shape[0], closed.shape[0] - 1
+    s = np.empty(K)
+    dist = np.empty(K)
+    for p in range(K):
+        px, py = points[p, 0], points[p, 1]
+        best, arg, t_best = np.inf, 0, 0.0
+        for i in range(n):
+            ax, ay = closed[i, 0], closed[i, 1]
+            abx, aby = closed[i + 1, 0] - ax, closed[i + 1, 1] - ay
+            apx, apy = px - ax, py - ay
+            t = min(max((apx * abx + apy * aby) / (abx * abx + aby * aby), 0.0), 1.0)
+            dx, dy = apx - t * abx, apy - t * aby
+            d = np.sqrt(dx * dx + dy * dy)
+            if d < best:
+                best, arg, t_best = d, i, t
+        abx, aby = closed[arg + 1, 0] - closed[arg, 0], closed[arg + 1, 1] - closed[arg, 1]
+        s[p] = s_vertex[arg] + t_best * np.sqrt(abx * abx + aby * aby)
+        dist[p] = best
+    return s, dist

@@ -42,14 +42,14 @@ def _seg_dist(px, py, ax, ay, bx, by):
 def _intervals(px, py, ax, ay, bx, by, out):
     """Split [0,1] of segment ab until each piece is no longer than NEAR × its distance to p.
 
-    Writes (t0, t1) rows into out and returns how many. Returns 0 when the element is far
-    (one 6-point rule suffices).
+    Writes (t0, t1) rows into out[:MAX_INTERVALS] (its rows after those are the bisection's stack)
+    and returns how many. Returns 0 when the element is far (one 6-point rule suffices).
     """
     L = np.sqrt((bx - ax) ** 2 + (by - ay) ** 2)
     cx, cy = 0.5 * (ax + bx) - px, 0.5 * (ay + by) - py
     if L * FAR <= np.sqrt(cx * cx + cy * cy):
         return 0
-    stack = np.empty((2 * MAX_INTERVALS, 2))
+    stack = out[MAX_INTERVALS:]
     stack[0, 0], stack[0, 1] = 0.0, 1.0
     top = 1
     n = 0
@@ -71,18 +71,28 @@ def _intervals(px, py, ax, ay, bx, by, out):
 
 
 @njit(cache=True)
-def _rule(px, py, ax, ay, bx, by, buf):
-    """Quadrature points (t) and weights (in parameter) on [0,1] for segment ab seen from p."""
+def _workspace():
+    """Scratch arrays of `_rule`, one set per thread: the intervals and the bisection's stack
+    (3 MAX_INTERVALS, 2), the points and weights (2, 8 MAX_INTERVALS) (allocating them at every
+    near element cost more than integrating the pieces of the contact loads)."""
+    return np.empty((3 * MAX_INTERVALS, 2)), np.empty((2, GAUSS8_T.size * MAX_INTERVALS))
+
+
+@njit(cache=True)
+def _rule(px, py, ax, ay, bx, by, work):
+    """Quadrature points (t) and weights (in parameter) on [0,1] for segment ab seen from p
+    (work: `_workspace()`, which the returned arrays may be views of)."""
     L = np.sqrt((bx - ax) ** 2 + (by - ay) ** 2)
     cx, cy = 0.5 * (ax + bx) - px, 0.5 * (ay + by) - py
     if L * VERY_FAR <= np.sqrt(cx * cx + cy * cy):
         return GAUSS4_T, GAUSS4_W
+    buf, tw = work
     n = _intervals(px, py, ax, ay, bx, by, buf)
     if n == 0:
         return GAUSS6_T, GAUSS6_W
     m = GAUSS8_T.size
-    ts = np.empty(n * m)
-    ws = np.empty(n * m)
+    ts = tw[0, :n * m]
+    ws = tw[1, :n * m]
     for q in range(n):
         t0, t1 = buf[q, 0], buf[q, 1]
         for g in range(m):
@@ -124,7 +134,7 @@ def _assemble(nodes, nu, with_G):
     c34 = 3.0 - 4.0 * nu
     c12 = 1.0 - 2.0 * nu
     for i in prange(N):
-        buf = np.empty((MAX_INTERVALS, 2))
+        buf = _workspace()
         px, py = nodes[i, 0], nodes[i, 1]
         for e in range(N):
             j0, j1 = e, (e + 1) % N
@@ -226,7 +236,7 @@ def _interior(points, nodes, nu, per_element, direct):
     ii = (0, 1, 0)
     jj = (0, 1, 1)
     for p in prange(M):
-        buf = np.empty((MAX_INTERVALS, 2))
+        buf = _workspace()
         px, py = points[p, 0], points[p, 1]
         for e in range(N):
             j0, j1 = e, (e + 1) % N
@@ -284,7 +294,7 @@ def _double_layer(points, nodes, nu):
         geo[e, 0], geo[e, 1], geo[e, 2], geo[e, 3], geo[e, 4], geo[e, 5], geo[e, 6] = _element(nodes, e)
     far2 = VERY_FAR * VERY_FAR
     for p in prange(M):
-        buf = np.empty((MAX_INTERVALS, 2))
+        buf = _workspace()
         px, py = points[p, 0], points[p, 1]
         for e in range(N):
             j0, j1 = e, (e + 1) % N
@@ -413,7 +423,7 @@ def load_rhs(nodes, pieces, traction, nu):
     b = np.zeros(2 * N)
     cu = 1.0 / (8.0 * np.pi * (1.0 - nu))
     c34 = 3.0 - 4.0 * nu
-    buf = np.empty((MAX_INTERVALS, 2))
+    buf = _workspace()
     for i in range(N):
         px, py = nodes[i, 0], nodes[i, 1]
         for e in range(P):
@@ -460,7 +470,7 @@ def _load_stress(points, pieces, traction, nu):
     cd = 1.0 / (4.0 * np.pi * (1.0 - nu))
     c12 = 1.0 - 2.0 * nu
     for p in prange(M):
-        buf = np.empty((MAX_INTERVALS, 2))
+        buf = _workspace()
         px, py = points[p, 0], points[p, 1]
         for e in range(P):
             ax, ay, bx, by = pieces[e, 0], pieces[e, 1], pieces[e, 2], pieces[e, 3]

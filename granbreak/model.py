@@ -273,7 +273,7 @@ class BreakageModel:
             return Verdict(broken=False, load_factor=eps / top if top > 0 else np.inf, residual=a.residual,
                            screened=True, reason="holds" if top > 0 else "only_chips")
         tree = criterion.forest(edges, len(pts))
-        cut = _Cutter(v, grid, values, tree, mask, cpts, radius, m.min_fragment)
+        cut = _Cutter(v, grid, values, tree, mask, cpts, radius, m.min_fragment, *_outline(a.op, v))
         chosen, lines = [], []
         for j in joins:                          # decreasing level
             if chosen and j.level < m.lam * chosen[0].level:
@@ -334,16 +334,14 @@ class _Cutter:
     (on 28 test grains, 2 of them broke at grid 24 through a join that at grid 32 chips).
     """
 
-    def __init__(self, v, grid, values, tree, mask, cpts, radius, min_fragment):
+    def __init__(self, v, grid, values, tree, mask, cpts, radius, min_fragment, boundary=None, d_eq=None):
         self.v, self.grid, self.values, self.tree, self.mask = v, grid, values, tree, mask
         self.cpts, self.radius = cpts, radius
         self.min_piece = max(min_fragment, 1e-6)
-        self.reach = 0.05 * equivalent_diameter(v)      # lines are extended this far past the boundary
+        self.reach = 0.05 * (equivalent_diameter(v) if d_eq is None else d_eq)   # lines reach this past the boundary
         self._slopes = None
-        bd = Boundary(v)
-        e_in, e_out = v - np.roll(v, 1, axis=0), np.roll(v, -1, axis=0) - v
-        turn = e_in[:, 0] * e_out[:, 1] - e_in[:, 1] * e_out[:, 0]
-        self._convex = bd if np.all(turn >= -1e-12 * np.abs(turn).max()) else None
+        bd = Boundary(v) if boundary is None else boundary          # (a cached shape's, with v its vertices)
+        self._convex = bd if bd.convex else None
         self._s = bd.project_many(cpts)[0] if self._convex is not None and len(cpts) else None
 
     def __call__(self, join, trace: bool):
@@ -407,6 +405,13 @@ def _cut(verdict: Verdict, v, lines, min_fragment: float):
     verdict.fragments = fragments.split(v, lines, min_area=max(min_fragment, 1e-3) * area(v))
     if len(verdict.fragments) < 2:
         verdict.broken, verdict.reason, verdict.load_factor, verdict.fragments = False, "only_chips", np.inf, []
+
+
+def _outline(op, v):
+    """(Boundary, d_eq) of an operator whose vertices are v, else (None, None)."""
+    if op.vertices is v or (op.vertices.shape == v.shape and np.array_equal(op.vertices, v)):
+        return op.boundary, op.d_eq
+    return None, None
 
 
 def _enough_samples(grid, n: int):

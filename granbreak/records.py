@@ -56,6 +56,19 @@ def strength(d, eps: float, b: float = 0.0, d_ref: float | None = None, weibull_
     return e
 
 
+_NUMBERS = (float, int, np.floating, np.integer)
+
+
+def _pair(x):
+    """x as a tuple of two floats when it is a pair of plain numbers (a contact's common case, checked
+    in 1 µs instead of numpy's 10), else None."""
+    if isinstance(x, np.ndarray):
+        return (float(x[0]), float(x[1])) if x.shape == (2,) and x.dtype.kind in "fiu" else None
+    if isinstance(x, (tuple, list)) and len(x) == 2 and isinstance(x[0], _NUMBERS) and isinstance(x[1], _NUMBERS):
+        return float(x[0]), float(x[1])
+    return None
+
+
 @dataclass(frozen=True)
 class Contact:
     """A contact on a particle boundary.
@@ -72,13 +85,15 @@ class Contact:
     fixed: bool = False
 
     def __post_init__(self):
-        p = np.asarray(self.point, dtype=float).reshape(-1)
-        f = np.asarray(self.force, dtype=float).reshape(-1)
-        if p.shape != (2,) or f.shape != (2,):
-            raise ValueError(f"Contact point and force must be 2-vectors, got {self.point!r}, {self.force!r}.")
-        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(f))):
+        p, f = _pair(self.point), _pair(self.force)     # two plain numbers each: without numpy
+        if p is None or f is None:
+            p = np.asarray(self.point, dtype=float).reshape(-1)
+            f = np.asarray(self.force, dtype=float).reshape(-1)
+            if p.shape != (2,) or f.shape != (2,):
+                raise ValueError(f"Contact point and force must be 2-vectors, got {self.point!r}, {self.force!r}.")
+        if not all(math.isfinite(x) for x in (*p, *f)):
             raise ValueError(f"Contact point and force must be finite, got point={p}, force={f}.")
-        if self.width is not None and not (np.isfinite(self.width) and self.width > 0):
+        if self.width is not None and not (math.isfinite(self.width) and self.width > 0):
             raise ValueError(f"Contact width must be a positive length or None, got {self.width!r}.")
         object.__setattr__(self, "point", (float(p[0]), float(p[1])))
         object.__setattr__(self, "force", (float(f[0]), float(f[1])))

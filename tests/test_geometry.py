@@ -90,3 +90,22 @@ def test_cut_face_with_a_micro_spike_is_cleaned_not_refused():
     clean = geometry.as_polygon(geometry.ccw_ring(ring))
     assert len(clean) == len(ring) - 1
     assert geometry.area(clean) == pytest.approx(geometry.area(ring), rel=1e-10)
+
+
+def test_projection_onto_the_outline_equals_its_numpy_twin_and_a_square_by_hand():
+    sq = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]])
+    s, d = Boundary(sq).project_many([[1.0, -0.5], [2.5, 1.5], [1.0, 1.9], [-1.0, -1.0]])
+    np.testing.assert_allclose(s, [1.0, 3.5, 5.0, 0.0], atol=1e-15)
+    np.testing.assert_allclose(d, [0.5, 0.5, 0.1, np.sqrt(2.0)], atol=1e-15)
+    rng = np.random.default_rng(3)
+    v = ellipse_polygon(300, 2.5, d=1.0)
+    pts = rng.uniform(-1.2, 1.2, size=(200, 2))
+    b = Boundary(v)
+    for got, want in zip(b.project_many(pts), b.project_many_reference(pts)):
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-14)
+
+
+def test_convex_flag_of_a_square_and_a_notched_square():
+    sq = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]])
+    notched = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [1.0, 1.0], [0.0, 2.0]])
+    assert Boundary(sq).convex and not Boundary(notched).convex

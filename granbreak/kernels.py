@@ -25,6 +25,11 @@ VERY_FAR = 6.0   # element length below distance / VERY_FAR: one 4-point rule (e
 FAR = 2.5        # below distance / FAR: one 6-point rule (error < 1e-8)
 NEAR = 0.5       # otherwise it is bisected until each piece is no longer than NEAR x its distance
 MAX_INTERVALS = 256
+# The hot kernels may fuse multiply-adds and reorder sums (round-off only: no assumption that values
+# are finite, no approximate functions); their error model is numpy's (a division by zero would give
+# inf instead of raising: the check kept the element loop from being vectorised). The S map at the
+# samples took 3.0 ms with fused multiply-adds alone, 2.8 ms with reordering too, 3.8 ms with neither.
+FASTMATH = {"contract", "arcp", "nsz", "reassoc"}
 
 
 @njit(cache=True)
@@ -273,14 +278,36 @@ def _interior(points, nodes, nu, per_element, direct):
     return D, S
 
 
-def _double_layer(points, nodes, nu):
-    """S (3M, 2N) of `_interior` alone, the (c, k) components written out (what a cached shape
-    builds at its samples, and the saddle refinement at its stencil points).
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def _s_terms(rx, ry, a, b, nu, c12, c14):
+    """The S kernel (Eq. 6, μ = 1, without its factor 2/(4π(1−ν))) at r = y − x (rx, ry) for the
+    normal (a, b): 1/|r|² and the six (c, k) components |r|² S_kc, c ∈ (xx, yy, xy), k ∈ (x, y).
 
-    The same S kernel on the same quadrature points, written in r = y − x itself instead of r̂ and
-    |r|: every term is even in r̂, so 1/|r|² is the only inverse and no square root is taken
-    (with `FASTMATH`: 2.8 ms instead of 6.3 ms at 413 samples × 128 elements; equal to 1e-15).
-    With ν + (1 − 2ν)/2 = 1/2 and 2(1 − 2ν) − (1 − 4ν) = 1 the diagonal terms lose their ν.
+    Written in r itself instead of r̂ and |r|: every term is even in r̂, so 1/|r|² is the only inverse
+    and no square root is taken; with ν + (1 − 2ν)/2 = 1/2 and 2(1 − 2ν) − (1 − 4ν) = 1 the diagonal
+    terms lose their ν.
+    """
+    iq = 1.0 / (rx * rx + ry * ry)
+    rn = (rx * a + ry * b) * iq
+    dnx, dny = rn * rx, rn * ry                              # (∂r/∂n) r̂x, (∂r/∂n) r̂y
+    ux, uy, uxy = rx * rx * iq, ry * ry * iq, rx * ry * iq   # r̂x², r̂y², r̂x r̂y
+    v00 = 2.0 * dnx - 8.0 * dnx * ux + 2.0 * a * ux + a
+    v01 = 2.0 * c12 * dny - 8.0 * dny * ux + 4.0 * nu * a * uxy + 2.0 * c12 * b * ux - c14 * b
+    v10 = 2.0 * c12 * dnx - 8.0 * dnx * uy + 4.0 * nu * b * uxy + 2.0 * c12 * a * uy - c14 * a
+    v11 = 2.0 * dny - 8.0 * dny * uy + 2.0 * b * uy + b
+    v20 = 2.0 * nu * dny - 8.0 * dny * ux + 2.0 * nu * (a * uxy + b * ux) + c12 * (2.0 * a * uxy + b)
+    v21 = 2.0 * nu * dnx - 8.0 * dnx * uy + 2.0 * nu * (a * uy + b * uxy) + c12 * (2.0 * b * uxy + a)
+    return iq, v00, v01, v10, v11, v20, v21
+
+
+def _double_layer(points, nodes, nu):
+    """S (3M, 2N) of `_interior` alone (what a cached shape builds at its samples, and the saddle
+    refinement at its stencil points): the same kernel on the same quadrature points.
+
+    Per point, every element first by `_rule`'s far case (the 4-point rule) in a loop over the
+    elements that the compiler vectorises, then the few near ones again by `_rule`; the kernel in
+    r itself (`_s_terms`). At 413 samples × 128 elements: 1.3 ms, where the per-element loop with
+    r̂ and |r| took 6.3 ms (equal to 1e-15).
     """
     M = points.shape[0]
     N = nodes.shape[0]
@@ -288,76 +315,81 @@ def _double_layer(points, nodes, nu):
     cs = 2.0 / (4.0 * np.pi * (1.0 - nu))
     c12 = 1.0 - 2.0 * nu
     c14 = 1.0 - 4.0 * nu
-    nu2, nu4, c12x2 = 2.0 * nu, 4.0 * nu, 2.0 * c12
+    G = GAUSS4_T.size
     geo = np.empty((N, 7))                     # ax, ay, bx, by, L, nx, ny of each element
+    gx, gy, gw = np.empty((G, N)), np.empty((G, N)), np.empty((G, N))     # far rule: points, weights
+    mx, my, near2 = np.empty(N), np.empty(N), np.empty(N)                  # midpoints, (VERY_FAR L)²
     for e in range(N):
         geo[e, 0], geo[e, 1], geo[e, 2], geo[e, 3], geo[e, 4], geo[e, 5], geo[e, 6] = _element(nodes, e)
-    far2 = VERY_FAR * VERY_FAR
+        ax, ay, bx, by, L = geo[e, 0], geo[e, 1], geo[e, 2], geo[e, 3], geo[e, 4]
+        for q in range(G):
+            gx[q, e] = ax + GAUSS4_T[q] * (bx - ax)
+            gy[q, e] = ay + GAUSS4_T[q] * (by - ay)
+            gw[q, e] = cs * GAUSS4_W[q] * L
+        mx[e], my[e] = 0.5 * (ax + bx), 0.5 * (ay + by)
+        near2[e] = (VERY_FAR * L) ** 2
+    nx, ny = geo[:, 5].copy(), geo[:, 6].copy()
     for p in prange(M):
-        buf = _workspace()
+        work = _workspace()
+        acc = np.zeros((12, N))                # ∫ S N0 (c, k) in rows 2c + k, ∫ S N1 in rows 6 + 2c + k
         px, py = points[p, 0], points[p, 1]
-        for e in range(N):
-            j0, j1 = e, (e + 1) % N
+        for q in range(G):
+            tq = GAUSS4_T[q]
+            for e in range(N):
+                iq, v00, v01, v10, v11, v20, v21 = _s_terms(gx[q, e] - px, gy[q, e] - py, nx[e], ny[e], nu, c12, c14)
+                f = gw[q, e] * iq
+                f1 = f * tq
+                f0 = f - f1
+                acc[0, e] += v00 * f0
+                acc[1, e] += v01 * f0
+                acc[2, e] += v10 * f0
+                acc[3, e] += v11 * f0
+                acc[4, e] += v20 * f0
+                acc[5, e] += v21 * f0
+                acc[6, e] += v00 * f1
+                acc[7, e] += v01 * f1
+                acc[8, e] += v10 * f1
+                acc[9, e] += v11 * f1
+                acc[10, e] += v20 * f1
+                acc[11, e] += v21 * f1
+        for e in range(N):                     # the near elements again, by their own rule
+            cx, cy = mx[e] - px, my[e] - py
+            if near2[e] <= cx * cx + cy * cy:
+                continue
             ax, ay, bx, by, L, a, b = geo[e, 0], geo[e, 1], geo[e, 2], geo[e, 3], geo[e, 4], geo[e, 5], geo[e, 6]
-            cx, cy = 0.5 * (ax + bx) - px, 0.5 * (ay + by) - py
-            if L * L * far2 <= cx * cx + cy * cy:       # `_rule`'s far case, without its square roots
-                ts, ws = GAUSS4_T, GAUSS4_W
-            else:
-                ts, ws = _rule(px, py, ax, ay, bx, by, buf)
-            ex, ey = bx - ax, by - ay
-            ox, oy = ax - px, ay - py
-            s00 = s01 = s10 = s11 = s20 = s21 = 0.0          # ∫ S N0 (component c, k)
-            t00 = t01 = t10 = t11 = t20 = t21 = 0.0          # ∫ S N1
+            ts, ws = _rule(px, py, ax, ay, bx, by, work)
+            acc[:, e] = 0.0
             for q in range(ts.size):
                 t = ts[q]
-                rx, ry = ox + t * ex, oy + t * ey
-                iq = 1.0 / (rx * rx + ry * ry)                 # 1/r²
-                rn = (rx * a + ry * b) * iq
-                dnx, dny = rn * rx, rn * ry                    # (∂r/∂n) r̂x, (∂r/∂n) r̂y
-                ux, uy, uxy = rx * rx * iq, ry * ry * iq, rx * ry * iq      # r̂x², r̂y², r̂x r̂y
-                v00 = 2.0 * dnx - 8.0 * dnx * ux + 2.0 * a * ux + a
-                v01 = c12x2 * dny - 8.0 * dny * ux + nu4 * a * uxy + c12x2 * b * ux - c14 * b
-                v10 = c12x2 * dnx - 8.0 * dnx * uy + nu4 * b * uxy + c12x2 * a * uy - c14 * a
-                v11 = 2.0 * dny - 8.0 * dny * uy + 2.0 * b * uy + b
-                v20 = nu2 * dny - 8.0 * dny * ux + nu2 * (a * uxy + b * ux) + c12 * (2.0 * a * uxy + b)
-                v21 = nu2 * dnx - 8.0 * dnx * uy + nu2 * (a * uy + b * uxy) + c12 * (2.0 * b * uxy + a)
-                f = cs * iq * ws[q] * L
+                iq, v00, v01, v10, v11, v20, v21 = _s_terms(ax + t * (bx - ax) - px, ay + t * (by - ay) - py,
+                                                            a, b, nu, c12, c14)
+                f = cs * ws[q] * L * iq
                 f1 = f * t
                 f0 = f - f1
-                s00 += v00 * f0
-                s01 += v01 * f0
-                s10 += v10 * f0
-                s11 += v11 * f0
-                s20 += v20 * f0
-                s21 += v21 * f0
-                t00 += v00 * f1
-                t01 += v01 * f1
-                t10 += v10 * f1
-                t11 += v11 * f1
-                t20 += v20 * f1
-                t21 += v21 * f1
-            S[3 * p, 2 * j0] += s00
-            S[3 * p, 2 * j0 + 1] += s01
-            S[3 * p + 1, 2 * j0] += s10
-            S[3 * p + 1, 2 * j0 + 1] += s11
-            S[3 * p + 2, 2 * j0] += s20
-            S[3 * p + 2, 2 * j0 + 1] += s21
-            S[3 * p, 2 * j1] += t00
-            S[3 * p, 2 * j1 + 1] += t01
-            S[3 * p + 1, 2 * j1] += t10
-            S[3 * p + 1, 2 * j1 + 1] += t11
-            S[3 * p + 2, 2 * j1] += t20
-            S[3 * p + 2, 2 * j1 + 1] += t21
+                acc[0, e] += v00 * f0
+                acc[1, e] += v01 * f0
+                acc[2, e] += v10 * f0
+                acc[3, e] += v11 * f0
+                acc[4, e] += v20 * f0
+                acc[5, e] += v21 * f0
+                acc[6, e] += v00 * f1
+                acc[7, e] += v01 * f1
+                acc[8, e] += v10 * f1
+                acc[9, e] += v11 * f1
+                acc[10, e] += v20 * f1
+                acc[11, e] += v21 * f1
+        for e in range(N):
+            j0, j1 = e, (e + 1) % N
+            for c in range(3):
+                for k in range(2):
+                    S[3 * p + c, 2 * j0 + k] += acc[2 * c + k, e]
+                    S[3 * p + c, 2 * j1 + k] += acc[6 + 2 * c + k, e]
     return S
 
 
 # Serial and threaded builds of the same kernels: launching threads costs more than a small
 # problem (a one-point interior evaluation took 20 ms threaded on a loaded machine, 20 µs serial).
 PARALLEL_WORK = 200_000         # (rows × elements) above which the threaded build is used
-# The hot kernels may fuse multiply-adds and reorder sums (round-off only: no assumption that
-# values are finite, no approximate functions); the S map at the samples took 3.0 ms with fused
-# multiply-adds alone, 2.8 ms with reordering too, 3.8 ms with neither.
-FASTMATH = {"contract", "arcp", "nsz", "reassoc"}
 
 
 def _twin(f, suffix):
@@ -372,8 +404,9 @@ _assemble_serial = njit(cache=True, fastmath=FASTMATH)(_twin(_assemble, "_serial
 _assemble_parallel = njit(cache=True, parallel=True, fastmath=FASTMATH)(_twin(_assemble, "_parallel"))
 _interior_serial = njit(cache=True)(_twin(_interior, "_serial"))
 _interior_parallel = njit(cache=True, parallel=True)(_twin(_interior, "_parallel"))
-_double_layer_serial = njit(cache=True, fastmath=FASTMATH)(_twin(_double_layer, "_serial"))
-_double_layer_parallel = njit(cache=True, parallel=True, fastmath=FASTMATH)(_twin(_double_layer, "_parallel"))
+_double_layer_serial = njit(cache=True, fastmath=FASTMATH, error_model="numpy")(_twin(_double_layer, "_serial"))
+_double_layer_parallel = njit(cache=True, parallel=True, fastmath=FASTMATH,
+                              error_model="numpy")(_twin(_double_layer, "_parallel"))
 
 
 def assemble(nodes, nu, with_G: bool = True):

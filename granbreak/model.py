@@ -49,14 +49,17 @@ class _Shape:
     """
 
     def __init__(self, vertices, nu, plane, elements, grid):
-        self.op = bem.Operator(vertices, nu, plane, elements, eager_G=False)
+        """vertices: validated (`_centred`)."""
+        self.op = bem.Operator(vertices, nu, plane, elements, eager_G=False, validated=True)
         self.grid = sample_grid(self.op.vertices, grid)
         self._S = None
 
     def stress(self, analysis) -> np.ndarray:
         """(M,3) stress at the samples."""
         if self._S is None:
-            self._S = self.op.interior_maps(self.grid.points, direct=False)[1]
+            # the samples lie at least h/10 inside (`sample_grid`), far beyond bem.NEAR_BOUNDARY:
+            # Operator.check_points would return them as they are (0.3-1 ms a shape for nothing)
+            self._S = self.op.interior_maps(self.grid.points, direct=False, clear=True)[1]
         return analysis.direct(self.grid.points) - (self._S @ analysis.u.reshape(-1)).reshape(-1, 3)
 
     @property

@@ -493,45 +493,85 @@ def load_rhs(nodes, pieces, traction, nu):
 
 
 def _load_stress(points, pieces, traction, nu):
-    """∫D t over the pieces at interior points: (M,3) [sxx, syy, sxy] (the direct term of Eq. 4–6).
+    """∫D t over the pieces at interior points: (M,3) [sxx, syy, sxy] (the direct term of Eq. 4–6),
+    integrated in closed form.
 
-    D in r = y − x itself, as in `_double_layer`: (c12 (δki r̂j + δkj r̂i − δij r̂k) + 2 r̂i r̂j r̂k)/|r|
-    is odd in r̂, so r/|r|² and r r r/|r|⁴ take no square root.
+    A constant traction t on a straight piece from A, tangent τ, length L, seen from x: with
+    r = u τ + h ν (u along the piece from u0 = (A − x)·τ to u0 + L, h = (A − x)·ν), D t integrates to
+    c12 (t ⊗ I1 + I1 ⊗ t − (I1·t) I) + 2 I3·t over I1 = ∫ r/|r|² du = ½ ln(ρ1/ρ0) τ + θ ν and
+    I3 = ∫ r⊗r⊗r/|r|⁴ du (its coefficients K30 … K03 below), θ the angle the piece subtends at x.
+    One evaluation per piece and point, where the adaptive quadrature took up to 20 intervals of
+    8 points for a sample near a long contact (0.2 ms a check instead of 0.05 ms); it agrees with
+    that quadrature to its tolerance (1e-9).
     """
     M, P = points.shape[0], pieces.shape[0]
     out = np.zeros((M, 3))
     cd = 1.0 / (4.0 * np.pi * (1.0 - nu))
     c12 = 1.0 - 2.0 * nu
     for p in prange(M):
-        buf = _workspace()
+        px, py = points[p, 0], points[p, 1]
+        sxx = syy = sxy = 0.0
+        for e in range(P):
+            ax, ay, bx, by = pieces[e, 0], pieces[e, 1], pieces[e, 2], pieces[e, 3]
+            L = np.sqrt((bx - ax) ** 2 + (by - ay) ** 2)
+            if L == 0.0:
+                continue
+            tx, ty = (bx - ax) / L, (by - ay) / L            # τ; ν = (−τy, τx)
+            dx, dy = ax - px, ay - py
+            u0 = dx * tx + dy * ty
+            u1 = u0 + L
+            h = -dx * ty + dy * tx
+            rho0, rho1 = u0 * u0 + h * h, u1 * u1 + h * h
+            theta = np.arctan2(h * L, h * h + u0 * u1)       # ∫ h/ρ du
+            A1 = 0.5 * np.log(rho1 / rho0)                   # ∫ u/ρ du
+            q = 0.5 * h * h * (1.0 / rho1 - 1.0 / rho0)
+            w = 0.5 * h * (u1 / rho1 - u0 / rho0)
+            K30, K21, K12, K03 = A1 + q, 0.5 * theta - w, -q, 0.5 * theta + w    # ∫ u^a h^b/ρ² du
+            gt = traction[e, 0] * tx + traction[e, 1] * ty      # t·τ, t·ν
+            gn = -traction[e, 0] * ty + traction[e, 1] * tx
+            i1x, i1y = A1 * tx - theta * ty, A1 * ty + theta * tx
+            i1t = A1 * gt + theta * gn
+            c_tt, c_tn, c_nn = K30 * gt + K21 * gn, K21 * gt + K12 * gn, K12 * gt + K03 * gn
+            nx, ny = -ty, tx
+            sxx += c12 * (2.0 * traction[e, 0] * i1x - i1t) + 2.0 * (c_tt * tx * tx + 2.0 * c_tn * tx * nx + c_nn * nx * nx)
+            syy += c12 * (2.0 * traction[e, 1] * i1y - i1t) + 2.0 * (c_tt * ty * ty + 2.0 * c_tn * ty * ny + c_nn * ny * ny)
+            sxy += (c12 * (traction[e, 0] * i1y + traction[e, 1] * i1x)
+                    + 2.0 * (c_tt * tx * ty + c_tn * (tx * ny + nx * ty) + c_nn * nx * ny))
+        out[p, 0], out[p, 1], out[p, 2] = cd * sxx, cd * syy, cd * sxy
+    return out
+
+
+def _load_stress_quadrature(points, pieces, traction, nu):
+    """`_load_stress` by the adaptive quadrature of the element kernels (`_rule`), for the tests."""
+    M, P = points.shape[0], pieces.shape[0]
+    out = np.zeros((M, 3))
+    cd = 1.0 / (4.0 * np.pi * (1.0 - nu))
+    c12 = 1.0 - 2.0 * nu
+    work = _workspace()
+    for p in range(M):
         px, py = points[p, 0], points[p, 1]
         for e in range(P):
             ax, ay, bx, by = pieces[e, 0], pieces[e, 1], pieces[e, 2], pieces[e, 3]
             L = np.sqrt((bx - ax) ** 2 + (by - ay) ** 2)
             if L == 0.0:
                 continue
-            ts, ws = _rule(px, py, ax, ay, bx, by, buf)
-            ex, ey = bx - ax, by - ay
-            ox, oy = ax - px, ay - py
+            ts, ws = _rule(px, py, ax, ay, bx, by, work)
             t0, t1 = traction[e, 0], traction[e, 1]
-            sxx = syy = sxy = 0.0
             for q in range(ts.size):
-                t = ts[q]
-                rx, ry = ox + t * ex, oy + t * ey
+                rx, ry = ax + ts[q] * (bx - ax) - px, ay + ts[q] * (by - ay) - py
                 iq = 1.0 / (rx * rx + ry * ry)
                 ux, uy = 2.0 * rx * rx * iq, 2.0 * ry * ry * iq
-                f = ws[q] * iq
-                sxx += ((c12 + ux) * rx * t0 + (ux - c12) * ry * t1) * f
-                syy += ((uy - c12) * rx * t0 + (c12 + uy) * ry * t1) * f
-                sxy += ((c12 + ux) * ry * t0 + (c12 + uy) * rx * t1) * f
-            out[p, 0] += cd * L * sxx
-            out[p, 1] += cd * L * syy
-            out[p, 2] += cd * L * sxy
+                f = cd * L * ws[q] * iq
+                out[p, 0] += ((c12 + ux) * rx * t0 + (ux - c12) * ry * t1) * f
+                out[p, 1] += ((uy - c12) * rx * t0 + (c12 + uy) * ry * t1) * f
+                out[p, 2] += ((c12 + ux) * ry * t0 + (c12 + uy) * rx * t1) * f
     return out
 
 
-_load_stress_serial = njit(cache=True, fastmath=FASTMATH)(_twin(_load_stress, "_serial"))
-_load_stress_parallel = njit(cache=True, parallel=True, fastmath=FASTMATH)(_twin(_load_stress, "_parallel"))
+_load_stress_serial = njit(cache=True, fastmath=FASTMATH, error_model="numpy")(_twin(_load_stress, "_serial"))
+load_stress_quadrature = njit(cache=True)(_load_stress_quadrature)
+_load_stress_parallel = njit(cache=True, parallel=True, fastmath=FASTMATH,
+                             error_model="numpy")(_twin(_load_stress, "_parallel"))
 
 
 def load_stress(points, pieces, traction, nu):

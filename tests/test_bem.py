@@ -260,8 +260,9 @@ def test_piece_load_kernels_equal_the_element_kernels_on_whole_elements():
                                atol=1e-12 * np.abs(rhs).max())
     pts = np.array([[0.5, 0.5], [1.5, 0.3], [0.2, 1.7], [0.95, 0.95]])
     D, _ = op.interior_maps(pts, per_element=True)
+    # the closed form against the elements' adaptive quadrature (its tolerance ~1e-9)
     np.testing.assert_allclose(kernels.load_stress(pts, pieces, t[loaded], op.nu),
-                               (D @ t.reshape(-1)).reshape(-1, 3), rtol=1e-12, atol=1e-12)
+                               (D @ t.reshape(-1)).reshape(-1, 3), rtol=1e-9, atol=1e-10)
 
 
 @pytest.mark.parametrize("offset", [0.0, 0.25, 0.5])

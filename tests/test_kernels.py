@@ -139,3 +139,24 @@ def test_double_layer_kernel_equals_the_interior_kernel():
     D0, S0 = kernels.interior(pts, NODES, 0.3, direct=False)
     assert D0.shape == (3 * len(pts), 0)
     np.testing.assert_allclose(S0, S, rtol=1e-12, atol=1e-13 * np.abs(S).max())
+
+
+def test_piece_direct_term_in_closed_form_equals_quadrature_of_eq_5():
+    """∫D t over straight pieces (closed form) against quad of Eq. 5, at points far from, near to,
+    beside the line of, and very close to a piece; and against the kernels' adaptive quadrature."""
+    nu = 0.3
+    pieces = np.array([[0.0, 0.0, 1.0, 0.1], [1.3, 0.9, 0.4, 1.2], [-0.2, 0.6, 0.0, 0.0]])
+    traction = np.array([[0.3, -1.0], [1.0, 0.5], [-0.4, 0.2]])
+    pts = np.array([[0.5, 0.5], [0.5, 0.06], [1.5, 0.15], [0.02, 0.05], [0.45, 0.0451], [3.0, -2.0]])
+    got = kernels.load_stress(pts, pieces, traction, nu)
+    ref = np.zeros_like(got)
+    for p, x in enumerate(pts):
+        for (ax, ay, bx, by), t in zip(pieces, traction):
+            a, b = np.array([ax, ay]), np.array([bx, by])
+            L = np.linalg.norm(b - a)
+            for c, (i, j) in enumerate([(0, 0), (1, 1), (0, 1)]):
+                f = lambda s: np.einsum("k,k->", D(x, a + s * (b - a), nu)[:, i, j], t) * L
+                ref[p, c] += quad(f, 0, 1, limit=400, epsabs=1e-13, epsrel=1e-12, points=[0.45])[0]
+    np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-11 * np.abs(ref).max())
+    np.testing.assert_allclose(got, kernels.load_stress_quadrature(pts, pieces, traction, nu), rtol=1e-8,
+                               atol=1e-10 * np.abs(ref).max())

@@ -444,9 +444,53 @@ def interior(points, nodes, nu, per_element: bool = False, direct: bool = True):
 # term ∫D t of Somigliana's identity at interior points.
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def load_rhs(nodes, pieces, traction, nu):
-    """∫U t over the pieces at the collocation nodes: (2N,).
+    """∫U t over the pieces at the collocation nodes: (2N,), in closed form.
+
+    pieces (P,4) straight segments (ax, ay, bx, by) on the boundary, traction (P,2) constant on
+    each. With r = u τ + h ν as in `_load_stress`: ∫ ln|r| du = [½ u ln ρ]_{u0}^{u1} − L + h θ and
+    ∫ r̂⊗r̂ du = (L − hθ) ττ + h ½ ln(ρ1/ρ0) (τν + ντ) + hθ νν; a node on a piece (h = 0, an end
+    or inside) is the log singularity's own limit, u ln|u| → 0 (the quadrature this replaces
+    split such a piece there and integrated each part analytically; elsewhere it agrees with it
+    to its tolerance).
+    """
+    N, P = nodes.shape[0], pieces.shape[0]
+    b = np.zeros(2 * N)
+    cu = 1.0 / (8.0 * np.pi * (1.0 - nu))
+    c34 = 3.0 - 4.0 * nu
+    for e in range(P):
+        ax, ay, bx, by = pieces[e, 0], pieces[e, 1], pieces[e, 2], pieces[e, 3]
+        L = np.sqrt((bx - ax) ** 2 + (by - ay) ** 2)
+        if L == 0.0:
+            continue
+        tx, ty = (bx - ax) / L, (by - ay) / L
+        nx, ny = -ty, tx
+        t0, t1 = traction[e, 0], traction[e, 1]
+        gt, gn = t0 * tx + t1 * ty, t0 * nx + t1 * ny          # t·τ, t·ν
+        for i in range(N):
+            dx, dy = ax - nodes[i, 0], ay - nodes[i, 1]
+            u0 = dx * tx + dy * ty
+            u1 = u0 + L
+            h = dx * nx + dy * ny
+            if abs(h) <= 1e-12 * L:                           # the node on the piece's line
+                h = 0.0
+            rho0, rho1 = u0 * u0 + h * h, u1 * u1 + h * h
+            ht = h * np.arctan2(h * L, h * h + u0 * u1)       # h θ
+            l0 = 0.5 * u0 * np.log(rho0) if rho0 > 0.0 else 0.0
+            l1 = 0.5 * u1 * np.log(rho1) if rho1 > 0.0 else 0.0
+            jln = l1 - l0 - L + ht                            # ∫ ln|r| du
+            hA = 0.5 * h * np.log(rho1 / rho0) if h != 0.0 else 0.0
+            c_tt, c_tn, c_nn = L - ht, hA, ht                 # ∫ r̂⊗r̂ du in (τ, ν)
+            rt = c_tt * gt + c_tn * gn                        # (∫ r̂⊗r̂) t in (τ, ν)
+            rn = c_tn * gt + c_nn * gn
+            b[2 * i] += cu * (-c34 * jln * t0 + rt * tx + rn * nx)
+            b[2 * i + 1] += cu * (-c34 * jln * t1 + rt * ty + rn * ny)
+    return b
+
+
+def _load_rhs_quadrature(nodes, pieces, traction, nu):
+    """`load_rhs` by quadrature (the nodes on a piece: its parts analytically), for the tests: (2N,).
 
     pieces (P,4) straight segments (ax, ay, bx, by) on the boundary, traction (P,2) constant on
     each; a node on a piece (at an end or inside) splits it there and gets the analytic integral
@@ -570,6 +614,7 @@ def _load_stress_quadrature(points, pieces, traction, nu):
 
 _load_stress_serial = njit(cache=True, fastmath=FASTMATH, error_model="numpy")(_twin(_load_stress, "_serial"))
 load_stress_quadrature = njit(cache=True)(_load_stress_quadrature)
+load_rhs_quadrature = njit(cache=True)(_load_rhs_quadrature)
 _load_stress_parallel = njit(cache=True, parallel=True, fastmath=FASTMATH,
                              error_model="numpy")(_twin(_load_stress, "_parallel"))
 

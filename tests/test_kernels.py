@@ -160,3 +160,24 @@ def test_piece_direct_term_in_closed_form_equals_quadrature_of_eq_5():
     np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-11 * np.abs(ref).max())
     np.testing.assert_allclose(got, kernels.load_stress_quadrature(pts, pieces, traction, nu), rtol=1e-8,
                                atol=1e-10 * np.abs(ref).max())
+
+
+def test_piece_rhs_in_closed_form_equals_quadrature_of_the_kelvin_displacement():
+    """∫U t over pieces (closed form) at nodes off a piece, at its end and inside it (the log
+    singularity), against quad of U."""
+    nu = 0.3
+    pieces = np.array([[0.0, 0.0, 1.0, 0.1], [1.3, 0.9, 0.4, 1.2]])
+    traction = np.array([[0.3, -1.0], [1.0, 0.5]])
+    nodes = np.array([[0.5, 0.05], [1.0, 0.1], [0.2, 0.6], [1.3, 0.9], [-0.5, -0.3]])
+    got = kernels.load_rhs(nodes, pieces, traction, nu)
+    ref = np.zeros_like(got)
+    for i, x in enumerate(nodes):
+        for (ax, ay, bx, by), t in zip(pieces, traction):
+            a, b = np.array([ax, ay]), np.array([bx, by])
+            L = np.linalg.norm(b - a)
+            for l in range(2):
+                f = lambda s: (U(x, a + s * (b - a), nu) @ t)[l] * L
+                ref[2 * i + l] += quad(f, 0, 1, limit=400, epsabs=1e-13, epsrel=1e-12, points=[0.5])[0]
+    np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-11 * np.abs(ref).max())
+    np.testing.assert_allclose(got, kernels.load_rhs_quadrature(nodes, pieces, traction, nu), rtol=1e-9,
+                               atol=1e-11 * np.abs(ref).max())

@@ -172,7 +172,7 @@ class Operator:
         pts = np.ascontiguousarray(np.asarray(points, dtype=float).reshape(-1, 2))
         if not np.all(np.isfinite(pts)):
             raise ValueError("interior points contain NaN or infinite coordinates.")
-        inside = points_inside(self.vertices, pts)
+        inside = points_inside(self.boundary, pts)
         if not np.all(inside):
             bad = pts[~inside][0]
             raise ValueError(f"{np.count_nonzero(~inside)} points are not strictly inside the particle "

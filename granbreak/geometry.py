@@ -137,8 +137,11 @@ def disc_polygon(radius: float, n: int = 2048, centre=(0.0, 0.0)) -> np.ndarray:
     return np.column_stack([centre[0] + radius * np.cos(t), centre[1] + radius * np.sin(t)])
 
 
-def points_inside(v: np.ndarray, points: np.ndarray) -> np.ndarray:
-    return shapely.contains_xy(shapely.Polygon(v), points[:, 0], points[:, 1])
+def points_inside(v, points: np.ndarray) -> np.ndarray:
+    """Which of points (K,2) lie strictly inside the polygon v (n,2), or a Boundary (its polygon is
+    built once: 20 µs a call otherwise)."""
+    poly = v.polygon if isinstance(v, Boundary) else shapely.Polygon(v)
+    return shapely.contains_xy(poly, points[:, 0], points[:, 1])
 
 
 class Boundary:
@@ -202,6 +205,11 @@ class Boundary:
         """(n+1,) prefix sums of the shoelace terms x_i y_{i+1} − x_{i+1} y_i."""
         a, b = self._closed[:-1], self._closed[1:]
         return np.concatenate([[0.0], np.cumsum(a[:, 0] * b[:, 1] - b[:, 0] * a[:, 1])])
+
+    @cached_property
+    def polygon(self) -> shapely.Polygon:
+        """The outline as a shapely Polygon."""
+        return shapely.Polygon(self.vertices)
 
     @cached_property
     def convex(self) -> bool:

@@ -625,3 +625,21 @@ def load_stress(points, pieces, traction, nu):
     kernel = _load_stress_parallel if points.shape[0] * pieces.shape[0] * 8 > PARALLEL_WORK else _load_stress_serial
     return kernel(np.ascontiguousarray(points, dtype=float), np.ascontiguousarray(pieces, dtype=float),
                   np.ascontiguousarray(traction, dtype=float), float(nu))
+
+
+@njit(cache=True, fastmath={"contract", "reassoc"})
+def matvec32(A, x):
+    """A @ x for A (m,n) float32 stored, x (n,) float64, summed in float64: (m,).
+
+    A cached shape keeps its samples' S map in float32 (entries to 6e-8; the stress at the samples
+    to 5e-8 of its largest value on the suite grains): half the memory a shape holds, and a warm
+    check reads 1.2 MB instead of 2.5 (0.11 ms instead of 0.24 for 413 samples × 128 elements).
+    """
+    m, n = A.shape
+    out = np.empty(m)
+    for i in range(m):
+        acc = 0.0
+        for j in range(n):
+            acc += A[i, j] * x[j]
+        out[i] = acc
+    return out

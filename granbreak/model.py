@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import bem, criterion, fragments, landscape
+from . import bem, criterion, fragments, kernels, landscape
 from .contacts import as_contacts, prepared
 from .geometry import Boundary, area, as_polygon, centroid, equivalent_diameter, flush, points_inside
 from .landscape import sample_grid
@@ -59,14 +59,17 @@ class _Shape:
         if self._S is None:
             # the samples lie at least h/10 inside (`sample_grid`), far beyond bem.NEAR_BOUNDARY:
             # Operator.check_points would return them as they are (0.3-1 ms a shape for nothing)
-            self._S = self.op.interior_maps(self.grid.points, direct=False, clear=True)[1]
-        return analysis.direct(self.grid.points) - (self._S @ analysis.u.reshape(-1)).reshape(-1, 3)
+            # kept in float32 (kernels.matvec32: half the memory and the time of its product; the
+            # stress at the samples to 5e-8 of its largest value)
+            S = self.op.interior_maps(self.grid.points, direct=False, clear=True)[1]
+            self._S = S.astype(np.float32)
+        return analysis.direct(self.grid.points) - kernels.matvec32(self._S, analysis.u.reshape(-1)).reshape(-1, 3)
 
     @property
     def nbytes(self) -> int:
         """Most memory the shape will hold [bytes] (S after its first check), what the cache budgets
         for it."""
-        return 8 * 3 * len(self.grid.points) * 2 * self.op.mesh.n + self.op.H.nbytes
+        return 4 * 3 * len(self.grid.points) * 2 * self.op.mesh.n + self.op.H.nbytes
 
     @property
     def held_bytes(self) -> int:
@@ -494,10 +497,12 @@ def with_index(e: Exception, k: int) -> Exception:
 def _landscape_at(analysis, v, material):
     """ψ at points (k,2) of a solved particle, NaN at those not strictly inside it (predict: 0 at
     those inside, without evaluating ψ)."""
+    outline = _outline(analysis.op, v)[0] or v
+
     def field(x, predict=False):
         x = np.ascontiguousarray(x, dtype=float).reshape(-1, 2)
         out = np.full(len(x), np.nan)
-        inside = points_inside(v, x) & np.all(np.isfinite(x), axis=1)
+        inside = points_inside(outline, x) & np.all(np.isfinite(x), axis=1)
         if predict:
             out[inside] = 0.0
         elif inside.any():

@@ -112,7 +112,7 @@ def test_target_semantics(bench):
 
 def test_cache_size_from_public_info(bench):
     """The scaling section's cache size is the model's public `cache_info`: two checked grains hold
-    at least their displacement-to-stress maps (3M x 2N doubles, M samples, N elements) and at most
+    at least their displacement-to-stress maps (3M x 2N float32, M samples, N elements) and at most
     the bytes budgeted for them."""
     _, scaling = bench
     import numpy as np
@@ -128,7 +128,7 @@ def test_cache_size_from_public_info(bench):
         model.check(v, contacts)
     info = model.cache_info
     assert info.shapes == 2 and info.max_shapes == model.cache_size
-    maps = sum(8 * 3 * len(sample_grid(v, problems.SCENARIO_GRID).points) * 2 * problems.SCENARIO_ELEMENTS
+    maps = sum(4 * 3 * len(sample_grid(v, problems.SCENARIO_GRID).points) * 2 * problems.SCENARIO_ELEMENTS
                for v, _ in pool)
     assert maps <= info.held_bytes <= info.budget_bytes
     assert scaling.cache_held(model, pool, mat) == (float(info.held_bytes), "`BreakageModel.cache_info`")

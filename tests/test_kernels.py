@@ -181,3 +181,10 @@ def test_piece_rhs_in_closed_form_equals_quadrature_of_the_kelvin_displacement()
     np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-11 * np.abs(ref).max())
     np.testing.assert_allclose(got, kernels.load_rhs_quadrature(nodes, pieces, traction, nu), rtol=1e-9,
                                atol=1e-11 * np.abs(ref).max())
+
+
+def test_float32_matvec_sums_in_double():
+    rng = np.random.default_rng(7)
+    A = rng.normal(size=(37, 23)).astype(np.float32)
+    x = rng.normal(size=23) * 1e3
+    np.testing.assert_allclose(kernels.matvec32(A, x), A.astype(float) @ x, rtol=1e-13, atol=1e-12)

@@ -220,6 +220,108 @@ def _assemble(nodes, nu, with_G):
     return H, G
 
 
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def _t_terms(rx, ry, a, b, c12):
+    """The T kernel (Kelvin traction, without its factor −1/(4π(1−ν))) at r = y − x for the normal
+    (a, b): 1/|r|² and |r|² T_lk, (l, k) ∈ (00, 01, 10, 11): c12 (r·n) δ + 2 (r·n) r r/|r|² − c12 (r n − n r)."""
+    iq = 1.0 / (rx * rx + ry * ry)
+    rn = rx * a + ry * b
+    g = 2.0 * rn * iq
+    skew = c12 * (rx * b - ry * a)
+    return iq, c12 * rn + g * rx * rx, g * rx * ry - skew, g * rx * ry + skew, c12 * rn + g * ry * ry
+
+
+def _collocation_H(nodes, nu):
+    """H (2N,2N) of `_assemble` alone (a cached shape's, whose loads bring their own ∫U t): per
+    node, every element by the 4-point far rule in a vectorised loop, then the near ones by
+    `_rule` and the two adjacent ones analytically, as `_double_layer` (0.4 ms instead of 0.8 at
+    128 elements; equal to 1e-13)."""
+    N = nodes.shape[0]
+    H = np.zeros((2 * N, 2 * N))
+    ct = 1.0 / (4.0 * np.pi * (1.0 - nu))
+    c12 = 1.0 - 2.0 * nu
+    G = GAUSS4_T.size
+    geo = np.empty((N, 7))
+    gx, gy, gw = np.empty((G, N)), np.empty((G, N)), np.empty((G, N))
+    mx, my, near2 = np.empty(N), np.empty(N), np.empty(N)
+    for e in range(N):
+        geo[e, 0], geo[e, 1], geo[e, 2], geo[e, 3], geo[e, 4], geo[e, 5], geo[e, 6] = _element(nodes, e)
+        ax, ay, bx, by, L = geo[e, 0], geo[e, 1], geo[e, 2], geo[e, 3], geo[e, 4]
+        for q in range(G):
+            gx[q, e] = ax + GAUSS4_T[q] * (bx - ax)
+            gy[q, e] = ay + GAUSS4_T[q] * (by - ay)
+            gw[q, e] = -ct * GAUSS4_W[q] * L
+        mx[e], my[e] = 0.5 * (ax + bx), 0.5 * (ay + by)
+        near2[e] = (VERY_FAR * L) ** 2
+    nx, ny = geo[:, 5].copy(), geo[:, 6].copy()
+    for i in prange(N):
+        work = _workspace()
+        acc = np.zeros((8, N))                 # ∫ T N0 (l, k) in rows 2l + k, ∫ T N1 in rows 4 + 2l + k
+        px, py = nodes[i, 0], nodes[i, 1]
+        for q in range(G):
+            tq = GAUSS4_T[q]
+            for e in range(N):
+                iq, v00, v01, v10, v11 = _t_terms(gx[q, e] - px, gy[q, e] - py, nx[e], ny[e], c12)
+                f = gw[q, e] * iq
+                f1 = f * tq
+                f0 = f - f1
+                acc[0, e] += v00 * f0
+                acc[1, e] += v01 * f0
+                acc[2, e] += v10 * f0
+                acc[3, e] += v11 * f0
+                acc[4, e] += v00 * f1
+                acc[5, e] += v01 * f1
+                acc[6, e] += v10 * f1
+                acc[7, e] += v11 * f1
+        for e in range(N):
+            j0, j1 = e, (e + 1) % N
+            ax, ay, bx, by, L, a, b = geo[e, 0], geo[e, 1], geo[e, 2], geo[e, 3], geo[e, 4], geo[e, 5], geo[e, 6]
+            if j0 == i or j1 == i:             # adjacent: only the tangential term, analytically
+                acc[:, e] = 0.0
+                sgn = 1.0 if j0 == i else -1.0
+                tau = (-sgn * b, sgn * a)
+                n_ = (a, b)
+                row = 4 if j0 == i else 0      # the far node's shape function
+                for l in range(2):
+                    for k in range(2):
+                        acc[row + 2 * l + k, e] = c12 * ct * (tau[l] * n_[k] - tau[k] * n_[l])
+                continue
+            cx, cy = mx[e] - px, my[e] - py
+            if near2[e] <= cx * cx + cy * cy:
+                continue
+            ts, ws = _rule(px, py, ax, ay, bx, by, work)
+            acc[:, e] = 0.0
+            for q in range(ts.size):
+                t = ts[q]
+                iq, v00, v01, v10, v11 = _t_terms(ax + t * (bx - ax) - px, ay + t * (by - ay) - py, a, b, c12)
+                f = -ct * ws[q] * L * iq
+                f1 = f * t
+                f0 = f - f1
+                acc[0, e] += v00 * f0
+                acc[1, e] += v01 * f0
+                acc[2, e] += v10 * f0
+                acc[3, e] += v11 * f0
+                acc[4, e] += v00 * f1
+                acc[5, e] += v01 * f1
+                acc[6, e] += v10 * f1
+                acc[7, e] += v11 * f1
+        for e in range(N):
+            j0, j1 = e, (e + 1) % N
+            for l in range(2):
+                for k in range(2):
+                    H[2 * i + l, 2 * j0 + k] += acc[2 * l + k, e]
+                    H[2 * i + l, 2 * j1 + k] += acc[4 + 2 * l + k, e]
+    for i in range(N):
+        for l in range(2):
+            for k in range(2):
+                s = 0.0
+                for j in range(N):
+                    if j != i:
+                        s += H[2 * i + l, 2 * j + k]
+                H[2 * i + l, 2 * i + k] = -s
+    return H
+
+
 _IJ = np.array([[0, 0], [1, 1], [0, 1]])
 
 
@@ -402,6 +504,9 @@ def _twin(f, suffix):
 
 _assemble_serial = njit(cache=True, fastmath=FASTMATH)(_twin(_assemble, "_serial"))
 _assemble_parallel = njit(cache=True, parallel=True, fastmath=FASTMATH)(_twin(_assemble, "_parallel"))
+_collocation_H_serial = njit(cache=True, fastmath=FASTMATH, error_model="numpy")(_twin(_collocation_H, "_serial"))
+_collocation_H_parallel = njit(cache=True, parallel=True, fastmath=FASTMATH,
+                               error_model="numpy")(_twin(_collocation_H, "_parallel"))
 _interior_serial = njit(cache=True)(_twin(_interior, "_serial"))
 _interior_parallel = njit(cache=True, parallel=True)(_twin(_interior, "_parallel"))
 _double_layer_serial = njit(cache=True, fastmath=FASTMATH, error_model="numpy")(_twin(_double_layer, "_serial"))
@@ -417,8 +522,11 @@ def assemble(nodes, nu, with_G: bool = True):
     adjacent to a collocation node are analytic.
     """
     n = nodes.shape[0]
+    if not with_G:
+        kernel = _collocation_H_parallel if n * n > PARALLEL_WORK else _collocation_H_serial
+        return kernel(nodes, nu), np.zeros((2 * n, 0))
     kernel = _assemble_parallel if n * n > PARALLEL_WORK else _assemble_serial
-    return kernel(nodes, nu, bool(with_G))
+    return kernel(nodes, nu, True)
 
 
 def interior(points, nodes, nu, per_element: bool = False, direct: bool = True):

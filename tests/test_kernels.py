@@ -188,3 +188,13 @@ def test_float32_matvec_sums_in_double():
     A = rng.normal(size=(37, 23)).astype(np.float32)
     x = rng.normal(size=23) * 1e3
     np.testing.assert_allclose(kernels.matvec32(A, x), A.astype(float) @ x, rtol=1e-13, atol=1e-12)
+
+
+def test_collocation_H_alone_equals_the_full_assembly():
+    """A cached shape's H (the vectorised kernel, no G) is the full assembly's H."""
+    t = np.linspace(0, 2 * np.pi, 40, endpoint=False)
+    nodes = np.column_stack([np.cos(t) * (1 + 0.3 * np.cos(3 * t)), 0.6 * np.sin(t)])
+    H, G = kernels.assemble(nodes, 0.3)
+    H0, G0 = kernels.assemble(nodes, 0.3, with_G=False)
+    assert G0.shape == (80, 0)
+    np.testing.assert_allclose(H0, H, rtol=1e-12, atol=1e-13 * np.abs(H).max())

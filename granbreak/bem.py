@@ -14,6 +14,7 @@ from functools import cached_property
 import numpy as np
 import scipy.linalg as sla
 import shapely
+from numba import njit
 from threadpoolctl import ThreadpoolController
 
 import warnings
@@ -84,7 +85,7 @@ class Operator:
         self.H, G = kernels.assemble(self.mesh.nodes, self.nu, eager_G)
         if eager_G:
             self.__dict__["G"] = G
-        c = self.vertices.mean(axis=0)
+        c = self.centre = self.vertices.mean(axis=0)      # the moments' origin (mean of the vertices)
         ell = self.boundary.perimeter / (2 * np.pi)
         n = self.mesh.n
         R = np.zeros((2 * n, 3))
@@ -373,14 +374,70 @@ def _equilibrate_at(op: Operator, forces, points):
     """`_equilibrate` for forces (K,2) acting at points (K,2)."""
     K = len(forces)
     ell = op.boundary.perimeter / (2 * np.pi)
-    C = resultant_matrix((points - op.vertices.mean(axis=0)) / ell)
-    f = forces.reshape(-1)
-    total = np.linalg.norm(forces, axis=1).sum()
+    arms = (points - op.centre) / ell
+    f_eq, r, ok = _equilibrated(np.ascontiguousarray(forces, dtype=float), np.ascontiguousarray(arms))
+    total = float(np.hypot(forces[:, 0], forces[:, 1]).sum())
     if total == 0.0:
         return forces, 0.0
-    r = C @ f
-    f_eq = f - C.T @ np.linalg.lstsq(C @ C.T, r, rcond=None)[0]     # (rank-deficient for one contact)
-    return f_eq.reshape(K, 2), float(np.linalg.norm(r) / total)
+    if not ok:                       # one contact, or all at one point: C Cᵀ is singular
+        C = resultant_matrix(arms)
+        f = forces.reshape(-1)
+        f_eq = (f - C.T @ np.linalg.lstsq(C @ C.T, C @ f, rcond=None)[0]).reshape(K, 2)
+    return f_eq, float(np.sqrt(r[0] ** 2 + r[1] ** 2 + r[2] ** 2) / total)
+
+
+@njit(cache=True)
+def _equilibrated(forces, arms):
+    """Forces (K,2) minus Cᵀ (C Cᵀ)⁻¹ C f (C = resultant_matrix(arms)), the resultant r = C f (3,),
+    and whether C Cᵀ was well enough conditioned (smallest pivot above 1e-8 of the largest) for
+    this elimination; else the caller takes the least-squares solution (np.linalg.lstsq took 40 µs
+    of the 130 of a warm check's piece loads)."""
+    K = forces.shape[0]
+    r = np.zeros(3)
+    A = np.zeros((3, 3))
+    for k in range(K):
+        x, y = arms[k, 0], arms[k, 1]
+        r[0] += forces[k, 0]
+        r[1] += forces[k, 1]
+        r[2] += x * forces[k, 1] - y * forces[k, 0]
+        A[0, 0] += 1.0
+        A[1, 1] += 1.0
+        A[0, 2] -= y
+        A[1, 2] += x
+        A[2, 2] += x * x + y * y
+    A[2, 0], A[2, 1] = A[0, 2], A[1, 2]
+    # Cholesky of the symmetric positive semi-definite 3 x 3 C Cᵀ
+    scale = max(A[0, 0], A[2, 2])
+    L = np.zeros((3, 3))
+    for i in range(3):
+        for j in range(i + 1):
+            v = A[i, j]
+            for m in range(j):
+                v -= L[i, m] * L[j, m]
+            if i == j:
+                if v <= 1e-8 * scale:
+                    return forces.copy(), r, False
+                L[i, i] = np.sqrt(v)
+            else:
+                L[i, j] = v / L[j, j]
+    z = np.zeros(3)
+    for i in range(3):
+        v = r[i]
+        for m in range(i):
+            v -= L[i, m] * z[m]
+        z[i] = v / L[i, i]
+    lam = np.zeros(3)
+    for i in range(2, -1, -1):
+        v = z[i]
+        for m in range(i + 1, 3):
+            v -= L[m, i] * lam[m]
+        lam[i] = v / L[i, i]
+    out = np.empty((K, 2))
+    for k in range(K):
+        x, y = arms[k, 0], arms[k, 1]
+        out[k, 0] = forces[k, 0] - lam[0] + y * lam[2]
+        out[k, 1] = forces[k, 1] - lam[1] - x * lam[2]
+    return out, r, True
 
 
 @dataclass
@@ -407,8 +464,9 @@ def load_pieces(op: Operator, contacts, thickness: float, intervals: np.ndarray)
     end = start + (intervals[:, 1] - intervals[:, 0])
     first_e = np.searchsorted(s_ext, start, side="right") - 1
     last_e = np.searchsorted(s_ext, end, side="left") - 1
-    k = np.repeat(np.arange(len(intervals)), last_e - first_e + 1)
-    e = np.concatenate([np.arange(f, l + 1) for f, l in zip(first_e, last_e)])   # along s, per contact
+    count = last_e - first_e + 1
+    k = np.repeat(np.arange(len(intervals)), count)
+    e = first_e[k] + np.arange(len(k)) - np.repeat(np.cumsum(count) - count, count)   # along s, per contact
     lo, hi = np.maximum(s_ext[e], start[k]), np.minimum(s_ext[e + 1], end[k])
     # a contact edge within 1e-9 P of a node ends on it: the kernels decide "node on the piece"
     # relative to the piece's length, and a 1e-10 m piece whose end missed a node by a rounding
@@ -434,8 +492,8 @@ def load_pieces(op: Operator, contacts, thickness: float, intervals: np.ndarray)
     # share of its contact's force: over the pieces kept (snapped), so the shares add up to one
     frac = (hi - lo) / np.bincount(k, weights=hi - lo, minlength=len(intervals))[k]
     forces = np.array([c.force for c in contacts], dtype=float).reshape(-1, 2)
-    where = np.zeros((len(intervals), 2))
-    np.add.at(where, k, frac[:, None] * 0.5 * (pa + pb))
+    mid = frac[:, None] * 0.5 * (pa + pb)
+    where = np.column_stack([np.bincount(k, mid[:, 0], len(intervals)), np.bincount(k, mid[:, 1], len(intervals))])
     forces, residual = _equilibrate_at(op, forces, where)
     length = np.hypot(*(pb - pa).T)
     traction = forces[k] * (frac / (length * thickness))[:, None]

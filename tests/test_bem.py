@@ -306,3 +306,22 @@ def test_piece_loads_with_contact_edges_a_rounding_error_from_nodes():
         out.append(gb.bem.Analysis(v, cs, 0.25, operator=op).stress(pts))
     assert np.all(np.isfinite(out[1]))
     np.testing.assert_allclose(out[1], out[0], rtol=1e-9, atol=1e-9 * np.abs(out[0]).max())
+
+
+def test_equilibrated_forces_are_the_least_squares_projection():
+    """The 3 x 3 elimination of the load projection equals the least-squares formula, leaves no
+    resultant, and a single contact (singular C Cᵀ) falls back to least squares."""
+    rng = np.random.default_rng(11)
+    op = bem.Operator(L_SHAPE, 0.25, "stress", 24)
+    for K in range(1, 7):
+        forces = rng.normal(size=(K, 2))
+        points = op.vertices[rng.choice(len(op.vertices), K, replace=False)]
+        got, residual = bem._equilibrate_at(op, forces, points)
+        ell = op.boundary.perimeter / (2 * np.pi)
+        C = bem.resultant_matrix((points - op.vertices.mean(axis=0)) / ell)
+        f = forces.reshape(-1)
+        want = f - C.T @ np.linalg.lstsq(C @ C.T, C @ f, rcond=None)[0]
+        np.testing.assert_allclose(got.reshape(-1), want, rtol=0, atol=1e-12 * np.abs(f).max())
+        assert residual == pytest.approx(np.linalg.norm(C @ f) / np.hypot(*forces.T).sum(), rel=1e-12)
+        if K > 1:
+            np.testing.assert_allclose(C @ got.reshape(-1), 0.0, atol=1e-12)

@@ -191,7 +191,7 @@ class Boundary:
         v, cum = self._closed, self._cross_sums
         ia = min(int(np.searchsorted(self.s_vertex, sa, side="right")) - 1, n - 1)
         ib = min(int(np.searchsorted(self.s_vertex, sb, side="right")) - 1, n - 1)
-        pa, pb = self.point([sa])[0], self.point([sb])[0]
+        pa, pb = self._at(sa, ia), self._at(sb, ib)
         cross = lambda p, q: p[0] * q[1] - p[1] * q[0]
         if ia == ib:
             twice = 0.0
@@ -199,6 +199,15 @@ class Boundary:
             twice = cross(pa, v[ia + 1]) + (cum[ib] - cum[ia + 1]) + cross(v[ib], pb) + cross(pb, pa)
         part, whole = 0.5 * abs(twice), 0.5 * abs(cum[n])
         return min(part, whole - part) / whole
+
+    def _at(self, s: float, i: int):
+        """The point at arc length s (in [0, P)) on edge i (s_vertex[i] ≤ s): `point` for one s,
+        with np.interp's formula, without its array round trips."""
+        s0, s1 = self.s_vertex[i], self.s_vertex[i + 1]
+        a, b = self._closed[i], self._closed[i + 1]
+        if s1 == s0:
+            return float(a[0]), float(a[1])
+        return (float((b[0] - a[0]) / (s1 - s0) * (s - s0) + a[0]), float((b[1] - a[1]) / (s1 - s0) * (s - s0) + a[1]))
 
     @cached_property
     def _cross_sums(self) -> np.ndarray:

@@ -123,6 +123,7 @@ class BreakageModel:
         self.cache_size = int(cache_size)
         self._shapes: OrderedDict[bytes, _Shape] = OrderedDict()     # least recently used first
         self._cached_bytes = 0
+        self._centred = None     # (key, v, origin) of the last new shape check() validated
 
     # -- public ---------------------------------------------------------------------------
     def check(self, vertices, contacts, eps: float | None = None, pose=None) -> Verdict:
@@ -140,9 +141,11 @@ class BreakageModel:
         if rot is not None:                              # world → body: x_b = Rᵀ (x_w − p), f_b = Rᵀ f_w
             contacts = [Contact((np.asarray(c.point) - shift) @ rot, np.asarray(c.force) @ rot, c.width, c.fixed)
                         for c in contacts]
-        shape = self._shapes.get(_key(vertices))          # a cached shape was validated when it was built
+        key = _key(vertices)
+        shape = self._shapes.get(key)                     # a cached shape was validated when it was built
         if shape is None:
             v, origin = _centred(vertices)
+            self._centred = (key, v, origin)              # for _shape: validating twice cost 0.4 ms
             boundary, d_eq = Boundary(v), equivalent_diameter(v)
         else:
             v, origin, boundary, d_eq = shape.op.vertices, shape.origin, shape.op.boundary, shape.op.d_eq
@@ -217,7 +220,8 @@ class BreakageModel:
         s = self._shapes.get(key)
         if s is None:
             m = self.material
-            v, origin = _centred(vertices)
+            known = self._centred
+            v, origin = known[1:] if known is not None and known[0] == key else _centred(vertices)
             s = _Shape(v, m.nu, m.plane, self.elements, self.grid)
             s.origin = origin
             self._shapes[key] = s

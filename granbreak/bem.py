@@ -156,14 +156,10 @@ class Operator:
                 t[(j - 1) % n, 1] = x[j]
         return u, t
 
-    def interior_maps(self, points: np.ndarray, per_element: bool = False, direct: bool = True,
-                      clear: bool = False):
+    def interior_maps(self, points: np.ndarray, per_element: bool = False, direct: bool = True):
         """D (3M,4N) and S (3M,2N): σ at the points = D t − S u (D (3M,2N) on one constant
-        traction per element if per_element, none unless direct). clear: the caller guarantees the
-        points are finite and inside, farther than NEAR_BOUNDARY × d_eq from the outline (a sample
-        grid), so `check_points` is skipped."""
-        pts = np.ascontiguousarray(points, dtype=float).reshape(-1, 2) if clear else self.check_points(points)
-        return kernels.interior(pts, self.mesh.nodes, self.nu, per_element, direct)
+        traction per element if per_element, none unless direct)."""
+        return kernels.interior(self.check_points(points), self.mesh.nodes, self.nu, per_element, direct)
 
     def check_points(self, points) -> np.ndarray:
         """Points (M,2) strictly inside; those within NEAR_BOUNDARY × d_eq of the outline are moved

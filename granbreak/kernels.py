@@ -402,9 +402,11 @@ def _s_terms(rx, ry, a, b, nu, c12, c14):
     return iq, v00, v01, v10, v11, v20, v21
 
 
-def _double_layer(points, nodes, nu):
-    """S (3M, 2N) of `_interior` alone (what a cached shape builds at its samples, and the saddle
-    refinement at its stencil points): the same kernel on the same quadrature points.
+def _double_layer(points, nodes, nu, S):
+    """S (3M, 2N) of `_interior` alone, written into S (zeros, float64 or float32: a cached shape
+    keeps its samples' map in float32; each entry is rounded once): what a cached shape builds at
+    its samples, and the saddle refinement at its stencil points; the same kernel on the same
+    quadrature points.
 
     Per point, every element first by `_rule`'s far case (the 4-point rule) in a loop over the
     elements that the compiler vectorises, then the few near ones again by `_rule`; the kernel in
@@ -413,7 +415,6 @@ def _double_layer(points, nodes, nu):
     """
     M = points.shape[0]
     N = nodes.shape[0]
-    S = np.zeros((3 * M, 2 * N))
     cs = 2.0 / (4.0 * np.pi * (1.0 - nu))
     c12 = 1.0 - 2.0 * nu
     c14 = 1.0 - 4.0 * nu
@@ -480,12 +481,11 @@ def _double_layer(points, nodes, nu):
                 acc[9, e] += v11 * f1
                 acc[10, e] += v20 * f1
                 acc[11, e] += v21 * f1
-        for e in range(N):
-            j0, j1 = e, (e + 1) % N
+        for j in range(N):                     # node j: N0 of element j, N1 of element j − 1
+            e1 = (j - 1) % N
             for c in range(3):
                 for k in range(2):
-                    S[3 * p + c, 2 * j0 + k] += acc[2 * c + k, e]
-                    S[3 * p + c, 2 * j1 + k] += acc[6 + 2 * c + k, e]
+                    S[3 * p + c, 2 * j + k] = acc[6 + 2 * c + k, e1] + acc[2 * c + k, j]
     return S
 
 
@@ -538,10 +538,17 @@ def interior(points, nodes, nu, per_element: bool = False, direct: bool = True):
     """
     work = points.shape[0] * nodes.shape[0]
     if not direct:
-        kernel = _double_layer_parallel if work > PARALLEL_WORK else _double_layer_serial
-        return np.zeros((3 * points.shape[0], 0)), kernel(points, nodes, nu)
+        return np.zeros((3 * points.shape[0], 0)), double_layer(points, nodes, nu)
     kernel = _interior_parallel if work > PARALLEL_WORK else _interior_serial
     return kernel(points, nodes, nu, bool(per_element), True)
+
+
+def double_layer(points, nodes, nu, dtype=np.float64):
+    """S (3M, 2N) of `interior` alone, as float64 or float32 (dtype)."""
+    S = np.zeros((3 * points.shape[0], 2 * nodes.shape[0]), dtype=dtype)
+    kernel = _double_layer_parallel if points.shape[0] * nodes.shape[0] > PARALLEL_WORK else _double_layer_serial
+    kernel(points, nodes, nu, S)
+    return S
 
 
 # ---- loads on parts of elements ----------------------------------------------------------

@@ -58,11 +58,11 @@ class _Shape:
         """(M,3) stress at the samples."""
         if self._S is None:
             # the samples lie at least h/10 inside (`sample_grid`), far beyond bem.NEAR_BOUNDARY:
-            # Operator.check_points would return them as they are (0.3-1 ms a shape for nothing)
-            # kept in float32 (kernels.matvec32: half the memory and the time of its product; the
-            # stress at the samples to 5e-8 of its largest value)
-            S = self.op.interior_maps(self.grid.points, direct=False, clear=True)[1]
-            self._S = S.astype(np.float32)
+            # Operator.check_points would return them as they are (0.3-1 ms a shape for nothing).
+            # The map is kept in float32 (kernels.matvec32: half the memory and the time of its
+            # product; the stress at the samples to 5e-8 of its largest value)
+            pts = np.ascontiguousarray(self.grid.points, dtype=float)
+            self._S = kernels.double_layer(pts, self.op.mesh.nodes, self.op.nu, np.float32)
         return analysis.direct(self.grid.points) - kernels.matvec32(self._S, analysis.u.reshape(-1)).reshape(-1, 3)
 
     @property

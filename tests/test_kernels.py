@@ -139,6 +139,9 @@ def test_double_layer_kernel_equals_the_interior_kernel():
     D0, S0 = kernels.interior(pts, NODES, 0.3, direct=False)
     assert D0.shape == (3 * len(pts), 0)
     np.testing.assert_allclose(S0, S, rtol=1e-12, atol=1e-13 * np.abs(S).max())
+    S32 = kernels.double_layer(pts, NODES, 0.3, np.float32)        # a cached shape's: rounded once
+    assert S32.dtype == np.float32
+    np.testing.assert_allclose(S32, S, rtol=2 ** -23, atol=1e-12 * np.abs(S).max())
 
 
 def test_piece_direct_term_in_closed_form_equals_quadrature_of_eq_5():

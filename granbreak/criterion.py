@@ -106,6 +106,16 @@ def seed_masks(points, h, contact_points, radius):
     mask = np.zeros(len(points), dtype=np.int64)
     if not len(contact_points):
         return mask
+    c = np.ascontiguousarray(contact_points, dtype=float).reshape(-1, 2)
+    reach = np.maximum(np.asarray(radius, dtype=float).reshape(-1), SEED_SPACINGS * h) * np.ones(len(c))
+    return _seed_masks(np.ascontiguousarray(points, dtype=float), c, reach)
+
+
+def seed_masks_reference(points, h, contact_points, radius):
+    """Plain-numpy twin of `seed_masks`, for the tests."""
+    mask = np.zeros(len(points), dtype=np.int64)
+    if not len(contact_points):
+        return mask
     c = np.asarray(contact_points, dtype=float).reshape(-1, 2)
     d2 = (points[:, 0, None] - c[:, 0]) ** 2 + (points[:, 1, None] - c[:, 1]) ** 2        # (M,K)
     near = d2 <= np.maximum(np.asarray(radius, dtype=float), SEED_SPACINGS * h) ** 2
@@ -113,6 +123,30 @@ def seed_masks(points, h, contact_points, radius):
     near[:, empty] = d2[:, empty] == d2[:, empty].min(axis=0)             # at least the nearest sample(s)
     for k in range(len(c)):                                                 # a sample seeds its first contact
         mask[near[:, k] & (mask == 0)] |= np.int64(1) << k
+    return mask
+
+
+@njit(cache=True)
+def _seed_masks(points, c, reach):
+    """`seed_masks` on validated arrays: samples within reach[k] of contact k (at least the nearest
+    ones) seed it; a sample seeds only its first contact."""
+    M, K = points.shape[0], c.shape[0]
+    mask = np.zeros(M, dtype=np.int64)
+    for k in range(K):
+        r2 = reach[k] * reach[k]
+        best, hit = np.inf, False
+        for m in range(M):
+            d2 = (points[m, 0] - c[k, 0]) ** 2 + (points[m, 1] - c[k, 1]) ** 2
+            best = min(best, d2)
+            if d2 <= r2:
+                hit = True
+                if mask[m] == 0:
+                    mask[m] = np.int64(1) << k
+        if not hit:                                         # none near: the nearest sample(s)
+            for m in range(M):
+                d2 = (points[m, 0] - c[k, 0]) ** 2 + (points[m, 1] - c[k, 1]) ** 2
+                if d2 == best and mask[m] == 0:
+                    mask[m] = np.int64(1) << k
     return mask
 
 

@@ -112,6 +112,17 @@ def test_merge_tree_matches_reference():
     assert len(ref) == 4                                       # five seeds, four joins
 
 
+def test_seed_masks_equal_their_numpy_twin_with_ties_and_far_contacts():
+    rng = np.random.default_rng(8)
+    for _ in range(50):
+        pts = np.round(rng.uniform(0, 1, (int(rng.integers(5, 120)), 2)) * 6) / 6     # ties in distance
+        K = int(rng.integers(1, 6))
+        cp, radius, h = rng.uniform(-0.3, 1.3, (K, 2)), rng.uniform(0, 0.2, K), rng.uniform(0.01, 0.1)
+        got = criterion.seed_masks(pts, h, cp, radius)
+        np.testing.assert_array_equal(got, criterion.seed_masks_reference(pts, h, cp, radius))
+        assert np.all((got & (got - 1)) == 0)                  # a sample seeds one contact at most
+
+
 def test_close_contacts_make_a_chip_not_a_break():
     th = np.deg2rad([80, 100])
     pts = np.column_stack([np.cos(th), np.sin(th)])

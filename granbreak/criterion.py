@@ -192,24 +192,44 @@ def refine_saddles(points, psi, samples, h, field, iterations: int = POLISH_STEP
     d = 0.25 * h
     for it in range(iterations):
         v = _values(field, (x[:, None, :] + d * STENCIL[None]).reshape(-1, 2)).reshape(-1, len(STENCIL))
-        seen = np.all(np.isfinite(v), axis=1) & (np.abs(v[:, 0] - start) <= 0.25 * start)
+        seen, go, step, half = _stencil_step(np.ascontiguousarray(v), start, d, h)
         best[seen], level[seen] = x[seen], v[seen, 0]
-        g = np.column_stack([v[:, 1] - v[:, 2], v[:, 3] - v[:, 4]]) / (2 * d)
-        hxx = (v[:, 1] - 2 * v[:, 0] + v[:, 2]) / d**2
-        hyy = (v[:, 3] - 2 * v[:, 0] + v[:, 4]) / d**2
-        hxy = (v[:, 5] - v[:, 1] - v[:, 3] + v[:, 0]) / d**2        # one-sided: O(d) is enough for a step
-        det = hxx * hyy - hxy**2
-        with np.errstate(divide="ignore", invalid="ignore"):
-            step = -np.column_stack([hyy * g[:, 0] - hxy * g[:, 1], hxx * g[:, 1] - hxy * g[:, 0]]) / det[:, None]
-        go = seen & (det < 0) & (np.hypot(*step.T) <= h)
         x = best.copy()
         x[go] += step[go]
         if it == iterations - 1:             # the last step's level from the stencil's quadratic,
-            ahead = level + 0.5 * np.einsum("ij,ij->i", g, step)      # ψ0 + ½ g·s, no evaluation,
+            ahead = level + half                                      # ψ0 + ½ g·s, no evaluation,
             go &= np.abs(ahead - start) <= 0.25 * start
             go[go] = np.isfinite(field(x[go], predict=True)) if go.any() else go[go]
             best[go], level[go] = x[go], ahead[go]
     return best, level
+
+
+@njit(cache=True, error_model="numpy")
+def _stencil_step(v, start, d, h):
+    """Newton step of each stencil (J,6) of spacing d (STENCIL): whether its centre value was seen
+    (all finite, within 25 % of start), whether to take the step (seen, a saddle: det H < 0, and no
+    longer than h), the step −H⁻¹g (J,2) and ½ g·step (J,)."""
+    J = v.shape[0]
+    seen = np.zeros(J, dtype=np.bool_)
+    go = np.zeros(J, dtype=np.bool_)
+    step = np.empty((J, 2))
+    half = np.empty(J)
+    for j in range(J):
+        v0, v1, v2, v3, v4, v5 = v[j, 0], v[j, 1], v[j, 2], v[j, 3], v[j, 4], v[j, 5]
+        finite = True
+        for c in range(6):
+            finite &= np.isfinite(v[j, c])
+        seen[j] = finite and abs(v0 - start[j]) <= 0.25 * start[j]
+        gx, gy = (v1 - v2) / (2 * d), (v3 - v4) / (2 * d)
+        hxx = (v1 - 2 * v0 + v2) / d**2
+        hyy = (v3 - 2 * v0 + v4) / d**2
+        hxy = (v5 - v1 - v3 + v0) / d**2                   # one-sided: O(d) is enough for a step
+        det = hxx * hyy - hxy**2
+        sx, sy = -(hyy * gx - hxy * gy) / det, -(hxx * gy - hxy * gx) / det
+        step[j, 0], step[j, 1] = sx, sy
+        half[j] = 0.5 * (gx * sx + gy * sy)
+        go[j] = seen[j] and det < 0 and np.hypot(sx, sy) <= h
+    return seen, go, step, half
 
 
 def _values(field, points):

@@ -41,7 +41,7 @@ DEFAULT_GRID = 24       # (benchmarks/resolution.py; docs/method.md has the tabl
 
 class _Shape:
     """What depends only on a particle's shape: BEM operator, samples and their graph, and — from
-    its first check on — the map S (3M, 2N) from nodal displacements to stress at the samples.
+    its first check on — the map S (3M, 2N, float32) from nodal displacements to stress at the samples.
 
     A check integrates its contact loads over their exact parts of the elements (the mesh ignores
     where the contacts are): σ = ∫D t − S u, the direct term by `kernels.load_stress` over the few
@@ -235,7 +235,7 @@ class BreakageModel:
 
     def _count_shape(self, s: _Shape):
         """Warn once when SAME_GRAIN new shapes share one area and perimeter: world-frame vertices of a
-        moving grain miss the cache at every pose (17.8 ms a check instead of about 3, 2.8 MB each)."""
+        moving grain miss the cache at every pose (6 ms a check instead of about 1.5, 1.8 MB each)."""
         sig = (float(f"{area(s.op.vertices):.9g}"), float(f"{s.op.boundary.perimeter:.9g}"))
         if len(self._signatures) > 10_000:
             self._signatures.clear()

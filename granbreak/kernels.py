@@ -25,6 +25,11 @@ VERY_FAR = 6.0   # element length below distance / VERY_FAR: one 4-point rule (e
 FAR = 2.5        # below distance / FAR: one 6-point rule (error < 1e-8)
 NEAR = 0.5       # otherwise it is bisected until each piece is no longer than NEAR x its distance
 MAX_INTERVALS = 256
+# The hot kernels may fuse multiply-adds and reorder sums (round-off only: no assumption that values
+# are finite, no approximate functions); their error model is numpy's (a division by zero would give
+# inf instead of raising: the check kept the element loop from being vectorised). The S map at the
+# samples took 3.0 ms with fused multiply-adds alone, 2.8 ms with reordering too, 3.8 ms with neither.
+FASTMATH = {"contract", "arcp", "nsz", "reassoc"}
 
 
 @njit(cache=True)
@@ -42,14 +47,14 @@ def _seg_dist(px, py, ax, ay, bx, by):
 def _intervals(px, py, ax, ay, bx, by, out):
     """Split [0,1] of segment ab until each piece is no longer than NEAR × its distance to p.
 
-    Writes (t0, t1) rows into out and returns how many. Returns 0 when the element is far
-    (one 6-point rule suffices).
+    Writes (t0, t1) rows into out[:MAX_INTERVALS] (its rows after those are the bisection's stack)
+    and returns how many. Returns 0 when the element is far (one 6-point rule suffices).
     """
     L = np.sqrt((bx - ax) ** 2 + (by - ay) ** 2)
     cx, cy = 0.5 * (ax + bx) - px, 0.5 * (ay + by) - py
     if L * FAR <= np.sqrt(cx * cx + cy * cy):
         return 0
-    stack = np.empty((2 * MAX_INTERVALS, 2))
+    stack = out[MAX_INTERVALS:]
     stack[0, 0], stack[0, 1] = 0.0, 1.0
     top = 1
     n = 0
@@ -71,18 +76,28 @@ def _intervals(px, py, ax, ay, bx, by, out):
 
 
 @njit(cache=True)
-def _rule(px, py, ax, ay, bx, by, buf):
-    """Quadrature points (t) and weights (in parameter) on [0,1] for segment ab seen from p."""
+def _workspace():
+    """Scratch arrays of `_rule`, one set per thread: the intervals and the bisection's stack
+    (3 MAX_INTERVALS, 2), the points and weights (2, 8 MAX_INTERVALS) (allocating them at every
+    near element cost more than integrating the pieces of the contact loads)."""
+    return np.empty((3 * MAX_INTERVALS, 2)), np.empty((2, GAUSS8_T.size * MAX_INTERVALS))
+
+
+@njit(cache=True)
+def _rule(px, py, ax, ay, bx, by, work):
+    """Quadrature points (t) and weights (in parameter) on [0,1] for segment ab seen from p
+    (work: `_workspace()`, which the returned arrays may be views of)."""
     L = np.sqrt((bx - ax) ** 2 + (by - ay) ** 2)
     cx, cy = 0.5 * (ax + bx) - px, 0.5 * (ay + by) - py
     if L * VERY_FAR <= np.sqrt(cx * cx + cy * cy):
         return GAUSS4_T, GAUSS4_W
+    buf, tw = work
     n = _intervals(px, py, ax, ay, bx, by, buf)
     if n == 0:
         return GAUSS6_T, GAUSS6_W
     m = GAUSS8_T.size
-    ts = np.empty(n * m)
-    ws = np.empty(n * m)
+    ts = tw[0, :n * m]
+    ws = tw[1, :n * m]
     for q in range(n):
         t0, t1 = buf[q, 0], buf[q, 1]
         for g in range(m):
@@ -124,7 +139,7 @@ def _assemble(nodes, nu, with_G):
     c34 = 3.0 - 4.0 * nu
     c12 = 1.0 - 2.0 * nu
     for i in prange(N):
-        buf = np.empty((MAX_INTERVALS, 2))
+        buf = _workspace()
         px, py = nodes[i, 0], nodes[i, 1]
         for e in range(N):
             j0, j1 = e, (e + 1) % N
@@ -147,23 +162,53 @@ def _assemble(nodes, nu, with_G):
                         H[2 * i + l, 2 * jfar + k] += c12 * ct * (tau[l] * n_[k] - tau[k] * n_[l])
                 continue
             ts, ws = _rule(px, py, ax, ay, bx, by, buf)
+            ex, ey = bx - ax, by - ay
+            ox, oy = ax - px, ay - py
+            h00 = h01 = h10 = h11 = k00 = k01 = k10 = k11 = 0.0      # ∫ T N0, ∫ T N1 (l, k)
             for q in range(ts.size):
                 t = ts[q]
                 w = ws[q] * L
-                r, drx, dry, drdn = _seen_from(px, py, ax, ay, bx, by, nx, ny, t)
-                dr = (drx, dry)
-                lnr = np.log(r)
-                N0, N1 = 1.0 - t, t
-                for l in range(2):
-                    for k in range(2):
-                        dlk = 1.0 if l == k else 0.0
-                        tt = -ct / r * (drdn * (c12 * dlk + 2.0 * dr[l] * dr[k]) - c12 * (dr[l] * n_[k] - dr[k] * n_[l])) * w
-                        if with_G:
-                            u = cu * (-c34 * lnr * dlk + dr[l] * dr[k]) * w
+                # T in r = y − x itself (no square root): −ct/|r|² (c12 r·n δ + 2 (r·n) r r/|r|²
+                # − c12 (r n − n r))
+                rx, ry = ox + t * ex, oy + t * ey
+                rr = rx * rx + ry * ry
+                iq = 1.0 / rr
+                rn = rx * nx + ry * ny
+                f = -ct * iq * w
+                g = 2.0 * rn * iq
+                skew = c12 * (rx * ny - ry * nx)
+                v00 = c12 * rn + g * rx * rx
+                v11 = c12 * rn + g * ry * ry
+                v01 = g * rx * ry - skew
+                v10 = g * rx * ry + skew
+                f1 = f * t
+                f0 = f - f1
+                h00 += v00 * f0
+                h01 += v01 * f0
+                h10 += v10 * f0
+                h11 += v11 * f0
+                k00 += v00 * f1
+                k01 += v01 * f1
+                k10 += v10 * f1
+                k11 += v11 * f1
+                if with_G:
+                    lnr = 0.5 * np.log(rr)
+                    N0, N1 = 1.0 - t, t
+                    dr = (rx, ry)
+                    for l in range(2):
+                        for k in range(2):
+                            dlk = 1.0 if l == k else 0.0
+                            u = cu * (-c34 * lnr * dlk + dr[l] * dr[k] * iq) * w
                             G[2 * i + l, 4 * e + k] += u * N0
                             G[2 * i + l, 4 * e + 2 + k] += u * N1
-                        H[2 * i + l, 2 * j0 + k] += tt * N0
-                        H[2 * i + l, 2 * j1 + k] += tt * N1
+            H[2 * i, 2 * j0] += h00
+            H[2 * i, 2 * j0 + 1] += h01
+            H[2 * i + 1, 2 * j0] += h10
+            H[2 * i + 1, 2 * j0 + 1] += h11
+            H[2 * i, 2 * j1] += k00
+            H[2 * i, 2 * j1 + 1] += k01
+            H[2 * i + 1, 2 * j1] += k10
+            H[2 * i + 1, 2 * j1 + 1] += k11
     for i in range(N):
         for l in range(2):
             for k in range(2):
@@ -173,6 +218,108 @@ def _assemble(nodes, nu, with_G):
                         s += H[2 * i + l, 2 * j + k]
                 H[2 * i + l, 2 * i + k] = -s
     return H, G
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def _t_terms(rx, ry, a, b, c12):
+    """The T kernel (Kelvin traction, without its factor −1/(4π(1−ν))) at r = y − x for the normal
+    (a, b): 1/|r|² and |r|² T_lk, (l, k) ∈ (00, 01, 10, 11): c12 (r·n) δ + 2 (r·n) r r/|r|² − c12 (r n − n r)."""
+    iq = 1.0 / (rx * rx + ry * ry)
+    rn = rx * a + ry * b
+    g = 2.0 * rn * iq
+    skew = c12 * (rx * b - ry * a)
+    return iq, c12 * rn + g * rx * rx, g * rx * ry - skew, g * rx * ry + skew, c12 * rn + g * ry * ry
+
+
+def _collocation_H(nodes, nu):
+    """H (2N,2N) of `_assemble` alone (a cached shape's, whose loads bring their own ∫U t): per
+    node, every element by the 4-point far rule in a vectorised loop, then the near ones by
+    `_rule` and the two adjacent ones analytically, as `_double_layer` (0.4 ms instead of 0.8 at
+    128 elements; equal to 1e-13)."""
+    N = nodes.shape[0]
+    H = np.zeros((2 * N, 2 * N))
+    ct = 1.0 / (4.0 * np.pi * (1.0 - nu))
+    c12 = 1.0 - 2.0 * nu
+    G = GAUSS4_T.size
+    geo = np.empty((N, 7))
+    gx, gy, gw = np.empty((G, N)), np.empty((G, N)), np.empty((G, N))
+    mx, my, near2 = np.empty(N), np.empty(N), np.empty(N)
+    for e in range(N):
+        geo[e, 0], geo[e, 1], geo[e, 2], geo[e, 3], geo[e, 4], geo[e, 5], geo[e, 6] = _element(nodes, e)
+        ax, ay, bx, by, L = geo[e, 0], geo[e, 1], geo[e, 2], geo[e, 3], geo[e, 4]
+        for q in range(G):
+            gx[q, e] = ax + GAUSS4_T[q] * (bx - ax)
+            gy[q, e] = ay + GAUSS4_T[q] * (by - ay)
+            gw[q, e] = -ct * GAUSS4_W[q] * L
+        mx[e], my[e] = 0.5 * (ax + bx), 0.5 * (ay + by)
+        near2[e] = (VERY_FAR * L) ** 2
+    nx, ny = geo[:, 5].copy(), geo[:, 6].copy()
+    for i in prange(N):
+        work = _workspace()
+        acc = np.zeros((8, N))                 # ∫ T N0 (l, k) in rows 2l + k, ∫ T N1 in rows 4 + 2l + k
+        px, py = nodes[i, 0], nodes[i, 1]
+        for q in range(G):
+            tq = GAUSS4_T[q]
+            for e in range(N):
+                iq, v00, v01, v10, v11 = _t_terms(gx[q, e] - px, gy[q, e] - py, nx[e], ny[e], c12)
+                f = gw[q, e] * iq
+                f1 = f * tq
+                f0 = f - f1
+                acc[0, e] += v00 * f0
+                acc[1, e] += v01 * f0
+                acc[2, e] += v10 * f0
+                acc[3, e] += v11 * f0
+                acc[4, e] += v00 * f1
+                acc[5, e] += v01 * f1
+                acc[6, e] += v10 * f1
+                acc[7, e] += v11 * f1
+        for e in range(N):
+            j0, j1 = e, (e + 1) % N
+            ax, ay, bx, by, L, a, b = geo[e, 0], geo[e, 1], geo[e, 2], geo[e, 3], geo[e, 4], geo[e, 5], geo[e, 6]
+            if j0 == i or j1 == i:             # adjacent: only the tangential term, analytically
+                acc[:, e] = 0.0
+                sgn = 1.0 if j0 == i else -1.0
+                tau = (-sgn * b, sgn * a)
+                n_ = (a, b)
+                row = 4 if j0 == i else 0      # the far node's shape function
+                for l in range(2):
+                    for k in range(2):
+                        acc[row + 2 * l + k, e] = c12 * ct * (tau[l] * n_[k] - tau[k] * n_[l])
+                continue
+            cx, cy = mx[e] - px, my[e] - py
+            if near2[e] <= cx * cx + cy * cy:
+                continue
+            ts, ws = _rule(px, py, ax, ay, bx, by, work)
+            acc[:, e] = 0.0
+            for q in range(ts.size):
+                t = ts[q]
+                iq, v00, v01, v10, v11 = _t_terms(ax + t * (bx - ax) - px, ay + t * (by - ay) - py, a, b, c12)
+                f = -ct * ws[q] * L * iq
+                f1 = f * t
+                f0 = f - f1
+                acc[0, e] += v00 * f0
+                acc[1, e] += v01 * f0
+                acc[2, e] += v10 * f0
+                acc[3, e] += v11 * f0
+                acc[4, e] += v00 * f1
+                acc[5, e] += v01 * f1
+                acc[6, e] += v10 * f1
+                acc[7, e] += v11 * f1
+        for e in range(N):
+            j0, j1 = e, (e + 1) % N
+            for l in range(2):
+                for k in range(2):
+                    H[2 * i + l, 2 * j0 + k] += acc[2 * l + k, e]
+                    H[2 * i + l, 2 * j1 + k] += acc[4 + 2 * l + k, e]
+    for i in range(N):
+        for l in range(2):
+            for k in range(2):
+                s = 0.0
+                for j in range(N):
+                    if j != i:
+                        s += H[2 * i + l, 2 * j + k]
+                H[2 * i + l, 2 * i + k] = -s
+    return H
 
 
 _IJ = np.array([[0, 0], [1, 1], [0, 1]])
@@ -196,7 +343,7 @@ def _interior(points, nodes, nu, per_element, direct):
     ii = (0, 1, 0)
     jj = (0, 1, 1)
     for p in prange(M):
-        buf = np.empty((MAX_INTERVALS, 2))
+        buf = _workspace()
         px, py = points[p, 0], points[p, 1]
         for e in range(N):
             j0, j1 = e, (e + 1) % N
@@ -233,68 +380,112 @@ def _interior(points, nodes, nu, per_element, direct):
     return D, S
 
 
-def _double_layer(points, nodes, nu):
-    """S (3M, 2N) of `_interior` alone, the (c, k) components written out (the same S kernel with
-    its common factors taken once: what a cached shape builds at its samples, half the time)."""
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def _s_terms(rx, ry, a, b, nu, c12, c14):
+    """The S kernel (Eq. 6, μ = 1, without its factor 2/(4π(1−ν))) at r = y − x (rx, ry) for the
+    normal (a, b): 1/|r|² and the six (c, k) components |r|² S_kc, c ∈ (xx, yy, xy), k ∈ (x, y).
+
+    Written in r itself instead of r̂ and |r|: every term is even in r̂, so 1/|r|² is the only inverse
+    and no square root is taken; with ν + (1 − 2ν)/2 = 1/2 and 2(1 − 2ν) − (1 − 4ν) = 1 the diagonal
+    terms lose their ν.
+    """
+    iq = 1.0 / (rx * rx + ry * ry)
+    rn = (rx * a + ry * b) * iq
+    dnx, dny = rn * rx, rn * ry                              # (∂r/∂n) r̂x, (∂r/∂n) r̂y
+    ux, uy, uxy = rx * rx * iq, ry * ry * iq, rx * ry * iq   # r̂x², r̂y², r̂x r̂y
+    v00 = 2.0 * dnx - 8.0 * dnx * ux + 2.0 * a * ux + a
+    v01 = 2.0 * c12 * dny - 8.0 * dny * ux + 4.0 * nu * a * uxy + 2.0 * c12 * b * ux - c14 * b
+    v10 = 2.0 * c12 * dnx - 8.0 * dnx * uy + 4.0 * nu * b * uxy + 2.0 * c12 * a * uy - c14 * a
+    v11 = 2.0 * dny - 8.0 * dny * uy + 2.0 * b * uy + b
+    v20 = 2.0 * nu * dny - 8.0 * dny * ux + 2.0 * nu * (a * uxy + b * ux) + c12 * (2.0 * a * uxy + b)
+    v21 = 2.0 * nu * dnx - 8.0 * dnx * uy + 2.0 * nu * (a * uy + b * uxy) + c12 * (2.0 * b * uxy + a)
+    return iq, v00, v01, v10, v11, v20, v21
+
+
+def _double_layer(points, nodes, nu, S):
+    """S (3M, 2N) of `_interior` alone, written into S (zeros, float64 or float32: a cached shape
+    keeps its samples' map in float32; each entry is rounded once): what a cached shape builds at
+    its samples, and the saddle refinement at its stencil points; the same kernel on the same
+    quadrature points.
+
+    Per point, every element first by `_rule`'s far case (the 4-point rule) in a loop over the
+    elements that the compiler vectorises, then the few near ones again by `_rule`; the kernel in
+    r itself (`_s_terms`). At 413 samples × 128 elements: 1.3 ms, where the per-element loop with
+    r̂ and |r| took 6.3 ms (equal to 1e-15).
+    """
     M = points.shape[0]
     N = nodes.shape[0]
-    S = np.zeros((3 * M, 2 * N))
     cs = 2.0 / (4.0 * np.pi * (1.0 - nu))
     c12 = 1.0 - 2.0 * nu
     c14 = 1.0 - 4.0 * nu
+    G = GAUSS4_T.size
     geo = np.empty((N, 7))                     # ax, ay, bx, by, L, nx, ny of each element
+    gx, gy, gw = np.empty((G, N)), np.empty((G, N)), np.empty((G, N))     # far rule: points, weights
+    mx, my, near2 = np.empty(N), np.empty(N), np.empty(N)                  # midpoints, (VERY_FAR L)²
     for e in range(N):
         geo[e, 0], geo[e, 1], geo[e, 2], geo[e, 3], geo[e, 4], geo[e, 5], geo[e, 6] = _element(nodes, e)
-    far2 = VERY_FAR * VERY_FAR
+        ax, ay, bx, by, L = geo[e, 0], geo[e, 1], geo[e, 2], geo[e, 3], geo[e, 4]
+        for q in range(G):
+            gx[q, e] = ax + GAUSS4_T[q] * (bx - ax)
+            gy[q, e] = ay + GAUSS4_T[q] * (by - ay)
+            gw[q, e] = cs * GAUSS4_W[q] * L
+        mx[e], my[e] = 0.5 * (ax + bx), 0.5 * (ay + by)
+        near2[e] = (VERY_FAR * L) ** 2
+    nx, ny = geo[:, 5].copy(), geo[:, 6].copy()
     for p in prange(M):
-        buf = np.empty((MAX_INTERVALS, 2))
+        work = _workspace()
+        acc = np.zeros((12, N))                # ∫ S N0 (c, k) in rows 2c + k, ∫ S N1 in rows 6 + 2c + k
         px, py = points[p, 0], points[p, 1]
-        for e in range(N):
-            j0, j1 = e, (e + 1) % N
+        for q in range(G):
+            tq = GAUSS4_T[q]
+            for e in range(N):
+                iq, v00, v01, v10, v11, v20, v21 = _s_terms(gx[q, e] - px, gy[q, e] - py, nx[e], ny[e], nu, c12, c14)
+                f = gw[q, e] * iq
+                f1 = f * tq
+                f0 = f - f1
+                acc[0, e] += v00 * f0
+                acc[1, e] += v01 * f0
+                acc[2, e] += v10 * f0
+                acc[3, e] += v11 * f0
+                acc[4, e] += v20 * f0
+                acc[5, e] += v21 * f0
+                acc[6, e] += v00 * f1
+                acc[7, e] += v01 * f1
+                acc[8, e] += v10 * f1
+                acc[9, e] += v11 * f1
+                acc[10, e] += v20 * f1
+                acc[11, e] += v21 * f1
+        for e in range(N):                     # the near elements again, by their own rule
+            cx, cy = mx[e] - px, my[e] - py
+            if near2[e] <= cx * cx + cy * cy:
+                continue
             ax, ay, bx, by, L, a, b = geo[e, 0], geo[e, 1], geo[e, 2], geo[e, 3], geo[e, 4], geo[e, 5], geo[e, 6]
-            cx, cy = 0.5 * (ax + bx) - px, 0.5 * (ay + by) - py
-            if L * L * far2 <= cx * cx + cy * cy:       # `_rule`'s far case, without its square roots
-                ts, ws = GAUSS4_T, GAUSS4_W
-            else:
-                ts, ws = _rule(px, py, ax, ay, bx, by, buf)
-            s00 = s01 = s10 = s11 = s20 = s21 = 0.0          # ∫ S N0 (component c, k)
-            t00 = t01 = t10 = t11 = t20 = t21 = 0.0          # ∫ S N1
+            ts, ws = _rule(px, py, ax, ay, bx, by, work)
+            acc[:, e] = 0.0
             for q in range(ts.size):
                 t = ts[q]
-                r, X, Y, dn = _seen_from(px, py, ax, ay, bx, by, a, b, t)
-                f = cs / (r * r) * ws[q] * L
-                XX, YY, XY = X * X, Y * Y, X * Y
-                v00 = 2.0 * dn * (c12 * X + 2.0 * nu * X - 4.0 * XX * X) + 4.0 * nu * a * XX + c12 * (2.0 * a * XX + 2.0 * a) - c14 * a
-                v01 = 2.0 * dn * (c12 * Y - 4.0 * XX * Y) + 4.0 * nu * a * XY + 2.0 * c12 * b * XX - c14 * b
-                v10 = 2.0 * dn * (c12 * X - 4.0 * YY * X) + 4.0 * nu * b * XY + 2.0 * c12 * a * YY - c14 * a
-                v11 = 2.0 * dn * (c12 * Y + 2.0 * nu * Y - 4.0 * YY * Y) + 4.0 * nu * b * YY + c12 * (2.0 * b * YY + 2.0 * b) - c14 * b
-                v20 = 2.0 * dn * (nu * Y - 4.0 * XX * Y) + 2.0 * nu * (a * XY + b * XX) + c12 * (2.0 * a * XY + b)
-                v21 = 2.0 * dn * (nu * X - 4.0 * X * YY) + 2.0 * nu * (a * YY + b * XY) + c12 * (2.0 * b * XY + a)
-                f0, f1 = f * (1.0 - t), f * t
-                s00 += v00 * f0
-                s01 += v01 * f0
-                s10 += v10 * f0
-                s11 += v11 * f0
-                s20 += v20 * f0
-                s21 += v21 * f0
-                t00 += v00 * f1
-                t01 += v01 * f1
-                t10 += v10 * f1
-                t11 += v11 * f1
-                t20 += v20 * f1
-                t21 += v21 * f1
-            S[3 * p, 2 * j0] += s00
-            S[3 * p, 2 * j0 + 1] += s01
-            S[3 * p + 1, 2 * j0] += s10
-            S[3 * p + 1, 2 * j0 + 1] += s11
-            S[3 * p + 2, 2 * j0] += s20
-            S[3 * p + 2, 2 * j0 + 1] += s21
-            S[3 * p, 2 * j1] += t00
-            S[3 * p, 2 * j1 + 1] += t01
-            S[3 * p + 1, 2 * j1] += t10
-            S[3 * p + 1, 2 * j1 + 1] += t11
-            S[3 * p + 2, 2 * j1] += t20
-            S[3 * p + 2, 2 * j1 + 1] += t21
+                iq, v00, v01, v10, v11, v20, v21 = _s_terms(ax + t * (bx - ax) - px, ay + t * (by - ay) - py,
+                                                            a, b, nu, c12, c14)
+                f = cs * ws[q] * L * iq
+                f1 = f * t
+                f0 = f - f1
+                acc[0, e] += v00 * f0
+                acc[1, e] += v01 * f0
+                acc[2, e] += v10 * f0
+                acc[3, e] += v11 * f0
+                acc[4, e] += v20 * f0
+                acc[5, e] += v21 * f0
+                acc[6, e] += v00 * f1
+                acc[7, e] += v01 * f1
+                acc[8, e] += v10 * f1
+                acc[9, e] += v11 * f1
+                acc[10, e] += v20 * f1
+                acc[11, e] += v21 * f1
+        for j in range(N):                     # node j: N0 of element j, N1 of element j − 1
+            e1 = (j - 1) % N
+            for c in range(3):
+                for k in range(2):
+                    S[3 * p + c, 2 * j + k] = acc[6 + 2 * c + k, e1] + acc[2 * c + k, j]
     return S
 
 
@@ -311,12 +502,16 @@ def _twin(f, suffix):
     return g
 
 
-_assemble_serial = njit(cache=True)(_twin(_assemble, "_serial"))
-_assemble_parallel = njit(cache=True, parallel=True)(_twin(_assemble, "_parallel"))
+_assemble_serial = njit(cache=True, fastmath=FASTMATH)(_twin(_assemble, "_serial"))
+_assemble_parallel = njit(cache=True, parallel=True, fastmath=FASTMATH)(_twin(_assemble, "_parallel"))
+_collocation_H_serial = njit(cache=True, fastmath=FASTMATH, error_model="numpy")(_twin(_collocation_H, "_serial"))
+_collocation_H_parallel = njit(cache=True, parallel=True, fastmath=FASTMATH,
+                               error_model="numpy")(_twin(_collocation_H, "_parallel"))
 _interior_serial = njit(cache=True)(_twin(_interior, "_serial"))
 _interior_parallel = njit(cache=True, parallel=True)(_twin(_interior, "_parallel"))
-_double_layer_serial = njit(cache=True)(_twin(_double_layer, "_serial"))
-_double_layer_parallel = njit(cache=True, parallel=True)(_twin(_double_layer, "_parallel"))
+_double_layer_serial = njit(cache=True, fastmath=FASTMATH, error_model="numpy")(_twin(_double_layer, "_serial"))
+_double_layer_parallel = njit(cache=True, parallel=True, fastmath=FASTMATH,
+                              error_model="numpy")(_twin(_double_layer, "_parallel"))
 
 
 def assemble(nodes, nu, with_G: bool = True):
@@ -327,8 +522,11 @@ def assemble(nodes, nu, with_G: bool = True):
     adjacent to a collocation node are analytic.
     """
     n = nodes.shape[0]
+    if not with_G:
+        kernel = _collocation_H_parallel if n * n > PARALLEL_WORK else _collocation_H_serial
+        return kernel(nodes, nu), np.zeros((2 * n, 0))
     kernel = _assemble_parallel if n * n > PARALLEL_WORK else _assemble_serial
-    return kernel(nodes, nu, bool(with_G))
+    return kernel(nodes, nu, True)
 
 
 def interior(points, nodes, nu, per_element: bool = False, direct: bool = True):
@@ -340,10 +538,17 @@ def interior(points, nodes, nu, per_element: bool = False, direct: bool = True):
     """
     work = points.shape[0] * nodes.shape[0]
     if not direct:
-        kernel = _double_layer_parallel if work > PARALLEL_WORK else _double_layer_serial
-        return np.zeros((3 * points.shape[0], 0)), kernel(points, nodes, nu)
+        return np.zeros((3 * points.shape[0], 0)), double_layer(points, nodes, nu)
     kernel = _interior_parallel if work > PARALLEL_WORK else _interior_serial
     return kernel(points, nodes, nu, bool(per_element), True)
+
+
+def double_layer(points, nodes, nu, dtype=np.float64):
+    """S (3M, 2N) of `interior` alone, as float64 or float32 (dtype)."""
+    S = np.zeros((3 * points.shape[0], 2 * nodes.shape[0]), dtype=dtype)
+    kernel = _double_layer_parallel if points.shape[0] * nodes.shape[0] > PARALLEL_WORK else _double_layer_serial
+    kernel(points, nodes, nu, S)
+    return S
 
 
 # ---- loads on parts of elements ----------------------------------------------------------
@@ -354,9 +559,53 @@ def interior(points, nodes, nu, per_element: bool = False, direct: bool = True):
 # term ∫D t of Somigliana's identity at interior points.
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def load_rhs(nodes, pieces, traction, nu):
-    """∫U t over the pieces at the collocation nodes: (2N,).
+    """∫U t over the pieces at the collocation nodes: (2N,), in closed form.
+
+    pieces (P,4) straight segments (ax, ay, bx, by) on the boundary, traction (P,2) constant on
+    each. With r = u τ + h ν as in `_load_stress`: ∫ ln|r| du = [½ u ln ρ]_{u0}^{u1} − L + h θ and
+    ∫ r̂⊗r̂ du = (L − hθ) ττ + h ½ ln(ρ1/ρ0) (τν + ντ) + hθ νν; a node on a piece (h = 0, an end
+    or inside) is the log singularity's own limit, u ln|u| → 0 (the quadrature this replaces
+    split such a piece there and integrated each part analytically; elsewhere it agrees with it
+    to its tolerance).
+    """
+    N, P = nodes.shape[0], pieces.shape[0]
+    b = np.zeros(2 * N)
+    cu = 1.0 / (8.0 * np.pi * (1.0 - nu))
+    c34 = 3.0 - 4.0 * nu
+    for e in range(P):
+        ax, ay, bx, by = pieces[e, 0], pieces[e, 1], pieces[e, 2], pieces[e, 3]
+        L = np.sqrt((bx - ax) ** 2 + (by - ay) ** 2)
+        if L == 0.0:
+            continue
+        tx, ty = (bx - ax) / L, (by - ay) / L
+        nx, ny = -ty, tx
+        t0, t1 = traction[e, 0], traction[e, 1]
+        gt, gn = t0 * tx + t1 * ty, t0 * nx + t1 * ny          # t·τ, t·ν
+        for i in range(N):
+            dx, dy = ax - nodes[i, 0], ay - nodes[i, 1]
+            u0 = dx * tx + dy * ty
+            u1 = u0 + L
+            h = dx * nx + dy * ny
+            if abs(h) <= 1e-12 * L:                           # the node on the piece's line
+                h = 0.0
+            rho0, rho1 = u0 * u0 + h * h, u1 * u1 + h * h
+            ht = h * np.arctan2(h * L, h * h + u0 * u1)       # h θ
+            l0 = 0.5 * u0 * np.log(rho0) if rho0 > 0.0 else 0.0
+            l1 = 0.5 * u1 * np.log(rho1) if rho1 > 0.0 else 0.0
+            jln = l1 - l0 - L + ht                            # ∫ ln|r| du
+            hA = 0.5 * h * np.log(rho1 / rho0) if h != 0.0 else 0.0
+            c_tt, c_tn, c_nn = L - ht, hA, ht                 # ∫ r̂⊗r̂ du in (τ, ν)
+            rt = c_tt * gt + c_tn * gn                        # (∫ r̂⊗r̂) t in (τ, ν)
+            rn = c_tn * gt + c_nn * gn
+            b[2 * i] += cu * (-c34 * jln * t0 + rt * tx + rn * nx)
+            b[2 * i + 1] += cu * (-c34 * jln * t1 + rt * ty + rn * ny)
+    return b
+
+
+def _load_rhs_quadrature(nodes, pieces, traction, nu):
+    """`load_rhs` by quadrature (the nodes on a piece: its parts analytically), for the tests: (2N,).
 
     pieces (P,4) straight segments (ax, ay, bx, by) on the boundary, traction (P,2) constant on
     each; a node on a piece (at an end or inside) splits it there and gets the analytic integral
@@ -366,7 +615,7 @@ def load_rhs(nodes, pieces, traction, nu):
     b = np.zeros(2 * N)
     cu = 1.0 / (8.0 * np.pi * (1.0 - nu))
     c34 = 3.0 - 4.0 * nu
-    buf = np.empty((MAX_INTERVALS, 2))
+    buf = _workspace()
     for i in range(N):
         px, py = nodes[i, 0], nodes[i, 1]
         for e in range(P):
@@ -403,42 +652,86 @@ def load_rhs(nodes, pieces, traction, nu):
 
 
 def _load_stress(points, pieces, traction, nu):
-    """∫D t over the pieces at interior points: (M,3) [sxx, syy, sxy] (the direct term of Eq. 4–6)."""
+    """∫D t over the pieces at interior points: (M,3) [sxx, syy, sxy] (the direct term of Eq. 4–6),
+    integrated in closed form.
+
+    A constant traction t on a straight piece from A, tangent τ, length L, seen from x: with
+    r = u τ + h ν (u along the piece from u0 = (A − x)·τ to u0 + L, h = (A − x)·ν), D t integrates to
+    c12 (t ⊗ I1 + I1 ⊗ t − (I1·t) I) + 2 I3·t over I1 = ∫ r/|r|² du = ½ ln(ρ1/ρ0) τ + θ ν and
+    I3 = ∫ r⊗r⊗r/|r|⁴ du (its coefficients K30 … K03 below), θ the angle the piece subtends at x.
+    One evaluation per piece and point, where the adaptive quadrature took up to 20 intervals of
+    8 points for a sample near a long contact (0.2 ms a check instead of 0.05 ms); it agrees with
+    that quadrature to its tolerance (1e-9).
+    """
     M, P = points.shape[0], pieces.shape[0]
     out = np.zeros((M, 3))
     cd = 1.0 / (4.0 * np.pi * (1.0 - nu))
     c12 = 1.0 - 2.0 * nu
-    ii = (0, 1, 0)
-    jj = (0, 1, 1)
     for p in prange(M):
-        buf = np.empty((MAX_INTERVALS, 2))
+        px, py = points[p, 0], points[p, 1]
+        sxx = syy = sxy = 0.0
+        for e in range(P):
+            ax, ay, bx, by = pieces[e, 0], pieces[e, 1], pieces[e, 2], pieces[e, 3]
+            L = np.sqrt((bx - ax) ** 2 + (by - ay) ** 2)
+            if L == 0.0:
+                continue
+            tx, ty = (bx - ax) / L, (by - ay) / L            # τ; ν = (−τy, τx)
+            dx, dy = ax - px, ay - py
+            u0 = dx * tx + dy * ty
+            u1 = u0 + L
+            h = -dx * ty + dy * tx
+            rho0, rho1 = u0 * u0 + h * h, u1 * u1 + h * h
+            theta = np.arctan2(h * L, h * h + u0 * u1)       # ∫ h/ρ du
+            A1 = 0.5 * np.log(rho1 / rho0)                   # ∫ u/ρ du
+            q = 0.5 * h * h * (1.0 / rho1 - 1.0 / rho0)
+            w = 0.5 * h * (u1 / rho1 - u0 / rho0)
+            K30, K21, K12, K03 = A1 + q, 0.5 * theta - w, -q, 0.5 * theta + w    # ∫ u^a h^b/ρ² du
+            gt = traction[e, 0] * tx + traction[e, 1] * ty      # t·τ, t·ν
+            gn = -traction[e, 0] * ty + traction[e, 1] * tx
+            i1x, i1y = A1 * tx - theta * ty, A1 * ty + theta * tx
+            i1t = A1 * gt + theta * gn
+            c_tt, c_tn, c_nn = K30 * gt + K21 * gn, K21 * gt + K12 * gn, K12 * gt + K03 * gn
+            nx, ny = -ty, tx
+            sxx += c12 * (2.0 * traction[e, 0] * i1x - i1t) + 2.0 * (c_tt * tx * tx + 2.0 * c_tn * tx * nx + c_nn * nx * nx)
+            syy += c12 * (2.0 * traction[e, 1] * i1y - i1t) + 2.0 * (c_tt * ty * ty + 2.0 * c_tn * ty * ny + c_nn * ny * ny)
+            sxy += (c12 * (traction[e, 0] * i1y + traction[e, 1] * i1x)
+                    + 2.0 * (c_tt * tx * ty + c_tn * (tx * ny + nx * ty) + c_nn * nx * ny))
+        out[p, 0], out[p, 1], out[p, 2] = cd * sxx, cd * syy, cd * sxy
+    return out
+
+
+def _load_stress_quadrature(points, pieces, traction, nu):
+    """`_load_stress` by the adaptive quadrature of the element kernels (`_rule`), for the tests."""
+    M, P = points.shape[0], pieces.shape[0]
+    out = np.zeros((M, 3))
+    cd = 1.0 / (4.0 * np.pi * (1.0 - nu))
+    c12 = 1.0 - 2.0 * nu
+    work = _workspace()
+    for p in range(M):
         px, py = points[p, 0], points[p, 1]
         for e in range(P):
             ax, ay, bx, by = pieces[e, 0], pieces[e, 1], pieces[e, 2], pieces[e, 3]
             L = np.sqrt((bx - ax) ** 2 + (by - ay) ** 2)
             if L == 0.0:
                 continue
-            ts, ws = _rule(px, py, ax, ay, bx, by, buf)
+            ts, ws = _rule(px, py, ax, ay, bx, by, work)
+            t0, t1 = traction[e, 0], traction[e, 1]
             for q in range(ts.size):
-                t = ts[q]
-                w = ws[q] * L
-                r, drx, dry, _ = _seen_from(px, py, ax, ay, bx, by, 0.0, 0.0, t)
-                dr = (drx, dry)
-                for c in range(3):
-                    i, j = ii[c], jj[c]
-                    dij = 1.0 if i == j else 0.0
-                    acc = 0.0
-                    for k in range(2):
-                        dki = 1.0 if k == i else 0.0
-                        dkj = 1.0 if k == j else 0.0
-                        acc += cd / r * (c12 * (dki * dr[j] + dkj * dr[i] - dij * dr[k])
-                                         + 2.0 * dr[i] * dr[j] * dr[k]) * traction[e, k]
-                    out[p, c] += acc * w
+                rx, ry = ax + ts[q] * (bx - ax) - px, ay + ts[q] * (by - ay) - py
+                iq = 1.0 / (rx * rx + ry * ry)
+                ux, uy = 2.0 * rx * rx * iq, 2.0 * ry * ry * iq
+                f = cd * L * ws[q] * iq
+                out[p, 0] += ((c12 + ux) * rx * t0 + (ux - c12) * ry * t1) * f
+                out[p, 1] += ((uy - c12) * rx * t0 + (c12 + uy) * ry * t1) * f
+                out[p, 2] += ((c12 + ux) * ry * t0 + (c12 + uy) * rx * t1) * f
     return out
 
 
-_load_stress_serial = njit(cache=True)(_twin(_load_stress, "_serial"))
-_load_stress_parallel = njit(cache=True, parallel=True)(_twin(_load_stress, "_parallel"))
+_load_stress_serial = njit(cache=True, fastmath=FASTMATH, error_model="numpy")(_twin(_load_stress, "_serial"))
+load_stress_quadrature = njit(cache=True)(_load_stress_quadrature)
+load_rhs_quadrature = njit(cache=True)(_load_rhs_quadrature)
+_load_stress_parallel = njit(cache=True, parallel=True, fastmath=FASTMATH,
+                             error_model="numpy")(_twin(_load_stress, "_parallel"))
 
 
 def load_stress(points, pieces, traction, nu):
@@ -447,3 +740,21 @@ def load_stress(points, pieces, traction, nu):
     kernel = _load_stress_parallel if points.shape[0] * pieces.shape[0] * 8 > PARALLEL_WORK else _load_stress_serial
     return kernel(np.ascontiguousarray(points, dtype=float), np.ascontiguousarray(pieces, dtype=float),
                   np.ascontiguousarray(traction, dtype=float), float(nu))
+
+
+@njit(cache=True, fastmath={"contract", "reassoc"})
+def matvec32(A, x):
+    """A @ x for A (m,n) float32 stored, x (n,) float64, summed in float64: (m,).
+
+    A cached shape keeps its samples' S map in float32 (entries to 6e-8; the stress at the samples
+    to 5e-8 of its largest value on the suite grains): half the memory a shape holds, and a warm
+    check reads 1.2 MB instead of 2.5 (0.11 ms instead of 0.24 for 413 samples × 128 elements).
+    """
+    m, n = A.shape
+    out = np.empty(m)
+    for i in range(m):
+        acc = 0.0
+        for j in range(n):
+            acc += A[i, j] * x[j]
+        out[i] = acc
+    return out

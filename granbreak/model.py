@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import bem, criterion, fragments, landscape
+from . import bem, criterion, fragments, kernels, landscape
 from .contacts import as_contacts, prepared
 from .geometry import Boundary, area, as_polygon, centroid, equivalent_diameter, flush, points_inside
 from .landscape import sample_grid
@@ -41,7 +41,7 @@ DEFAULT_GRID = 24       # (benchmarks/resolution.py; docs/method.md has the tabl
 
 class _Shape:
     """What depends only on a particle's shape: BEM operator, samples and their graph, and — from
-    its first check on — the map S (3M, 2N) from nodal displacements to stress at the samples.
+    its first check on — the map S (3M, 2N, float32) from nodal displacements to stress at the samples.
 
     A check integrates its contact loads over their exact parts of the elements (the mesh ignores
     where the contacts are): σ = ∫D t − S u, the direct term by `kernels.load_stress` over the few
@@ -49,21 +49,27 @@ class _Shape:
     """
 
     def __init__(self, vertices, nu, plane, elements, grid):
-        self.op = bem.Operator(vertices, nu, plane, elements, eager_G=False)
+        """vertices: validated (`_centred`)."""
+        self.op = bem.Operator(vertices, nu, plane, elements, eager_G=False, validated=True)
         self.grid = sample_grid(self.op.vertices, grid)
         self._S = None
 
     def stress(self, analysis) -> np.ndarray:
         """(M,3) stress at the samples."""
         if self._S is None:
-            self._S = self.op.interior_maps(self.grid.points, direct=False)[1]
-        return analysis.direct(self.grid.points) - (self._S @ analysis.u.reshape(-1)).reshape(-1, 3)
+            # the samples lie at least h/10 inside (`sample_grid`), far beyond bem.NEAR_BOUNDARY:
+            # Operator.check_points would return them as they are (0.3-1 ms a shape for nothing).
+            # The map is kept in float32 (kernels.matvec32: half the memory and the time of its
+            # product; the stress at the samples to 5e-8 of its largest value)
+            pts = np.ascontiguousarray(self.grid.points, dtype=float)
+            self._S = kernels.double_layer(pts, self.op.mesh.nodes, self.op.nu, np.float32)
+        return analysis.direct(self.grid.points) - kernels.matvec32(self._S, analysis.u.reshape(-1)).reshape(-1, 3)
 
     @property
     def nbytes(self) -> int:
         """Most memory the shape will hold [bytes] (S after its first check), what the cache budgets
         for it."""
-        return 8 * 3 * len(self.grid.points) * 2 * self.op.mesh.n + self.op.H.nbytes
+        return 4 * 3 * len(self.grid.points) * 2 * self.op.mesh.n + self.op.H.nbytes
 
     @property
     def held_bytes(self) -> int:
@@ -117,6 +123,7 @@ class BreakageModel:
         self.cache_size = int(cache_size)
         self._shapes: OrderedDict[bytes, _Shape] = OrderedDict()     # least recently used first
         self._cached_bytes = 0
+        self._centred = None     # (key, v, origin) of the last new shape check() validated
 
     # -- public ---------------------------------------------------------------------------
     def check(self, vertices, contacts, eps: float | None = None, pose=None) -> Verdict:
@@ -134,9 +141,11 @@ class BreakageModel:
         if rot is not None:                              # world → body: x_b = Rᵀ (x_w − p), f_b = Rᵀ f_w
             contacts = [Contact((np.asarray(c.point) - shift) @ rot, np.asarray(c.force) @ rot, c.width, c.fixed)
                         for c in contacts]
-        shape = self._shapes.get(_key(vertices))          # a cached shape was validated when it was built
+        key = _key(vertices)
+        shape = self._shapes.get(key)                     # a cached shape was validated when it was built
         if shape is None:
             v, origin = _centred(vertices)
+            self._centred = (key, v, origin)              # for _shape: validating twice cost 0.4 ms
             boundary, d_eq = Boundary(v), equivalent_diameter(v)
         else:
             v, origin, boundary, d_eq = shape.op.vertices, shape.origin, shape.op.boundary, shape.op.d_eq
@@ -211,7 +220,8 @@ class BreakageModel:
         s = self._shapes.get(key)
         if s is None:
             m = self.material
-            v, origin = _centred(vertices)
+            known = self._centred
+            v, origin = known[1:] if known is not None and known[0] == key else _centred(vertices)
             s = _Shape(v, m.nu, m.plane, self.elements, self.grid)
             s.origin = origin
             self._shapes[key] = s
@@ -225,7 +235,7 @@ class BreakageModel:
 
     def _count_shape(self, s: _Shape):
         """Warn once when SAME_GRAIN new shapes share one area and perimeter: world-frame vertices of a
-        moving grain miss the cache at every pose (17.8 ms a check instead of about 3, 2.8 MB each)."""
+        moving grain miss the cache at every pose (6 ms a check instead of about 1.5, 1.8 MB each)."""
         sig = (float(f"{area(s.op.vertices):.9g}"), float(f"{s.op.boundary.perimeter:.9g}"))
         if len(self._signatures) > 10_000:
             self._signatures.clear()
@@ -273,7 +283,7 @@ class BreakageModel:
             return Verdict(broken=False, load_factor=eps / top if top > 0 else np.inf, residual=a.residual,
                            screened=True, reason="holds" if top > 0 else "only_chips")
         tree = criterion.forest(edges, len(pts))
-        cut = _Cutter(v, grid, values, tree, mask, cpts, radius, m.min_fragment)
+        cut = _Cutter(v, grid, values, tree, mask, cpts, radius, m.min_fragment, *_outline(a.op, v))
         chosen, lines = [], []
         for j in joins:                          # decreasing level
             if chosen and j.level < m.lam * chosen[0].level:
@@ -334,16 +344,14 @@ class _Cutter:
     (on 28 test grains, 2 of them broke at grid 24 through a join that at grid 32 chips).
     """
 
-    def __init__(self, v, grid, values, tree, mask, cpts, radius, min_fragment):
+    def __init__(self, v, grid, values, tree, mask, cpts, radius, min_fragment, boundary=None, d_eq=None):
         self.v, self.grid, self.values, self.tree, self.mask = v, grid, values, tree, mask
         self.cpts, self.radius = cpts, radius
         self.min_piece = max(min_fragment, 1e-6)
-        self.reach = 0.05 * equivalent_diameter(v)      # lines are extended this far past the boundary
+        self.reach = 0.05 * (equivalent_diameter(v) if d_eq is None else d_eq)   # lines reach this past the boundary
         self._slopes = None
-        bd = Boundary(v)
-        e_in, e_out = v - np.roll(v, 1, axis=0), np.roll(v, -1, axis=0) - v
-        turn = e_in[:, 0] * e_out[:, 1] - e_in[:, 1] * e_out[:, 0]
-        self._convex = bd if np.all(turn >= -1e-12 * np.abs(turn).max()) else None
+        bd = Boundary(v) if boundary is None else boundary          # (a cached shape's, with v its vertices)
+        self._convex = bd if bd.convex else None
         self._s = bd.project_many(cpts)[0] if self._convex is not None and len(cpts) else None
 
     def __call__(self, join, trace: bool):
@@ -407,6 +415,13 @@ def _cut(verdict: Verdict, v, lines, min_fragment: float):
     verdict.fragments = fragments.split(v, lines, min_area=max(min_fragment, 1e-3) * area(v))
     if len(verdict.fragments) < 2:
         verdict.broken, verdict.reason, verdict.load_factor, verdict.fragments = False, "only_chips", np.inf, []
+
+
+def _outline(op, v):
+    """(Boundary, d_eq) of an operator whose vertices are v, else (None, None)."""
+    if op.vertices is v or (op.vertices.shape == v.shape and np.array_equal(op.vertices, v)):
+        return op.boundary, op.d_eq
+    return None, None
 
 
 def _enough_samples(grid, n: int):
@@ -486,10 +501,12 @@ def with_index(e: Exception, k: int) -> Exception:
 def _landscape_at(analysis, v, material):
     """ψ at points (k,2) of a solved particle, NaN at those not strictly inside it (predict: 0 at
     those inside, without evaluating ψ)."""
+    outline = _outline(analysis.op, v)[0] or v
+
     def field(x, predict=False):
         x = np.ascontiguousarray(x, dtype=float).reshape(-1, 2)
         out = np.full(len(x), np.nan)
-        inside = points_inside(v, x) & np.all(np.isfinite(x), axis=1)
+        inside = points_inside(outline, x) & np.all(np.isfinite(x), axis=1)
         if predict:
             out[inside] = 0.0
         elif inside.any():

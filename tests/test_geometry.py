@@ -98,3 +98,22 @@ def test_area_diameter_takes_an_area_equivalent_diameter_a_polygon():
     assert area_diameter(math.pi / 4) == pytest.approx(1.0)
     np.testing.assert_allclose(area_diameter(np.array([math.pi, 4 * math.pi])), [2, 4])
     assert equivalent_diameter(disc_polygon(1.0, 4096)) == pytest.approx(2.0, rel=1e-6)
+
+
+def test_projection_onto_the_outline_equals_its_numpy_twin_and_a_square_by_hand():
+    sq = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]])
+    s, d = Boundary(sq).project_many([[1.0, -0.5], [2.5, 1.5], [1.0, 1.9], [-1.0, -1.0]])
+    np.testing.assert_allclose(s, [1.0, 3.5, 5.0, 0.0], atol=1e-15)
+    np.testing.assert_allclose(d, [0.5, 0.5, 0.1, np.sqrt(2.0)], atol=1e-15)
+    rng = np.random.default_rng(3)
+    v = ellipse_polygon(300, 2.5, d=1.0)
+    pts = rng.uniform(-1.2, 1.2, size=(200, 2))
+    b = Boundary(v)
+    for got, want in zip(b.project_many(pts), b.project_many_reference(pts)):
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-14)
+
+
+def test_convex_flag_of_a_square_and_a_notched_square():
+    sq = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]])
+    notched = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [1.0, 1.0], [0.0, 2.0]])
+    assert Boundary(sq).convex and not Boundary(notched).convex

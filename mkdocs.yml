@@ -11,6 +11,7 @@ theme:
 nav:
   - Home: index.md
   - The method: method.md
+  - Architecture: architecture.md
   - DEM runs: dem.md
   - Comminution (the long run): comminution.md
   - ParaView and movies: outputs.md

@@ -20,7 +20,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from granbreak import scenario
+from granbreak.dem import scenario
 from granbreak.dem import run_scenario
 
 AVERAGED = "von_mises"

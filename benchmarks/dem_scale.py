@@ -36,7 +36,7 @@ import shapely
 from shapely.geometry import LineString, Polygon
 from shapely.ops import split
 
-from granbreak import scenario
+from granbreak.dem import scenario
 from granbreak.dem import Oedometer, run_scenario
 from granbreak.dem.packing import Packing
 from granbreak.geometry import area_diameter

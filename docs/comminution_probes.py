@@ -16,7 +16,7 @@ import argparse
 import math
 import time
 
-from granbreak import scenario
+from granbreak.dem import scenario
 from granbreak.dem.oedometer import Oedometer
 from granbreak.dem.run import fractal_fit_of
 

@@ -10,7 +10,7 @@ import time
 
 
 def _run(ns) -> int:
-    from granbreak import scenario
+    from granbreak.dem import scenario
     from granbreak.dem import checkpoint, run_scenario
     from granbreak.dem.faults import DEMFault
     from granbreak.dem.run import check_out, run_status
@@ -82,7 +82,7 @@ def _animate(ns) -> int:
 
 def _scenarios(ns) -> int:
     from importlib import resources
-    from granbreak import scenario
+    from granbreak.dem import scenario
     if ns.name is None:
         names = scenario.packaged_names()
         width = max(len(n) for n in names)
@@ -98,7 +98,7 @@ def _scenarios(ns) -> int:
 
 
 def _sweep(ns) -> int:
-    from granbreak import sweep
+    from granbreak.dem import sweep
     rows = sweep.run_sweep(ns.sweep, out=ns.out, scheduler=ns.scheduler, workers=ns.workers,
                            progress=not ns.quiet)
     failed = [r for r in rows if r["status"] != "completed"]
@@ -144,7 +144,7 @@ def parser() -> argparse.ArgumentParser:
     c = sub.add_parser("scenarios", help="list the packaged scenarios, or print one's TOML")
     c.add_argument("name", nargs="?", default=None, help="a packaged scenario name")
     c.set_defaults(func=_scenarios)
-    # listed for --help; main() hands `granbreak disc ...` to granbreak.disc_cli's own parser
+    # listed for --help; main() hands `granbreak disc ...` to granbreak.lab.figures's own parser
     sub.add_parser("disc", help="single-particle (disc) figures: granbreak disc [NAMES...] --out DIR",
                    add_help=False)
     return p
@@ -156,7 +156,7 @@ def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
         if argv[:1] == ["disc"]:              # its own parser: options may come first
-            return importlib.import_module("granbreak.disc_cli").main(argv[1:]) or 0
+            return importlib.import_module("granbreak.lab.figures").main(argv[1:]) or 0
         ns = parser().parse_args(argv)
         return ns.func(ns) or 0
     except (ValueError, TypeError) as err:

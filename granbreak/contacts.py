@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .geometry import Boundary, as_polygon, equivalent_diameter
-from .records import Contact
+from granbreak.geometry import Boundary, as_polygon, equivalent_diameter
+from granbreak.records import Contact
 
 TOLERANCE = 0.1   # contact points up to this × d_eq inside or outside the outline are projected onto it
 MERGE = 0.02      # contacts closer along the boundary than this × perimeter become one

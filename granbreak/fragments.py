@@ -6,7 +6,7 @@ import shapely
 from numba import njit
 from shapely.geometry import LineString, Polygon
 
-from .geometry import area, as_polygon, ccw_ring, flush
+from granbreak.geometry import area, as_polygon, ccw_ring, flush
 
 
 def extend(line: np.ndarray, length: float) -> np.ndarray:

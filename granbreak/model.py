@@ -9,14 +9,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import bem, criterion, fragments, kernels, landscape
-from .contacts import as_contacts, prepared
-from .geometry import Boundary, area, as_polygon, centroid, equivalent_diameter, flush, points_inside
-from .landscape import sample_grid
-from .psi import brazilian_psi, psi
-from .records import Contact, FewContactsWarning, Material, ShapeCacheWarning, Verdict
+from granbreak import bem, criterion, fragments, landscape
+from granbreak.criterion import CRITERIA, averaged
+from granbreak.bem import kernels
+from granbreak.contacts import as_contacts, prepared
+from granbreak.geometry import Boundary, area, as_polygon, equivalent_diameter, flush, points_inside
+from granbreak.landscape import sample_grid
+from granbreak.psi import psi
+from granbreak.records import Contact, FewContactsWarning, Material, ShapeCacheWarning, Verdict
 
-CRITERIA = criterion.CRITERIA
 
 
 @dataclass(frozen=True)
@@ -209,7 +210,7 @@ class BreakageModel:
                               stacklevel=3)
             return Verdict(False, np.inf, reason="too_few_contacts")
         if self.criterion != "landscape":
-            return self._averaged(v, active, eps)
+            return averaged.averaged_verdict(v, active, eps, self.criterion, self.material, self.elements, _cut)
         with bem.one_blas_thread():
             return self._landscape(vertices, v, active, eps)
 
@@ -305,33 +306,6 @@ class BreakageModel:
         if self.keep_landscape:
             verdict.landscape = {"points": pts, "psi": values, "eps": eps, "spacing": h}
         return verdict
-
-    # -- averaged-stress baselines ---------------------------------------------------------
-    def _averaged(self, v, contacts, eps) -> Verdict:
-        m = self.material
-        if any(c.fixed for c in contacts):
-            a = bem.Analysis(v, contacts, m.nu, m.plane, m.thickness, self.elements)
-            forces, residual = a.forces, a.residual
-        else:
-            forces = np.array([c.force for c in contacts])
-            residual = 0.0
-        cpts = np.array([c.point for c in contacts])
-        sbar = criterion.averaged_stress(v, cpts, forces, m.thickness)
-        value = criterion.averaged_measure(sbar, self.criterion)
-        threshold = eps * averaged_calibration(self.criterion, m.nu, m.plane)
-        lf = threshold / value if value > 0 else np.inf
-        verdict = Verdict(broken=bool(lf <= 1.0), load_factor=float(lf), residual=residual)
-        verdict.reason = "broken" if verdict.broken else "holds"
-        if verdict.broken:              # split through the centroid along the most compressive direction
-            w, V = np.linalg.eigh(np.array([[sbar[0], sbar[2]], [sbar[2], sbar[1]]]))
-            u = V[:, 0]
-            c = centroid(v)
-            L = 2.0 * np.ptp(v, axis=0).max()
-            line = np.array([c - L * u, c + L * u])
-            verdict.lines = [line]
-            _cut(verdict, v, [line], m.min_fragment)
-        return verdict
-
 
 class _Cutter:
     """Fragmenting line of a join (Section 2.3), or None when its cut would only chip a sliver.
@@ -522,13 +496,3 @@ def _key(vertices) -> bytes | None:
         return np.ascontiguousarray(vertices, dtype=float).tobytes()
     except (TypeError, ValueError):
         return None
-
-
-def averaged_calibration(name: str, nu: float, plane: str) -> float:
-    """Threshold of an averaged-stress criterion per unit ε, calibrated on the diametric test.
-
-    At the Brazilian critical force the centre has ψ = ε (Michell: σ = F/(πRt)·(1, −3)); the
-    averaged stress of the same test is σ̄_yy = −2F/(πRt). Both scale alike, so the ratio is exact.
-    """
-    sbar = np.array([0.0, -2.0, 0.0])
-    return criterion.averaged_measure(sbar, name) / brazilian_psi(nu, plane)

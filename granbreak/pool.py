@@ -18,8 +18,8 @@ import weakref
 import zlib
 
 
-from .model import ON_ERROR, BreakageModel, _item, _key, with_index
-from .records import Material
+from granbreak.model import ON_ERROR, BreakageModel, _item, _key, with_index
+from granbreak.records import Material
 
 log = logging.getLogger("granbreak")
 
@@ -176,8 +176,8 @@ def _serve(conn, material, model_kwargs):
 
 def _warm_up(material, model_kwargs):
     """One breaking check on a throwaway model: loads every compiled kernel before the first batch."""
-    from .geometry import disc_polygon
-    from .records import Contact
+    from granbreak.geometry import disc_polygon
+    from granbreak.records import Contact
 
     v = disc_polygon(1.0, 8)
     contacts = [Contact(v[0], -v[0]), Contact(v[4], -v[4])]

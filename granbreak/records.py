@@ -8,7 +8,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from .psi import brazilian_psi, check_nu, check_plane
+from granbreak.psi import brazilian_psi, check_nu, check_plane
 
 DEFAULT_CONTACT_WIDTH = 0.1   # contact width without a given one, as a fraction of the grain's d_eq
 REASONS = ("broken", "holds", "only_chips", "too_few_contacts", "unbreakable")

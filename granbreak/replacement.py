@@ -18,7 +18,7 @@ import numpy as np
 import shapely
 from shapely.geometry import Polygon
 
-from . import geometry
+from granbreak import geometry
 
 
 def polygon_mass_properties(v: np.ndarray) -> tuple[float, np.ndarray, float]:

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from granbreak import analysis as an
+from granbreak.dem import analysis as an
 
 
 def fractal_grains(dimension, d_max=2e-3, d_min=2e-5, n=400):

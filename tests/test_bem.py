@@ -247,7 +247,7 @@ def test_patch_test_on_random_star_polygons(seed):
 def test_piece_load_kernels_equal_the_element_kernels_on_whole_elements():
     """A constant traction on whole elements, as pieces, gives the element integrals: ∫U t at the
     nodes (per_element(G) t) and the direct term (D t, D per element)."""
-    from granbreak import kernels
+    from granbreak.bem import kernels
     op = bem.Operator(L_SHAPE, 0.25, "stress", 24)
     rng = np.random.default_rng(3)
     loaded = np.array([2, 3, 4, 11, 17])
@@ -316,7 +316,7 @@ def test_equilibrated_forces_are_the_least_squares_projection():
     for K in range(1, 7):
         forces = rng.normal(size=(K, 2))
         points = op.vertices[rng.choice(len(op.vertices), K, replace=False)]
-        got, residual = bem._equilibrate_at(op, forces, points)
+        got, residual = bem.operator._equilibrate_at(op, forces, points)
         ell = op.boundary.perimeter / (2 * np.pi)
         C = bem.resultant_matrix((points - op.vertices.mean(axis=0)) / ell)
         f = forces.reshape(-1)

@@ -89,7 +89,7 @@ def test_checkpoint_write_is_atomic(tmp_path, monkeypatch):
 
 KILLER = """
 import os, signal, sys
-from granbreak import scenario
+from granbreak.dem import scenario
 from granbreak.dem import checkpoint, run_scenario
 stage, when = int(sys.argv[3]), sys.argv[4]
 real_write, real_atomic = checkpoint.write, checkpoint.atomic_write

@@ -5,7 +5,8 @@ import time
 
 import pytest
 
-from granbreak import cli, scenario
+from granbreak import cli
+from granbreak.dem import scenario
 
 
 @pytest.fixture

@@ -5,7 +5,8 @@ import tomllib
 import imageio.v2 as imageio
 import pytest
 
-from granbreak import cli, scenario
+from granbreak import cli
+from granbreak.dem import scenario
 from granbreak.dem.vtk import read_pvd
 from tiny_run import TINY_TOML
 

@@ -11,7 +11,7 @@ import pytest
 
 from granbreak import replacement as rp
 from granbreak.geometry import signed_area
-from granbreak import scenario
+from granbreak.dem import scenario
 from granbreak.dem import Oedometer, run_scenario
 from granbreak.dem.world import World
 
@@ -289,17 +289,17 @@ def test_cli_parses_run_and_registers_disc(capsys, tmp_path):
     assert "disc" in p._subparsers._group_actions[0].choices
     import sys, types
     seen = {}
-    fake = types.ModuleType("granbreak.disc_cli")
+    fake = types.ModuleType("granbreak.lab.figures")
     fake.main = lambda args: seen.setdefault("args", args) and 0
-    saved = sys.modules.get("granbreak.disc_cli")
-    sys.modules["granbreak.disc_cli"] = fake
+    saved = sys.modules.get("granbreak.lab.figures")
+    sys.modules["granbreak.lab.figures"] = fake
     try:
         cli.main(["disc", "--force", "3"])                  # options after disc pass through
     finally:
         if saved is None:
-            del sys.modules["granbreak.disc_cli"]
+            del sys.modules["granbreak.lab.figures"]
         else:
-            sys.modules["granbreak.disc_cli"] = saved
+            sys.modules["granbreak.lab.figures"] = saved
     assert seen["args"] == ["--force", "3"]
     bad = tmp_path / "bad.toml"
     bad.write_text("[packing]\nn_grains = -4\n")

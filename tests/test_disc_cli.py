@@ -4,7 +4,8 @@ import csv
 import numpy as np
 import pytest
 
-from granbreak import cli, disc_cli
+from granbreak import cli
+from granbreak.lab import figures as disc_cli
 
 FILES = ("fig3_diametric.png", "fig3_diametric.csv", "fig5_configurations.png", "fig5_lines.csv",
          "fig6_critical_force.png", "fig6_critical_force.csv")

@@ -94,7 +94,7 @@ def test_crushing_run_fragment_with_a_needle_piece():
     import json
     from pathlib import Path
     import granbreak as gb
-    from granbreak import scenario
+    from granbreak.dem import scenario
     from granbreak.dem.oedometer import make_material
     case = json.loads((Path(__file__).parent / "data" / "needle_split.json").read_text())
     mat = make_material(scenario.load("comminution"))

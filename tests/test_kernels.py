@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from granbreak import kernels
+from granbreak.bem import kernels
 
 NODES = np.array([[0.0, 0.0], [1.0, 0.1], [1.3, 0.9], [0.4, 1.2], [-0.2, 0.6]])     # CCW pentagon
 d = np.eye(2)

@@ -5,7 +5,8 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 
 import granbreak as gb
 from granbreak import criterion, landscape
-from granbreak.testing import D_GRAIN, cases, merge_tree_reference, michell, random_contacts, tree_path_reference
+from granbreak.testing import (D_GRAIN, cases, merge_tree_reference, michell, random_contacts,
+                               seed_masks_reference, tree_path_reference)
 
 R = 1.0
 DISC = gb.geometry.disc_polygon(R, 2048)
@@ -63,7 +64,7 @@ def test_elastic_modulus_never_enters_and_thickness_scales():
 
 
 def test_lambda_adds_lines_never_removes():
-    cs = gb.disc.configuration("5-90-60")
+    cs = gb.lab.disc.configuration("5-90-60")
     counts = []
     for lam in (1.0, 0.9, 0.75, 0.5):
         vd = gb.BreakageModel(gb.Material(nu=0.25, eps=1.0, lam=lam), elements=200, grid=36).check(DISC, cs)
@@ -75,7 +76,7 @@ def test_lambda_adds_lines_never_removes():
 
 def test_critical_force_grows_with_coordination_number():
     mat = gb.Material.from_brazilian(0.25, radius=R, force=1.0)
-    f = {n: gb.disc.critical_force(n, mat, elements=200, grid=36) for n in ("2", "3-120", "4-90", "5-90-60", "6-60")}
+    f = {n: gb.lab.disc.critical_force(n, mat, elements=200, grid=36) for n in ("2", "3-120", "4-90", "5-90-60", "6-60")}
     assert f["2"] == pytest.approx(1.0, rel=0.02)              # calibrated on it
     vals = list(f.values())
     assert all(b > a for a, b in zip(vals, vals[1:])), f
@@ -119,7 +120,7 @@ def test_seed_masks_equal_their_numpy_twin_with_ties_and_far_contacts():
         K = int(rng.integers(1, 6))
         cp, radius, h = rng.uniform(-0.3, 1.3, (K, 2)), rng.uniform(0, 0.2, K), rng.uniform(0.01, 0.1)
         got = criterion.seed_masks(pts, h, cp, radius)
-        np.testing.assert_array_equal(got, criterion.seed_masks_reference(pts, h, cp, radius))
+        np.testing.assert_array_equal(got, seed_masks_reference(pts, h, cp, radius))
         assert np.all((got & (got - 1)) == 0)                  # a sample seeds one contact at most
 
 
@@ -214,10 +215,10 @@ def test_screening_never_changes_a_verdict():
 
 def test_brazilian_calibration_recovers_the_measured_force_at_any_size():
     mat = gb.Material.from_brazilian(0.2, radius=0.05, thickness=0.02, force=1500.0)
-    assert gb.disc.critical_force("2", mat, 0.05, elements=200, grid=36) == pytest.approx(1500.0, rel=0.01)
-    assert gb.disc.critical_force("2", mat, 0.05, 0.04, elements=200, grid=36) == pytest.approx(3000.0, rel=0.01)
+    assert gb.lab.disc.critical_force("2", mat, 0.05, elements=200, grid=36) == pytest.approx(1500.0, rel=0.01)
+    assert gb.lab.disc.critical_force("2", mat, 0.05, 0.04, elements=200, grid=36) == pytest.approx(3000.0, rel=0.01)
     with pytest.raises(ValueError, match="form"):
-        gb.disc.configuration("4-x")
+        gb.lab.disc.configuration("4-x")
 
 
 def _same_verdict(a, b, d):

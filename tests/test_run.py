@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from granbreak import scenario
+from granbreak.dem import scenario
 from granbreak.dem import Oedometer, run_scenario
 from granbreak.dem import faults
 from granbreak.dem.faults import DEMFault

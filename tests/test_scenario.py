@@ -3,7 +3,7 @@ from pathlib import Path
 
 import pytest
 
-from granbreak import scenario
+from granbreak.dem import scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 

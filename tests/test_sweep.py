@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from granbreak import sweep
+from granbreak.dem import sweep
 from tiny_run import ALL_OUTPUTS, TINY, tiny_run
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -6,7 +6,7 @@ import functools
 import tempfile
 from pathlib import Path
 
-from granbreak import scenario
+from granbreak.dem import scenario
 
 # oedometer_small, cut down: a dozen grains, short ramps and relaxations, one break cycle
 TINY = {"packing": {"n_grains": 12, "deposit_steps": 600},

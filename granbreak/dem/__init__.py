@@ -1,6 +1,6 @@
 """The DEM layer: pymunk oedometer with particle replacement (the only place that imports pymunk).
 
-    from granbreak import scenario
+    from granbreak.dem import scenario
     from granbreak.dem import run_scenario
     run_scenario(scenario.load("oedometer_small"), "out/oedometer_small")
 """

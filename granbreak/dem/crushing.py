@@ -17,7 +17,7 @@ from granbreak import replacement
 from granbreak.geometry import area_diameter, signed_area
 from granbreak.geometry import as_polygon
 from granbreak.records import Contact, Material
-from granbreak.scenario import BreakageSpec
+from granbreak.dem.scenario import BreakageSpec
 from granbreak.dem.contacts import sanitize
 from granbreak.dem.world import Units
 

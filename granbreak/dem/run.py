@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from granbreak import analysis
+from granbreak.dem import analysis
 from granbreak.dem import checkpoint
 from granbreak.dem.faults import DEMFault
 from granbreak.dem.oedometer import Oedometer, RunResult

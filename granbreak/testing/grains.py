@@ -13,9 +13,9 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
-from ..bem import resultant_matrix
-from ..geometry import Boundary, as_polygon, centroid, equivalent_diameter
-from ..records import Contact
+from granbreak.bem import resultant_matrix
+from granbreak.geometry import Boundary, as_polygon, centroid, equivalent_diameter
+from granbreak.records import Contact
 
 D_GRAIN = 1.5e-3     # area-equivalent diameter of a packing grain [m]
 KINDS = ("packing", "nonconvex", "sliver", "smooth")

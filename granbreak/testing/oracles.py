@@ -1,7 +1,7 @@
 """Closed-form solutions the tests and benchmarks compare against (Michell's point-load disc, Hondros' arc pressure, and superpositions of them)."""
 import numpy as np
 
-from ..bem import resultant_matrix
+from granbreak.bem import resultant_matrix
 
 
 def michell(x, A, F, R, t=1.0):

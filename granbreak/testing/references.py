@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..fragments import smallest_piece_reference  # noqa: F401 — re-exported: the library's general path
-from ..landscape import Grid
+from granbreak.fragments import smallest_piece_reference  # noqa: F401 — re-exported: the library's general path
+from granbreak.criterion import tree
+from granbreak.landscape import Grid
 
 
 def merge_tree_reference(psi, indptr, indices, seed_mask):
@@ -124,3 +125,32 @@ def trace_ridge_reference(grid: Grid, grad, hess, start, target, stop: float, he
         x = x_new
     path.append(target)
     return np.array(path)
+
+
+def seed_masks_reference(points, h, contact_points, radius):
+    """Plain-numpy twin of `criterion.seed_masks`."""
+    mask = np.zeros(len(points), dtype=np.int64)
+    if not len(contact_points):
+        return mask
+    c = np.asarray(contact_points, dtype=float).reshape(-1, 2)
+    d2 = (points[:, 0, None] - c[:, 0]) ** 2 + (points[:, 1, None] - c[:, 1]) ** 2        # (M,K)
+    near = d2 <= np.maximum(np.asarray(radius, dtype=float), tree.SEED_SPACINGS * h) ** 2
+    empty = ~near.any(axis=0)
+    near[:, empty] = d2[:, empty] == d2[:, empty].min(axis=0)             # at least the nearest sample(s)
+    for k in range(len(c)):                                                 # a sample seeds its first contact
+        mask[near[:, k] & (mask == 0)] |= np.int64(1) << k
+    return mask
+
+
+def project_many_reference(boundary, points) -> tuple[np.ndarray, np.ndarray]:
+    """Plain-numpy twin of `geometry.Boundary.project_many`: arc lengths (K,) of the nearest
+    boundary points and the distances (K,)."""
+    closed = np.vstack([boundary.vertices, boundary.vertices[:1]])
+    a, b = closed[:-1], closed[1:]
+    ab = b - a
+    ap = np.asarray(points, dtype=float)[:, None, :] - a[None]               # (K,n,2)
+    t = np.clip(np.einsum("kij,ij->ki", ap, ab) / np.einsum("ij,ij->i", ab, ab), 0.0, 1.0)
+    d = np.linalg.norm(ap - t[..., None] * ab[None], axis=2)
+    k = np.argmin(d, axis=1)
+    rows = np.arange(len(k))
+    return boundary.s_vertex[k] + t[rows, k] * np.linalg.norm(ab[k], axis=1), d[rows, k]

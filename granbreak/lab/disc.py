@@ -12,9 +12,9 @@ import re
 
 import numpy as np
 
-from .geometry import disc_polygon
-from .model import BreakageModel
-from .records import Contact, Material
+from granbreak.geometry import disc_polygon
+from granbreak.model import BreakageModel
+from granbreak.records import Contact, Material
 
 ACTIVE_WIDTH = 0.02     # of the radius: the loading platen
 SUPPORT_WIDTH = 0.05    # of the radius: a clamping bar

@@ -19,10 +19,11 @@ from threadpoolctl import ThreadpoolController
 
 import warnings
 
-from . import kernels
-from .geometry import Boundary, Mesh, as_polygon, equivalent_diameter, mesh_boundary, points_inside
-from .psi import check_nu, check_plane
-from .records import DEFAULT_CONTACT_WIDTH, Contact, ResidualWarning
+from granbreak.bem import kernels
+from granbreak.bem.mesh import Mesh, mesh_boundary
+from granbreak.geometry import Boundary, as_polygon, equivalent_diameter, points_inside
+from granbreak.psi import check_nu, check_plane
+from granbreak.records import DEFAULT_CONTACT_WIDTH, Contact, ResidualWarning
 
 DEFAULT_ELEMENTS = 128
 MIN_ELEMENTS = 16              # diametric disc: load factor 15 % off at 16 elements, 28 % at 12, 1e14 at 3

@@ -9,7 +9,7 @@ A sweep file names a scenario, keys set for every run and keys varied over a gri
     "material.b" = [0.3, 0.5, 0.8]
     "packing.seed" = [1, 2, 3]
 
-Keys are "section.key" of the scenario schema (granbreak.scenario.SCHEMA); every combination is
+Keys are "section.key" of the scenario schema (granbreak.dem.scenario.SCHEMA); every combination is
 validated before any run starts. Each run writes the usual outputs (granbreak.dem.run_scenario)
 into DIR/<run>/ and a DIR/<run>/sweep.json with its summary row; a re-run skips the runs whose
 sweep.json says completed for the same scenario. DIR/summary.csv has one row per run, failed runs
@@ -36,7 +36,7 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-from granbreak import scenario as scn
+from granbreak.dem import scenario as scn
 
 SUMMARY_TAIL = ("status", "final_void_ratio", "ncl_slope_past_yield", "fractal_dimension",
                 "events", "final_grains", "wall_time_s", "error")
@@ -299,7 +299,7 @@ def _read_csv(path: Path) -> list[dict]:
 def plot_overlays(root: Path, sweep: Sweep, rows: list[dict]):
     """ncl_overlay.png (e vs σ_v, log σ) and psd_overlay.png (final PSD, log d) of the completed
     runs, coloured by the first varied key (a colour bar when it is numeric, else a legend)."""
-    from granbreak.analysis import _plt
+    from granbreak.dem.analysis import _plt
     plt = _plt()
     from matplotlib import cm, colors as mcolors
     done = [r for r in rows if r["status"] == "completed" and (root / r["run"] / "ncl.csv").is_file()]

@@ -4,7 +4,6 @@ The damaged domain grows from every loaded contact as ψ's level falls. A merge 
 sample graph (union-find in decreasing ψ, i.e. Kruskal's maximum spanning tree) gives every
 level at which two contacts' domains first join and the sample where they join (a saddle of ψ),
 and the tree path from that saddle to each contact: the discrete ridge (Eq. 8) a crack follows.
-Averaged-stress criteria of Eq. 1 are at the end of this module.
 """
 from __future__ import annotations
 
@@ -84,21 +83,6 @@ def seed_masks(points, h, contact_points, radius):
     c = np.ascontiguousarray(contact_points, dtype=float).reshape(-1, 2)
     reach = np.maximum(np.asarray(radius, dtype=float).reshape(-1), SEED_SPACINGS * h) * np.ones(len(c))
     return _seed_masks(np.ascontiguousarray(points, dtype=float), c, reach)
-
-
-def seed_masks_reference(points, h, contact_points, radius):
-    """Plain-numpy twin of `seed_masks`, for the tests."""
-    mask = np.zeros(len(points), dtype=np.int64)
-    if not len(contact_points):
-        return mask
-    c = np.asarray(contact_points, dtype=float).reshape(-1, 2)
-    d2 = (points[:, 0, None] - c[:, 0]) ** 2 + (points[:, 1, None] - c[:, 1]) ** 2        # (M,K)
-    near = d2 <= np.maximum(np.asarray(radius, dtype=float), SEED_SPACINGS * h) ** 2
-    empty = ~near.any(axis=0)
-    near[:, empty] = d2[:, empty] == d2[:, empty].min(axis=0)             # at least the nearest sample(s)
-    for k in range(len(c)):                                                 # a sample seeds its first contact
-        mask[near[:, k] & (mask == 0)] |= np.int64(1) << k
-    return mask
 
 
 @njit(cache=True)
@@ -344,36 +328,3 @@ def _bfs_path(indptr, indices, start, is_target):
         path[k] = v
         v = pred[v]
     return path
-
-
-# ---- averaged-stress baselines (Eq. 1) ---------------------------------------------------
-AVERAGED = ("hydrostatic", "von_mises", "max_principal")
-CRITERIA = ("landscape",) + AVERAGED   # what BreakageModel(criterion=...) and a scenario accept
-
-
-def averaged_stress(vertices, points, forces, thickness=1.0):
-    """Eq. 1: σ̄ = (1/V) Σ sym((x_contact − x_centroid) ⊗ F) → (3,) [sxx, syy, sxy] in Pa."""
-    from .geometry import area, centroid
-
-    c = centroid(vertices)
-    V = area(vertices) * thickness
-    arm = np.asarray(points, float).reshape(-1, 2) - c
-    F = np.asarray(forces, float).reshape(-1, 2)
-    s = np.einsum("ki,kj->ij", arm, F) / V
-    s = 0.5 * (s + s.T)
-    return np.array([s[0, 0], s[1, 1], s[0, 1]])
-
-
-def averaged_measure(stress, name):
-    """Scalar of an averaged stress for the named criterion (homogeneous of degree 1)."""
-    sxx, syy, sxy = stress
-    mean = 0.5 * (sxx + syy)
-    rad = np.hypot(0.5 * (sxx - syy), sxy)
-    s1, s2 = mean + rad, mean - rad
-    if name == "hydrostatic":
-        return abs(mean)
-    if name == "von_mises":
-        return float(np.sqrt(s1 * s1 - s1 * s2 + s2 * s2))
-    if name == "max_principal":
-        return float(max(abs(s1), abs(s2)))
-    raise ValueError(f"unknown averaged-stress criterion {name!r}; use one of {AVERAGED}.")

@@ -3,7 +3,7 @@
 Fig. 3: ψ/ε and the damaged domain {ψ ≥ ε} of the diametric test at 0.8 and 1.0 of its critical force.
 Fig. 5: per configuration, the set-up, the ψ = ε contour at breakage, the fragmenting lines and fragments.
 Fig. 6: critical force vs number of contacts N, landscape and averaged-stress criteria, each normalised
-by its own diametric value. Configuration names are those of `granbreak.disc` ("2", "4-90", ...).
+by its own diametric value. Configuration names are those of `granbreak.lab.disc` ("2", "4-90", ...).
 """
 from __future__ import annotations
 
@@ -14,11 +14,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import disc
-from .criterion import AVERAGED, CRITERIA
-from .geometry import disc_polygon
-from .model import BreakageModel
-from .records import Material
+from granbreak.lab import disc
+from granbreak.criterion import AVERAGED, CRITERIA
+from granbreak.geometry import disc_polygon
+from granbreak.model import BreakageModel
+from granbreak.records import Material
 
 DIAMETRIC = "2"
 RADIUS = 1.0            # [m]; the unit disc of the paper's set-ups, thickness 1 m

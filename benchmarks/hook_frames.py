@@ -45,7 +45,7 @@ def main():
     v, c = grain(1), contacts(grain(1))
     model.check(v, c, eps=1e12)
     model.check(v, c, eps=1e12)
-    before = model._cached_bytes
+    before = model.shapes.budget
     world, posed = [], []
     for k in range(10):
         a, x = 0.1 * k, np.array([0.01 * k, 0.002])
@@ -54,7 +54,7 @@ def main():
         posed.append(timed(lambda: model.check(v, cw, eps=1e12, pose=(x, a))))
         world.append(timed(lambda: model.check(v @ R.T + x, cw, eps=1e12)))
     print(f"world-frame vertices, new pose each check: {np.median(world):.1f} ms (min {min(world):.1f}), "
-          f"cache budget +{(model._cached_bytes - before) / 10 / 1e6:.1f} MB per pose")
+          f"cache budget +{(model.shapes.budget - before) / 10 / 1e6:.1f} MB per pose")
     print(f"body-frame vertices + pose=:               {np.median(posed):.2f} ms (min {min(posed):.2f})")
 
 

@@ -1,4 +1,4 @@
-"""Fragmenting lines → fragments (Shapely), and fragment validity checks."""
+"""The fragmenting lines of a verdict (§2.3) and the cut: lines → polygon fragments (Shapely)."""
 from __future__ import annotations
 
 import numpy as np
@@ -6,7 +6,10 @@ import shapely
 from numba import njit
 from shapely.geometry import LineString, Polygon
 
-from granbreak.geometry import area, as_polygon, ccw_ring, flush
+from granbreak.criterion.tree import tree_path
+from granbreak.geometry import Boundary, area, as_polygon, ccw_ring, equivalent_diameter, flush
+from granbreak.landscape import trace_ridge
+from granbreak.records import Verdict
 
 
 def extend(line: np.ndarray, length: float) -> np.ndarray:
@@ -296,3 +299,88 @@ def _along(line, pos):
     a = min(int(pos), line.shape[0] - 2)
     t = pos - a
     return line[a, 0] + t * (line[a + 1, 0] - line[a, 0]), line[a, 1] + t * (line[a + 1, 1] - line[a, 1])
+
+
+class Cutter:
+    """Fragmenting line of a join (Section 2.3), or None when its cut would only chip a sliver.
+
+    Whether a join chips is decided on the chord between the two contacts it joins (extended past
+    the boundary), which does not depend on the resolution — not on the fragmenting line, whose
+    path through the samples wanders by a spacing (a grain whose chip sits near `min_fragment`
+    flipped its verdict with the grid: piece 3.2 % of the area at grid 32, 1.7 % at grid 64,
+    threshold 3 %), nor on the connection point, which a coarse grid can place at another saddle
+    (on 28 test grains, 2 of them broke at grid 24 through a join that at grid 32 chips).
+    """
+
+    def __init__(self, v, grid, values, tree, mask, cpts, radius, min_fragment, boundary=None, d_eq=None):
+        self.v, self.grid, self.values, self.tree, self.mask = v, grid, values, tree, mask
+        self.cpts, self.radius = cpts, radius
+        self.min_piece = max(min_fragment, 1e-6)
+        self.reach = 0.05 * (equivalent_diameter(v) if d_eq is None else d_eq)   # lines reach this past the boundary
+        self._slopes = None
+        bd = Boundary(v) if boundary is None else boundary          # (a cached shape's, with v its vertices)
+        self._convex = bd if bd.convex else None
+        self._s = bd.project_many(cpts)[0] if self._convex is not None and len(cpts) else None
+
+    def __call__(self, join, trace: bool):
+        ends = [self._tree_end(join, side) for side in (join.side_a, join.side_b)]
+        if self.chips(join, ends[0][0], ends[1][0]):
+            return None
+        rough = np.vstack([self.cpts[ends[0][0]], ends[0][1][::-1], join.point, ends[1][1], self.cpts[ends[1][0]]])
+        rough = extend(simplify(rough, 0.75 * self.grid.h), self.reach)
+        if not trace:
+            return rough
+        # follow the ridge of ψ (Eq. 8), to within h/2 (finer than the samples); a traced ridge that
+        # cuts a sliver (it left the ridge) falls back to the tree path, and that to the chord, which
+        # the chip test passed: the line that cuts never leaves a piece below min_fragment
+        traced = self._cut(simplify(self._trace(join, ends), 0.5 * self.grid.h))
+        if traced is not None:
+            return traced
+        return rough if self._whole(rough) else self.chord(ends[0][0], ends[1][0])
+
+    def chips(self, join, a: int, b: int) -> bool:
+        """Whether the cut of a join between contacts a and b only chips a piece below min_fragment."""
+        if self._convex is not None:             # the chord stays inside: the arc it closes
+            return self._convex.chord_share(self._s[a], self._s[b]) < self.min_piece
+        return not self._whole(self.chord(a, b))
+
+    def chord(self, a: int, b: int) -> np.ndarray:
+        """The straight cut between contacts a and b, extended past the boundary."""
+        return extend(np.vstack([self.cpts[a], self.cpts[b]]), self.reach)
+
+    def _whole(self, line) -> bool:
+        """Whether an (extended) line's cut leaves no piece below min_fragment."""
+        return smallest_piece(self.v, line) >= self.min_piece
+
+    def _cut(self, line):
+        """The line extended past the boundary, or None if its cut only chips a sliver."""
+        line = extend(line, self.reach)
+        return line if self._whole(line) else None
+
+    def _tree_end(self, join, side):
+        """The contact a join reaches on one side — of that side's contacts the nearest to the
+        connection point (the first the spanning tree reaches changed with the grid and, with it,
+        whether the join chips) — and the spanning-tree path (samples) to it."""
+        k = side[int(np.argmin(np.hypot(*(self.cpts[side] - join.point).T)))] if len(side) > 1 else side[0]
+        path = tree_path(self.tree, join.sample, (self.mask & (1 << k)) != 0)
+        return k, self.grid.points[path[1:]]
+
+    def _trace(self, join, ends):
+        if self._slopes is None:
+            self._slopes = self.grid.derivatives(self.values)
+        halves = []
+        for k, path in ends:
+            heading = (path[min(2, len(path) - 1)] if len(path) else self.cpts[k]) - join.point
+            halves.append(trace_ridge(self.grid, *self._slopes, join.point, self.cpts[k],
+                                                max(1.5 * self.grid.h, self.radius[k]), heading=heading))
+        return np.vstack([halves[0][::-1], halves[1][1:]])
+
+
+
+def cut(verdict: Verdict, v, lines, min_fragment: float):
+    """The fragments of a broken verdict: none below min_fragment (at least 1e-3) × the parent's area —
+    such slivers merge into the neighbour they share the longest edge with; a cut that leaves fewer
+    than two pieces only chips."""
+    verdict.fragments = split(v, lines, min_area=max(min_fragment, 1e-3) * area(v))
+    if len(verdict.fragments) < 2:
+        verdict.broken, verdict.reason, verdict.load_factor, verdict.fragments = False, "only_chips", np.inf, []

@@ -18,7 +18,8 @@ import weakref
 import zlib
 
 
-from granbreak.model import ON_ERROR, BreakageModel, _item, _key, with_index
+from granbreak.model import ON_ERROR, BreakageModel, as_item, with_index
+from granbreak.shapes import shape_key
 from granbreak.records import Material
 
 log = logging.getLogger("granbreak")
@@ -76,7 +77,7 @@ class CheckPool:
         parts = [[] for _ in self._conns]
         for k, item in enumerate(items):
             try:
-                item = _item(item, k)
+                item = as_item(item, k)
             except TypeError as e:
                 if on_error == "raise":
                     raise with_index(e, k) from None
@@ -144,7 +145,7 @@ def _sigint_held():
 
 
 def _worker_of(vertices, workers: int) -> int:
-    key = _key(vertices)
+    key = shape_key(vertices)
     return zlib.crc32(key) % workers if key is not None else 0
 
 

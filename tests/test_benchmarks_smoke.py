@@ -131,7 +131,7 @@ def test_cache_size_from_public_info(bench):
     for v, contacts in pool:
         model.check(v, contacts)
     info = model.cache_info
-    assert info.shapes == 2 and info.max_shapes == model.cache_size
+    assert info.shapes == 2 and info.max_shapes == model.shapes.size
     maps = sum(4 * 3 * len(sample_grid(v, problems.SCENARIO_GRID).points) * 2 * problems.SCENARIO_ELEMENTS
                for v, _ in pool)
     assert maps <= info.held_bytes <= info.budget_bytes

@@ -7,6 +7,7 @@ import pytest
 import shapely
 
 import granbreak as gb
+from granbreak.shapes import SAME_GRAIN
 from granbreak.testing import michell_spread
 
 MAT = gb.Material(nu=0.25, eps=1.0)
@@ -140,14 +141,14 @@ def test_pose_body_frame_shape_cache_and_world_frame_results():
         assert all(shapely.Polygon(f).difference(parent).area < 1e-9 * parent.area for f in vd.fragments)
         np.testing.assert_allclose(vd.connection_points, ref.connection_points @ R.T + position, atol=1e-9)
         np.testing.assert_allclose(sorted(c.force for c in vd.contacts), sorted(c.force for c in world), atol=1e-12)
-    assert len(model._shapes) == 1                                    # one grain, one operator
+    assert len(model.shapes.shapes) == 1                                    # one grain, one operator
 
 
 def test_world_frame_vertices_of_one_grain_warn():
     v = ten_gon(size=2.0, seed=4)
     model = gb.BreakageModel(MAT, elements=24, grid=10)
     with pytest.warns(gb.ShapeCacheWarning, match="pose="):
-        for k in range(gb.model.SAME_GRAIN):
+        for k in range(SAME_GRAIN):
             a = 0.1 * k
             R = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
             w = v @ R.T

@@ -232,7 +232,7 @@ def _same_verdict(a, b, d):
 
 def _held(model):
     """The shape object the model used last (the most recently used one in its cache)."""
-    return next(reversed(model._shapes.values()))
+    return next(reversed(model.shapes.shapes.values()))
 
 
 def test_shape_cache_is_bounded_and_a_warm_check_equals_the_cold_one():
@@ -250,12 +250,12 @@ def test_shape_cache_is_bounded_and_a_warm_check_equals_the_cold_one():
         assert model.cache_info.shapes == min(k + 1, 3)
         _same_verdict(warm, cold, D_GRAIN)
         assert cold.broken and len(cold.fragments) >= 2    # ε = 1 Pa: the fragments are compared too
-    assert [s for s in model._shapes.values()] == built[2:]
+    assert [s for s in model.shapes.shapes.values()] == built[2:]
     model.check(grains[4].vertices, grains[4].contacts)    # still held
     assert _held(model) is built[4]
     model.check(grains[0].vertices, grains[0].contacts)    # evicted by the fourth grain: built again
     assert _held(model) is not built[0] and model.cache_info.shapes == 3
-    assert built[2] not in model._shapes.values()          # now the least recently used
+    assert built[2] not in model.shapes.shapes.values()          # now the least recently used
 
 
 def test_checks_through_the_cache_equal_checks_without_it():

@@ -1,6 +1,6 @@
 """granbreak: energy-landscape breakage of crushable grains for 2D DEM."""
-from granbreak.records import (BreakageHook, Contact, FewContactsWarning, GranbreakWarning, Material, ResidualWarning, ShapeCacheWarning,
-                      Verdict)
+from granbreak.records import (BreakageHook, Contact, FewContactsWarning, GranbreakWarning, Landscape, Material,
+                               ResidualWarning, ShapeCacheWarning, Verdict)
 from granbreak.bem import solve, sub_particle_stress
 from granbreak.psi import psi
 from granbreak.geometry import disc_polygon
@@ -9,6 +9,6 @@ from granbreak.pool import CheckPool
 from granbreak import bem, contacts, geometry, landscape, criterion, fragments, lab, model, replacement
 
 __version__ = "0.1.0"
-__all__ = ["Contact", "Material", "Verdict", "BreakageHook", "BreakageModel", "CheckPool", "sub_particle_stress", "solve", "psi",
+__all__ = ["Contact", "Material", "Verdict", "Landscape", "BreakageHook", "BreakageModel", "CheckPool", "sub_particle_stress", "solve", "psi",
            "disc_polygon", "GranbreakWarning", "ResidualWarning", "FewContactsWarning", "ShapeCacheWarning",
            "bem", "contacts", "geometry", "landscape", "criterion", "fragments", "lab", "model", "replacement"]

@@ -2,6 +2,7 @@
 (body-frame vertices, world-frame contacts and results)."""
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -56,5 +57,5 @@ def to_frame(verdict: Verdict, origin, rot, shift) -> Verdict:
     verdict.contacts = [Contact(move(c.point), np.asarray(c.force) @ rot.T if rot is not None else c.force,
                                 c.width, c.fixed) for c in verdict.contacts]
     if verdict.landscape is not None:
-        verdict.landscape["points"] = move(verdict.landscape["points"])
+        verdict.landscape = dataclasses.replace(verdict.landscape, points=move(verdict.landscape.points))
     return verdict

@@ -19,7 +19,7 @@ from granbreak.frames import centred, rotation_of, to_frame
 from granbreak.geometry import Boundary, equivalent_diameter, flush, points_inside
 from granbreak.landscape import sample_grid
 from granbreak.psi import psi
-from granbreak.records import Contact, FewContactsWarning, Material, Verdict
+from granbreak.records import Contact, FewContactsWarning, Landscape, Material, Verdict
 from granbreak.shapes import CacheInfo, ShapeCache, shape_key
 
 MIN_SAMPLES = 8         # a grain too thin for this many samples of its grid is refused
@@ -196,7 +196,7 @@ class BreakageModel:
         if verdict.broken:
             fragments.cut(verdict, v, verdict.lines, m.min_fragment)        # §2.3
         if self.keep_landscape:
-            verdict.landscape = {"points": pts, "psi": values, "eps": eps, "spacing": h}
+            verdict.landscape = Landscape(pts, values, eps, h)
         return verdict
 
 

@@ -199,6 +199,17 @@ class Material:
 
 
 @dataclass
+class Landscape:
+    """The energy landscape a check saw (BreakageModel(keep_landscape=True)): sample points (M,2) [m]
+    in the verdict's frame, ψ there (M,) [Pa], the threshold eps [Pa] and the sample spacing [m]."""
+
+    points: np.ndarray
+    psi: np.ndarray
+    eps: float
+    spacing: float
+
+
+@dataclass
 class Verdict:
     """Outcome of a breakage check.
 
@@ -206,8 +217,8 @@ class Verdict:
     load_factor: factor by which the loads must be scaled for breakage (inf: never);
     connection_points (K,2) and join_levels (K,) of the joins that cut (primary first);
     lines: fragmenting polylines (list of (k,2)); fragments: CCW polygons (list of (k,2)), empty if
-    not broken; residual: relative equilibrium residual of the input loads; landscape: optional
-    dict with the sample points and ψ for plotting; screened: the check stopped at the cheap bound
+    not broken; residual: relative equilibrium residual of the input loads; landscape: the Landscape
+    (samples and ψ) when the model keeps it, for plotting; screened: the check stopped at the cheap bound
     (load_factor is then a lower bound); reason: why, one of REASONS — "broken", "holds" (a join
     exists above the present loads), "only_chips" (every join only chips: load_factor inf),
     "too_few_contacts" (fewer than two loaded contacts: inf), "unbreakable" (ε = inf: inf);
@@ -222,7 +233,7 @@ class Verdict:
     lines: list = field(default_factory=list)
     fragments: list = field(default_factory=list)
     residual: float = 0.0
-    landscape: dict | None = None
+    landscape: Landscape | None = None
     screened: bool = False
     reason: str = "holds"
     contacts: list = field(default_factory=list)

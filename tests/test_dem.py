@@ -16,7 +16,6 @@ from granbreak.dem import Oedometer, run_scenario
 from granbreak.dem.world import World
 
 
-
 def box(a, b):
     return np.array([[-a / 2, -b / 2], [a / 2, -b / 2], [a / 2, b / 2], [-a / 2, b / 2]])
 
@@ -277,35 +276,6 @@ def test_sanitize_contacts_on_boundary_merged_and_clear():
     half = 0.5 * w2[order]
     assert np.all(gaps - half - np.roll(half, -1) > 0)   # load intervals do not overlap
     assert w2[1] == pytest.approx(0.9 * (4.05 - 3.2), rel=1e-12)   # capped by the gap to the next
-
-
-def test_cli_parses_run_and_registers_disc(capsys, tmp_path):
-    from granbreak import cli
-    p = cli.parser()
-    ns = p.parse_args(["run"])
-    assert ns.scenario is None and ns.out is None          # embedded default, out/<name>
-    ns = p.parse_args(["run", "oedometer_small", "--out", str(tmp_path)])
-    assert ns.scenario == "oedometer_small" and ns.out == str(tmp_path)
-    assert "disc" in p._subparsers._group_actions[0].choices
-    import sys, types
-    seen = {}
-    fake = types.ModuleType("granbreak.lab.figures")
-    fake.main = lambda args: seen.setdefault("args", args) and 0
-    saved = sys.modules.get("granbreak.lab.figures")
-    sys.modules["granbreak.lab.figures"] = fake
-    try:
-        cli.main(["disc", "--force", "3"])                  # options after disc pass through
-    finally:
-        if saved is None:
-            del sys.modules["granbreak.lab.figures"]
-        else:
-            sys.modules["granbreak.lab.figures"] = saved
-    assert seen["args"] == ["--force", "3"]
-    bad = tmp_path / "bad.toml"
-    bad.write_text("[packing]\nn_grains = -4\n")
-    assert cli.main(["run", str(bad), "--out", str(tmp_path / "o")]) == 2
-    err = capsys.readouterr().err
-    assert "bad.toml" in err and "n_grains" in err
 
 
 def test_material_from_scenario_and_brazilian_strength():

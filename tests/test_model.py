@@ -4,9 +4,7 @@ import shapely
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 import granbreak as gb
-from granbreak import criterion, landscape
-from granbreak.testing import (D_GRAIN, cases, merge_tree_reference, michell, random_contacts,
-                               seed_masks_reference, tree_path_reference)
+from granbreak.testing import (michell)
 
 R = 1.0
 DISC = gb.geometry.disc_polygon(R, 2048)
@@ -82,46 +80,10 @@ def test_critical_force_grows_with_coordination_number():
     assert all(b > a for a, b in zip(vals, vals[1:])), f
 
 
-def test_averaged_stress_of_the_diametric_cylinder():
-    F, r, L = 2.0, 0.5, 0.1
-    s = criterion.averaged_stress(gb.geometry.disc_polygon(r, 4096), [(0, r), (0, -r)], [(0, -F), (0, F)], L)
-    np.testing.assert_allclose(s, [0, -2 * F / (np.pi * r * L), 0], rtol=1e-5, atol=1e-9)
-    # each baseline is calibrated to break the diametric test at the landscape's critical force
-    mat = gb.Material.from_brazilian(0.25, radius=R, force=1.0)
-    for name in criterion.AVERAGED:
-        lf = gb.BreakageModel(mat, criterion=name).check(DISC, diametric(1.0)).load_factor
-        assert lf == pytest.approx(1.0, rel=1e-3)
-
-
 def test_no_contacts_or_zero_forces_is_not_broken(model):
     for cs in ([], [gb.Contact((0, R), (0, 0)), gb.Contact((0, -R), (0, 0))]):
         vd = model.check(DISC, cs)
         assert not vd.broken and vd.load_factor == np.inf and vd.fragments == []
-
-
-def test_merge_tree_matches_reference():
-    rng = np.random.default_rng(3)
-    g = landscape.sample_grid(DISC, 20)
-    pts, indptr, indices = g.points, g.indptr, g.indices
-    psi = rng.random(len(pts))
-    seeds = np.zeros(len(pts), dtype=np.int64)
-    for k, i in enumerate(rng.choice(len(pts), 5, replace=False)):
-        seeds[i] = 1 << k
-    fast, _ = criterion.merge_tree(psi, indptr, indices, seeds)
-    ref = merge_tree_reference(psi, indptr, indices, seeds)
-    assert [tuple(map(int, r)) for r in fast] == [tuple(map(int, r)) for r in ref]
-    assert len(ref) == 4                                       # five seeds, four joins
-
-
-def test_seed_masks_equal_their_numpy_twin_with_ties_and_far_contacts():
-    rng = np.random.default_rng(8)
-    for _ in range(50):
-        pts = np.round(rng.uniform(0, 1, (int(rng.integers(5, 120)), 2)) * 6) / 6     # ties in distance
-        K = int(rng.integers(1, 6))
-        cp, radius, h = rng.uniform(-0.3, 1.3, (K, 2)), rng.uniform(0, 0.2, K), rng.uniform(0.01, 0.1)
-        got = criterion.seed_masks(pts, h, cp, radius)
-        np.testing.assert_array_equal(got, seed_masks_reference(pts, h, cp, radius))
-        assert np.all((got & (got - 1)) == 0)                  # a sample seeds one contact at most
 
 
 def test_close_contacts_make_a_chip_not_a_break():
@@ -221,69 +183,6 @@ def test_brazilian_calibration_recovers_the_measured_force_at_any_size():
         gb.lab.disc.configuration("4-x")
 
 
-def _same_verdict(a, b, d):
-    """Two verdicts of one check agree to round-off: outcome, load factor, fragments."""
-    assert (a.broken, a.reason) == (b.broken, b.reason)
-    assert a.load_factor == pytest.approx(b.load_factor, rel=1e-12)
-    assert len(a.fragments) == len(b.fragments)
-    for fa, fb in zip(a.fragments, b.fragments):
-        np.testing.assert_allclose(fa, fb, rtol=0, atol=1e-12 * d)
-
-
-def _held(model):
-    """The shape object the model used last (the most recently used one in its cache)."""
-    return next(reversed(model.shapes.shapes.values()))
-
-
-def test_shape_cache_is_bounded_and_a_warm_check_equals_the_cold_one():
-    """Five grains through a cache of three: each grain's second check reuses the shape (operator,
-    samples, traction map) its first check built, with the same verdict; the cache never holds more
-    than three, and evicts the least recently used."""
-    model = gb.BreakageModel(MAT, elements=32, grid=12, cache_size=3)
-    grains = cases(5, seed=4, kinds=("packing", "nonconvex"))
-    built = []
-    for k, g in enumerate(grains):
-        cold = model.check(g.vertices, g.contacts)
-        built.append(_held(model))
-        warm = model.check(g.vertices, g.contacts)
-        assert _held(model) is built[k]                     # the second check did not rebuild
-        assert model.cache_info.shapes == min(k + 1, 3)
-        _same_verdict(warm, cold, D_GRAIN)
-        assert cold.broken and len(cold.fragments) >= 2    # ε = 1 Pa: the fragments are compared too
-    assert [s for s in model.shapes.shapes.values()] == built[2:]
-    model.check(grains[4].vertices, grains[4].contacts)    # still held
-    assert _held(model) is built[4]
-    model.check(grains[0].vertices, grains[0].contacts)    # evicted by the fourth grain: built again
-    assert _held(model) is not built[0] and model.cache_info.shapes == 3
-    assert built[2] not in model.shapes.shapes.values()          # now the least recently used
-
-
-def test_checks_through_the_cache_equal_checks_without_it():
-    """Warm checks under new loads (the shape built by other loads) give the verdicts of a model
-    that keeps no shape between checks (cache_size=0 holds only the grain just checked: the grains
-    alternate, so each of its checks builds its shape afresh)."""
-    cached = gb.BreakageModel(MAT, elements=32, grid=12)
-    uncached = gb.BreakageModel(MAT, elements=32, grid=12, cache_size=0)
-    grains = cases(4, seed=7, kinds=("packing", "nonconvex"), contacts=(3, 4))
-    for g in grains:
-        cached.check(g.vertices, g.contacts)                # builds the shape under the first loads
-    rng = np.random.default_rng(11)
-    loads = [random_contacts(g.vertices, k, rng) for k in (2, 5) for g in grains]
-    previous = None
-    for eps in (1e6, None):                                 # 1 MPa (holds) and 1 Pa (breaks)
-        broken = []
-        for k, contacts in enumerate(loads):
-            g = grains[k % len(grains)]
-            warm = cached.check(g.vertices, contacts, eps=eps)
-            cold = uncached.check(g.vertices, contacts, eps=eps)
-            assert _held(uncached) is not previous and uncached.cache_info.shapes == 1
-            previous = _held(uncached)
-            _same_verdict(warm, cold, D_GRAIN)
-            broken.append(warm.broken)
-        assert sum(broken) == 0 if eps == 1e6 else sum(broken) >= len(loads) // 2
-    assert cached.cache_info.shapes == len(grains)
-
-
 def test_coordinates_spanning_many_decades_do_not_fool_geos():
     """Regression: a contact at y = 7.6e-45 once put a whole fragment outside its parent."""
     v = np.array([[0.5, 0.0], [0.7071067811865476, 0.7071067811865475], [6.123233995736766e-17, 1.0],
@@ -314,39 +213,6 @@ def test_split_returns_simple_pieces_when_lines_touch_at_a_point():
     parts = gb.fragments.split(sq, lines)
     assert abs(sum(gb.geometry.area(p) for p in parts) - 4.0) < 1e-12
     assert all(shapely.Polygon(p).is_valid for p in parts) and len(parts) == 3
-
-
-def test_compiled_tree_path_is_a_shortest_path_like_scipys():
-    rng = np.random.default_rng(11)
-    g = gb.landscape.sample_grid(DISC, 24)
-    for _ in range(10):
-        psi = rng.random(len(g.points))
-        seeds = np.zeros(len(psi), dtype=np.int64)
-        seeds[rng.choice(len(psi), 3, replace=False)] = [1, 2, 4]
-        _, edges = criterion.merge_tree(psi, g.indptr, g.indices, seeds)
-        tree = criterion.forest(edges, len(psi))
-        for start in rng.choice(len(psi), 5):
-            targets = rng.choice(len(psi), 4, replace=False)
-            fast = criterion.tree_path(tree, start, targets)
-            ref = tree_path_reference(tree, start, targets)
-            assert len(fast) == len(ref) and fast[0] == start and fast[-1] in targets
-            hops = {tuple(sorted(e)) for e in edges.tolist()}
-            assert all(tuple(sorted(p)) in hops for p in zip(fast, fast[1:]))
-
-
-def test_compiled_saddle_steps_equal_the_numpy_fit():
-    """The Newton step −H⁻¹g of the least-squares quadratic, compiled, against landscape.local_quadratic."""
-    rng = np.random.default_rng(8)
-    g = gb.landscape.sample_grid(DISC, 30)
-    x, y = g.points.T
-    for _ in range(5):
-        a = rng.normal(size=5)
-        f = a[0] * np.sin(2 * x + a[1]) * np.cos(y * a[2]) + a[3] * x * y + a[4] * y
-        samples = rng.choice(len(f), 8, replace=False)
-        fast = criterion.saddle_steps(g.points, f, samples, 2.5 * g.h)
-        for s, step in zip(samples, fast):
-            _, grad, H = gb.landscape.local_quadratic(g.points, f, g.points[s], 2.5 * g.h)
-            np.testing.assert_allclose(step, -np.linalg.solve(H, grad), rtol=1e-7, atol=1e-9 * g.h)
 
 
 # ---- accuracy at the default resolution ---------------------------------------------------

@@ -17,6 +17,7 @@ from importlib import resources
 from pathlib import Path
 
 from granbreak.criterion import CRITERIA
+from granbreak.model import DEFAULT_ELEMENTS, DEFAULT_GRID
 
 RELAX_CRITERIA = ("kinetic", "unbalanced")
 
@@ -138,8 +139,8 @@ class BreakageSpec:
 @dataclass(frozen=True)
 class ModelSpec:
     """[model]: the resolution of granbreak.BreakageModel (its keyword arguments)."""
-    elements: int = _key(48, lambda v: v >= 8)        # boundary elements per grain
-    grid: int = _key(24, lambda v: v >= 8)            # sample spacings across a grain
+    elements: int = _key(DEFAULT_ELEMENTS, lambda v: v >= 8)    # boundary elements per grain
+    grid: int = _key(DEFAULT_GRID, lambda v: v >= 8)            # sample spacings across a grain
     screen: bool = _key(False)                        # skip provably holding grains' lines
     workers: int = _key(0, _nonneg)                   # check processes (0: one per core, 1: none)
 

@@ -158,7 +158,7 @@ def _setup(ax, name):
 def _ratio(rec, k=1.0):
     """Samples (M,2), ψ/ε (M,) at k × the critical force, and the sample spacing."""
     L = rec["verdict"].landscape
-    return L["points"], k * rec["verdict"].load_factor * L["psi"] / L["eps"], L["spacing"]
+    return L.points, k * rec["verdict"].load_factor * L.psi / L.eps, L.spacing
 
 
 # --- Fig. 3 --------------------------------------------------------------------------------------

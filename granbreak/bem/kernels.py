@@ -265,14 +265,7 @@ def _collocation_H(nodes, nu):
                 f = gw[q, e] * iq
                 f1 = f * tq
                 f0 = f - f1
-                acc[0, e] += v00 * f0
-                acc[1, e] += v01 * f0
-                acc[2, e] += v10 * f0
-                acc[3, e] += v11 * f0
-                acc[4, e] += v00 * f1
-                acc[5, e] += v01 * f1
-                acc[6, e] += v10 * f1
-                acc[7, e] += v11 * f1
+                _add_t(acc, e, f0, f1, v00, v01, v10, v11)
         for e in range(N):
             j0, j1 = e, (e + 1) % N
             ax, ay, bx, by, L, a, b = geo[e, 0], geo[e, 1], geo[e, 2], geo[e, 3], geo[e, 4], geo[e, 5], geo[e, 6]
@@ -297,14 +290,7 @@ def _collocation_H(nodes, nu):
                 f = -ct * ws[q] * L * iq
                 f1 = f * t
                 f0 = f - f1
-                acc[0, e] += v00 * f0
-                acc[1, e] += v01 * f0
-                acc[2, e] += v10 * f0
-                acc[3, e] += v11 * f0
-                acc[4, e] += v00 * f1
-                acc[5, e] += v01 * f1
-                acc[6, e] += v10 * f1
-                acc[7, e] += v11 * f1
+                _add_t(acc, e, f0, f1, v00, v01, v10, v11)
         for e in range(N):
             j0, j1 = e, (e + 1) % N
             for l in range(2):
@@ -380,6 +366,38 @@ def _interior(points, nodes, nu, per_element, direct):
     return D, S
 
 
+@njit(inline="always", fastmath=FASTMATH, error_model="numpy")
+def _add_t(acc, e, f0, f1, v00, v01, v10, v11):
+    """Add one quadrature point's T terms to element e's sums: ∫ T N0 (weight f0) in rows 2l + k,
+    ∫ T N1 (weight f1) in rows 4 + 2l + k."""
+    acc[0, e] += v00 * f0
+    acc[1, e] += v01 * f0
+    acc[2, e] += v10 * f0
+    acc[3, e] += v11 * f0
+    acc[4, e] += v00 * f1
+    acc[5, e] += v01 * f1
+    acc[6, e] += v10 * f1
+    acc[7, e] += v11 * f1
+
+
+@njit(inline="always", fastmath=FASTMATH, error_model="numpy")
+def _add_s(acc, e, f0, f1, v00, v01, v10, v11, v20, v21):
+    """Add one quadrature point's S terms to element e's sums: ∫ S N0 (weight f0) in rows 2c + k,
+    ∫ S N1 (weight f1) in rows 6 + 2c + k."""
+    acc[0, e] += v00 * f0
+    acc[1, e] += v01 * f0
+    acc[2, e] += v10 * f0
+    acc[3, e] += v11 * f0
+    acc[4, e] += v20 * f0
+    acc[5, e] += v21 * f0
+    acc[6, e] += v00 * f1
+    acc[7, e] += v01 * f1
+    acc[8, e] += v10 * f1
+    acc[9, e] += v11 * f1
+    acc[10, e] += v20 * f1
+    acc[11, e] += v21 * f1
+
+
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def _s_terms(rx, ry, a, b, nu, c12, c14):
     """The S kernel (Eq. 6, μ = 1, without its factor 2/(4π(1−ν))) at r = y − x (rx, ry) for the
@@ -443,18 +461,7 @@ def _double_layer(points, nodes, nu, S):
                 f = gw[q, e] * iq
                 f1 = f * tq
                 f0 = f - f1
-                acc[0, e] += v00 * f0
-                acc[1, e] += v01 * f0
-                acc[2, e] += v10 * f0
-                acc[3, e] += v11 * f0
-                acc[4, e] += v20 * f0
-                acc[5, e] += v21 * f0
-                acc[6, e] += v00 * f1
-                acc[7, e] += v01 * f1
-                acc[8, e] += v10 * f1
-                acc[9, e] += v11 * f1
-                acc[10, e] += v20 * f1
-                acc[11, e] += v21 * f1
+                _add_s(acc, e, f0, f1, v00, v01, v10, v11, v20, v21)
         for e in range(N):                     # the near elements again, by their own rule
             cx, cy = mx[e] - px, my[e] - py
             if near2[e] <= cx * cx + cy * cy:
@@ -469,18 +476,7 @@ def _double_layer(points, nodes, nu, S):
                 f = cs * ws[q] * L * iq
                 f1 = f * t
                 f0 = f - f1
-                acc[0, e] += v00 * f0
-                acc[1, e] += v01 * f0
-                acc[2, e] += v10 * f0
-                acc[3, e] += v11 * f0
-                acc[4, e] += v20 * f0
-                acc[5, e] += v21 * f0
-                acc[6, e] += v00 * f1
-                acc[7, e] += v01 * f1
-                acc[8, e] += v10 * f1
-                acc[9, e] += v11 * f1
-                acc[10, e] += v20 * f1
-                acc[11, e] += v21 * f1
+                _add_s(acc, e, f0, f1, v00, v01, v10, v11, v20, v21)
         for j in range(N):                     # node j: N0 of element j, N1 of element j − 1
             e1 = (j - 1) % N
             for c in range(3):

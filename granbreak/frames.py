@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from granbreak.geometry import as_polygon
+from granbreak.geometry import as_polygon, rotation
 from granbreak.records import Contact, Verdict
 
 FAR = 4.0               # vertices farther than this × their extent from the origin are shifted to their centre
@@ -36,8 +36,7 @@ def rotation_of(pose):
         raise TypeError(f"pose must be (position (2,), angle [rad]), got {pose!r}.") from None
     if not (np.all(np.isfinite(p)) and math.isfinite(angle)):
         raise ValueError(f"pose must be finite, got position={p.tolist()}, angle={angle!r}.")
-    c, s = math.cos(angle), math.sin(angle)
-    return np.array([[c, -s], [s, c]]), p
+    return rotation(angle), p
 
 def to_frame(verdict: Verdict, origin, rot, shift) -> Verdict:
     """The verdict's geometry moved back by origin, then to the world frame of a pose."""

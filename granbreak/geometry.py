@@ -2,6 +2,7 @@
 parametrised outline (Boundary) that the mesh and the contacts are placed on."""
 from __future__ import annotations
 
+import math
 from functools import cached_property
 
 import numpy as np
@@ -91,6 +92,12 @@ def flush(a, scale: float) -> np.ndarray:
     coordinates span too many decades (a contact at y = 7.6e-45 put a fragment outside its parent)."""
     a = np.asarray(a, dtype=float)
     return np.where(np.abs(a) < 1e-12 * scale, 0.0, a)
+
+
+def rotation(angle: float) -> np.ndarray:
+    """The rotation matrix R(angle) (2,2): x_world = R x_body for a body turned by angle [rad]."""
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s], [s, c]])
 
 
 def signed_area(v: np.ndarray) -> float:

@@ -46,9 +46,6 @@ def polygon_mass_properties(v: np.ndarray) -> tuple[float, np.ndarray, float]:
     return abs(a), np.array([cx, cy]) + o, s * j
 
 
-def rotation(angle: float) -> np.ndarray:
-    c, s = math.cos(angle), math.sin(angle)
-    return np.array([[c, -s], [s, c]])
 
 
 @dataclass
@@ -83,7 +80,7 @@ def fragment_bodies(fragments, density: float, position, angle: float, velocity,
         raise ValueError(f"density must be positive, got {density!r}.")
     if len(fragments) == 0:
         raise ValueError("fragment_bodies needs at least one fragment.")
-    rot = rotation(angle)
+    rot = geometry.rotation(angle)
     pos = np.asarray(position, dtype=float)
     vel = np.asarray(velocity, dtype=float)
     c_parent = np.asarray(parent_centroid, dtype=float)
@@ -105,9 +102,13 @@ def momentum(bodies) -> np.ndarray:
 
 
 def kinetic_energy(bodies) -> float:
-    """Total kinetic energy Σ ½ m v² + ½ I ω² of FragmentBody-like records."""
-    return float(sum(0.5 * b.mass * float(np.dot(b.velocity, b.velocity))
-                     + 0.5 * b.moment * b.angular_velocity ** 2 for b in bodies))
+    """Total kinetic energy Σ ½ m v² + ½ I ω² of bodies with mass, moment, velocity (2,) and
+    angular_velocity (FragmentBody records, pymunk bodies)."""
+    ke = 0.0
+    for b in bodies:
+        vx, vy = b.velocity
+        ke += 0.5 * b.mass * (vx * vx + vy * vy) + 0.5 * b.moment * b.angular_velocity ** 2
+    return float(ke)
 
 
 def _turns(v: np.ndarray) -> np.ndarray:

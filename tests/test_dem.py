@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from granbreak import replacement as rp
-from granbreak.geometry import signed_area
+from granbreak.geometry import rotation, signed_area
 from granbreak.dem import scenario
 from granbreak.dem import Oedometer, run_scenario
 from granbreak.dem.world import World
@@ -130,7 +130,7 @@ def test_replacement_in_world_conserves_mass_momentum_energy():
     ev = oed.result.events[-1]
     assert ev["parent"] == g.gid and ev["n_fragments"] == 2 and ev["generation"] == 0
     # the fragments tile the parent: no overlap between them, none created with neighbours
-    world_polys = [Polygon(x.vertices @ rp.rotation(x.body.angle).T + np.array(x.body.position))
+    world_polys = [Polygon(x.vertices @ rotation(x.body.angle).T + np.array(x.body.position))
                    for x in new]
     assert world_polys[0].intersection(world_polys[1]).area < 1e-12 * poly.area
 

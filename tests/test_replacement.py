@@ -7,7 +7,7 @@ import shapely
 from shapely.geometry import Polygon
 
 from granbreak import replacement as rp
-from granbreak.geometry import signed_area
+from granbreak.geometry import rotation, signed_area
 from granbreak.records import strength
 
 
@@ -66,7 +66,7 @@ def test_split_conserves_mass_momentum_energy():
     # fragment bodies sit at their world centroids and keep the parent's orientation and ω
     for f, b in zip(frags, bodies):
         _, cf, _ = rp.polygon_mass_properties(f)
-        r = rp.rotation(ang) @ cf
+        r = rotation(ang) @ cf
         np.testing.assert_allclose(b.position, pos + r, rtol=1e-14)
         np.testing.assert_allclose(b.velocity, v + om * np.array([-r[1], r[0]]), rtol=1e-14)
         assert b.angle == ang and b.angular_velocity == om

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from granbreak.geometry import rotation
 from granbreak.replacement import polygon_mass_properties
 
 
@@ -17,8 +18,7 @@ def random_grain(rng: np.random.Generator, d: float, n_vertices: int, aspect: fl
     a, b = math.sqrt(aspect), 1 / math.sqrt(aspect)
     v = np.column_stack([a * np.cos(theta), b * np.sin(theta)])
     phi = rng.random() * 2 * np.pi
-    c, s = math.cos(phi), math.sin(phi)
-    v = v @ np.array([[c, -s], [s, c]]).T
+    v = v @ rotation(phi).T
     area, cen, _ = polygon_mass_properties(v)
     v = (v - cen) * math.sqrt(math.pi * d * d / 4 / area)
     return v

@@ -31,6 +31,7 @@ import numpy as np
 import pymunk.batch as pb
 
 from granbreak.dem.world import _columns
+from granbreak.geometry import rotation
 
 _AF = pb.ArbiterFields
 _FIELDS = (_AF.BODY_A_ID | _AF.BODY_B_ID | _AF.TOTAL_IMPULSE | _AF.CONTACT_COUNT | _AF.NORMAL
@@ -65,9 +66,7 @@ def grain_cells(oed):
         at += size * len(gs)
         for g in gs:
             b = g.body
-            c, s = math.cos(b.angle), math.sin(b.angle)
-            rot = np.array([[c, -s], [s, c]])
-            points.append((g.vertices @ rot.T + np.array(b.position)) * ell)
+            points.append((g.vertices @ rotation(b.angle).T + np.array(b.position)) * ell)
             area.append(g.area * ell * ell)
         cells.append(("polygon", conn))
         data["grain"].append(np.array([g.gid for g in gs], dtype=np.int64))

@@ -21,8 +21,8 @@ import pymunk.batch as pb
 import shapely
 from shapely.geometry import Polygon
 
-from granbreak.geometry import area_diameter, signed_area
-from granbreak.replacement import convex_cover, polygon_mass_properties
+from granbreak.geometry import area_diameter, rotation, signed_area
+from granbreak.replacement import convex_cover, kinetic_energy, polygon_mass_properties
 
 # pymunk.batch writes the float fields asked for in the order its enums declare them (7.4 declares
 # ANGLE before POSITION, 7.3 after), so the columns are worked out from the enum, not assumed.
@@ -398,10 +398,8 @@ class World:
         return grains, pos[sel], ang[sel], vel[sel], om[sel]
 
     def kinetic_energy(self, include_piston: bool = True) -> float:
-        ke = 0.0
-        for g in self.grains.values():
-            b = g.body
-            ke += 0.5 * b.mass * b.velocity.dot(b.velocity) + 0.5 * b.moment * b.angular_velocity ** 2
+        """Σ ½ m v² + ½ I ω² of the grains (and the piston's ½ m v²), internal units."""
+        ke = kinetic_energy(g.body for g in self.grains.values())
         if include_piston and self.piston is not None:
             ke += 0.5 * self.piston.mass * self.piston.velocity.dot(self.piston.velocity)
         return ke
@@ -447,8 +445,6 @@ class World:
         polys, gens = [], []
         for g in self.grains.values():
             b = g.body
-            c, s = math.cos(b.angle), math.sin(b.angle)
-            r = np.array([[c, -s], [s, c]])
-            polys.append(g.vertices @ r.T + np.array(b.position))
+            polys.append(g.vertices @ rotation(b.angle).T + np.array(b.position))
             gens.append(g.generation)
         return polys, gens

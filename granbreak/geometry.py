@@ -134,7 +134,7 @@ def equivalent_diameter(v) -> float:
     return area_diameter(area(v))
 
 
-def disc_polygon(radius: float, n: int = 2048, centre=(0.0, 0.0)) -> np.ndarray:
+def disc_polygon(radius: float, n: int = 2048, centre: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
     """Regular n-gon inscribed in a circle: a disc for the BEM (its vertices are smooth samples)."""
     t = 2 * np.pi * np.arange(n) / n
     return np.column_stack([centre[0] + radius * np.cos(t), centre[1] + radius * np.sin(t)])

@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import logging
 import warnings
+from collections.abc import Iterable, Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from granbreak import bem, fragments
 from granbreak.contacts import as_contacts, prepared
@@ -72,7 +74,8 @@ class BreakageModel:
         self.shapes = ShapeCache(material.nu, material.plane, self.elements, self.grid, cache_size, cache_bytes)
 
     # -- public ---------------------------------------------------------------------------
-    def check(self, vertices, contacts, eps: float | None = None, pose=None) -> Verdict:
+    def check(self, vertices: ArrayLike, contacts: Iterable[Contact], eps: float | None = None,
+              pose: tuple[ArrayLike, float] | None = None) -> Verdict:
         """Verdict for a particle (n,2) [m] under contacts (gb.Contact, forces ON the grain [N]).
 
         eps: the threshold ε [Pa] (None: material.strength(d_eq) — size law and d_min, no Weibull
@@ -110,7 +113,7 @@ class BreakageModel:
         them (their most), and the limits cache_size and cache_bytes."""
         return self.shapes.info
 
-    def check_many(self, items, on_error: str = "raise") -> list:
+    def check_many(self, items: Sequence[tuple], on_error: str = "raise") -> list[Verdict | None]:
         """Verdicts for a list of (vertices, contacts[, eps[, pose]]) — the checks of one DEM step.
 
         on_error="raise": the first failing item's error, its message starting "item k:";

@@ -16,11 +16,13 @@ import signal
 import threading
 import weakref
 import zlib
+from collections.abc import Iterable, Sequence
 
+from numpy.typing import ArrayLike
 
 from granbreak.model import ON_ERROR, BreakageModel, as_item, with_index
 from granbreak.shapes import shape_key
-from granbreak.records import Material
+from granbreak.records import Contact, Material, Verdict
 
 log = logging.getLogger("granbreak")
 
@@ -57,7 +59,8 @@ class CheckPool:
         self.errors: list[tuple[int, Exception]] = []      # (item index, error) of the last check_many
         self._first = None
 
-    def check(self, vertices, contacts, eps: float | None = None, pose=None):
+    def check(self, vertices: ArrayLike, contacts: Iterable[Contact], eps: float | None = None,
+              pose: tuple[ArrayLike, float] | None = None) -> Verdict:
         """BreakageModel.check on a worker (its error raised as such)."""
         try:
             return self.check_many([(vertices, contacts, eps, pose)])[0]
@@ -66,7 +69,7 @@ class CheckPool:
                 raise
             raise self._first from None
 
-    def check_many(self, items, on_error: str = "raise") -> list:
+    def check_many(self, items: Sequence[tuple], on_error: str = "raise") -> list[Verdict | None]:
         """Verdicts for a list of (vertices, contacts[, eps[, pose]]), in order, as BreakageModel.check_many:
         on_error="raise" raises the first failing item's error ("item k: ..."), "skip" gives None for it
         and keeps (index, error) in `self.errors` (and logs it)."""

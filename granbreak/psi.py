@@ -5,6 +5,7 @@ The bottom layer with `records`: it imports nothing of granbreak.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 PLANES = ("stress", "strain")
 BRAZILIAN_CENTRE = (1.0, -3.0, 0.0)   # [sxx, syy, sxy] at a diametric test's centre, per F/(π r t)
@@ -24,7 +25,7 @@ def check_plane(plane: str) -> str:
     return plane
 
 
-def psi(stress, nu, plane: str = "stress") -> np.ndarray:
+def psi(stress: ArrayLike, nu: float, plane: str = "stress") -> np.ndarray:
     """Energy landscape ψ (Eq. 3) of in-plane stresses (M,3) [sxx, syy, sxy] → (M,) [Pa].
 
     ψ = σv [2/3 (1+ν) + 3 (1−2ν) (σm/σv)²]^½ with the full 3D tensor (σzz = 0 in plane stress,

@@ -8,10 +8,12 @@ Stress is independent of the shear modulus, so μ = 1 throughout.
 """
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
+from numpy.typing import ArrayLike
 import scipy.linalg as sla
 import shapely
 from numba import njit
@@ -623,8 +625,9 @@ def check_residual(residual: float, on_residual: str = "warn", tol: float = RESI
     warnings.warn(f"{where}{what}; .residual has the value.", ResidualWarning, stacklevel=stacklevel)
 
 
-def solve(vertices, contacts, points, nu, plane="stress", thickness=1.0, elements=None,
-          contact_width: float = DEFAULT_CONTACT_WIDTH, on_residual: str = "warn") -> Solution:
+def solve(vertices: ArrayLike, contacts: Iterable[Contact], points: ArrayLike, nu: float, plane: str = "stress",
+          thickness: float = 1.0, elements: int | None = None, contact_width: float = DEFAULT_CONTACT_WIDTH,
+          on_residual: str = "warn") -> Solution:
     """Sub-particle stress at interior points, with the forces used and the equilibrium residual
     (see sub_particle_stress; `gb.solve`)."""
     a = Analysis(vertices, contacts, nu, plane, thickness, elements, contact_width=contact_width)
@@ -632,7 +635,8 @@ def solve(vertices, contacts, points, nu, plane="stress", thickness=1.0, element
     return Solution(a.stress(points), a.forces, a.residual)
 
 
-def sub_particle_stress(vertices, contacts, points, nu, plane="stress", thickness=1.0, elements=None,
+def sub_particle_stress(vertices: ArrayLike, contacts: Iterable[Contact], points: ArrayLike, nu: float,
+                        plane: str = "stress", thickness: float = 1.0, elements: int | None = None,
                         contact_width: float = DEFAULT_CONTACT_WIDTH, on_residual: str = "warn") -> np.ndarray:
     """Stress (M,3) [sxx, syy, sxy] in Pa at interior points (M,2) of a polygon particle.
 

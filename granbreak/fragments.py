@@ -145,11 +145,11 @@ def smallest_piece(vertices: np.ndarray, line: np.ndarray) -> float:
     a = _cut_area(v, line)
     if np.isfinite(a):
         return a
-    return smallest_piece_reference(v, line)
+    return smallest_piece_by_split(v, line)
 
 
-def smallest_piece_reference(vertices, line) -> float:
-    """`smallest_piece` by cutting with Shapely (any line)."""
+def smallest_piece_by_split(vertices, line) -> float:
+    """`smallest_piece` by cutting with Shapely (any line; the tests' reference for the walk)."""
     parts = split(vertices, [line])
     if len(parts) < 2:
         return 0.0

@@ -4,7 +4,7 @@ import shapely
 
 import granbreak as gb
 from granbreak import fragments
-from granbreak.testing import smallest_piece_reference
+from granbreak.fragments import smallest_piece_by_split
 
 SQUARE = np.array([[0, 0], [1, 0], [1, 1], [0, 1.0]])
 
@@ -23,7 +23,7 @@ def test_a_straight_cut_of_a_square_leaves_the_closed_form_area(c):
     line = np.array([[c, -0.2], [c + 0.1, 1.2]])
     expected = min(c + 0.05, 0.95 - c)        # a trapezoid of mean width c + 0.05
     assert fragments._cut_area(SQUARE, line) == pytest.approx(expected, abs=1e-14)
-    assert smallest_piece_reference(SQUARE, line) == pytest.approx(expected, abs=1e-12)
+    assert smallest_piece_by_split(SQUARE, line) == pytest.approx(expected, abs=1e-12)
 
 
 def test_cuts_that_miss_touch_or_weave_are_left_to_the_full_split():
@@ -52,7 +52,7 @@ def test_the_single_cut_walk_equals_the_shapely_split(convex):
             total += 1
             if np.isfinite(fast):
                 answered += 1
-                assert fast == pytest.approx(smallest_piece_reference(v, line), abs=1e-10)
+                assert fast == pytest.approx(smallest_piece_by_split(v, line), abs=1e-10)
     assert answered > 0.25 * total
 
 
@@ -75,7 +75,7 @@ def test_cuts_through_polygon_corners_are_walked():
         fast = fragments._cut_area(v, line)
         if np.isfinite(fast):
             answered += 1
-            assert fast == pytest.approx(smallest_piece_reference(v, line), abs=1e-10)
+            assert fast == pytest.approx(smallest_piece_by_split(v, line), abs=1e-10)
     assert answered > 100
 
 

@@ -5,5 +5,5 @@ from granbreak.testing.grains import (D_GRAIN, KINDS, SUITE, Case, cases, ellips
 from granbreak.testing.oracles import (disc_points, equilibrated, hondros_horizontal, hondros_vertical, michell,  # noqa: F401
                       michell_spread, spread)
 from granbreak.testing.references import (derivatives_reference, merge_tree_reference, project_many_reference,  # noqa: F401
-                                          seed_masks_reference, smallest_piece_reference, trace_ridge_reference,
+                                          seed_masks_reference, trace_ridge_reference,
                                           tree_path_reference)

@@ -1,14 +1,13 @@
 """Plain-Python / numpy twins of the library's numba kernels, each held equal to its kernel by a test.
 
 Slow and readable: they state what a kernel computes, and the tests and benchmarks compare against
-them. `smallest_piece_reference` stays in granbreak.fragments, which uses it for the lines its
-walk does not size (it is re-exported here).
+them. The reference of `fragments.smallest_piece` is `fragments.smallest_piece_by_split`, which the
+library itself uses for the lines its walk does not size.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from granbreak.fragments import smallest_piece_reference  # noqa: F401 — re-exported: the library's general path
 from granbreak.criterion import tree
 from granbreak.landscape import Grid
 

@@ -3,7 +3,7 @@ moving grain given in world coordinates (a new shape at every pose) vs body fram
 
     python benchmarks/hook_frames.py
 
-Default resolution (64 elements, grid 32), 2 mm 10-vertex grains under two contacts; medians and
+Default resolution (128 elements, grid 24), 2 mm 10-vertex grains under two contacts; medians and
 minima over 10 grains (10 poses). Wall-clock: on a shared 2-core machine read the ratios.
 """
 import math

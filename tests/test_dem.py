@@ -310,7 +310,7 @@ def test_collision_shapes_simplified_within_tolerance_mass_exact():
 
 def test_invalid_fragments_are_rejected_not_replaced():
     from fake_model import FakeBreakageModel
-    from granbreak.records import Verdict
+    from granbreak.records import Contact, Verdict
     sc = scenario.load("oedometer_small").replace(packing={"n_grains": 20},
                                                   output={"progress": False})
     oed = Oedometer(sc, model_factory=FakeBreakageModel, log=lambda s: None)
@@ -321,8 +321,21 @@ def test_invalid_fragments_are_rejected_not_replaced():
     half = [g.model_vertices[:3], bowtie]
     assert not oed.crusher.valid(g, Verdict(True, 0.5, fragments=half))
     short = [g.model_vertices[:3]]                                         # does not tile
-    assert not oed.crusher.valid(g, Verdict(True, 0.5, fragments=short))
+    loads = [Contact(tuple(g.model_vertices[0]), (1.0, 0.0)), Contact(tuple(g.model_vertices[2]), (-1.0, 0.0))]
+    assert not oed.crusher.valid(g, Verdict(True, 0.5, fragments=short), loads)
     assert oed.result.rejected_fragments == 2
+    # each kept as a reproducer: the grain, its loads and eps, what was wrong, the fragments
+    bad, tiling = oed.result.cases
+    assert bad["kind"] == tiling["kind"] == "rejected_fragments" and "fragment" in bad["why"]
+    assert "sum to" in tiling["why"] and tiling["contacts"][1][1] == [-1.0, 0.0] and tiling["eps"] == g.eps
+    np.testing.assert_array_equal(tiling["vertices"], g.model_vertices)
+    from granbreak.dem.run import write_result
+    import tempfile
+    from pathlib import Path
+    with tempfile.TemporaryDirectory() as tmp:
+        oed.result.stages = []
+        write_result(oed.result, sc, Path(tmp))
+        assert json.loads((Path(tmp) / "cases.json").read_text()) == oed.result.cases
 
 
 def test_fragments_with_repeated_vertices_are_cleaned_not_fatal():
@@ -332,7 +345,7 @@ def test_fragments_with_repeated_vertices_are_cleaned_not_fatal():
     from granbreak.records import Verdict
     o = Oedometer(scenario.load("oedometer_small").replace(model={"workers": 1}), progress=False,
                   log=lambda s: None)
-    g = SimpleNamespace(gid=1, model_vertices=box(2.0, 2.0))
+    g = SimpleNamespace(gid=1, model_vertices=box(2.0, 2.0), eps=1e7)
     left = np.array([[-1, -1], [0, -1], [0, -1], [0, 1], [-1, 1.0]])
     right = np.array([[0, -1], [0, 1], [1, 1], [1, -1.0]])                 # clockwise
     v = Verdict(True, 0.5, fragments=[left, right])

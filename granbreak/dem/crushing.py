@@ -22,6 +22,9 @@ from granbreak.dem.contacts import sanitize
 from granbreak.dem.world import Units
 
 
+MAX_CASES = 20          # reproducers kept per run (cases.json)
+
+
 class Crusher:
     """Checks and replaces grains of a World for one oedometer run.
 
@@ -90,47 +93,64 @@ class Crusher:
         try:
             verdicts = self.model.check_many(items)
         except Exception:                        # find the grain(s) the model fails on
-            verdicts = [self._check_one(item) for item in items]
+            verdicts = [self._check_one(g, item) for (g, _, _), item in zip(cand, items)]
         self.result.model_time += time.perf_counter() - t0
         for (g, _, load), v in zip(cand, verdicts):
             if v is not None:
                 g.last_lf, g.last_load = float(v.load_factor), load
-        broken = [(g, v) for (g, _, _), v in zip(cand, verdicts)
-                  if v is not None and v.broken and len(v.fragments) > 1 and self.valid(g, v)]
+        broken = [(g, v) for (g, cs, _), v in zip(cand, verdicts)
+                  if v is not None and v.broken and len(v.fragments) > 1 and self.valid(g, v, cs)]
         for g, v in broken:
             self.replace(world, g, v, stage)
         return len(broken)
 
-    def valid(self, g, verdict) -> bool:
+    def valid(self, g, verdict, contacts=()) -> bool:
         """Fragments are simple polygons whose areas sum to the parent's (1e-9 relative); they are
         kept cleaned (repeated vertices dropped, counter-clockwise), whatever model made them.
-        Otherwise the breakage is rejected, counted (run.json rejected_fragments) and logged."""
+        Otherwise the breakage is rejected, counted (run.json rejected_fragments), logged, and the
+        grain with its loads kept as a reproducer (cases.json)."""
         parent = abs(signed_area(g.model_vertices))
         try:                                     # as_polygon: simple, nonzero area, counter-clockwise
             frags = [as_polygon(f, "fragment") for f in verdict.fragments]
-            ok = abs(math.fsum(signed_area(f) for f in frags) - parent) <= 1e-9 * parent
-        except (ValueError, TypeError):
-            ok = False
-        if ok:
+            total = math.fsum(signed_area(f) for f in frags)
+            why = (None if abs(total - parent) <= 1e-9 * parent else
+                   f"the fragments' areas sum to {total / parent:.12g} of the parent's")
+        except (ValueError, TypeError) as err:
+            why = str(err)
+        if why is None:
             verdict.fragments = frags
-        else:
-            res = self.result
-            res.rejected_fragments += 1
-            if res.rejected_fragments <= 5:
-                self.log(f"rejected the fragments of grain {g.gid}: not simple polygons tiling it")
-        return ok
+            return True
+        res = self.result
+        res.rejected_fragments += 1
+        self._keep_case("rejected_fragments", g, contacts, why, verdict.fragments)
+        if res.rejected_fragments <= 5:
+            self.log(f"rejected the fragments of grain {g.gid}: {why} (its loads are kept in cases.json)")
+        return False
 
-    def _check_one(self, item):
-        """One check; a model error on a grain is counted and reported (run.json check_errors),
-        and the grain survives this check, instead of aborting the run."""
+    def _keep_case(self, kind: str, g, contacts, why: str, fragments=()):
+        """A grain the run could not break cleanly, as a reproducer: vertices [m], contacts (point,
+        force, width), eps, what went wrong (at most MAX_CASES per run)."""
+        cases = self.result.cases
+        if len(cases) < MAX_CASES:
+            cases.append(dict(kind=kind, gid=int(g.gid), why=why, eps=float(g.eps),
+                              vertices=np.asarray(g.model_vertices, dtype=float).tolist(),
+                              contacts=[[list(map(float, c.point)), list(map(float, c.force)), c.width]
+                                        for c in contacts],
+                              fragments=[np.asarray(f, dtype=float).tolist() for f in fragments]))
+
+    def _check_one(self, g, item):
+        """One check; a model error on grain g is counted and reported (run.json check_errors), its
+        loads kept as a reproducer (cases.json), and the grain survives this check, instead of
+        aborting the run."""
         try:
             return self.model.check(*item)
         except Exception as err:                 # noqa: BLE001 — reported, not hidden
             res = self.result
             res.check_errors += 1
+            self._keep_case("check_error", g, item[1], f"{type(err).__name__}: {err}")
             if res.check_errors <= 5:
-                self.log(f"breakage check failed on a grain ({len(item[1])} contacts): "
-                         f"{type(err).__name__}: {err}")
+                self.log(f"breakage check failed on grain {g.gid} ({len(item[1])} contacts): "
+                         f"{type(err).__name__}: {err} (its loads are kept in cases.json)")
             return None
 
     def replace(self, w, g, verdict, stage):

@@ -80,6 +80,7 @@ class RunResult:
     escaped: int = 0
     check_errors: int = 0       # breakage checks the model could not complete
     rejected_fragments: int = 0  # breakages whose fragments were invalid (not replaced)
+    cases: list = field(default_factory=list)        # reproducers of rejected breakages and failed checks
     n_checks: int = 0           # grains handed to the model
     n_screened: int = 0         # grains skipped by the screen
     model_time: float = 0.0     # wall time inside the breakage model [s]

@@ -190,6 +190,9 @@ def write_result(result: RunResult, scenario, out: Path, control: dict | None = 
     out.mkdir(parents=True, exist_ok=True)
     sm = write_tables(result, scenario, out)
     write_info(result, scenario, out, sm, status, control, problem)
+    cases = getattr(result, "cases", [])           # (checkpoints written before it had them)
+    if cases:
+        _atomic_write(out / "cases.json", json.dumps(cases, indent=1))
     if sm is not None:
         write_figures(result, scenario, out, sm, control)
     return sm

@@ -63,14 +63,30 @@ def ccw_ring(ring) -> np.ndarray:
     the area by less than 1e-10 of it (the fragments still tile their parent to 1e-9)."""
     v = _drop_repeats(flush(ring, np.abs(ring).max()))
     if len(v) > 3:
-        prev, nxt = np.roll(v, 1, axis=0), np.roll(v, -1, axis=0)
-        near = np.hypot(*(v - prev).T) <= SNAP * TOUCH * np.ptp(v, axis=0).max()
-        a, b = v - prev, nxt - prev
-        tri = 0.5 * np.abs(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])
-        drop = near & (tri <= 1e-10 * abs(signed_area(v)))
-        if drop.any() and (~drop).sum() >= 3:
-            v = v[~drop]
+        v = _drop_spikes(v)
     return v if signed_area(v) > 0 else v[::-1].copy()
+
+
+def _drop_spikes(v: np.ndarray) -> np.ndarray:
+    """`ccw_ring`'s micro-spikes: of two vertices within SNAP × TOUCH × the extent, the second is
+    dropped when that changes the area by less than 1e-10 of it, else the first (which of the two
+    sits on the fold depends on the ring's direction: the default run's grain 1615 kept a fragment
+    whose vertex 21 lay 8e-13 from edge 19 when GEOS gave the ring clockwise), until none is left."""
+    def tri(p, q, r):
+        a, b = q - p, r - p
+        return 0.5 * np.abs(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])
+
+    while len(v) > 3:
+        prev, nxt, prev2 = np.roll(v, 1, axis=0), np.roll(v, -1, axis=0), np.roll(v, 2, axis=0)
+        near = np.hypot(*(v - prev).T) <= SNAP * TOUCH * np.ptp(v, axis=0).max()
+        tol = 1e-10 * abs(signed_area(v))
+        drop = near & (tri(prev, v, nxt) <= tol)                              # the second of the pair
+        first = near & ~drop & (tri(prev2, prev, v) <= tol)                  # else the first
+        drop |= np.roll(first, -1) & ~np.roll(drop, -1) & ~drop
+        if not drop.any() or (~drop).sum() < 3:
+            return v
+        v = v[~drop]
+    return v
 
 
 SNAP = 10        # a cut face's micro-spike: a vertex within SNAP × TOUCH × the extent of the one before

@@ -104,3 +104,23 @@ def test_crushing_run_fragment_with_a_needle_piece():
     assert verdict.broken and len(verdict.fragments) >= 2
     total = sum(gb.geometry.area(f) for f in verdict.fragments)
     assert total == pytest.approx(gb.geometry.area(v), rel=1e-9)
+
+
+def test_default_run_fragment_with_a_spike_on_a_clockwise_fold():
+    """The default run's one rejected breakage, replayed from its cases.json: the check's fragments
+    are simple polygons (as the DEM validates them) and tile the grain."""
+    import json
+    from pathlib import Path
+    import granbreak as gb
+    from granbreak.dem import scenario
+    from granbreak.dem.oedometer import make_material
+    case = json.loads((Path(__file__).parent / "data" / "fold_spike.json").read_text())
+    sc = scenario.load("oedometer")
+    contacts = [gb.Contact(tuple(p), tuple(f), w) for p, f, w in case["contacts"]]
+    v = np.array(case["vertices"])
+    verdict = gb.BreakageModel(make_material(sc), elements=sc.model.elements, grid=sc.model.grid).check(
+        v, contacts, case["eps"])
+    assert verdict.broken and len(verdict.fragments) == 2
+    for f in verdict.fragments:
+        gb.geometry.as_polygon(f, "fragment")
+    assert sum(gb.geometry.area(f) for f in verdict.fragments) == pytest.approx(gb.geometry.area(v), rel=1e-9)

@@ -114,7 +114,8 @@ def _csv_text(header, rows) -> str:
 
 def write_tables(result: RunResult, scenario, out: Path, control: dict | None = None) -> dict | None:
     """ncl.csv, psd.csv and events.csv of the stages recorded so far (headers only before the
-    first); returns the summary (None without stages; yield against `control`'s summary)."""
+    first), and cases.json when a breakage was rejected or a check failed (the grains as
+    reproducers); returns the summary (None without stages; yield against `control`'s summary)."""
     sm = summary(result, scenario, control) if result.stages else None
     ncl = [[_fmt(r[c]) for c in NCL_COLUMNS] for r in sm["rows"]] if sm else []
     psd = []
@@ -125,6 +126,9 @@ def write_tables(result: RunResult, scenario, out: Path, control: dict | None = 
     _atomic_write(out / "ncl.csv", _csv_text(NCL_COLUMNS, ncl))
     _atomic_write(out / "psd.csv", _csv_text(PSD_COLUMNS, psd))
     _atomic_write(out / "events.csv", _csv_text(EVENT_COLUMNS, events))
+    cases = getattr(result, "cases", [])           # (absent from checkpoints written before it was)
+    if cases:
+        _atomic_write(out / "cases.json", json.dumps(cases, indent=1))
     return sm
 
 
@@ -190,9 +194,6 @@ def write_result(result: RunResult, scenario, out: Path, control: dict | None = 
     out.mkdir(parents=True, exist_ok=True)
     sm = write_tables(result, scenario, out)
     write_info(result, scenario, out, sm, status, control, problem)
-    cases = getattr(result, "cases", [])           # (checkpoints written before it had them)
-    if cases:
-        _atomic_write(out / "cases.json", json.dumps(cases, indent=1))
     if sm is not None:
         write_figures(result, scenario, out, sm, control)
     return sm

@@ -24,6 +24,7 @@ def centred(vertices):
         return v, None
     return as_polygon(np.asarray(vertices, dtype=float) - centre), centre
 
+
 def rotation_of(pose):
     """(rotation (2,2), position (2,)) of a pose (position, angle), or (None, None)."""
     if pose is None:
@@ -37,6 +38,7 @@ def rotation_of(pose):
     if not (np.all(np.isfinite(p)) and math.isfinite(angle)):
         raise ValueError(f"pose must be finite, got position={p.tolist()}, angle={angle!r}.")
     return rotation(angle), p
+
 
 def to_frame(verdict: Verdict, origin, rot, shift) -> Verdict:
     """The verdict's geometry moved back by origin, then to the world frame of a pose."""

@@ -42,8 +42,9 @@ class Shape:
     loaded pieces, u from one solve with the cached LU.
     """
 
-    def __init__(self, vertices, nu, plane, elements, grid):
-        """vertices: validated (`frames.centred`)."""
+    def __init__(self, vertices, nu, plane, elements, grid, origin=None):
+        """vertices: validated and shifted by origin (`frames.centred`)."""
+        self.origin = origin
         self.op = bem.Operator(vertices, nu, plane, elements, eager_G=False, validated=True)
         self.grid = sample_grid(self.op.vertices, grid)
         self._S = None
@@ -91,8 +92,7 @@ class ShapeCache:
         """The shape of `key`, built from validated vertices v (shifted by origin) when it is new."""
         s = self.shapes.get(key)
         if s is None:
-            s = Shape(v, self.nu, self.plane, self.elements, self.grid)
-            s.origin = origin
+            s = Shape(v, self.nu, self.plane, self.elements, self.grid, origin)
             self.shapes[key] = s
             self.budget += s.nbytes
             self._count(s)

@@ -9,10 +9,12 @@ the Verdict.
 """
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from granbreak.geometry import Boundary, as_polygon, equivalent_diameter
-from granbreak.records import Contact
+from granbreak.records import Contact, FewContactsWarning
 
 TOLERANCE = 0.1   # contact points up to this × d_eq inside or outside the outline are projected onto it
 MERGE = 0.02      # contacts closer along the boundary than this × perimeter become one
@@ -33,6 +35,20 @@ def as_contacts(contacts, name: str = "contacts") -> list[Contact]:
         except (TypeError, ValueError) as e:
             raise type(e)(f"{name}[{k}]: {e} (a Contact or a (point, force[, width[, fixed]]) tuple)") from None
     return out
+
+
+def loaded(contacts: list[Contact], stacklevel: int = 2) -> list[Contact] | None:
+    """The contacts that act (fixed supports, non-zero forces), or None when they cannot stress the
+    grain: no force, or one free force alone (FewContactsWarning: is its partner missing?)."""
+    active = [c for c in contacts if c.fixed or c.force != (0.0, 0.0)]       # (forces are float pairs)
+    forces = sum(not c.fixed for c in active)
+    if forces == 0 or (forces == 1 and not any(c.fixed for c in active)):
+        if forces == 1:
+            warnings.warn("only one contact carries load: a free grain under one force has no stress "
+                          "(is the other contact missing, or in another frame?).", FewContactsWarning,
+                          stacklevel=stacklevel + 1)
+        return None
+    return active
 
 
 def prepare(vertices, contacts, tolerance: float = TOLERANCE, merge: float = MERGE,

@@ -7,6 +7,12 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from granbreak.geometry import points_inside
+from granbreak.psi import psi
+
+MIN_SAMPLES = 8         # a grain too thin for this many samples of its grid is refused
+MIN_GRID = 8            # sample spacings across a particle, at least
+
 
 @dataclass
 class Grid:
@@ -156,6 +162,40 @@ def sample_grid(vertices: np.ndarray, n: int = 32) -> Grid:
     indptr = np.concatenate([[0], np.cumsum((nbr >= 0).sum(axis=1))])
     origin = np.array([c[0] + ix[0] * h, c[1] + iy[0] * h])
     return Grid(pts, h, origin, np.column_stack([I, J]), table, indptr, nbr[nbr >= 0].astype(np.int64))
+
+
+def check_grid(grid) -> int:
+    """The sample spacings across a particle as an int (at least MIN_GRID)."""
+    if isinstance(grid, bool) or not isinstance(grid, (int, np.integer)):
+        raise TypeError(f"grid must be an integer number of sample spacings, got {grid!r}.")
+    if int(grid) < MIN_GRID:
+        raise ValueError(f"grid must be at least {MIN_GRID} sample spacings across a particle, got {grid}.")
+    return int(grid)
+
+
+def enough_samples(grid: Grid, n: int) -> Grid:
+    """The grid, when it has MIN_SAMPLES samples or more (n: the spacings it was built with)."""
+    if len(grid.points) < MIN_SAMPLES:
+        raise ValueError(f"vertices: the grain is too thin for its sample grid ({len(grid.points)} samples inside "
+                         f"at grid={n}; at least {MIN_SAMPLES}): a degenerate sliver, or raise grid.")
+    return grid
+
+
+def psi_field(analysis, v: np.ndarray, nu: float, plane: str):
+    """ψ at points (k,2) of a solved particle (a bem.Analysis of outline v), NaN at those not
+    strictly inside it (predict=True: 0 at those inside, without evaluating ψ)."""
+    outline = analysis.op.outline_of(v)[0] or v
+
+    def field(x, predict=False):
+        x = np.ascontiguousarray(x, dtype=float).reshape(-1, 2)
+        out = np.full(len(x), np.nan)
+        inside = points_inside(outline, x) & np.all(np.isfinite(x), axis=1)
+        if predict:
+            out[inside] = 0.0
+        elif inside.any():
+            out[inside] = psi(analysis.stress(np.ascontiguousarray(x[inside]), checked=True), nu, plane)
+        return out
+    return field
 
 
 def local_quadratic(points, values, centre, radius):

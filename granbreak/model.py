@@ -8,24 +8,22 @@ the fragmenting lines and the cut (granbreak.fragments).
 from __future__ import annotations
 
 import logging
-import warnings
 from collections.abc import Iterable, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from granbreak import bem, fragments
-from granbreak.contacts import as_contacts, prepared
+from granbreak.contacts import as_contacts, loaded, prepared
 from granbreak.criterion import CRITERIA, averaged, select, tree
 from granbreak.frames import centred, rotation_of, to_frame
-from granbreak.geometry import Boundary, equivalent_diameter, flush, points_inside
-from granbreak.landscape import sample_grid
+from granbreak.geometry import Boundary, equivalent_diameter, flush
+from granbreak.items import as_item, check_on_error, with_index
+from granbreak.landscape import check_grid, enough_samples, psi_field, sample_grid
 from granbreak.psi import psi
-from granbreak.records import Contact, FewContactsWarning, Landscape, Material, Verdict
+from granbreak.records import Contact, Landscape, Material, Verdict
 from granbreak.shapes import CacheInfo, ShapeCache, shape_key
 
-MIN_SAMPLES = 8         # a grain too thin for this many samples of its grid is refused
-ON_ERROR = ("raise", "skip")
 log = logging.getLogger("granbreak")
 DEFAULT_ELEMENTS = bem.DEFAULT_ELEMENTS  # 128 and 24: the load factor within 2 % of the converged one
 DEFAULT_GRID = 24                        # (benchmarks/resolution.py; docs/method.md has the table)
@@ -55,10 +53,6 @@ class BreakageModel:
             raise TypeError("material must be a granbreak.Material.")
         if criterion not in CRITERIA:
             raise ValueError(f"criterion must be one of {CRITERIA}, got {criterion!r}.")
-        if isinstance(grid, bool) or not isinstance(grid, (int, np.integer)):
-            raise TypeError(f"grid must be an integer number of sample spacings, got {grid!r}.")
-        if int(grid) < 8:
-            raise ValueError(f"grid must be at least 8 sample spacings across a particle, got {grid}.")
         if elements is None:
             raise ValueError(f"elements must be a number of boundary elements (the model's default is "
                              f"{DEFAULT_ELEMENTS}).")
@@ -66,7 +60,7 @@ class BreakageModel:
         self.material = material
         self.criterion = criterion
         self.elements = bem.check_elements(elements)
-        self.grid = int(grid)
+        self.grid = check_grid(grid)
         self.on_residual = on_residual
         self.errors: list[tuple[int, Exception]] = []      # (item index, error) of the last check_many
         self.keep_landscape = keep_landscape
@@ -120,8 +114,7 @@ class BreakageModel:
         "skip": a failing item gives None, its (index, error) is kept in `self.errors` and logged
         (logger "granbreak"), the others get their verdicts.
         """
-        if on_error not in ON_ERROR:
-            raise ValueError(f"on_error must be one of {ON_ERROR}, got {on_error!r}.")
+        check_on_error(on_error)
         self.errors = []
         out = []
         with bem.one_blas_thread():
@@ -139,22 +132,11 @@ class BreakageModel:
 
     # -- the method -----------------------------------------------------------------------
     def _verdict(self, key, v, origin, contacts, d_eq, eps) -> Verdict:
-        if eps is None:
-            eps = self.material.strength(d_eq)
-        elif isinstance(eps, bool) or not isinstance(eps, (int, float, np.integer, np.floating)):
-            raise TypeError(f"eps must be a number (a stress in Pa, inf: unbreakable) or None, got {eps!r}.")
-        eps = float(eps)
-        if not eps > 0:
-            raise ValueError(f"eps must be a positive stress (inf: unbreakable), got {eps!r}.")
+        eps = self.material.threshold(eps, d_eq)
         if eps == np.inf:
             return Verdict(False, np.inf, reason="unbreakable")
-        active = [c for c in contacts if c.fixed or c.force != (0.0, 0.0)]       # (forces are float pairs)
-        loaded = sum(not c.fixed for c in active)
-        if loaded == 0 or (loaded == 1 and not any(c.fixed for c in active)):
-            if loaded == 1:
-                warnings.warn("only one contact carries load: a free grain under one force has no stress "
-                              "(is the other contact missing, or in another frame?).", FewContactsWarning,
-                              stacklevel=3)
+        active = loaded(contacts, stacklevel=3)
+        if active is None:
             return Verdict(False, np.inf, reason="too_few_contacts")
         if self.criterion != "landscape":
             return averaged.averaged_verdict(v, active, eps, self.criterion, self.material, self.elements,
@@ -167,11 +149,10 @@ class BreakageModel:
         m = self.material
         if any(c.fixed for c in contacts):      # mixed problem: mesh fitted to the supports
             a = bem.Analysis(v, contacts, m.nu, m.plane, m.thickness, self.elements, contact_width=m.contact_width)
-            grid = sample_grid(a.op.vertices, self.grid)
-            _enough_samples(grid, self.grid)
+            grid = enough_samples(sample_grid(a.op.vertices, self.grid), self.grid)
             return a, grid, a.stress(grid.points)
         shape = self.shapes.shape(key, v, origin)   # cached shape: one product with its traction map
-        _enough_samples(shape.grid, self.grid)
+        enough_samples(shape.grid, self.grid)
         a = bem.Analysis(v, contacts, m.nu, m.plane, m.thickness, operator=shape.op, contact_width=m.contact_width)
         return a, shape.grid, shape.stress(a)
 
@@ -188,13 +169,13 @@ class BreakageModel:
         radius = 0.5 * (a.intervals[:, 1] - a.intervals[:, 0])[loaded]
         pts, h = grid.points, grid.h
         mask = tree.seed_masks(pts, h, cpts, radius)                        # Eq. 2, 7
-        joins, edges = tree.joins(pts, values, grid.indptr, grid.indices, mask, h, _landscape_at(a, v, m))
+        joins, edges = tree.joins(pts, values, grid.indptr, grid.indices, mask, h, psi_field(a, v, m.nu, m.plane))
         if self.screen and not self.keep_landscape:
             verdict = select.screened(joins, eps, a.residual)
             if verdict is not None:
                 return verdict
         cutter = fragments.Cutter(v, grid, values, tree.forest(edges, len(pts)), mask, cpts, radius,
-                                  m.min_fragment, *_outline(a.op, v))
+                                  m.min_fragment, *a.op.outline_of(v))
         verdict = select.decide(joins, eps, m.lam, cutter, a.residual, trace_all=self.keep_landscape)   # §2.2
         if verdict.broken:
             fragments.cut(verdict, v, verdict.lines, m.min_fragment)        # §2.3
@@ -202,51 +183,3 @@ class BreakageModel:
             verdict.landscape = Landscape(pts, values, eps, h)
         return verdict
 
-
-def _outline(op, v):
-    """(Boundary, d_eq) of an operator whose vertices are v, else (None, None)."""
-    if op.vertices is v or (op.vertices.shape == v.shape and np.array_equal(op.vertices, v)):
-        return op.boundary, op.d_eq
-    return None, None
-
-
-def _enough_samples(grid, n: int):
-    if len(grid.points) < MIN_SAMPLES:
-        raise ValueError(f"vertices: the grain is too thin for its sample grid ({len(grid.points)} samples inside "
-                         f"at grid={n}; at least {MIN_SAMPLES}): a degenerate sliver, or raise grid.")
-
-
-def as_item(item, k: int):
-    try:
-        n = len(item)
-    except TypeError:
-        n = -1
-    if not 2 <= n <= 4:
-        raise TypeError(f"an item must be (vertices, contacts[, eps[, pose]]), got {type(item).__name__}.")
-    return item
-
-
-def with_index(e: Exception, k: int) -> Exception:
-    """The error e with its message starting "item k: " (same type when it can be rebuilt from a message)."""
-    msg = f"item {k}: {e}"
-    try:
-        err = type(e)(msg)
-    except Exception:                                  # noqa: BLE001 — an exception that needs other arguments
-        err = RuntimeError(f"{type(e).__name__}: {msg}")
-    return err
-def _landscape_at(analysis, v, material):
-    """ψ at points (k,2) of a solved particle, NaN at those not strictly inside it (predict: 0 at
-    those inside, without evaluating ψ)."""
-    outline = _outline(analysis.op, v)[0] or v
-
-    def field(x, predict=False):
-        x = np.ascontiguousarray(x, dtype=float).reshape(-1, 2)
-        out = np.full(len(x), np.nan)
-        inside = points_inside(outline, x) & np.all(np.isfinite(x), axis=1)
-        if predict:
-            out[inside] = 0.0
-        elif inside.any():
-            out[inside] = psi(analysis.stress(np.ascontiguousarray(x[inside]), checked=True), material.nu,
-                              material.plane)
-        return out
-    return field

@@ -20,9 +20,10 @@ from collections.abc import Iterable, Sequence
 
 from numpy.typing import ArrayLike
 
-from granbreak.model import ON_ERROR, BreakageModel, as_item, with_index
-from granbreak.shapes import shape_key
+from granbreak.items import as_item, check_on_error, with_index
+from granbreak.model import BreakageModel
 from granbreak.records import Contact, Material, Verdict
+from granbreak.shapes import shape_key
 
 log = logging.getLogger("granbreak")
 
@@ -73,8 +74,7 @@ class CheckPool:
         """Verdicts for a list of (vertices, contacts[, eps[, pose]]), in order, as BreakageModel.check_many:
         on_error="raise" raises the first failing item's error ("item k: ..."), "skip" gives None for it
         and keeps (index, error) in `self.errors` (and logs it)."""
-        if on_error not in ON_ERROR:
-            raise ValueError(f"on_error must be one of {ON_ERROR}, got {on_error!r}.")
+        check_on_error(on_error)
         items = list(items)
         self.errors, self._first = [], None
         parts = [[] for _ in self._conns]

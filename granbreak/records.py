@@ -193,6 +193,17 @@ class Material:
         e = strength(d, self.eps, self.b, self.d_ref, self.weibull_m if rng is not None else None, rng, self.d_min)
         return float(e[0]) if np.ndim(d) == 0 else e
 
+    def threshold(self, eps, d: float) -> float:
+        """The ε [Pa] of one check of a grain of diameter d: eps as given (a positive number; inf:
+        unbreakable) or, for None, strength(d) — the size law and d_min, no scatter."""
+        if eps is None:
+            return self.strength(float(d))
+        if isinstance(eps, bool) or not isinstance(eps, (int, float, np.integer, np.floating)):
+            raise TypeError(f"eps must be a number (a stress in Pa, inf: unbreakable) or None, got {eps!r}.")
+        if not float(eps) > 0:
+            raise ValueError(f"eps must be a positive stress (inf: unbreakable), got {eps!r}.")
+        return float(eps)
+
     def eps_at(self, d: float) -> float:
         """Threshold of the size law and d_min, without scatter: `strength(d)`."""
         return self.strength(float(d))

@@ -232,6 +232,13 @@ class Operator:
         """Area-equivalent diameter of the shape [m]."""
         return equivalent_diameter(self.vertices)
 
+    def outline_of(self, v: np.ndarray):
+        """(Boundary, d_eq) when the operator's vertices are v, else (None, None): a caller's
+        outline reuses what the operator already built."""
+        if self.vertices is v or (self.vertices.shape == v.shape and np.array_equal(self.vertices, v)):
+            return self.boundary, self.d_eq
+        return None, None
+
 
 _GETRS = sla.get_lapack_funcs("getrs", (np.zeros((1, 1), order="F"),))
 

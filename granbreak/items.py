@@ -1,0 +1,31 @@
+"""The items of a check_many — (vertices, contacts[, eps[, pose]]) — and their errors, named by
+index; shared by BreakageModel and CheckPool so both answer a batch the same way."""
+from __future__ import annotations
+
+ON_ERROR = ("raise", "skip")
+
+
+def check_on_error(on_error: str) -> None:
+    if on_error not in ON_ERROR:
+        raise ValueError(f"on_error must be one of {ON_ERROR}, got {on_error!r}.")
+
+
+def as_item(item, k: int):
+    """The item itself when it has 2 to 4 parts, else a TypeError."""
+    try:
+        n = len(item)
+    except TypeError:
+        n = -1
+    if not 2 <= n <= 4:
+        raise TypeError(f"an item must be (vertices, contacts[, eps[, pose]]), got {type(item).__name__}.")
+    return item
+
+
+def with_index(e: Exception, k: int) -> Exception:
+    """The error e with its message starting "item k: " (same type when it can be rebuilt from a message)."""
+    msg = f"item {k}: {e}"
+    try:
+        err = type(e)(msg)
+    except Exception:                                  # noqa: BLE001 — an exception that needs other arguments
+        err = RuntimeError(f"{type(e).__name__}: {msg}")
+    return err

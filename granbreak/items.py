@@ -2,6 +2,9 @@
 index; shared by BreakageModel and CheckPool so both answer a batch the same way."""
 from __future__ import annotations
 
+import logging
+
+log = logging.getLogger("granbreak")
 ON_ERROR = ("raise", "skip")
 
 
@@ -29,3 +32,22 @@ def with_index(e: Exception, k: int) -> Exception:
     except Exception:                                  # noqa: BLE001 — an exception that needs other arguments
         err = RuntimeError(f"{type(e).__name__}: {msg}")
     return err
+
+
+def check_each(check, items, on_error: str):
+    """(verdicts, errors) of check(*item) for each item, in order: on_error "raise" raises the first
+    failing item's error ("item k: ..."); "skip" gives None for it, keeps (k, error) in errors and
+    logs it (logger "granbreak")."""
+    check_on_error(on_error)
+    out, errors = [], []
+    for k, item in enumerate(items):
+        try:
+            out.append(check(*as_item(item, k)))
+        except Exception as e:                       # noqa: BLE001 — named, then raised or kept
+            err = with_index(e, k)
+            if on_error == "raise":
+                raise err from e
+            errors.append((k, err))
+            log.warning("breakage check skipped: %s: %s", type(err).__name__, err)
+            out.append(None)
+    return out, errors

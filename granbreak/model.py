@@ -7,7 +7,6 @@ the fragmenting lines and the cut (granbreak.fragments).
 """
 from __future__ import annotations
 
-import logging
 from collections.abc import Iterable, Sequence
 
 import numpy as np
@@ -18,13 +17,12 @@ from granbreak.contacts import as_contacts, loaded, prepared
 from granbreak.criterion import CRITERIA, averaged, select, tree
 from granbreak.frames import centred, rotation_of, to_frame
 from granbreak.geometry import Boundary, equivalent_diameter, flush
-from granbreak.items import as_item, check_on_error, with_index
+from granbreak.items import check_each
 from granbreak.landscape import check_grid, enough_samples, psi_field, sample_grid
 from granbreak.psi import psi
 from granbreak.records import Contact, Landscape, Material, Verdict
 from granbreak.shapes import CacheInfo, ShapeCache, shape_key
 
-log = logging.getLogger("granbreak")
 DEFAULT_ELEMENTS = bem.DEFAULT_ELEMENTS  # 128 and 24: the load factor within 2 % of the converged one
 DEFAULT_GRID = 24                        # (benchmarks/resolution.py; docs/method.md has the table)
 
@@ -114,20 +112,9 @@ class BreakageModel:
         "skip": a failing item gives None, its (index, error) is kept in `self.errors` and logged
         (logger "granbreak"), the others get their verdicts.
         """
-        check_on_error(on_error)
         self.errors = []
-        out = []
         with bem.one_blas_thread():
-            for k, item in enumerate(items):
-                try:
-                    out.append(self.check(*as_item(item, k)))
-                except Exception as e:                   # noqa: BLE001 — named, then raised or kept
-                    err = with_index(e, k)
-                    if on_error == "raise":
-                        raise err from e
-                    self.errors.append((k, err))
-                    log.warning("breakage check skipped: %s: %s", type(err).__name__, err)
-                    out.append(None)
+            out, self.errors = check_each(self.check, items, on_error)
         return out
 
     # -- the method -----------------------------------------------------------------------

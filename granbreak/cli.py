@@ -118,7 +118,7 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--quiet", action="store_true", help="no progress bar (overrides [output] "
                    "progress)")
     r.add_argument("--resume", default=None, metavar="DIR",
-                   help="continue the run in DIR from its last completed stage")
+                   help="continue the run in DIR from its last checkpoint (a completed stage, or a cycle of a long one)")
     r.add_argument("--vtk", action="store_true", help="ParaView files (grains.pvd, contacts.pvd) "
                    "at each stage end, as [output] vtk = true")
     r.set_defaults(func=_run)

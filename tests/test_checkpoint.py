@@ -1,6 +1,7 @@
 """Checkpoints: the World rebuilt from one steps bit for bit like any other rebuild of it, a cold
 model checks like the warm one, writes are atomic, and a run killed with SIGKILL (after a stage,
-or while writing a checkpoint) resumes to CSVs byte-identical to an uninterrupted run."""
+or while writing a checkpoint) resumes to CSVs byte-identical to an uninterrupted run; one killed
+between two breakage cycles resumes from the cycle."""
 import hashlib
 import os
 import pickle
@@ -104,6 +105,8 @@ def write(directory, state, name=checkpoint.NAME):
     path = real_write(directory, state, name)
     if when == "after" and state["next_stage"] == stage + 1:
         os.kill(os.getpid(), signal.SIGKILL)
+    if when == "between_cycles" and state.get("partial") and state["next_stage"] == stage:
+        os.kill(os.getpid(), signal.SIGKILL)
     return path
 
 checkpoint.write = write
@@ -157,3 +160,33 @@ def test_killed_run_resumes_to_identical_csvs(tmp_path, uninterrupted, when, sta
         assert [t for t, _ in series] == [float(r["sigma_v"]) for r in rows]
         for (t, f), r in zip(series, rows):
             assert sum(len(b.data) for b in meshio.read(f).cells) == int(r["n_grains"])
+
+
+def test_killed_between_cycles_resumes_from_the_next_cycle(tmp_path, uninterrupted, no_figures):
+    """checkpoint_minutes = 0: a checkpoint after each breakage cycle but a stage's last. SIGKILL
+    right after stage 1's; --resume goes on with stage 1's second cycle (no second ramp). Up to
+    the kill the run is the uninterrupted one (stage 0's row and every event before the checkpoint
+    byte-identical: writing it does not touch the run); after it, a run of its own (the rebuilt
+    World starts its contacts afresh), complete, with every event counted once, area conserved."""
+    path = tmp_path / "s.toml"
+    path.write_text(to_toml(tiny(output={"checkpoint_minutes": 0.0}).as_toml_dict()))
+    (tmp_path / "killer.py").write_text(KILLER)
+    out = tmp_path / "o"
+    p = subprocess.run([sys.executable, str(tmp_path / "killer.py"), str(path), str(out), "1", "between_cycles"],
+                       env=dict(os.environ, PYTHONPATH=str(ROOT)), capture_output=True, text=True, timeout=300)
+    assert p.returncode == -signal.SIGKILL, p.stderr
+    state = checkpoint.read(out)
+    assert state["next_stage"] == 1 and state["partial"]["cycle"] == 1
+    before = len(state["result"].events)
+    assert cli.main(["run", "--resume", str(out), "--quiet"]) == 0
+    got, whole = read_csv(out / "events.csv"), read_csv(uninterrupted / "events.csv")
+    assert before > 0 and got[:before] == whole[:before]
+    assert {e["stage"] for e in got[:before]} >= {"1"}                  # stage 1 had broken grains
+    rows, ref = read_csv(out / "ncl.csv"), read_csv(uninterrupted / "ncl.csv")
+    assert len(rows) == 3 and rows[0] == ref[0]
+    assert int(rows[1]["n_events"]) >= state["partial"]["n_events"] > 0
+    import json
+    info = json.loads((out / "run.json").read_text())
+    assert info["status"] == "complete" and info["resumed_at"] == [1]
+    assert info["n_parents"] == len(got) == sum(int(r["n_events"]) for r in rows)
+    assert info["conservation"]["area_rel_error"] < 1e-9

@@ -29,8 +29,10 @@ _UMASK = os.umask(0o022)
 os.umask(_UMASK)
 
 
-def capture(oed, next_stage: int, sigma_prev: float, broken_total: int) -> dict:
-    """The state of Oedometer `oed` between stages, as plain data."""
+def capture(oed, next_stage: int, sigma_prev: float, broken_total: int, partial: dict | None = None) -> dict:
+    """The state of Oedometer `oed` between stages, as plain data; or, with `partial` (the stage's
+    next cycle, its first step and its events so far), between two breakage cycles of stage
+    next_stage."""
     w = oed.world
     grains, pos, ang, vel, om = w.grain_state()
     # mass and moment as add_grain takes them: the grain's own, before density scaling
@@ -46,6 +48,7 @@ def capture(oed, next_stage: int, sigma_prev: float, broken_total: int) -> dict:
                  piston=dict(mass=float(p.mass), position=tuple(p.position), velocity=tuple(p.velocity)))
     return dict(format=FORMAT, scenario=oed.sc.as_toml_dict(), source=oed.sc.source,
                 next_stage=int(next_stage), sigma_prev=float(sigma_prev), broken_total=int(broken_total),
+                partial=partial,
                 grains=rows, position=pos.copy(), angle=ang.copy(), velocity=vel.copy(),
                 angular_velocity=om.copy(), world=world, rng=oed.rng.bit_generator.state,
                 initial_area=oed.initial_area, initial_mass=oed.initial_mass,

@@ -7,6 +7,7 @@ cycle limit), then record the void ratio and the PSD.
 """
 from __future__ import annotations
 
+import functools
 import math
 import sys
 import time
@@ -283,30 +284,33 @@ class Oedometer:
         ld = self.sc.loading
         return np.geomspace(ld.sigma_min, ld.sigma_max, ld.n_stages)
 
-    def run(self, on_stage=None, resume: dict | None = None) -> RunResult:
+    def run(self, on_stage=None, resume: dict | None = None, on_cycle=None) -> RunResult:
         """Run the stages; returns the RunResult.
 
         At each stage end the World is rebuilt from its checkpoint state (see
         granbreak.dem.checkpoint) and on_stage(self, state) is called with that state (the
-        caller writes the records and the checkpoint). resume: a checkpoint state to continue
+        caller writes the records and the checkpoint). After each breakage cycle that is not a
+        stage's last, on_cycle(self, capture) may call capture() for the state between cycles (a
+        mid-stage checkpoint; the World goes on as it is). resume: a checkpoint state to continue
         from instead of building a new packing. A fault raises faults.DEMFault; the model's
         worker processes are closed however the run ends.
         """
         try:
-            return self._run(on_stage, resume)
+            return self._run(on_stage, resume, on_cycle)
         finally:
             if self.model is not None:                   # a pool's workers are done
                 self.model.close()
 
-    def _run(self, on_stage, resume) -> RunResult:
+    def _run(self, on_stage, resume, on_cycle=None) -> RunResult:
         from tqdm import tqdm
         t0 = time.perf_counter()
         if resume is None:
             self.build()
-            first, sigma_prev, broken_total = 0, 0.0, 0
+            first, sigma_prev, broken_total, partial = 0, 0.0, 0, None
         else:
             checkpoint.restore(self, resume)
             first, sigma_prev, broken_total = resume["next_stage"], resume["sigma_prev"], resume["broken_total"]
+            partial = resume.get("partial")              # a stage stopped between two cycles
             self.result.resumed_at.append(first)
         wall0 = self.result.wall_time
         for hook in self.build_hooks:
@@ -325,18 +329,21 @@ class Oedometer:
                 sigma_v = sigmas[stage]
                 self.stage = stage
                 sigma_int = sigma_v / self.units.stress
-                start = self.world.steps
-                self.set_stage_dt(sigma_int)
-                nr = ld.ramp_steps
-                for k in range(1, nr + 1):
-                    self.world.step(1, sigma_prev / self.units.stress + (sigma_int - sigma_prev / self.units.stress) * k / nr)
-                    if k % every == 0 or k == nr:
-                        self.watch(sigma_int)
-                self.relax(sigma_int)
-                n_events = 0
+                if partial is None:
+                    start, n_events, first_cycle = self.world.steps, 0, 0
+                    self.set_stage_dt(sigma_int)
+                    nr = ld.ramp_steps
+                    for k in range(1, nr + 1):
+                        self.world.step(1, sigma_prev / self.units.stress + (sigma_int - sigma_prev / self.units.stress) * k / nr)
+                        if k % every == 0 or k == nr:
+                            self.watch(sigma_int)
+                    self.relax(sigma_int)
+                else:                                    # ramped, relaxed and partly crushed already
+                    start, n_events, first_cycle = partial["start"], partial["n_events"], partial["cycle"]
+                    partial = None
                 balanced = True
                 cycles = bk.max_cycles if self.breakage else 0
-                for cycle in range(cycles):
+                for cycle in range(first_cycle, cycles):
                     nb = self.crusher.cycle(self.world, stage, sigma_int, screen=cycle > 0)
                     if nb == 0:
                         break
@@ -350,6 +357,10 @@ class Oedometer:
                            f"cycle {cycle}  broken {nb:4d}  grains {len(self.world.grains):5d}  "
                            f"e {e:.4f}")
                     (tqdm.write(msg, file=sys.stderr) if self.progress else self.log(msg))
+                    if on_cycle is not None and cycle + 1 < cycles:
+                        on_cycle(self, functools.partial(
+                            checkpoint.capture, self, stage, float(sigma_prev), broken_total,
+                            dict(cycle=cycle + 1, start=start, n_events=n_events)))
                 else:
                     # every cycle broke grains: the stage ends with grains still breaking
                     balanced = cycles == 0

@@ -7,7 +7,8 @@ Nothing is lost: the output directory is checked before the first step; every st
 reach disk as the stage ends (each file rewritten atomically, with the stage's checkpoint);
 run.json says "status": "running" while the run goes on, then "complete", "interrupted" (Ctrl-C)
 or "failed" (a DEM fault or an error, with what and where). `resume=True` continues from the
-last completed stage's checkpoint to the same CSVs as an uninterrupted run.
+last checkpoint: after a completed stage, to the same CSVs as an uninterrupted run; between two
+breakage cycles of a long stage ([output] checkpoint_minutes), with the stage's next cycle.
 """
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ import platform
 import signal
 import tempfile
 import threading
+import time
 import traceback
 from contextlib import contextmanager
 from pathlib import Path
@@ -283,11 +285,13 @@ def run_status(out) -> str | None:
 
 class _Recorder:
     """Writes one run's files as it goes: headers at the start, tables + run.json ("running")
-    + checkpoint at each stage end, the final files with the status at the end."""
+    + checkpoint at each stage end (and between breakage cycles of long stages), the final files
+    with the status at the end."""
 
     def __init__(self, scenario, out: Path):
         self.sc, self.out = scenario, out
         out.mkdir(parents=True, exist_ok=True)
+        self.written = time.monotonic()              # the last checkpoint
 
     def start(self, result: RunResult):
         write_tables(result, self.sc, self.out)
@@ -297,6 +301,14 @@ class _Recorder:
         sm = write_tables(oed.result, self.sc, self.out)
         write_info(oed.result, self.sc, self.out, sm, "running")
         checkpoint.write(self.out, state)
+        self.written = time.monotonic()
+
+    def cycle(self, oed, capture):
+        """Between two breakage cycles: a checkpoint when [output] checkpoint_minutes have passed
+        since the last, so a kill late in a long stage loses at most that much."""
+        if time.monotonic() - self.written >= 60.0 * self.sc.output.checkpoint_minutes:
+            checkpoint.write(self.out, capture())
+            self.written = time.monotonic()
 
     def finish(self, result: RunResult, status: str, control=None, err=None, oed=None) -> dict | None:
         problem = None if err is None else _problem(err)
@@ -333,8 +345,8 @@ class _Recorder:
 
 
 def _completed(out: Path) -> RunResult:
-    """The records of the completed stages: those of the last checkpoint (a stopped stage's
-    events are not in the tables, as they are not in what a resumed run continues from)."""
+    """The records of what a resumed run continues from: those of the last checkpoint (a stopped
+    stage's events are not in the tables, but those before a mid-stage checkpoint)."""
     try:
         state = checkpoint.read(out)
     except ValueError:
@@ -354,7 +366,7 @@ def _run_one(scenario, out: Path, make, resume: bool, packing=None):
     oed = None
     try:
         oed = make(scenario, packing)
-        res = oed.run(on_stage=rec.stage, resume=state)
+        res = oed.run(on_stage=rec.stage, resume=state, on_cycle=rec.cycle)
     except BaseException as err:
         with _deferred_sigint():
             status = "interrupted" if isinstance(err, KeyboardInterrupt) else "failed"

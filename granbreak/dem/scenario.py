@@ -153,6 +153,8 @@ class OutputSpec:
     vtk: bool = _key(False)                           # ParaView files at each stage end
     vtk_every: int = _key(0, _nonneg)                 # and every so many steps; 0: stage ends
     movie: bool = _key(False)                         # compression.mp4 (.gif without ffmpeg)
+    checkpoint_minutes: float = _key(10.0, _nonneg)   # a checkpoint between breakage cycles too,
+                                                      # this long after the last (0: every cycle)
 
 
 @dataclass(frozen=True)

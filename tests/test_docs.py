@@ -47,3 +47,20 @@ def test_custom_loop_example_runs_conserving_mass(capsys):
     changes = [float(re.search(r"mass change\s+(\S+)", ln).group(1)) for ln in lines]
     assert len(lines) >= 5 and grains[-1] > grains[0]
     assert max(abs(c) for c in changes) < 1e-12
+
+
+def test_comminution_fines_table_counts_every_grain_once():
+    """docs/comminution_fines.py on the tiny run's checkpoint: its size classes hold every grain
+    once and the whole solid area, with shares that are percentages."""
+    import re
+    from tiny_run import tiny_run
+    spec = importlib.util.spec_from_file_location("fines", ROOT / "docs" / "comminution_fines.py")
+    fines = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(fines)
+    text = fines.size_classes(tiny_run())
+    total = int(re.match(r"(\d+) grains at", text).group(1))
+    rows = [[c.strip() for c in ln.strip("|").split("|")] for ln in text.splitlines()
+            if ln.startswith("| ") and ln[2].isdigit()]
+    assert sum(int(r[1]) for r in rows) == total > 0
+    assert abs(sum(float(r[2]) for r in rows) - 100.0) < 0.1 * len(rows)
+    assert all(0 <= float(r[3]) <= 100 and 0 <= float(r[4]) <= 100 for r in rows)

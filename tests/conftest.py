@@ -9,3 +9,17 @@ def no_figures(monkeypatch):
     """DEM runs in this test write no figures (everything else as usual)."""
     import granbreak.dem.run as dem_run
     monkeypatch.setattr(dem_run, "write_figures", skip_figures)
+
+
+# modules that read the shared tiny run (tests/tiny_run.py): one pytest-xdist worker runs them all,
+# so the run is made once a session
+TINY_RUN_READERS = {"test_animate", "test_dem", "test_docs", "test_sweep", "test_vtk"}
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(items):
+    """Under pytest-xdist (--dist loadgroup) the tests of a module run on one worker, so its
+    module fixtures run once; the readers of the tiny run share one worker."""
+    for item in items:
+        name = item.module.__name__
+        item.add_marker(pytest.mark.xdist_group("tiny_run" if name in TINY_RUN_READERS else name))

@@ -53,11 +53,11 @@ def test_comminution_fines_table_counts_every_grain_once():
     """docs/comminution_fines.py on the tiny run's checkpoint: its size classes hold every grain
     once and the whole solid area, with shares that are percentages."""
     import re
-    from tiny_run import tiny_run
+    from tiny_run import ALL_OUTPUTS, tiny_run
     spec = importlib.util.spec_from_file_location("fines", ROOT / "docs" / "comminution_fines.py")
     fines = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(fines)
-    text = fines.size_classes(tiny_run())
+    text = fines.size_classes(tiny_run(**ALL_OUTPUTS))
     total = int(re.match(r"(\d+) grains at", text).group(1))
     rows = [[c.strip() for c in ln.strip("|").split("|")] for ln in text.splitlines()
             if ln.startswith("| ") and ln[2].isdigit()]

@@ -211,7 +211,14 @@ def cli_process(tmp_path, sc, out, factory="test_run.fake_factory"):
     script.write_text(DRIVER.format(tests=str(TESTS), factory=factory))
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     return subprocess.Popen([sys.executable, str(script), "run", str(path), "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                            preexec_fn=_default_sigint)
+
+
+def _default_sigint():
+    """Ctrl-C as a terminal delivers it: a suite started in the background of a script (as a
+    CI runner may) passes SIGINT on ignored, and Python keeps an ignored SIGINT ignored."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def wait_for(pred, timeout=120.0):

@@ -161,21 +161,41 @@ def bare_space(oed) -> tuple[pymunk.Space, pymunk.Body]:
     return s, pb
 
 
-def overhead(n_grains: int, steps: int, rounds: int, numerics=None, log=print) -> dict:
+def restored(directory, steps: int):
+    """The Oedometer of a run's checkpoint (its world as the run left it, relaxing `steps` steps at a
+    time, as granbreak_world's) and its stress (internal)."""
+    from granbreak.dem import checkpoint
+    state = checkpoint.read(directory)
+    if state is None:
+        raise SystemExit(f"{directory}: no checkpoint.pkl")
+    sc = scenario.validate(state["scenario"], state["source"]).replace(
+        relax={"min_steps": 0, "max_steps": steps, "tolerance": 1e-300})
+    oed = Oedometer(sc, progress=False, model_factory=lambda *a, **k: None)
+    checkpoint.restore(oed, state)
+    return oed, state["sigma_prev"] / oed.units.stress
+
+
+def overhead(n_grains: int, steps: int, rounds: int, numerics=None, log=print, checkpoint_dir=None) -> dict:
+    """granbreak's step against bare pymunk's: on a built late packing of n_grains, or on the state
+    a run left in checkpoint_dir (its grains, shapes and stress)."""
     t0 = time.perf_counter()
-    pk, gens = late_packing(n_grains)
-    oed = granbreak_world(pk, steps, numerics)
-    log(f"  packing of {len(pk.polygons)} grains and its world built in {time.perf_counter() - t0:.0f} s")
+    if checkpoint_dir is None:
+        pk, gens = late_packing(n_grains)
+        oed, stress = granbreak_world(pk, steps, numerics), 1.0
+    else:
+        oed, stress = restored(checkpoint_dir, steps)
+        gens = [g.generation for g in oed.world.grains.values()]
+    log(f"  {len(oed.world.grains)} grains and their world built in {time.perf_counter() - t0:.0f} s")
     space, piston = bare_space(oed)
     w = oed.world
     n_shapes = sum(len(g.shapes) for g in w.grains.values())
     d = area_diameter(np.array([g.area for g in w.grains.values()]))
-    force = -1.0 * w.width
+    force = -stress * w.width
     dt = w.dt
     t_gb, t_bare = [], []
     for r in range(rounds):                  # interleaved rounds, median per step; CPU time of
         t0 = time.process_time()             # this process (both are single-threaded), which
-        done = oed.relax(1.0)                # the other load on a shared machine disturbs less
+        done = oed.relax(stress)             # the other load on a shared machine disturbs less
         t_gb.append((time.process_time() - t0) / done)
         t0 = time.process_time()
         for _ in range(done):                # relax steps in whole check_every blocks
@@ -221,14 +241,17 @@ def main(argv=None):
     ap.add_argument("--skip", default="", help="comma list of parts to skip: overhead, exponent")
     ap.add_argument("--numerics", action="append", default=[], metavar="KEY=VALUE",
                     help="a [numerics] key of granbreak's side, e.g. hull_tolerance=0 (the exact pieces)")
+    ap.add_argument("--checkpoint", metavar="DIR",
+                    help="overhead on the state a run left in DIR (e.g. out/comminution) instead of a built packing")
     ap.add_argument("--json", help="write the target rows here")
     ns = ap.parse_args(argv)
     skip = set(filter(None, ns.skip.split(",")))
     targets = []
     if "overhead" not in skip:
-        print(f"overhead at {ns.grains} grains{' ' + ' '.join(ns.numerics) if ns.numerics else ''}:")
+        where = f"the state in {ns.checkpoint}" if ns.checkpoint else f"{ns.grains} grains"
+        print(f"overhead at {where}{' ' + ' '.join(ns.numerics) if ns.numerics else ''}:")
         numerics = {k: float(v) for k, v in (kv.split("=", 1) for kv in ns.numerics)}
-        o = overhead(ns.grains, ns.steps, ns.rounds, numerics)
+        o = overhead(ns.grains, ns.steps, ns.rounds, numerics, checkpoint_dir=ns.checkpoint)
         print("| grains | shapes/grain | d_max/d_min | generations | granbreak [ms/step] | bare pymunk [ms/step] | ratio |")
         print("|---|---|---|---|---|---|---|")
         print(f"| {o['n']} | {o['shapes_per_grain']:.2f} | {o['d_ratio']:.1f} | {o['generations']} "

@@ -165,13 +165,7 @@ def restored(directory, steps: int):
     """The Oedometer of a run's checkpoint (its world as the run left it, relaxing `steps` steps at a
     time, as granbreak_world's) and its stress (internal)."""
     from granbreak.dem import checkpoint
-    state = checkpoint.read(directory)
-    if state is None:
-        raise SystemExit(f"{directory}: no checkpoint.pkl")
-    sc = scenario.validate(state["scenario"], state["source"]).replace(
-        relax={"min_steps": 0, "max_steps": steps, "tolerance": 1e-300})
-    oed = Oedometer(sc, progress=False, model_factory=lambda *a, **k: None)
-    checkpoint.restore(oed, state)
+    oed, state = checkpoint.inspect(directory, relax={"min_steps": 0, "max_steps": steps, "tolerance": 1e-300})
     return oed, state["sigma_prev"] / oed.units.stress
 
 

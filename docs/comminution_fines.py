@@ -14,19 +14,14 @@ import sys
 
 import numpy as np
 
-from granbreak.dem import checkpoint, scenario
-from granbreak.dem.oedometer import Oedometer
+from granbreak.dem import checkpoint
 
 EDGES = (0.0, 0.05, 0.1, 0.2, 0.4, 0.7, 1.0, 2.1)
 
 
 def size_classes(out) -> str:
-    state = checkpoint.read(out)
-    if state is None:
-        raise SystemExit(f"{out}: no checkpoint.pkl (has the run completed a stage?)")
-    sc = scenario.validate(state["scenario"], state["source"])
-    oed = Oedometer(sc, progress=False, model_factory=lambda *a, **k: None)
-    checkpoint.restore(oed, state)
+    oed, state = checkpoint.inspect(out)
+    sc = oed.sc
     contacts = oed.crusher.averaged_contacts(oed.world, state["sigma_prev"] / oed.units.stress)
     grains = list(oed.world.grains.values())
     d = np.array([math.sqrt(4 * g.area / math.pi) for g in grains]) * oed.units.length / sc.packing.d_small
@@ -41,7 +36,7 @@ def size_classes(out) -> str:
         m = (d >= lo) & (d < hi)
         if not m.any():
             continue
-        checked = lf[m][np.isfinite(lf[m]) | (lf[m] == np.inf)]
+        checked = lf[m][~np.isnan(lf[m])]
         median = f"{np.median(checked):.2f}" if len(checked) else "—"
         lines.append(f"| {lo:g}–{hi:g} | {m.sum()} | {100 * area[m].sum() / area.sum():.1f} | "
                      f"{100 * np.mean(~breakable[m]):.0f} | {100 * np.mean(n_contacts[m] < sc.breakage.min_contacts):.0f} | "

@@ -130,3 +130,18 @@ def read(directory: str | Path) -> dict | None:
         raise ValueError(f"{path}: checkpoint format {state.get('format') if isinstance(state, dict) else '?'} "
                          f"is not {FORMAT}, the one this granbreak reads.")
     return state
+
+
+def inspect(directory: str | Path, **sections):
+    """(Oedometer, state): the world a run left in `directory`, without a breakage model, to look at
+    or step (sections: scenario tables to change first, as Scenario.replace takes them)."""
+    from granbreak.dem import scenario
+    from granbreak.dem.oedometer import Oedometer
+    state = read(directory)
+    if state is None:
+        raise ValueError(f"{directory}: no {NAME} (has the run completed a stage?)")
+    sc = scenario.validate(state["scenario"], state["source"])
+    oed = Oedometer(sc.replace(**sections) if sections else sc, progress=False,
+                    model_factory=lambda *a, **k: None)
+    restore(oed, state)
+    return oed, state

@@ -1,5 +1,5 @@
 """granbreak: energy-landscape breakage of crushable grains for 2D DEM."""
-from granbreak.records import (BreakageHook, Contact, FewContactsWarning, GranbreakWarning, Landscape, Material,
+from granbreak.records import (BreakageHook, Contact, ContactDepthWarning, FewContactsWarning, GranbreakWarning, Landscape, Material,
                                ResidualWarning, ShapeCacheWarning, Verdict)
 from granbreak.bem import solve, sub_particle_stress
 from granbreak.psi import psi
@@ -10,5 +10,5 @@ from granbreak import bem, contacts, geometry, landscape, criterion, fragments, 
 
 __version__ = "0.1.0"
 __all__ = ["Contact", "Material", "Verdict", "Landscape", "BreakageHook", "BreakageModel", "CheckPool", "sub_particle_stress", "solve", "psi",
-           "disc_polygon", "GranbreakWarning", "ResidualWarning", "FewContactsWarning", "ShapeCacheWarning",
+           "disc_polygon", "GranbreakWarning", "ResidualWarning", "ContactDepthWarning", "FewContactsWarning", "ShapeCacheWarning",
            "bem", "contacts", "geometry", "landscape", "criterion", "fragments", "lab", "model", "replacement"]

@@ -1,11 +1,16 @@
-"""Raw DEM contacts → contacts the BEM accepts: on the boundary, distinct, with widths that do not overlap.
+"""Raw DEM contacts → contacts the BEM accepts: on the boundary, with load intervals that do not overlap.
 
 A DEM's contact point is seldom on the grain's outline: a penalty DEM's overlap centroid lies inside
-the grain (by about half the overlap depth, which reaches several % of d under load), pymunk's
-contact points sit within its slop of it, two neighbours may touch one corner, and a contact's width
-may reach into the next one's. `prepare` is the one clean-up of all of them, used by
-`BreakageModel.check` on every input and by the pymunk adapter; the prepared contacts come back on
-the Verdict.
+the grain (0.12–0.22 d_eq deep under load), the mean of a pymunk arbiter's two points across a corner
+0.13 d_eq inside, two neighbours may touch one corner, and a contact's width may reach into the next
+one's. `prepare` is the one clean-up of all of them, used by `BreakageModel.check` on every input and
+by the pymunk adapter; the prepared contacts come back on the Verdict.
+
+Contacts are never merged into a point load: each keeps its force, and a contact whose load interval
+would overlap its neighbour's gives up the overlap, shared in proportion to the two widths (a large
+grain bedded in fines keeps its tens of contacts, a distributed load). Single-linkage merging of
+contacts closer than 2 % of the perimeter turned 15 supports over 29 % of a disc into one point load
+(load factor 0.77 at 2.05 % spacing, 0.47 at 1.95 %) and 51 radial forces into one contact.
 """
 from __future__ import annotations
 
@@ -13,12 +18,13 @@ import warnings
 
 import numpy as np
 
-from granbreak.geometry import Boundary, as_polygon, equivalent_diameter
-from granbreak.records import Contact, FewContactsWarning
+from granbreak.geometry import Boundary, as_polygon, equivalent_diameter, points_inside
+from granbreak.records import DEFAULT_CONTACT_WIDTH, MIN_WIDTH, Contact, ContactDepthWarning, FewContactsWarning
 
-TOLERANCE = 0.1   # contact points up to this × d_eq inside or outside the outline are projected onto it
-MERGE = 0.02      # contacts closer along the boundary than this × perimeter become one
-FILL = 0.9        # given widths are capped at this × the gap to either neighbour
+TOLERANCE = 0.1   # contact points outside the outline up to this × d_eq are projected onto it (a point
+                  # farther out is in another frame); points inside are projected at any depth
+DEEP = 0.1        # a point deeper inside than this × d_eq warns (ContactDepthWarning): is it this grain's?
+COINCIDENT = 1e-9  # contacts closer than this × perimeter along the outline act at one point
 
 
 def as_contacts(contacts, name: str = "contacts") -> list[Contact]:
@@ -37,6 +43,14 @@ def as_contacts(contacts, name: str = "contacts") -> list[Contact]:
     return out
 
 
+def check_tolerance(tolerance) -> float:
+    """The tolerance [× d_eq] as a float: a non-negative number (inf: any distance), else an error."""
+    if isinstance(tolerance, bool) or not isinstance(tolerance, (int, float, np.integer, np.floating)) \
+            or not tolerance >= 0:
+        raise ValueError(f"tolerance must be a non-negative multiple of d_eq (inf: any distance), got {tolerance!r}.")
+    return float(tolerance)
+
+
 def loaded(contacts: list[Contact], stacklevel: int = 2) -> list[Contact] | None:
     """The contacts that act (fixed supports, non-zero forces), or None when they cannot stress the
     grain: no force, or one free force alone (FewContactsWarning: is its partner missing?)."""
@@ -51,114 +65,100 @@ def loaded(contacts: list[Contact], stacklevel: int = 2) -> list[Contact] | None
     return active
 
 
-def prepare(vertices, contacts, tolerance: float = TOLERANCE, merge: float = MERGE,
-            fill: float = FILL) -> list[Contact]:
-    """Contacts on the boundary of the polygon `vertices`, merged where close, widths capped.
+def prepare(vertices, contacts, tolerance: float = TOLERANCE, default_width: float = DEFAULT_CONTACT_WIDTH,
+            deep: float = DEEP, merge=None, fill=None) -> list[Contact]:
+    """Contacts on the boundary of the polygon `vertices`, each with its load interval, none overlapping.
 
     vertices: (n,2) polygon [m] (either orientation); contacts: list of gb.Contact (or tuples).
-    Each point is projected onto the nearest boundary point; a point farther than
-    `tolerance` × d_eq from the outline (inside or outside) is an error naming the contact and its
-    distance in units of d_eq. Contacts closer along the boundary than `merge` × perimeter become one
-    (forces summed, at the force-weighted mean position; a width spanning the members' widths, or
-    None when none has one); fixed supports merge only with fixed supports (a fixed and a loaded
-    contact in one place is an error). Given widths are then capped at `fill` × the gap to either
-    neighbour so load intervals do not overlap. Contacts come back in boundary order (arc length
-    from vertex 0), zero-force ones included. Forces, and so the resultant force, are unchanged; the
-    moment changes by the force times the projection distance (the BEM equilibrates the loads).
+    Each point is projected onto the nearest boundary point: a point inside the outline at any depth
+    (deeper than `deep` × d_eq it warns, ContactDepthWarning), a point outside up to `tolerance` × d_eq
+    (farther: an error naming the contact and its distance — a point in another frame). A contact
+    without a width gets `default_width` × d_eq (Material.contact_width). Where two neighbours' load
+    intervals would overlap along the outline, the boundary between them divides their gap in
+    proportion to their widths (each gives up the same share of its half-width); contacts closer than
+    bem.MIN_WIDTH × d_eq act as one (forces summed, the widest interval). A contact's point is the
+    middle of its interval. Fixed supports take part like loaded contacts (a fixed support and a loaded
+    contact at one point is an error); zero-force contacts keep their own interval (they load nothing).
+    Contacts come back in boundary order (arc length from vertex 0), every width explicit. Forces, and
+    so the resultant force, are unchanged; the moment changes by the forces times the projection
+    distances and the shifts to the intervals' middles (the BEM equilibrates the loads).
+    merge, fill: no longer used — contacts are never merged into one point load (DeprecationWarning).
     """
     v = as_polygon(vertices)
-    if not (0 < merge < 0.5 and 0 < fill <= 1 and tolerance >= 0):
-        raise ValueError(f"prepare needs 0 < merge < 0.5, 0 < fill <= 1 and tolerance >= 0, "
-                         f"got merge={merge!r}, fill={fill!r}, tolerance={tolerance!r}.")
-    return prepared(Boundary(v), equivalent_diameter(v), as_contacts(contacts), tolerance, merge, fill)
+    if merge is not None or fill is not None:
+        warnings.warn("prepare(merge=, fill=) are no longer used: close contacts are not merged, their load "
+                      "intervals are shared instead (see granbreak.contacts).", DeprecationWarning, stacklevel=2)
+    tolerance = check_tolerance(tolerance)
+    if not (0 < default_width <= 0.5):
+        raise ValueError(f"prepare needs 0 < default_width <= 0.5 (a fraction of d_eq), got {default_width!r}.")
+    return prepared(Boundary(v), equivalent_diameter(v), as_contacts(contacts), tolerance, default_width,
+                    deep, stacklevel=3)
 
 
 def prepared(boundary: Boundary, d_eq: float, contacts: list[Contact], tolerance: float = TOLERANCE,
-             merge: float = MERGE, fill: float = FILL) -> list[Contact]:
+             default_width: float = DEFAULT_CONTACT_WIDTH, deep: float = DEEP, stacklevel: int = 2) -> list[Contact]:
     """`prepare` on a validated outline (its Boundary and d_eq) and a list of gb.Contact."""
     if not contacts:
         return []
     P = boundary.perimeter
     pts = np.array([c.point for c in contacts])
     s, dist = boundary.project_many(pts)
-    far = np.flatnonzero(dist > tolerance * d_eq)
+    inside = points_inside(boundary, pts)
+    far = np.flatnonzero(~inside & (dist > tolerance * d_eq))
     if len(far):
         k = int(far[0])
         raise ValueError(f"contact {k} at {list(contacts[k].point)} lies {dist[k] / d_eq:.3g} d_eq "
-                         f"({dist[k]:.3g} m) from the grain's outline, farther than the tolerance {tolerance} d_eq "
+                         f"({dist[k]:.3g} m) outside the grain's outline, farther than the tolerance {tolerance} d_eq "
                          f"(d_eq = {d_eq:.3g} m); is it in the grain's frame (see pose=)?")
-    merged = []                                          # (force, width, fixed, arc length) per contact
-    fixed_of = np.array([c.fixed for c in contacts], dtype=bool)
-    for fixed in (False, True):
-        idx = np.flatnonzero(fixed_of == fixed)
-        for group in _groups(s[idx], merge * P, P):
-            merged.append(_merged([contacts[i] for i in idx[group]], s[idx[group]], P))
-    merged.sort(key=lambda m: m[3])
-    ss = np.array([m[3] for m in merged])
-    fx = np.array([m[2] for m in merged])
-    if fx.any() and not fx.all():
-        gap = np.mod(np.roll(ss, -1) - ss, P)
-        clash = np.flatnonzero((gap < merge * P) & (fx != np.roll(fx, -1)))
-        if len(clash):
-            raise ValueError(f"a fixed support and a loaded contact meet at boundary arc length {ss[clash[0]]:.3g} m "
-                             f"(closer than {merge} x perimeter); give one of them only.")
-    points = boundary.point(ss)
-    return [Contact(point=(float(x), float(y)), force=f, width=w, fixed=fixed)
-            for (x, y), (f, _, fixed, _), w in zip(points, merged, _capped([m[1] for m in merged], ss, P, fill))]
+    far_in = np.flatnonzero(inside & (dist > deep * d_eq))
+    if len(far_in):
+        k = int(far_in[np.argmax(dist[far_in])])
+        warnings.warn(f"a contact point lies {dist[k] / d_eq:.2g} d_eq inside the grain (more than {deep} d_eq): it "
+                      f"is projected onto the outline as this grain's contact; is it this grain's, in its frame?",
+                      ContactDepthWarning, stacklevel=stacklevel + 1)
+    width = np.minimum([default_width * d_eq if c.width is None else c.width for c in contacts], 0.5 * P)
+    force = np.array([c.force for c in contacts], dtype=float)
+    fixed = np.array([c.fixed for c in contacts], dtype=bool)
+    acts = fixed | np.any(force != 0.0, axis=1)
+    rest = np.flatnonzero(~acts)
+    mid, f, w, fx = _shared(s[acts], width[acts], force[acts], fixed[acts], P, MIN_WIDTH * d_eq)
+    mid, f, w, fx = (np.concatenate([x, y[rest]]) for x, y in ((mid, s), (f, force), (w, width), (fx, fixed)))
+    order = np.argsort(mid, kind="stable")
+    points = boundary.point(mid[order])
+    return [Contact(point=(float(x), float(y)), force=(float(fa), float(fb)), width=float(ww), fixed=bool(xx))
+            for (x, y), (fa, fb), ww, xx in zip(points, f[order], w[order], fx[order])]
 
 
-def _groups(s: np.ndarray, gap: float, P: float) -> list[np.ndarray]:
-    """Indices into s grouped into runs closer than `gap` along the closed boundary of length P."""
-    n = len(s)
-    if n == 0:
-        return []
-    if n == 1:
-        return [np.zeros(1, dtype=np.int64)]
+def _shared(s, width, force, fixed, P, near):
+    """Acting contacts at arc lengths s (K,) as (middle arc length, force (J,2), width, fixed) of their
+    load intervals: those closer than `near` along the outline as one (forces summed, the widest
+    width), then each pair of overlapping neighbours' intervals split where their gap divides in
+    proportion to their widths."""
     order = np.argsort(s, kind="stable")
-    ss = s[order]
-    gaps = np.diff(np.append(ss, ss[0] + P))            # gaps[i]: from i to i+1, cyclic
-    big = np.flatnonzero(gaps >= gap)
-    if len(big) == 0:                                   # all within `gap` of each other round the outline
-        return [order]
-    if len(big) == n:                                   # no two close (the common case): one each
-        return [order[i:i + 1] for i in range(n)]
-    start = (big[0] + 1) % n
-    rolled = (np.arange(n) + start) % n                 # np.roll(arange(n), −start)
-    unwrapped = ss[rolled].copy()
-    unwrapped[unwrapped < unwrapped[0]] += P
-    cuts = np.flatnonzero(np.diff(unwrapped) >= gap) + 1
-    return [order[rolled[g]] for g in np.split(np.arange(n), cuts)]
-
-
-def _merged(members: list[Contact], s: np.ndarray, P: float):
-    """One contact from a group (on the boundary): (force, width, fixed, arc length)."""
-    if len(members) == 1:
-        c = members[0]
-        width = None if c.width is None else (float(s[0]) + 0.5 * c.width) - (float(s[0]) - 0.5 * c.width)
-        return c.force, width, c.fixed, float(s[0]) % P
-    s = s.copy()
-    s[s < s[0] - 0.5 * P] += P                          # a group across s = 0: unwrapped about its first
-    s[s > s[0] + 0.5 * P] -= P
-    f = np.array([c.force for c in members])
-    mag = np.hypot(f[:, 0], f[:, 1])
-    w = mag / mag.sum() if mag.sum() > 0 else np.full(len(members), 1.0 / len(members))
-    at = float(np.dot(w, s))
-    widths = [c.width for c in members]
-    if all(x is None for x in widths):
-        width = None
+    s, w, f, fx = s[order], width[order], force[order], fixed[order]
+    n = len(s)
+    if n > 1:
+        cut = np.mod(np.roll(s, -1) - s, P) >= near              # a new run starts after contact i
+        if cut.any():
+            first = (int(np.flatnonzero(cut)[-1]) + 1) % n        # a run's first contact
+            roll = lambda x: np.roll(x, -first, axis=0)
+            s, w, f, fx, cut = roll(s), roll(w), roll(f), roll(fx), roll(cut)
+            s = np.where(np.arange(n) > 0, s + P * (s < s[0]), s)  # unwrapped round the outline
+            starts = np.concatenate([[0], np.flatnonzero(cut[:-1]) + 1])
+        else:
+            starts = np.zeros(1, dtype=np.int64)
+        if len(starts) < n:
+            mixed = np.maximum.reduceat(fx, starts) != np.minimum.reduceat(fx, starts)
+            if mixed.any():
+                raise ValueError(f"a fixed support and a loaded contact meet at boundary arc length "
+                                 f"{np.mod(s[starts[np.argmax(mixed)]], P):.3g} m; give one of them only.")
+            s, w, f, fx = s[starts], np.maximum.reduceat(w, starts), np.add.reduceat(f, starts), fx[starts]
+    half = 0.5 * w
+    if len(s) > 1:
+        gap = np.mod(np.roll(s, -1) - s, P)
+        share = w / (w + np.roll(w, -1))                         # of the gap to the next, this one's
+        right = np.minimum(half, gap * share)
+        left = np.minimum(half, np.roll(gap * (1.0 - share), 1))
     else:
-        half = np.array([0.5 * (x or 0.0) for x in widths])
-        width = float(np.max(s + half) - np.min(s - half))
-    force = f.sum(axis=0)
-    return (float(force[0]), float(force[1])), width, members[0].fixed, float(np.mod(at, P))
-
-
-def _capped(widths: list, ss: np.ndarray, P: float, fill: float) -> list:
-    """Given widths capped at fill × the gap to either neighbour along the boundary (arc lengths ss,
-    sorted), and below half the perimeter."""
-    if len(widths) == 1:
-        w = widths[0]
-        return [0.5 * P if w is not None and w > 0.5 * P else w]
-    gap_next = np.mod(np.append(ss[1:], ss[0]) - ss, P)
-    cap = fill * np.minimum(gap_next, np.append(gap_next[-1], gap_next[:-1]))
-    return [float(limit) if w is not None and w > limit else w for w, limit in zip(widths, cap)]
+        right = left = half
+    return np.mod(s + 0.5 * (right - left), P), f, left + right, fx

@@ -6,8 +6,8 @@ import shapely
 from numba import njit
 from shapely.geometry import LineString, Polygon
 
-from granbreak.criterion.tree import tree_path
 from granbreak.geometry import Boundary, area, as_polygon, ccw_ring, equivalent_diameter, flush
+from granbreak.criterion.tree import tree_path
 from granbreak.landscape import trace_ridge
 from granbreak.records import Verdict
 
@@ -304,77 +304,103 @@ def _along(line, pos):
 class Cutter:
     """Fragmenting line of a join (Section 2.3), or None when its cut would only chip a sliver.
 
-    Whether a join chips is decided on the chord between the two contacts it joins (extended past
-    the boundary), which does not depend on the resolution — not on the fragmenting line, whose
-    path through the samples wanders by a spacing (a grain whose chip sits near `min_fragment`
-    flipped its verdict with the grid: piece 3.2 % of the area at grid 32, 1.7 % at grid 64,
-    threshold 3 %), nor on the connection point, which a coarse grid can place at another saddle
-    (on 28 test grains, 2 of them broke at grid 24 through a join that at grid 32 chips).
+    Whether a join chips is decided on the chord between the two contacts it joins — from the point
+    of each one's loaded arc nearest to the connection point (a narrow contact's point itself; the
+    foot on a whole face under load) — which does not depend on the resolution: not on the
+    fragmenting line, whose path through the samples wanders by a spacing (a grain whose chip sat
+    near `min_fragment` flipped its verdict with the grid: piece 3.2 % of the area at grid 32, 1.7 %
+    at grid 64, threshold 3 %), nor on sampled areas (on harvested DEM grains a test on the parts'
+    sample counts left 24 of 56 grains near breakage more than 2 % off at the default resolution,
+    the chord 7).
+
+    tree: the spanning forest of the merge tree (`criterion.tree.forest`), mask: the contact zones
+    (`criterion.tree.contact_zones`); arcs: (segments (S,4), contact of each (S,)) — the loaded arcs
+    (`criterion.tree.arc_segments`); reach (K,): the zones' depths [m], where a traced line ends.
     """
 
-    def __init__(self, v, grid, values, tree, mask, cpts, radius, min_fragment, boundary=None, d_eq=None):
+    def __init__(self, v, grid, values, tree, mask, arcs, reach, min_fragment, boundary=None, d_eq=None):
         self.v, self.grid, self.values, self.tree, self.mask = v, grid, values, tree, mask
-        self.cpts, self.radius = cpts, radius
+        self.seg, self.owner = arcs
+        self.reach_k = np.asarray(reach, dtype=float)
         self.min_piece = max(min_fragment, 1e-6)
         self.reach = 0.05 * (equivalent_diameter(v) if d_eq is None else d_eq)   # lines reach this past the boundary
         self._slopes = None
         bd = Boundary(v) if boundary is None else boundary          # (a cached shape's, with v its vertices)
         self._convex = bd if bd.convex else None
-        self._s = bd.project_many(cpts)[0] if self._convex is not None and len(cpts) else None
 
     def __call__(self, join, trace: bool):
-        ends = [self._tree_end(join, side) for side in (join.side_a, join.side_b)]
-        if self.chips(join, ends[0][0], ends[1][0]):
+        (ka, pa, ea), (kb, pb, eb) = [self._tree_end(join, side) for side in (join.side_a, join.side_b)]
+        if self.chips(ea, eb):
             return None
-        rough = np.vstack([self.cpts[ends[0][0]], ends[0][1][::-1], join.point, ends[1][1], self.cpts[ends[1][0]]])
-        rough = extend(simplify(rough, 0.75 * self.grid.h), self.reach)
+        rough = extend(simplify(np.vstack([ea, pa[::-1], join.point, pb, eb]), 0.75 * self.grid.h), self.reach)
         if not trace:
             return rough
         # follow the ridge of ψ (Eq. 8), to within h/2 (finer than the samples); a traced ridge that
         # cuts a sliver (it left the ridge) falls back to the tree path, and that to the chord, which
         # the chip test passed: the line that cuts never leaves a piece below min_fragment
-        traced = self._cut(simplify(self._trace(join, ends), 0.5 * self.grid.h))
-        if traced is not None:
+        traced = extend(simplify(self._trace(join, ((ka, pa, ea), (kb, pb, eb))), 0.5 * self.grid.h), self.reach)
+        if self._whole(traced):
             return traced
-        return rough if self._whole(rough) else self.chord(ends[0][0], ends[1][0])
+        return rough if self._whole(rough) else self.chord(ea, eb)
 
-    def chips(self, join, a: int, b: int) -> bool:
-        """Whether the cut of a join between contacts a and b only chips a piece below min_fragment."""
+    def nearest_on_arc(self, k: int, x) -> np.ndarray:
+        """The point (2,) of contact k's loaded arc nearest to x (2,)."""
+        return _nearest_on_segments(self.seg, self.owner, int(k), float(x[0]), float(x[1]))
+
+    def chips(self, ea, eb) -> bool:
+        """Whether the cut between boundary points ea and eb (2,) only chips a piece below min_fragment."""
         if self._convex is not None:             # the chord stays inside: the arc it closes
-            return self._convex.chord_share(self._s[a], self._s[b]) < self.min_piece
-        return not self._whole(self.chord(a, b))
+            s = self._convex.project_many(np.array([ea, eb]))[0]
+            return self._convex.chord_share(s[0], s[1]) < self.min_piece
+        return not self._whole(self.chord(ea, eb))
 
-    def chord(self, a: int, b: int) -> np.ndarray:
-        """The straight cut between contacts a and b, extended past the boundary."""
-        return extend(np.vstack([self.cpts[a], self.cpts[b]]), self.reach)
+    def chord(self, ea, eb) -> np.ndarray:
+        """The straight cut between boundary points ea and eb, extended past the boundary."""
+        return extend(np.vstack([ea, eb]), self.reach)
 
     def _whole(self, line) -> bool:
         """Whether an (extended) line's cut leaves no piece below min_fragment."""
         return smallest_piece(self.v, line) >= self.min_piece
 
-    def _cut(self, line):
-        """The line extended past the boundary, or None if its cut only chips a sliver."""
-        line = extend(line, self.reach)
-        return line if self._whole(line) else None
-
     def _tree_end(self, join, side):
-        """The contact a join reaches on one side — of that side's contacts the nearest to the
-        connection point (the first the spanning tree reaches changed with the grid and, with it,
-        whether the join chips) — and the spanning-tree path (samples) to it."""
-        k = side[int(np.argmin(np.hypot(*(self.cpts[side] - join.point).T)))] if len(side) > 1 else side[0]
+        """(contact, spanning-tree path (points), end point on its arc) of the contact a join reaches on
+        one side — of that side's contacts the one whose arc is nearest to the connection point (the
+        first the spanning tree reaches changed with the grid and, with it, whether the join chips)."""
+        ends = [self.nearest_on_arc(k, join.point) for k in side]
+        i = int(np.argmin([np.hypot(*(e - join.point)) for e in ends])) if len(side) > 1 else 0
+        k = side[i]
         path = tree_path(self.tree, join.sample, (self.mask & (1 << k)) != 0)
-        return k, self.grid.points[path[1:]]
+        return k, self.grid.points[path[1:]], ends[i]
 
     def _trace(self, join, ends):
         if self._slopes is None:
             self._slopes = self.grid.derivatives(self.values)
         halves = []
-        for k, path in ends:
-            heading = (path[min(2, len(path) - 1)] if len(path) else self.cpts[k]) - join.point
-            halves.append(trace_ridge(self.grid, *self._slopes, join.point, self.cpts[k],
-                                                max(1.5 * self.grid.h, self.radius[k]), heading=heading))
+        for k, path, end in ends:
+            heading = (path[min(2, len(path) - 1)] if len(path) else end) - join.point
+            halves.append(trace_ridge(self.grid, *self._slopes, join.point, end,
+                                      max(1.5 * self.grid.h, self.reach_k[k]), heading=heading))
         return np.vstack([halves[0][::-1], halves[1][1:]])
 
+
+@njit(cache=True)
+def _nearest_on_segments(seg, owner, k, x, y):
+    """The point (2,) nearest to (x, y) on the segments (S,4) whose owner is k."""
+    best, bx, by = np.inf, x, y
+    for q in range(seg.shape[0]):
+        if owner[q] != k:
+            continue
+        ax, ay = seg[q, 0], seg[q, 1]
+        dx, dy = seg[q, 2] - ax, seg[q, 3] - ay
+        ll = dx * dx + dy * dy
+        t = 0.0 if ll == 0.0 else min(1.0, max(0.0, ((x - ax) * dx + (y - ay) * dy) / ll))
+        px, py = ax + t * dx, ay + t * dy
+        d = (px - x) ** 2 + (py - y) ** 2
+        if d < best:
+            best, bx, by = d, px, py
+    out = np.empty(2)
+    out[0], out[1] = bx, by
+    return out
 
 
 def cut(verdict: Verdict, v, lines, min_fragment: float):

@@ -16,10 +16,14 @@ MIN_GRID = 8            # sample spacings across a particle, at least
 
 @dataclass
 class Grid:
-    """Structured samples inside a particle: points (M,2) on a square grid of spacing h [m].
+    """Samples inside a particle: points (M,2), the first n_grid on a square grid of spacing h [m],
+    the rest a row along the outline (`sample_grid`).
 
-    ij (M,2) are their grid indices, table maps grid indices to sample numbers (−1: none), and
-    (indptr, indices) is the 8-neighbour graph as CSR.
+    ij (n_grid,2) are the grid samples' indices, table maps grid indices to sample numbers (−1:
+    none); (indptr, indices) is the graph of all samples as CSR (8 neighbours on the grid, the row's
+    neighbours along the outline and on the grid); (grid_indptr, grid_indices) the 8-neighbour
+    graph of the grid samples alone; host (M,) the grid sample nearest to each sample (itself on
+    the grid).
     """
 
     points: np.ndarray
@@ -29,16 +33,31 @@ class Grid:
     table: np.ndarray
     indptr: np.ndarray
     indices: np.ndarray
+    grid_indptr: np.ndarray = None
+    grid_indices: np.ndarray = None
+    host: np.ndarray = None
+
+    def __post_init__(self):
+        if self.grid_indptr is None:                 # the grid alone
+            self.grid_indptr, self.grid_indices = self.indptr, self.indices
+        if self.host is None:
+            self.host = np.arange(len(self.points))
+
+    @property
+    def n_grid(self) -> int:
+        return len(self.ij)
 
     def derivatives(self, values):
-        """Gradient (M,2) and Hessian (M,2,2) of sampled values by finite differences.
+        """Gradient (M,2) and Hessian (M,2,2) of sampled values by finite differences on the grid.
 
-        Central where both neighbours exist; at the edge of the samples the Hessian is taken from
-        the nearest sample that has it and the one-sided gradient is corrected with it (both exact
-        for a quadratic).
+        Central where both neighbours exist; at the edge of the grid the Hessian is taken from the
+        nearest sample that has it and the one-sided gradient is corrected with it (both exact for a
+        quadratic); a sample of the row along the outline takes its host's.
         """
-        return _derivatives(np.ascontiguousarray(values, dtype=float), self.ij, self.table, self.indptr,
-                            self.indices, self.h)
+        values = np.ascontiguousarray(values, dtype=float)
+        grad, hess = _derivatives(values[:self.n_grid], self.ij, self.table, self.grid_indptr,
+                                  self.grid_indices, self.h)
+        return grad[self.host], hess[self.host]
 
     def interpolate(self, field, x):
         """Bilinear interpolation of a per-sample field at x (2,); None outside the samples."""
@@ -128,15 +147,33 @@ def _derivatives(values, ij, table, indptr, indices, h):
     return grad, hess
 
 
-def sample_grid(vertices: np.ndarray, n: int = 32) -> Grid:
-    """Structured sample points inside a polygon, kept half a spacing clear of the boundary.
+SKIN = 0.1             # the outline's own samples lie this many spacings inside it
+THIN = 3.0             # the spacing follows a sliver's thickness down to 1/THIN of the disc's (aspect ~10)
 
-    `n` is the number of spacings across the area-equivalent diameter.
-    """
+
+def sample_grid(vertices: np.ndarray, n: int = 32) -> Grid:
+    """Samples inside a polygon: a square grid kept half a spacing clear of the boundary, and a row
+    along the outline SKIN spacings inside it.
+
+    `n` is the number of spacings across the grain's hydraulic diameter 4A/P (the disc's diameter;
+    about twice the thickness of a sliver, whose damaged domains the spacing must resolve across
+    it: on a harvested sliver of aspect ~6, the load factor 9 % off at n = 32 across d_eq), but not
+    below d_eq/THIN (a needle is refused as too thin, not sampled by the million). The row along the outline
+    (one sample per spacing of each stretch between corners, none within half a spacing of a
+    corner) joins the graph with its neighbours along the outline and the grid samples within 1.5
+    spacings: where two contacts' damaged domains
+    meet in the surface layer between them, the join's level is ψ at the surface, which the grid
+    alone reaches only as h/2 → 0 (on harvested DEM grains the load factor of such joins was 10 %
+    off at grid 32 and 1-3 % at grid 128)."""
     import shapely
+    from scipy.spatial import cKDTree
 
     poly = shapely.Polygon(vertices)
-    h = np.sqrt(4.0 * poly.area / np.pi) / n
+    d_eq, hydraulic = np.sqrt(4.0 * poly.area / np.pi), 4.0 * poly.area / poly.length
+    h = max(hydraulic, d_eq / THIN) / n
+    if hydraulic < 2.0 * h:                           # a needle: not two spacings thick anywhere
+        return Grid(np.zeros((0, 2)), h, np.zeros(2), np.zeros((0, 2), dtype=np.int64), -np.ones((1, 1), np.int64),
+                    np.zeros(1, dtype=np.int64), np.zeros(0, dtype=np.int64))
     inner = poly.buffer(-0.5 * h)
     if inner.is_empty:
         inner = poly.buffer(-0.1 * h)
@@ -159,9 +196,63 @@ def sample_grid(vertices: np.ndarray, n: int = 32) -> Grid:
         k[ok] = table[a[ok], b[ok]]
         nbr.append(k)
     nbr = np.column_stack(nbr)
-    indptr = np.concatenate([[0], np.cumsum((nbr >= 0).sum(axis=1))])
+    n_grid = len(pts)
+    g_indptr = np.concatenate([[0], np.cumsum((nbr >= 0).sum(axis=1))]).astype(np.int64)
+    g_indices = nbr[nbr >= 0].astype(np.int64)
+    ij = np.column_stack([I, J]).astype(np.int64)
     origin = np.array([c[0] + ix[0] * h, c[1] + iy[0] * h])
-    return Grid(pts, h, origin, np.column_stack([I, J]), table, indptr, nbr[nbr >= 0].astype(np.int64))
+    skin = _skin(np.asarray(vertices, dtype=float), h, poly)
+    if not len(skin) or not n_grid:
+        return Grid(pts, h, origin, ij, table, g_indptr, g_indices)
+    idx = np.arange(n_grid, n_grid + len(skin))
+    tree = cKDTree(pts)
+    near = tree.query_ball_point(skin, 1.5 * h)
+    a = np.repeat(idx, [len(q) for q in near])
+    b = np.concatenate([np.asarray(q, dtype=np.int64) for q in near]) if len(a) else np.zeros(0, np.int64)
+    step = np.hypot(*(np.roll(skin, -1, axis=0) - skin).T) <= 1.6 * h               # along the outline
+    nxt = np.roll(idx, -1)
+    # rows: a grid sample's 8 neighbours (as on the grid alone), then its row neighbours; a row sample's
+    src = np.concatenate([np.repeat(np.arange(n_grid), np.diff(g_indptr)), b, a, idx[step], nxt[step]])
+    dst = np.concatenate([g_indices, a, b, nxt[step], idx[step]])
+    order = np.argsort(src, kind="stable")
+    indptr = np.zeros(n_grid + len(skin) + 1, dtype=np.int64)
+    np.cumsum(np.bincount(src, minlength=n_grid + len(skin)), out=indptr[1:])
+    host = np.concatenate([np.arange(n_grid), tree.query(skin)[1]]).astype(np.int64)
+    return Grid(np.vstack([pts, skin]), h, origin, ij, table, indptr, dst[order].astype(np.int64),
+                g_indptr, g_indices, host)
+
+
+def _skin(v: np.ndarray, h: float, poly) -> np.ndarray:
+    """The outline's own samples: each stretch between corners cut into pieces of at most a spacing,
+    their middles moved SKIN spacings inward; none within half a spacing of a corner, none that do
+    not lie that far inside (a thin part). Placed on the stretches from their corners, so that the
+    numbering of the vertices does not move them."""
+    import shapely
+
+    from granbreak.geometry import Boundary
+    b = Boundary(v if _ccw(v) else v[::-1].copy())
+    P = b.perimeter
+    corners = b.corners()
+    if len(corners) == 0:                               # a smooth outline: from its rightmost point
+        corners = b.s_vertex[[int(np.argmax(v[:, 0] if _ccw(v) else v[::-1, 0]))]]
+    ends = np.append(corners, corners[0] + P)
+    s = np.concatenate([a + (e - a) * (np.arange(k) + 0.5) / k
+                        for a, e in zip(ends[:-1], ends[1:]) for k in [max(int(np.ceil((e - a) / h)), 1)]])
+    dist_corner = np.min(np.abs(np.mod(s[:, None] - corners[None, :] + 0.5 * P, P) - 0.5 * P), axis=1)
+    s = s[dist_corner >= 0.5 * h]
+    if not len(s):
+        return np.zeros((0, 2))
+    eps = 1e-6 * h
+    p, q = b.point(s - eps), b.point(s + eps)
+    t = (q - p) / np.maximum(np.hypot(*(q - p).T), 1e-300)[:, None]
+    x = 0.5 * (p + q) + SKIN * h * np.column_stack([-t[:, 1], t[:, 0]])    # inward: left of a CCW outline
+    ok = shapely.contains_xy(poly.buffer(-0.5 * SKIN * h), x[:, 0], x[:, 1])
+    return x[ok]
+
+
+def _ccw(v: np.ndarray) -> bool:
+    x, y = v[:, 0] - v[0, 0], v[:, 1] - v[0, 1]
+    return float(np.dot(x[:-1], y[1:]) - np.dot(x[1:], y[:-1]) + x[-1] * y[0] - x[0] * y[-1]) > 0
 
 
 def check_grid(grid) -> int:
@@ -174,9 +265,9 @@ def check_grid(grid) -> int:
 
 
 def enough_samples(grid: Grid, n: int) -> Grid:
-    """The grid, when it has MIN_SAMPLES samples or more (n: the spacings it was built with)."""
-    if len(grid.points) < MIN_SAMPLES:
-        raise ValueError(f"vertices: the grain is too thin for its sample grid ({len(grid.points)} samples inside "
+    """The grid, when it has MIN_SAMPLES samples or more on its grid (n: the spacings it was built with)."""
+    if grid.n_grid < MIN_SAMPLES:
+        raise ValueError(f"vertices: the grain is too thin for its sample grid ({grid.n_grid} samples inside "
                          f"at grid={n}; at least {MIN_SAMPLES}): a degenerate sliver, or raise grid.")
     return grid
 

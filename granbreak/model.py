@@ -13,40 +13,44 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from granbreak import bem, fragments
-from granbreak.contacts import as_contacts, loaded, prepared
+from granbreak.contacts import TOLERANCE, as_contacts, check_tolerance, loaded, prepared
 from granbreak.criterion import CRITERIA, averaged, select, tree
 from granbreak.frames import centred, rotation_of, to_frame
-from granbreak.geometry import Boundary, equivalent_diameter, flush
+from granbreak.geometry import Boundary, centroid, equivalent_diameter
 from granbreak.items import check_each
 from granbreak.landscape import check_grid, enough_samples, psi_field, sample_grid
 from granbreak.psi import psi
 from granbreak.records import Contact, Landscape, Material, Verdict
 from granbreak.shapes import CacheInfo, ShapeCache, shape_key
 
-DEFAULT_ELEMENTS = bem.DEFAULT_ELEMENTS  # 128 and 24: the load factor within 2 % of the converged one
-DEFAULT_GRID = 24                        # (benchmarks/resolution.py; docs/method.md has the table)
+DEFAULT_ELEMENTS = 192   # 192 and 32: the load factor within 2 % of the converged one on 155 of 159 grains
+DEFAULT_GRID = 32        # near breakage harvested from DEM runs, no verdict flipped (128/24: 147, 1 flip;
+                         # benchmarks/resolution.py; docs/method.md has the table)
 
 
 class BreakageModel:
     """Energy-landscape breakage (Sections 2.2–2.3), or an averaged-stress baseline (Eq. 1).
 
     material: gb.Material; criterion: "landscape", "hydrostatic", "von_mises" or "max_principal";
-    elements: boundary elements per particle (default 128); grid: sample spacings across the
-    equivalent diameter (default 24) — the load factor there is within 2 % of the converged one on
-    packing grains (docs/method.md, "Resolution"); keep_landscape: attach the samples and ψ to each
-    Verdict;
+    elements: boundary elements per particle (default 192); grid: sample spacings across the grain's
+    hydraulic diameter 4A/P (default 32) — the load factor there is within 2 % of the converged one
+    on packing grains and on contact sets harvested from DEM runs (docs/method.md, "Resolution");
+    keep_landscape: attach the samples and ψ to each Verdict;
     screen: skip the chip tests and lines of particles that provably hold (criterion.select.screened);
     their load_factor is then a lower bound of the exact one and `Verdict.screened` is True.
     An infinite eps (an unbreakable grain) gives an unbroken verdict without any work.
     Operators are cached per shape (vertices in the body frame), so a DEM grain reuses its own;
     the cache keeps the most recently used shapes, at most cache_size of them in cache_bytes.
     on_residual: "warn" (ResidualWarning), "raise" (ValueError) or "ignore" when the input loads'
-    relative equilibrium residual exceeds bem.RESIDUAL_TOL (0.05). See docs/integration.md.
+    relative equilibrium residual exceeds bem.RESIDUAL_TOL (0.05); tolerance: how far outside the
+    outline a contact point may lie [× d_eq] before it is an error (points inside are projected at any
+    depth; granbreak.contacts.prepare), the default of every check. See docs/integration.md.
     """
 
     def __init__(self, material: Material, criterion: str = "landscape", elements: int = DEFAULT_ELEMENTS,
                  grid: int = DEFAULT_GRID, keep_landscape: bool = False, screen: bool = False,
-                 cache_bytes: int = 2 << 30, cache_size: int = 100_000, on_residual: str = "warn"):
+                 cache_bytes: int = 2 << 30, cache_size: int = 100_000, on_residual: str = "warn",
+                 tolerance: float = TOLERANCE):
         if not isinstance(material, Material):
             raise TypeError("material must be a granbreak.Material.")
         if criterion not in CRITERIA:
@@ -55,6 +59,7 @@ class BreakageModel:
             raise ValueError(f"elements must be a number of boundary elements (the model's default is "
                              f"{DEFAULT_ELEMENTS}).")
         bem.check_residual(0.0, on_residual)
+        self.tolerance = check_tolerance(tolerance)
         self.material = material
         self.criterion = criterion
         self.elements = bem.check_elements(elements)
@@ -67,7 +72,7 @@ class BreakageModel:
 
     # -- public ---------------------------------------------------------------------------
     def check(self, vertices: ArrayLike, contacts: Iterable[Contact], eps: float | None = None,
-              pose: tuple[ArrayLike, float] | None = None) -> Verdict:
+              pose: tuple[ArrayLike, float] | None = None, tolerance: float | None = None) -> Verdict:
         """Verdict for a particle (n,2) [m] under contacts (gb.Contact, forces ON the grain [N]).
 
         eps: the threshold ε [Pa] (None: material.strength(d_eq) — size law and d_min, no Weibull
@@ -75,7 +80,9 @@ class BreakageModel:
         or (position (2,), angle [rad]) — vertices in the grain's body frame (what the shape cache
         keys on), contacts and the returned fragments, lines, connection points and contacts in the
         world frame, x_world = R(angle) x_body + position. Raw contacts are prepared
-        (granbreak.contacts.prepare: projected onto the outline, merged, widths capped).
+        (granbreak.contacts.prepare: projected onto the outline, the boundary shared between contacts
+        whose load intervals would overlap); tolerance: how far outside the outline a point may lie
+        [× d_eq] (None: the model's).
         """
         rot, shift = rotation_of(pose)
         contacts = as_contacts(contacts)
@@ -91,7 +98,8 @@ class BreakageModel:
             v, origin, boundary, d_eq = shape.op.vertices, shape.origin, shape.op.boundary, shape.op.d_eq
         if origin is not None:
             contacts = [Contact(np.asarray(c.point) - origin, c.force, c.width, c.fixed) for c in contacts]
-        contacts = prepared(boundary, d_eq, contacts)
+        tol = self.tolerance if tolerance is None else check_tolerance(tolerance)
+        contacts = prepared(boundary, d_eq, contacts, tol, self.material.contact_width, stacklevel=3)
         verdict = self._verdict(key, v, origin, contacts, d_eq, eps)
         verdict.contacts = contacts
         return to_frame(verdict, origin, rot, shift)
@@ -105,16 +113,19 @@ class BreakageModel:
         them (their most), and the limits cache_size and cache_bytes."""
         return self.shapes.info
 
-    def check_many(self, items: Sequence[tuple], on_error: str = "raise") -> list[Verdict | None]:
+    def check_many(self, items: Sequence[tuple], on_error: str = "raise",
+                   tolerance: float | None = None) -> list[Verdict | None]:
         """Verdicts for a list of (vertices, contacts[, eps[, pose]]) — the checks of one DEM step.
 
         on_error="raise": the first failing item's error, its message starting "item k:";
         "skip": a failing item gives None, its (index, error) is kept in `self.errors` and logged
-        (logger "granbreak"), the others get their verdicts.
+        (logger "granbreak"), the others get their verdicts. tolerance: as in check, for every item.
         """
         self.errors = []
+        tol = self.tolerance if tolerance is None else check_tolerance(tolerance)
+        check = lambda v, c, eps=None, pose=None: self.check(v, c, eps, pose, tol)
         with bem.one_blas_thread():
-            out, self.errors = check_each(self.check, items, on_error)
+            out, self.errors = check_each(check, items, on_error)
         return out
 
     # -- the method -----------------------------------------------------------------------
@@ -132,15 +143,20 @@ class BreakageModel:
             return self._landscape(key, v, origin, active, eps)
 
     def _stress(self, key, v, origin, contacts):
-        """BEM analysis, sample grid and stress (M,3) at the samples of a loaded particle."""
+        """BEM analysis, sample grid and stress (M,3) at the samples of a loaded particle: on the cached
+        shape, or — for fixed supports (a mixed problem) and for contacts narrower than the cached
+        mesh's element where they sit (bem.narrow) — on a mesh fitted to the contacts."""
         m = self.material
-        if any(c.fixed for c in contacts):      # mixed problem: mesh fitted to the supports
+        if any(c.fixed for c in contacts):
             a = bem.Analysis(v, contacts, m.nu, m.plane, m.thickness, self.elements, contact_width=m.contact_width)
             grid = enough_samples(sample_grid(a.op.vertices, self.grid), self.grid)
             return a, grid, a.stress(grid.points)
         shape = self.shapes.shape(key, v, origin)   # cached shape: one product with its traction map
         enough_samples(shape.grid, self.grid)
         a = bem.Analysis(v, contacts, m.nu, m.plane, m.thickness, operator=shape.op, contact_width=m.contact_width)
+        if bem.narrow(shape.op.mesh, a.intervals):
+            a = bem.Analysis(v, contacts, m.nu, m.plane, m.thickness, self.elements, contact_width=m.contact_width)
+            return a, shape.grid, a.stress(np.ascontiguousarray(shape.grid.points), checked=True)
         return a, shape.grid, shape.stress(a)
 
     def _landscape(self, key, v, origin, contacts, eps) -> Verdict:
@@ -151,19 +167,24 @@ class BreakageModel:
         if not np.all(np.isfinite(values)):
             raise FloatingPointError("the energy landscape is not finite; check the contact forces.")
         forces = np.linalg.norm(a.forces, axis=1)
-        loaded = forces > 1e-9 * forces.max()
-        cpts = flush([c.point for c in contacts], np.abs(v).max())[loaded]
-        radius = 0.5 * (a.intervals[:, 1] - a.intervals[:, 0])[loaded]
+        intervals = a.intervals[forces > 1e-9 * forces.max()]
         pts, h = grid.points, grid.h
-        mask = tree.seed_masks(pts, h, cpts, radius)                        # Eq. 2, 7
+        depth = 0.5 * m.contact_width * a.op.d_eq            # the contact zone: a regularisation length
+        arcs = tree.arc_segments(a.op.boundary, intervals)
+        mask = tree.contact_zones(pts, h, arcs, depth)                                     # Eq. 2
         joins, edges = tree.joins(pts, values, grid.indptr, grid.indices, mask, h, psi_field(a, v, m.nu, m.plane))
+        crush = select.crush_level(values, m.min_fragment)                                # Eq. 2, 7
         if self.screen and not self.keep_landscape:
-            verdict = select.screened(joins, eps, a.residual)
+            verdict = select.screened(joins, eps, a.residual, crush)
             if verdict is not None:
                 return verdict
-        cutter = fragments.Cutter(v, grid, values, tree.forest(edges, len(pts)), mask, cpts, radius,
+        reach = np.maximum(depth, tree.SEED_SPACINGS * h) * np.ones(len(intervals))
+        cutter = fragments.Cutter(v, grid, values, tree.forest(edges, len(pts)), mask, arcs, reach,
                                   m.min_fragment, *a.op.outline_of(v))
-        verdict = select.decide(joins, eps, m.lam, cutter, a.residual, trace_all=self.keep_landscape)   # §2.2
+        verdict = select.decide(joins, eps, m.lam, cutter, a.residual, trace_all=self.keep_landscape,
+                                crush=(crush, lambda: averaged.principal_split(v, averaged.averaged_stress(
+                                    v, a.op.boundary.point(a.intervals.mean(axis=1)), a.forces, m.thickness)),
+                                       centroid(v)))
         if verdict.broken:
             fragments.cut(verdict, v, verdict.lines, m.min_fragment)        # §2.3
         if self.keep_landscape:

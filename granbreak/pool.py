@@ -20,6 +20,7 @@ from collections.abc import Iterable, Sequence
 
 from numpy.typing import ArrayLike
 
+from granbreak.contacts import check_tolerance
 from granbreak.items import as_item, check_on_error, with_index
 from granbreak.model import BreakageModel
 from granbreak.records import Contact, Material, Verdict
@@ -61,20 +62,23 @@ class CheckPool:
         self._first = None
 
     def check(self, vertices: ArrayLike, contacts: Iterable[Contact], eps: float | None = None,
-              pose: tuple[ArrayLike, float] | None = None) -> Verdict:
+              pose: tuple[ArrayLike, float] | None = None, tolerance: float | None = None) -> Verdict:
         """BreakageModel.check on a worker (its error raised as such)."""
         try:
-            return self.check_many([(vertices, contacts, eps, pose)])[0]
+            return self.check_many([(vertices, contacts, eps, pose)], tolerance=tolerance)[0]
         except Exception:                                  # the worker's error itself, without "item 0: "
             if self._first is None:
                 raise
             raise self._first from None
 
-    def check_many(self, items: Sequence[tuple], on_error: str = "raise") -> list[Verdict | None]:
+    def check_many(self, items: Sequence[tuple], on_error: str = "raise",
+                   tolerance: float | None = None) -> list[Verdict | None]:
         """Verdicts for a list of (vertices, contacts[, eps[, pose]]), in order, as BreakageModel.check_many:
         on_error="raise" raises the first failing item's error ("item k: ..."), "skip" gives None for it
-        and keeps (index, error) in `self.errors` (and logs it)."""
+        and keeps (index, error) in `self.errors` (and logs it); tolerance: as in BreakageModel.check."""
         check_on_error(on_error)
+        if tolerance is not None:
+            check_tolerance(tolerance)
         items = list(items)
         self.errors, self._first = [], None
         parts = [[] for _ in self._conns]
@@ -86,6 +90,7 @@ class CheckPool:
                     raise with_index(e, k) from None
                 self.errors.append((k, with_index(e, k)))
                 continue
+            item = tuple(item) + (None,) * (4 - len(item)) + (tolerance,)
             parts[_worker_of(item[0], self.workers)].append((k, item))
         for conn, part in zip(self._conns, parts):
             if part:

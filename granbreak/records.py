@@ -11,6 +11,9 @@ import numpy as np
 from granbreak.psi import brazilian_psi, check_nu, check_plane
 
 DEFAULT_CONTACT_WIDTH = 0.1   # contact width without a given one, as a fraction of the grain's d_eq
+MIN_WIDTH = 1e-3              # narrower contacts are spread over this × d_eq (a fixed support 1e-6 wide
+                              # took 72 s to mesh, 1e-9 ran out of memory; the stress differs only
+                              # within about that distance of the contact); closer ones act as one
 REASONS = ("broken", "holds", "only_chips", "too_few_contacts", "unbreakable")
 
 
@@ -24,6 +27,11 @@ class ResidualWarning(GranbreakWarning):
 
 class FewContactsWarning(GranbreakWarning):
     """Fewer than two contacts carry load: a free grain under one force has no stress."""
+
+
+class ContactDepthWarning(GranbreakWarning):
+    """A contact point lies deep inside its grain (more than contacts.DEEP × d_eq): it is projected
+    onto the outline as that grain's contact — is it in the grain's frame?"""
 
 
 class ShapeCacheWarning(GranbreakWarning):

@@ -40,32 +40,54 @@ def test_penalty_contacts_inside_the_grain_are_projected_and_returned():
     assert len(vd.contacts) == 2 and dist.max() < 1e-15
     np.testing.assert_allclose([c.force for c in vd.contacts], [[0, -1], [0, 1]])
     assert vd.load_factor < np.inf and vd.reason in ("holds", "broken")
-    with pytest.raises(ValueError, match=r"contact 1 .* lies 0\.1[1-5]\d* d_eq .* tolerance 0\.1 d_eq"):
-        model.check(v, squeeze(v, 0.0)[:1] + squeeze(v, 0.15 * d)[1:])
+    # inside at any depth is this grain's contact (a warning past contacts.DEEP); outside farther than
+    # the tolerance is a frame mistake
+    with pytest.warns(gb.ContactDepthWarning, match=r"0\.\d+ d_eq inside the grain \(more than 0\.1 d_eq\)"):
+        deep = model.check(v, squeeze(v, 0.2 * d), eps=1.0, )
+    assert np.isfinite(deep.load_factor)
+    outside = [gb.Contact((c.point[0], c.point[1] + np.sign(c.point[1]) * 0.3 * d), c.force) for c in vd.contacts]
+    _, gap = boundary.project_many(np.array([c.point for c in outside]))
+    assert np.all(gap > 0.2 * d)
+    with pytest.raises(ValueError, match=r"contact 0 .* lies 0\.\d+ d_eq .* outside .* tolerance 0\.1 d_eq"):
+        model.check(v, outside)
+    far = model.check(v, outside, tolerance=0.5)
+    assert np.isfinite(far.load_factor) and boundary.project_many(np.array([c.point for c in far.contacts]))[1].max() < 1e-15
+    assert gb.BreakageModel(MAT, elements=48, grid=24, tolerance=0.5).check(v, outside).load_factor == far.load_factor
+    with pytest.raises(ValueError, match="tolerance"):
+        model.check(v, outside, tolerance=-1.0)
 
 
-def test_prepare_merges_coincident_and_close_contacts_and_caps_widths():
-    sq = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1.0]])             # perimeter 8, s = 0 at (−1, −1)
+def test_prepare_shares_the_boundary_between_overlapping_contacts_and_never_merges():
+    sq = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1.0]])             # perimeter 8, d_eq 2.257
+    d = gb.geometry.equivalent_diameter(sq)
     raw = [gb.Contact((0.0, -1.0), (0.0, 3.0)), gb.Contact((0.0, -1.0), (0.0, 1.0)),      # coincident
-           gb.Contact((0.1, -1.0), (0.0, 4.0)),                                            # 0.1 < 0.02 × 8
+           gb.Contact((0.1, -1.0), (0.0, 4.0)),                                            # 0.1 apart
            gb.Contact((1.0, 0.2), (-2.0, 0.0), width=1.6), gb.Contact((0.95, 1.0), (0.0, -1.0), width=0.1)]
     ready = gb.contacts.prepare(sq, raw)
-    assert len(ready) == 3
+    assert len(ready) == 4                                   # the coincident pair acts as one, nothing else
     np.testing.assert_allclose(np.sum([c.force for c in ready], axis=0), np.sum([c.force for c in raw], axis=0))
-    np.testing.assert_allclose(ready[0].point, [0.05, -1.0], atol=1e-12)     # force-weighted: (0·4 + 0.1·4)/8
-    np.testing.assert_allclose(ready[0].force, [0.0, 8.0])
-    assert ready[0].width is None                                            # none of them had one
-    assert ready[1].width == pytest.approx(0.9 * (4.05 - 3.2), rel=1e-12)   # capped by the gap to the next
     s, _ = gb.geometry.Boundary(sq).project_many(np.array([c.point for c in ready]))
-    widths = np.array([c.width or 0.0 for c in ready])
+    w = np.array([c.width for c in ready])
+    assert all(c.width is not None for c in ready)
+    # the pair at s = 1 (default width 0.1 d) and the contact 0.1 further share their overlap in
+    # proportion to their widths (equal: the gap's middle), the far sides keep their half-widths
+    np.testing.assert_allclose(ready[0].force, [0.0, 4.0])
+    np.testing.assert_allclose([s[0] - 0.5 * w[0], s[0] + 0.5 * w[0]], [1.0 - 0.05 * d, 1.05], rtol=1e-12)
+    np.testing.assert_allclose([s[1] - 0.5 * w[1], s[1] + 0.5 * w[1]], [1.05, 1.1 + 0.05 * d], rtol=1e-12)
+    # 1.6 wide at s = 3.2 meets 0.1 wide at s = 4.05: split at 3.2 + 0.85·1.6/1.7
+    cut = 3.2 + 0.85 * 1.6 / 1.7
+    np.testing.assert_allclose([s[2] - 0.5 * w[2], s[2] + 0.5 * w[2]], [2.4, cut], rtol=1e-12)
+    np.testing.assert_allclose([s[3] - 0.5 * w[3], s[3] + 0.5 * w[3]], [cut, 4.1], rtol=1e-12)
     gaps = np.mod(np.roll(s, -1) - s, 8.0)
-    assert np.all(gaps - 0.5 * widths - 0.5 * np.roll(widths, -1) > 0)        # load intervals apart
+    assert np.all(gaps - 0.5 * w - 0.5 * np.roll(w, -1) > -1e-12)             # load intervals apart
     with pytest.raises(ValueError, match=r"contacts 0 and 1 sit at the same boundary point"):
         gb.bem.contact_intervals(gb.geometry.Boundary(sq), raw[:2], 0.1, 2.26)
     with pytest.raises(ValueError, match="fixed support and a loaded contact"):
-        gb.contacts.prepare(sq, [gb.Contact((0.0, -1.0), fixed=True), gb.Contact((0.01, -1.0), (0, 1.0))])
+        gb.contacts.prepare(sq, [gb.Contact((0.0, -1.0), fixed=True), gb.Contact((0.0, -1.0), (0, 1.0))])
     with pytest.raises(ValueError, match=r"contacts\[1\]"):
         gb.contacts.prepare(sq, [raw[0], ((0, 1), (0, 1, 2))])
+    with pytest.warns(DeprecationWarning, match="merge=, fill="):
+        assert len(gb.contacts.prepare(sq, raw, merge=0.02)) == 4
 
 
 def test_no_sliver_leaves_the_hook_and_areas_tile_the_parent():

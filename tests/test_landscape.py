@@ -13,11 +13,37 @@ def test_finite_differences_are_exact_for_a_quadratic():
     x, y = g.points.T
     f = 1.0 + 2 * x - y + 0.5 * 3 * x * x + 0.7 * x * y - 0.5 * 2 * y * y
     grad, hess = g.derivatives(f)
-    np.testing.assert_allclose(grad, np.column_stack([2 + 3 * x + 0.7 * y, -1 + 0.7 * x - 2 * y]), atol=1e-9)
+    on = slice(0, g.n_grid)                   # the grid; the row along the outline takes its hosts'
+    np.testing.assert_allclose(grad[on], np.column_stack([2 + 3 * x + 0.7 * y, -1 + 0.7 * x - 2 * y])[on], atol=1e-9)
     np.testing.assert_allclose(hess, np.broadcast_to([[3.0, 0.7], [0.7, -2.0]], hess.shape), atol=1e-8)
+    assert len(g.points) > g.n_grid and np.array_equal(grad[g.n_grid:], grad[g.host[g.n_grid:]])
     c, gq, hq = landscape.local_quadratic(g.points, f, np.array([0.1, 0.2]), 0.4)
     np.testing.assert_allclose(gq, [2 + 0.3 + 0.14, -1 + 0.07 - 0.4], atol=1e-9)
     np.testing.assert_allclose(hq, [[3.0, 0.7], [0.7, -2.0]], atol=1e-9)
+
+
+def test_the_outline_row_lies_just_inside_every_stretch_whatever_the_numbering():
+    """One sample per spacing of each stretch between corners, SKIN spacings inside, none within half a
+    spacing of a corner; rolling the vertices moves none of them."""
+    v = np.array([[0, 0], [3.0, 0], [3.0, 1.0], [1.0, 2.0], [0, 2.0]])
+    g = landscape.sample_grid(v, 24)
+    row = g.points[g.n_grid:]
+    b = gb.geometry.Boundary(v)
+    _, dist = b.project_many(row)
+    np.testing.assert_allclose(dist, landscape.SKIN * g.h, rtol=1e-9)
+    expected = 0
+    for p, q in zip(v, np.roll(v, -1, axis=0)):                  # every vertex is a corner here
+        L = np.hypot(*(q - p))
+        k = int(np.ceil(L / g.h))
+        at = L * (np.arange(k) + 0.5) / k
+        expected += np.count_nonzero((at >= 0.5 * g.h) & (L - at >= 0.5 * g.h))
+    assert len(row) == expected
+    for k in range(1, len(v)):
+        other = landscape.sample_grid(np.roll(v, k, axis=0), 24).points[g.n_grid:]
+        assert np.allclose(np.sort(other, axis=0), np.sort(row, axis=0), atol=1e-12)
+    src = np.repeat(np.arange(len(g.points)), np.diff(g.indptr))  # the graph is symmetric
+    pairs = set(zip(src.tolist(), g.indices.tolist()))
+    assert all((b_, a_) in pairs for a_, b_ in pairs)
 
 
 def test_ridge_direction_is_the_eigenvector_of_largest_magnitude():

@@ -4,7 +4,7 @@ import shapely
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 import granbreak as gb
-from granbreak.testing import (michell)
+from granbreak.testing import michell, michell_spread
 
 R = 1.0
 DISC = gb.geometry.disc_polygon(R, 2048)
@@ -254,12 +254,147 @@ def test_finely_sampled_ellipse_matches_1024_elements(axis):
 
 
 def test_chip_rule_verdict_does_not_flip_with_resolution():
-    """The grain whose two contacts squeeze one corner: the cut between them leaves 2.4 % of the
-    area (chord), under min_fragment = 3 %, so it is a chip at every resolution (the line through
-    the samples made it 3.2 % at 256 elements / grid 32, which broke it with load factor 0.12)."""
+    """The grain whose two contacts squeeze one corner (the chord between their points leaves 2.4 % of
+    the area, under min_fragment = 3 %): its verdict once flipped between a chip and a load factor of
+    0.12 with the resolution. The chip test on the chord between the points of the contacts' loaded
+    arcs nearest the connection point, and the contact zones, give one verdict at every resolution,
+    its load factor within 1 % of the finest from the default resolution on (2 % at 64 elements)."""
     case = json.loads((Path(__file__).parent / "data" / "chip_rule_flip.json").read_text())
     contacts = [gb.Contact(tuple(p), tuple(f)) for p, f in case["contacts"]]
-    for elements, grid in ((64, 32), (256, 32), (256, 64), (None, None)):
+    got = {}
+    for elements, grid in ((64, 32), (256, 32), (256, 64), (None, None), (1024, 64)):
         model = gb.BreakageModel(MAT) if elements is None else gb.BreakageModel(MAT, elements=elements, grid=grid)
-        vd = model.check(case["vertices"], contacts)
-        assert not vd.broken and vd.load_factor == np.inf
+        got[(elements, grid)] = model.check(case["vertices"], contacts)
+    assert len({v.reason for v in got.values()}) == 1
+    err = {k: abs(v.load_factor / got[(1024, 64)].load_factor - 1) for k, v in got.items()}
+    assert err[(64, 32)] <= 0.025 and max(err[k] for k in err if k != (64, 32)) <= 0.01
+
+
+# ---- the contact sets a DEM hands the hook ------------------------------------------------------
+R_MM = 0.5e-3
+DISC_MM = gb.disc_polygon(R_MM, 256)
+MAT_MM = gb.Material(nu=0.25, eps=1e6, thickness=1e-3)
+
+
+def supports(k, spacing):
+    """One 1 N force down at the top of a 1 mm disc, balanced by k equal radial supports spaced by
+    `spacing` × perimeter round the bottom (a large grain bedded in fines)."""
+    th = -np.pi / 2 + (np.arange(k) - (k - 1) / 2) * spacing * 2 * np.pi
+    f = 1.0 / np.sum(np.cos(th + np.pi / 2))
+    return [gb.Contact((0, R_MM), (0, -1.0))] + [
+        gb.Contact((R_MM * np.cos(t), R_MM * np.sin(t)), (-f * np.cos(t), -f * np.sin(t))) for t in th]
+
+
+def test_close_supports_stay_a_distributed_load():
+    """15 supports over 29 % of the perimeter at 1.95 % spacing once chained into one point load
+    (load factor 0.47, as under two opposed forces) and at 2.05 % stayed 15 (0.85): now the load
+    factor changes smoothly with the spacing, and every support stays a contact."""
+    model = gb.BreakageModel(MAT_MM)
+    two = model.check(DISC_MM, supports(1, 0.02)).load_factor
+    lf = {}
+    for sp in (0.0195, 0.0199, 0.0201, 0.0205):
+        vd = model.check(DISC_MM, supports(15, sp))
+        assert len(vd.contacts) == 16
+        lf[sp] = vd.load_factor
+    assert min(lf.values()) > 1.5 * two                     # far from the point load's
+    assert abs(lf[0.0201] / lf[0.0199] - 1) < 0.02           # across the old cliff at 2 %
+    assert np.all(np.diff([lf[s] for s in sorted(lf)]) > 0)   # wider spread, stronger
+
+
+def test_many_equal_radial_forces_load_the_disc_hydrostatically():
+    """n equal radial forces round a disc tile its outline with their intervals: a uniform pressure
+    p = n F/(2π R t), ψ = p √(2(1 − ν)) in plane stress everywhere: the grain breaks at ε/ψ (the
+    near-uniform landscape's crush level) — 51 of them once merged into one contact, unbreakable."""
+    model = gb.BreakageModel(MAT_MM)
+    for n in (51, 60):
+        th = 2 * np.pi * np.arange(n) / n
+        vd = model.check(DISC_MM, [gb.Contact((R_MM * np.cos(t), R_MM * np.sin(t)), (-np.cos(t), -np.sin(t)))
+                                    for t in th])
+        p = n / (2 * np.pi * R_MM * MAT_MM.thickness)
+        assert vd.reason != "too_few_contacts" and len(vd.contacts) == n
+        assert vd.load_factor == pytest.approx(MAT_MM.eps / (p * np.sqrt(2 * (1 - MAT_MM.nu))), rel=0.02)
+
+
+def test_load_factor_is_continuous_in_the_contact_positions():
+    """Every contact moved along the outline by up to 0.1 % of the perimeter: the load factor
+    changes by at most 2 % (10 random moves of the 15-support disc and of four harvested grains)."""
+    rng = np.random.default_rng(5)
+    model = gb.BreakageModel(MAT_MM)
+    rows = json.loads((Path(__file__).parent / "data" / "harvested_near_breakage.json").read_text())
+    grains = [(DISC_MM, supports(15, 0.02), None)] + [
+        (np.array(r["vertices"]), [gb.Contact(tuple(p), tuple(f), w) for p, f, w in r["contacts"]], r["eps"])
+        for r in rows[:4]]
+    mat = gb.Material(nu=0.2, eps=1.0, thickness=1e-3, min_fragment=0.01)
+    for v, cs, eps in grains:
+        m = model if eps is None else gb.BreakageModel(mat, on_residual="ignore")
+        b = gb.geometry.Boundary(gb.geometry.as_polygon(v))
+        base = m.check(v, cs, eps)
+        for _ in range(10):
+            s, _ = b.project_many(np.array([c.point for c in base.contacts]))
+            moved = b.point(s + rng.uniform(-1e-3, 1e-3, len(s)) * b.perimeter)
+            vd = m.check(v, [gb.Contact(tuple(p), c.force, c.width) for p, c in zip(moved, base.contacts)], eps)
+            assert vd.load_factor == pytest.approx(base.load_factor, rel=0.02)
+
+
+def test_corner_and_face_loads_converge_and_ignore_the_numbering():
+    """A custom pymunk loop's grain: one contact at a vertex (no width), one whole-face contact (1.43
+    d_eq). It once gave 1.13 / 0.97 / 0.72 / 0.64 at 128 / 256 / 512 / 1024 elements, and rolling its
+    vertices turned "holds" into "only_chips" (the face contact's seeds, a disc of half its width,
+    covered the other contact). With contact zones round the loaded arcs: one verdict, converged."""
+    c = json.loads((Path(__file__).parent / "data" / "corner_face_contact.json").read_text())
+    v, pose = np.array(c["vertices"]), (np.array(c["pose"][0]), c["pose"][1])
+    cs = [gb.Contact(x["point"], x["force"], x["width"]) for x in c["contacts"]]
+    m = gb.Material(nu=0.2, eps=c["eps"], thickness=1e-3)
+    ref = gb.BreakageModel(m, elements=1024, grid=96).check(v, cs, c["eps"], pose).load_factor
+    for e, g in ((128, 24), (None, None), (512, 48)):
+        model = gb.BreakageModel(m) if e is None else gb.BreakageModel(m, elements=e, grid=g)
+        for roll in range(len(v)):
+            vd = model.check(np.roll(v, roll, axis=0), cs, c["eps"], pose)
+            assert vd.reason == "holds" and vd.load_factor == pytest.approx(ref, rel=0.01)
+
+
+@pytest.mark.parametrize("n", [2, 4])
+def test_narrow_contacts_are_solved_on_a_fitted_mesh(n):
+    """n equal forces over 0.005 R on a disc, narrower than the cached mesh's elements: the join level
+    within 0.5 % of the exact one (Michell superposed over the loaded arcs; 3.7 % and 4.1 % off on the
+    cached mesh) — the saddle at the centre for n = 2, found on a fine grid of the exact ψ for n = 4."""
+    from granbreak.landscape import sample_grid
+    w = 0.005 * R_MM
+    angles = 2 * np.pi * np.arange(n) / n + np.pi / 2
+    forces = [(-np.cos(a), -np.sin(a)) for a in angles]
+    cs = [gb.Contact((R_MM * np.cos(a), R_MM * np.sin(a)), f, w) for a, f in zip(angles, forces)]
+    disc = gb.disc_polygon(R_MM, 2048)
+    assert gb.bem.narrow(gb.bem.Operator(disc, 0.25, elements=192, eager_G=False).mesh,
+                         gb.bem.contact_intervals(gb.geometry.Boundary(disc), cs, 1.0, 2 * R_MM))
+    vd = gb.BreakageModel(MAT_MM).check(disc, cs)
+    if n == 2:
+        exact = gb.psi(michell_spread(np.zeros((1, 2)), angles, forces, R_MM, w, t=1e-3), 0.25)[0]
+    else:
+        grid = sample_grid(disc, 200)
+        values = gb.psi(michell_spread(grid.points, angles, forces, R_MM, w, t=1e-3, m=100), 0.25)
+        mask = np.zeros(len(values), dtype=np.int64)
+        for k, a in enumerate(angles):
+            near = np.hypot(*(grid.points - R_MM * np.array([np.cos(a), np.sin(a)])).T) <= 3 * grid.h
+            mask[near & (mask == 0)] = 1 << k
+        joins, _ = gb.criterion.merge_tree(values, grid.indptr, grid.indices, mask)
+        exact = values[joins[0, 0]]
+    assert MAT_MM.eps / vd.load_factor == pytest.approx(exact, rel=0.005)
+
+
+def test_harvested_dem_contacts_converge_at_the_default_resolution():
+    """24 grains near breakage (load factor 0.5-2) harvested from the default oedometer run
+    (benchmarks/harvest.py: the adapter's contacts and a custom loop's raw arbiter contacts — corner
+    contacts at vertices, whole-face contacts, fragments of fragments): the default resolution's load
+    factor within 2 % of 512 elements / grid 64 on every one (0.6 % the largest), no verdict flipped."""
+    rows = json.loads((Path(__file__).parent / "data" / "harvested_near_breakage.json").read_text())
+    mat = gb.Material(nu=0.2, eps=1.0, thickness=1e-3, min_fragment=0.01)
+    fine, default = gb.BreakageModel(mat, elements=512, grid=64, on_residual="ignore"), \
+        gb.BreakageModel(mat, on_residual="ignore")
+    err, flips = [], 0
+    for r in rows:
+        v, cs = np.array(r["vertices"]), [gb.Contact(tuple(p), tuple(f), w) for p, f, w in r["contacts"]]
+        a, b = default.check(v, cs, r["eps"]), fine.check(v, cs, r["eps"])
+        err.append(abs(a.load_factor / b.load_factor - 1))
+        flips += a.broken != b.broken
+        assert a.reason == b.reason
+    assert flips == 0 and max(err) <= 0.02, sorted(err)[-3:]

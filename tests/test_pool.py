@@ -44,11 +44,15 @@ def test_pool_verdicts_equal_one_models_on_first_and_later_checks(pool):
 def test_pool_hands_back_the_models_errors(pool):
     v, contacts, eps = grains(1)[0]
     bad = [gb.Contact((5.0, 5.0), (1.0, 0.0))] + contacts[1:]
-    with pytest.raises(ValueError, match=r"item 1: contact 0 .* d_eq .* from the grain's outline"):
+    with pytest.raises(ValueError, match=r"item 1: contact 0 .* d_eq .* outside the grain's outline"):
         pool.check_many([(v, contacts, eps), (v, bad, eps)])
-    with pytest.raises(ValueError, match=r"^contact 0 .* from the grain's outline"):
+    with pytest.raises(ValueError, match=r"^contact 0 .* outside the grain's outline"):
         pool.check(v, bad, eps)                                  # one check: the error itself
     assert pool.check(v, contacts, eps).load_factor > 0         # still serving after an error
+    # tolerance= reaches the workers: a point 3.2 d_eq outside is projected when allowed so far
+    far = gb.BreakageModel(MAT, elements=32, grid=16).check(v, bad, eps, tolerance=4.0)
+    assert pool.check(v, bad, eps, tolerance=4.0).load_factor == far.load_factor
+    assert pool.check_many([(v, bad, eps)], tolerance=4.0)[0].load_factor == far.load_factor
     # skip: the failing items give None, their errors are kept by index, the others are verdicts
     serial = gb.BreakageModel(MAT, elements=32, grid=16)
     for checker in (pool, serial):

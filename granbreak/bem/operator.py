@@ -25,15 +25,12 @@ from granbreak.bem import kernels
 from granbreak.bem.mesh import Mesh, mesh_boundary
 from granbreak.geometry import Boundary, as_polygon, equivalent_diameter, points_inside
 from granbreak.psi import check_nu, check_plane
-from granbreak.records import DEFAULT_CONTACT_WIDTH, Contact, ResidualWarning
+from granbreak.records import DEFAULT_CONTACT_WIDTH, MIN_WIDTH, Contact, ResidualWarning
 
 DEFAULT_ELEMENTS = 128
 MIN_ELEMENTS = 16              # diametric disc: load factor 15 % off at 16 elements, 28 % at 12, 1e14 at 3
 CONTACT_TOL = 0.05             # contact points may lie this fraction of d_eq off the boundary
 NEAR_BOUNDARY = 1e-7           # stress points closer than this × d_eq to the outline are evaluated there
-MIN_WIDTH = 1e-3               # narrower contacts are spread over this × d_eq (a fixed support 1e-6 wide
-                               # took 72 s to mesh, 1e-9 ran out of memory; the stress differs only
-                               # within about that distance of the contact)
 RESIDUAL_TOL = 0.05            # above this relative load residual the loads are reported as unbalanced
 ON_RESIDUAL = ("warn", "raise", "ignore")
 _BLAS = None
@@ -294,8 +291,9 @@ def contact_intervals(boundary: Boundary, contacts, default_width: float, d_eq: 
     """Arc-length intervals (a, b) (K,2) of the contacts, validated.
 
     A contact without width gets `default_width` [m], shrunk so it stays clear of its neighbours;
-    no width is below MIN_WIDTH × d_eq.
-    Errors name the contact(s); `granbreak.contacts.prepare` projects, merges and caps raw contacts.
+    no width is below MIN_WIDTH × d_eq where its neighbours leave room for that.
+    Errors name the contact(s); `granbreak.contacts.prepare` projects raw contacts and shares the
+    boundary between overlapping ones.
     """
     for k, c in enumerate(contacts):
         if not isinstance(c, Contact):
@@ -308,7 +306,7 @@ def contact_intervals(boundary: Boundary, contacts, default_width: float, d_eq: 
     for k in np.flatnonzero(dist > CONTACT_TOL * d_eq)[:1]:
         raise ValueError(f"contact {k} at {list(contacts[k].point)} lies {dist[k] / d_eq:.3g} d_eq ({dist[k]:.3g} m) "
                          f"from the boundary, farther than the tolerance {CONTACT_TOL} x d_eq = {CONTACT_TOL * d_eq:.3g} m "
-                         f"(granbreak.contacts.prepare projects points up to 0.1 d_eq off).")
+                         f"(granbreak.contacts.prepare projects raw DEM contact points).")
     order = np.argsort(s)
     nxt, prev = order[np.arange(1, K + 1) % K], order[np.arange(-1, K - 1)]
     gap, gap_prev = np.full(K, P), np.full(K, P)          # gaps to the next and previous contact along s
@@ -322,17 +320,36 @@ def contact_intervals(boundary: Boundary, contacts, default_width: float, d_eq: 
         gap_prev[order] = gap[prev]
     w = np.array([min(default_width, 0.5 * gap[k], 0.5 * gap_prev[k]) if c.width is None else c.width
                   for k, c in enumerate(contacts)])
-    w = np.maximum(w, MIN_WIDTH * d_eq)
-    if w.sum() >= P:
+    if K > 1:          # the floor, where the neighbours' intervals leave room for it
+        room = 2.0 * np.minimum(gap - 0.5 * w[nxt], gap_prev - 0.5 * w[prev])
+        w = np.maximum(w, np.minimum(MIN_WIDTH * d_eq, room))
+    else:
+        w = np.maximum(w, MIN_WIDTH * d_eq)
+    if w.sum() > P * (1 + 1e-9):
         raise ValueError(f"contact widths add up to {w.sum():.3g} m, more than the perimeter {P:.3g} m.")
     if K > 1:
         clear = gap[order] - 0.5 * (w[order] + w[nxt])
-        if clear.min() < -1e-12 * P:
+        if clear.min() < -1e-9 * P:
             k = int(order[np.argmin(clear)])
             j = int(nxt[np.argmin(clear)])
             raise ValueError(f"contact {k} overlaps contact {j} along the boundary: reduce their widths "
-                             f"(granbreak.contacts.prepare caps them).")
+                             f"(granbreak.contacts.prepare shares the boundary between them).")
     return np.column_stack([s - 0.5 * w, s + 0.5 * w])
+
+
+NARROW = 1.0            # a contact narrower than this × its element of a cached mesh is solved on a fitted one
+
+
+def narrow(mesh: Mesh, intervals: np.ndarray) -> bool:
+    """Whether a contact's interval (K,2) is narrower than NARROW × the element of `mesh` it is centred
+    on: the linear elements of a mesh that ignores the contacts do not follow the displacement under
+    it (a disc under two forces over 0.005 R: the load factor 3.7 % off at 128 elements; on a mesh
+    fitted to the contacts, 0.1 %)."""
+    if not len(intervals):
+        return False
+    centre = np.mod(intervals.mean(axis=1), mesh.period)
+    e = np.searchsorted(mesh.s, centre, side="right") - 1          # −1: before node 0, the last element
+    return bool(np.any(intervals[:, 1] - intervals[:, 0] < NARROW * mesh.arcs[e]))
 
 
 def overlap_shares(mesh: Mesh, intervals: np.ndarray) -> np.ndarray:

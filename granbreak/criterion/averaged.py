@@ -70,12 +70,19 @@ def averaged_verdict(v, contacts, eps: float, name: str, material, elements: int
     lf = threshold / value if value > 0 else np.inf
     verdict = Verdict(broken=bool(lf <= 1.0), load_factor=float(lf), residual=residual)
     verdict.reason = "broken" if verdict.broken else "holds"
-    if verdict.broken:              # split through the centroid along the most compressive direction
-        w, V = np.linalg.eigh(np.array([[sbar[0], sbar[2]], [sbar[2], sbar[1]]]))
-        u = V[:, 0]
-        c = centroid(v)
-        L = 2.0 * np.ptp(v, axis=0).max()
-        line = np.array([c - L * u, c + L * u])
+    if verdict.broken:
+        line = principal_split(v, sbar)
         verdict.lines = [line]
         cut(verdict, v, [line], m.min_fragment)
     return verdict
+
+
+def principal_split(v, sbar) -> np.ndarray:
+    """The straight split (2,2) through the centroid of the polygon v along the most compressive
+    direction of the averaged stress sbar (3,), reaching past the outline: how a grain splits
+    between two opposed loads."""
+    w, V = np.linalg.eigh(np.array([[sbar[0], sbar[2]], [sbar[2], sbar[1]]]))
+    u = V[:, 0]
+    c = centroid(v)
+    L = 2.0 * np.ptp(v, axis=0).max()
+    return np.array([c - L * u, c + L * u])

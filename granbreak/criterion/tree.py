@@ -14,7 +14,7 @@ from numba import njit
 
 
 MAX_CONTACTS = 62
-SEED_SPACINGS = 1.5      # a contact seeds at least the samples this many spacings from it
+SEED_SPACINGS = 1.5      # a contact's zone reaches at least this many sample spacings from its arc
 
 
 @njit(cache=True)
@@ -71,6 +71,81 @@ class Join:
     level: float
     side_a: list
     side_b: list
+
+
+
+
+def arc_segments(boundary, intervals) -> tuple[np.ndarray, np.ndarray]:
+    """The loaded arcs of contacts as straight pieces of the outline: segments (S,4) (ax, ay, bx, by)
+    and the contact of each (S,); contact k's arc is the outline between its interval's ends
+    intervals[k] = (a, b) in arc length (b − a ≤ perimeter; a zero-length arc is its point)."""
+    iv = np.asarray(intervals, dtype=float).reshape(-1, 2)
+    P, sv = boundary.perimeter, boundary.s_vertex
+    a = np.mod(iv[:, 0], P)
+    b = a + np.maximum(iv[:, 1] - iv[:, 0], 0.0)
+    ext = np.concatenate([sv[:-1], sv[:-1] + P, [2 * P]])                  # vertices over two turns
+    first = np.searchsorted(ext, a, side="right") - 1
+    last = np.maximum(np.searchsorted(ext, b, side="left") - 1, first)
+    count = last - first + 1
+    k = np.repeat(np.arange(len(iv)), count)
+    e = first[k] + np.arange(len(k)) - np.repeat(np.cumsum(count) - count, count)
+    lo, hi = np.maximum(ext[e], a[k]), np.minimum(ext[e + 1], b[k])
+    pts = boundary.point(np.concatenate([lo, hi]))
+    return np.column_stack([pts[:len(k)], pts[len(k):]]), k
+
+
+def contact_zones(points, h, arcs, depth) -> np.ndarray:
+    """Bit mask per sample of the contact whose zone it lies in (Eq. 2: where its damaged domain
+    starts): the samples within max(depth, SEED_SPACINGS × h) of contact k's loaded arc (the outline
+    over its load interval; arcs: (segments, contact of each) of `arc_segments`) — a physical depth,
+    so that the singular structure of ψ at a contact's edges and at a corner under it stays inside
+    its zone at every resolution; a sample in several zones belongs to the nearest arc, so the masks
+    do not depend on the contacts' order; a contact whose zone holds no sample gets its nearest one.
+    depth [m]: scalar or (K,)."""
+    seg, owner = arcs
+    K = int(owner.max()) + 1 if len(owner) else 0
+    if K > MAX_CONTACTS:
+        raise ValueError(f"at most {MAX_CONTACTS} contacts per particle are supported, got {K}.")
+    if not K:
+        return np.zeros(len(points), dtype=np.int64)
+    reach = np.maximum(np.asarray(depth, dtype=float) * np.ones(K), SEED_SPACINGS * h)
+    return _zone_masks(np.ascontiguousarray(points, dtype=float), seg, owner, reach)
+
+
+@njit(cache=True)
+def _zone_masks(points, seg, owner, reach):
+    """`contact_zones` on validated arrays: segments (S,4) of contacts owner (S,), reach (K,)."""
+    M, K = points.shape[0], reach.shape[0]
+    dist = np.full((M, K), np.inf)
+    for q in range(seg.shape[0]):
+        k = owner[q]
+        ax, ay = seg[q, 0], seg[q, 1]
+        dx, dy = seg[q, 2] - ax, seg[q, 3] - ay
+        ll = dx * dx + dy * dy
+        for m in range(M):
+            px, py = points[m, 0] - ax, points[m, 1] - ay
+            t = 0.0 if ll == 0.0 else min(1.0, max(0.0, (px * dx + py * dy) / ll))
+            d = np.hypot(px - t * dx, py - t * dy)
+            if d < dist[m, k]:
+                dist[m, k] = d
+    mask = np.zeros(M, dtype=np.int64)
+    held = np.zeros(K, dtype=np.bool_)
+    for m in range(M):
+        best, arg = np.inf, -1
+        for k in range(K):
+            if dist[m, k] <= reach[k] and dist[m, k] < best:
+                best, arg = dist[m, k], k
+        if arg >= 0:
+            mask[m] = np.int64(1) << arg
+            held[arg] = True
+    for k in range(K):                                   # none within reach: the nearest sample
+        if not held[k]:
+            best, arg = np.inf, 0
+            for m in range(M):
+                if dist[m, k] < best:
+                    best, arg = dist[m, k], m
+            mask[arg] = np.int64(1) << k
+    return mask
 
 
 def seed_masks(points, h, contact_points, radius):

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from granbreak.contacts import FILL, MERGE, prepare
+from granbreak.contacts import prepare
 from granbreak.geometry import Boundary
 from granbreak.records import Contact
 
@@ -22,15 +22,13 @@ def project_to_boundary(vertices: np.ndarray, points: np.ndarray):
     return b.point(s), s
 
 
-def sanitize(vertices, points, forces, widths, merge: float = MERGE, fill: float = FILL):
+def sanitize(vertices, points, forces, widths):
     """Contacts ready for the model, in the grain's body frame: `granbreak.contacts.prepare` on arrays
     (every point projected, however far).
 
     points (k,2), forces (k,2), widths (k,) (0: the model's default). Points are projected on the
-    boundary; contacts closer along the boundary than `merge` × perimeter become one (forces
-    summed, at the force-weighted mean arc position); widths are then capped at `fill` × the gap
-    to either neighbour so the load intervals do not overlap. Returns (points, forces, widths)
-    with widths 0 meaning "the model's default".
+    boundary; where two load intervals would overlap, the boundary between them is shared
+    (granbreak.contacts.prepare). Returns (points, forces, widths), every width explicit.
     """
     forces = np.asarray(forces, dtype=float).reshape(-1, 2)
     widths = np.asarray(widths, dtype=float).reshape(-1)
@@ -40,6 +38,6 @@ def sanitize(vertices, points, forces, widths, merge: float = MERGE, fill: float
            for p, f, w in zip(np.asarray(points, dtype=float).reshape(-1, 2), forces, widths)]
     # no distance limit: a point averaged over several steps and over an arbiter's contact points can
     # lie well inside a grain (0.19 d_eq seen in oedometer_small); it is still that contact
-    ready = prepare(vertices, raw, tolerance=np.inf, merge=merge, fill=fill)
+    ready = prepare(vertices, raw, tolerance=np.inf, deep=np.inf)
     return (np.array([c.point for c in ready]), np.array([c.force for c in ready]),
             np.array([c.width or 0.0 for c in ready]))

@@ -59,6 +59,7 @@ def tree_path_reference(tree, start, targets):
 
 def derivatives_reference(grid: Grid, values):
     """Plain-numpy twin of `Grid.derivatives`: gradient (M,2) and Hessian (M,2,2) of the values."""
+    values = np.asarray(values, dtype=float)[:grid.n_grid]
     nx, ny = grid.table.shape
     V = np.full((nx + 2, ny + 2), np.nan)
     I, J = grid.ij[:, 0] + 1, grid.ij[:, 1] + 1
@@ -69,11 +70,11 @@ def derivatives_reference(grid: Grid, values):
     hyy = (yp - 2 * c + ym) / h**2
     hxy = (V[I + 1, J + 1] - V[I + 1, J - 1] - V[I - 1, J + 1] + V[I - 1, J - 1]) / (4 * h * h)
     hess = np.stack([np.stack([hxx, hxy], -1), np.stack([hxy, hyy], -1)], -2)
-    M = len(grid.points)
+    M = grid.n_grid
     nb = np.repeat(np.arange(M)[:, None], 8, axis=1)   # k-th listed neighbour, the sample itself if none
-    counts = np.diff(grid.indptr)
-    nb[np.repeat(np.arange(M), counts), np.arange(len(grid.indices)) - np.repeat(grid.indptr[:-1], counts)] = \
-        grid.indices
+    counts = np.diff(grid.grid_indptr)
+    nb[np.repeat(np.arange(M), counts), np.arange(len(grid.grid_indices)) - np.repeat(grid.grid_indptr[:-1], counts)] = \
+        grid.grid_indices
     for _ in range(3):
         if not np.isnan(hess).any():
             break
@@ -87,7 +88,7 @@ def derivatives_reference(grid: Grid, values):
         return np.nan_to_num(np.where(np.isnan(p) | np.isnan(m), one_sided, 0.5 * (p - m) / h))
 
     grad = np.column_stack([first(xp, xm, hess[:, 0, 0]), first(yp, ym, hess[:, 1, 1])])
-    return grad, hess
+    return grad[grid.host], hess[grid.host]
 
 
 def trace_ridge_reference(grid: Grid, grad, hess, start, target, stop: float, heading=None,

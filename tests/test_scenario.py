@@ -107,3 +107,51 @@ def test_replace_revalidates():
     assert off.breakage.enabled is False and sc.breakage.enabled is True
     with pytest.raises(ValueError, match="'eps'"):
         sc.replace(material={"eps": -1.0})
+
+
+# --- bounds: what validation refuses before anything is allocated ---------------------------------
+@pytest.mark.parametrize("text, words", [
+    ("[numerics]\nhash_cell = 1e-12\n", ["'hash_cell'", ">= 0.25"]),
+    ("[numerics]\nhash_cell = 0.2\n", ["'hash_cell'"]),
+    ("[material]\nd_min = 3e-3\n", ["'d_min'", "d_large", "unbreakable"]),
+    ("[material]\nd_min = 2e-3\n", ["'d_min'", "d_large"]),
+    ("[packing]\nn_grains = 1000000000\n", ["n_grains = 1000000000", "more than this machine's"]),
+    ("[model]\nelements = 1000000\n", ["elements = 1000000", "more than this machine's"]),
+    ('name = "../../x"\n', ["'name'", "'../../x'", "one path component"]),
+    ('name = "a/b"\n', ["'name'"]),
+    ('name = ".hidden"\n', ["'name'"]),
+    ('name = ""\n', ["'name'"]),
+])
+def test_bounds_name_key_and_file(tmp_path, text, words):
+    with pytest.raises(ValueError) as err:
+        scenario.load(write(tmp_path, text))
+    msg = str(err.value)
+    assert "\n" not in msg and msg.startswith(str(tmp_path / "s.toml")), msg
+    for w in words:
+        assert w in msg, (w, msg)
+
+
+def test_bounds_admit_what_runs():
+    sc = scenario.load("oedometer_small")
+    assert sc.replace(numerics={"hash_cell": 0.25}).numerics.hash_cell == 0.25
+    assert sc.replace(numerics={"hash_cell": 0.0}).numerics.hash_cell == 0.0
+    assert sc.replace(**{"": {"name": "oedometer_small-b=0.3_packing.seed=1"}}).name.endswith("seed=1")
+    assert sc.replace(**{"": {"name": "sable_fin_é"}}).name == "sable_fin_é"
+    assert sc.replace(material={"d_min": 1.9e-3}).material.d_min == 1.9e-3
+
+
+def test_memory_estimate_against_the_machine(monkeypatch):
+    """The estimate: 20 kB per grain and, per check process, 60 MB + 100 elements² +
+    25 grid² elements bytes; a scenario needing more than the machine's memory is refused."""
+    est = scenario.memory_estimate(1000, 128, 24, 1)
+    assert est["processes"] == 1 and est["grains"] == 2e7
+    assert est["model"] == 60e6 + 100 * 128 ** 2 + 25 * 24 ** 2 * 128
+    assert scenario.memory_estimate(1000, 128, 24, 1, breakage=False)["model"] == 0
+    assert scenario.memory_estimate(10, 128, 24, 10 ** 5)["processes"] == scenario.cores()
+    sc = scenario.load("oedometer_small")
+    monkeypatch.setattr(scenario, "machine_memory", lambda: 10 ** 8)    # a 100 MB machine
+    assert sc.replace(model={"elements": 512}).model.elements == 512           # 87 MB
+    with pytest.raises(ValueError, match=r"needs at least 0\.172 GB .*elements = 1024, grid = 16 on 1 "
+                                         r"check process\(es\): 0\.171 GB\), more than this machine's 0\.1 GB"):
+        sc.replace(model={"elements": 1024})                                     # 172 MB
+    assert scenario.machine_memory() == 10 ** 8

@@ -4,13 +4,18 @@ A scenario is a TOML file with a few top-level keys (`name`, `description`) and 
 record below (`[packing]` → `PackingSpec`, ...); a validated one is a frozen `Scenario` of those
 records (`sc.packing.n_grains`). Every key has a default, so an empty file is the default scenario.
 An unknown key, a value of the wrong type or a value out of range raises `ValueError` naming the key
-and the file. `SCHEMA` is the same table as plain data (section -> key -> type, default, check), for
-sweeps and docs. Lengths are in m, stresses in Pa, densities in kg/m³.
+and the file; so does a scenario whose run could not work on this machine (a name that is not one
+safe path component, every grain finer than d_min, a spatial-hash cell so fine that the run never
+ends, a run needing more memory than the machine has: `memory_estimate`). `SCHEMA` is the same
+table as plain data (section -> key -> type, default, check), for sweeps and docs. Lengths are in
+m, stresses in Pa, densities in kg/m³.
 """
 from __future__ import annotations
 
 import copy
 import math
+import os
+import re
 import tomllib
 from dataclasses import asdict, dataclass, field, fields
 from importlib import resources
@@ -20,6 +25,14 @@ from granbreak.criterion import CRITERIA
 from granbreak.model import DEFAULT_ELEMENTS, DEFAULT_GRID
 
 RELAX_CRITERIA = ("kinetic", "unbalanced")
+
+# [numerics] hash_cell, when > 0, is at least this fraction of d_small. pymunk's spatial hash
+# visits every cell a shape's box covers, each step: on 300 grains of oedometer_small a step took
+# 0.19 ms with the tree (hash_cell 0), 0.38 ms with cells of 0.5 d_small, 1.2 ms at 0.25, 14 ms at
+# 0.1 and 930 ms at 0.05 (the run "never ends"); below 0.25 the hash is never the faster choice.
+HASH_CELL_MIN = 0.25
+# a scenario name is one safe path component (the default output folder is out/<name>)
+NAME_PATTERN = re.compile(r"\w[\w.+=-]{0,99}")
 
 
 def _positive(v):
@@ -41,7 +54,13 @@ def _one_of(options):
     return check
 
 
-_RULE_TEXT = {_positive: "> 0", _nonneg: ">= 0", _fraction: "in (0, 1)"}
+def _hash_cell(v):
+    return v == 0 or v >= HASH_CELL_MIN
+
+
+_RULE_TEXT = {_positive: "> 0", _nonneg: ">= 0", _fraction: "in (0, 1)",
+              _hash_cell: f"0 (pymunk's tree) or >= {HASH_CELL_MIN} (cells finer than a quarter of "
+                          f"d_small make every step crawl)"}
 
 
 def _key(default, check=None):
@@ -101,7 +120,7 @@ class NumericsSpec:
                                                       # / collision_slop; 0: exact shapes
     hull_tolerance: float = _key(0.02, lambda v: 0 <= v < 1)    # collision pieces' area excess
                                                       # over a fragment's; 0: exact pieces
-    hash_cell: float = _key(0.0, _nonneg)             # spatial-hash cell / d_small; 0: pymunk's
+    hash_cell: float = _key(0.0, _hash_cell)          # spatial-hash cell / d_small; 0: pymunk's
                                                       # bounding-box tree
     d_scale: float = _key(0.0, lambda v: 0 <= v <= 1)   # density scaling below d_scale·d_small
                                                       # (time step of that size); 0: off
@@ -264,14 +283,100 @@ def validate(raw: dict, source: str = "<dict>") -> Scenario:
     for section, key, ok, rule in pairs:
         if not ok:
             raise ValueError(f"{source}: key '{key}' in [{section}] = {data[section][key]!r} {rule}.")
+    if not NAME_PATTERN.fullmatch(data[""]["name"]):
+        raise ValueError(f"{source}: key 'name' = {data['']['name']!r} must be one path component: "
+                         f"letters, digits and . _ + = -, starting with a letter or digit, at most "
+                         f"100 characters (the default output folder is out/<name>).")
+    m = data["material"]
+    if m["d_min"] >= p["d_large"]:
+        raise ValueError(f"{source}: key 'd_min' in [material] = {m['d_min']!r} must be < d_large = "
+                         f"{p['d_large']!r} of [packing]: grains finer than d_min are unbreakable, so "
+                         f"every grain would be.")
+    need = memory_estimate(p["n_grains"], data["model"]["elements"], data["model"]["grid"],
+                           data["model"]["workers"], data["breakage"]["enabled"])
+    have = machine_memory()
+    if need["total"] > have:
+        raise ValueError(f"{source}: the run needs at least {_gb(need['total'])} ([packing] n_grains = "
+                         f"{p['n_grains']}: {_gb(need['grains'])}; [model] elements = "
+                         f"{data['model']['elements']}, grid = {data['model']['grid']} on "
+                         f"{need['processes']} check process(es): {_gb(need['model'])}), more than this "
+                         f"machine's {_gb(have)} of memory.")
     top = data.pop("")
     return Scenario(**top, **{s: SECTIONS[s](**data[s]) for s in SECTIONS}, source=str(source))
+
+
+# memory a run needs at least, measured: a built packing holds 4.8-5.7 kB per grain (2 000 to
+# 32 000 grains); four times that covers the run's records and the checkpoint's copies (the
+# fragments a run makes come on top). A breakage check holds about 100 elements² + 25 grid² elements
+# bytes beyond a 60 MB process (443 MB at 2048 elements, 1.6 GB at 4096; +400 MB at grid 400).
+GRAIN_BYTES = 20_000
+PROCESS_BYTES = 60e6
+
+
+def check_bytes(elements: int, grid: int) -> float:
+    """Memory of one check process [bytes] at this [model] resolution (measured; see above)."""
+    return PROCESS_BYTES + 100.0 * elements ** 2 + 25.0 * grid ** 2 * elements
+
+
+def cores() -> int:
+    """The cores this process may run on (its CPU affinity, else the machine's count)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def check_processes(workers: int) -> int:
+    """The check processes [model] workers asks for on this machine: 1 for 1, one per core for 0
+    (at most 8, granbreak.pool.default_workers), and never more than the cores (the Oedometer
+    caps a larger count and says so)."""
+    from granbreak.pool import default_workers
+    if workers == 1:
+        return 1
+    return min(workers or default_workers(), cores())
+
+
+def memory_estimate(n_grains: int, elements: int, grid: int, workers: int, breakage: bool = True) -> dict:
+    """A lower bound of a run's memory [bytes]: {"grains", "model", "total", "processes"}."""
+    procs = check_processes(workers) if breakage else 0
+    grains = float(GRAIN_BYTES) * n_grains
+    model = procs * check_bytes(elements, grid)
+    return dict(grains=grains, model=model, total=grains + model, processes=procs)
+
+
+def machine_memory() -> int:
+    """Physical memory of this machine [bytes] (os.sysconf), or the cgroup's limit when lower."""
+    try:
+        total = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        total = 1 << 62
+    try:
+        limit = Path("/sys/fs/cgroup/memory.max").read_text().strip()
+        if limit.isdigit():
+            total = min(total, int(limit))
+    except OSError:
+        pass
+    return int(total)
+
+
+def _gb(n: float) -> str:
+    return f"{n / 1e9:.3g} GB"
 
 
 def packaged_names() -> list[str]:
     """Names of the scenarios shipped inside the package (granbreak/scenarios/*.toml)."""
     root = resources.files("granbreak") / "scenarios"
     return sorted(f.name[:-5] for f in root.iterdir() if f.name.endswith(".toml"))
+
+
+def read_text(path: Path) -> str:
+    """The text of a TOML file (UTF-8, as TOML files are); ValueError naming the file otherwise."""
+    data = path.read_bytes()
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise ValueError(f"{path}: not UTF-8 text (byte 0x{data[err.start]:02x} at position "
+                         f"{err.start}); TOML files are UTF-8, save it as such.") from None
 
 
 def load(path_or_name: str | Path | None = None) -> Scenario:
@@ -293,7 +398,7 @@ def load(path_or_name: str | Path | None = None) -> Scenario:
     bare = (isinstance(path_or_name, str) and "/" not in text_arg and "\\" not in text_arg
             and not text_arg.endswith(".toml"))
     if path.is_file():
-        text, source = path.read_text(encoding="utf-8"), str(path)
+        text, source = read_text(path), str(path)
     elif not bare:
         what = "is a directory, not a scenario file" if path.is_dir() else "does not exist"
         hint = (f" (the packaged scenario of that name is '{path.name[:-5]}')"

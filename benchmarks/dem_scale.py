@@ -164,8 +164,8 @@ def bare_space(oed) -> tuple[pymunk.Space, pymunk.Body]:
 def restored(directory, steps: int):
     """The Oedometer of a run's checkpoint (its world as the run left it, relaxing `steps` steps at a
     time, as granbreak_world's) and its stress (internal)."""
-    from granbreak.dem import checkpoint
-    oed, state = checkpoint.inspect(directory, relax={"min_steps": 0, "max_steps": steps, "tolerance": 1e-300})
+    from granbreak.dem import Oedometer
+    oed, state = Oedometer.from_checkpoint(directory, relax={"min_steps": 0, "max_steps": steps, "tolerance": 1e-300})
     return oed, state["sigma_prev"] / oed.units.stress
 
 

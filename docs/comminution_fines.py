@@ -14,13 +14,13 @@ import sys
 
 import numpy as np
 
-from granbreak.dem import checkpoint
+from granbreak.dem import Oedometer
 
 EDGES = (0.0, 0.05, 0.1, 0.2, 0.4, 0.7, 1.0, 2.1)
 
 
 def size_classes(out) -> str:
-    oed, state = checkpoint.inspect(out)
+    oed, state = Oedometer.from_checkpoint(out)
     sc = oed.sc
     contacts = oed.crusher.averaged_contacts(oed.world, state["sigma_prev"] / oed.units.stress)
     grains = list(oed.world.grains.values())

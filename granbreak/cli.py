@@ -4,53 +4,56 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import json
 import sys
 import time
 
 
 def _run(ns) -> int:
+    from pathlib import Path
     from granbreak.dem import scenario
-    from granbreak.dem import checkpoint, run_scenario
-    from granbreak.dem.faults import DEMFault
-    from granbreak.dem.run import check_out, run_status
+    from granbreak.dem import run_scenario
+    from granbreak.dem.faults import CheckFailure, DEMFault
+    from granbreak.dem.run import Terminated, check_out, resumable
     resume = ns.resume is not None
     if resume:
         if ns.scenario is not None or ns.out is not None:
             raise ValueError("--resume DIR takes the scenario and the output directory from DIR; "
                              "give no SCENARIO and no --out with it.")
-        out = check_out(ns.resume, resume=True)
-        state = checkpoint.read(out)
-        if state is None and run_status(out) is None:
-            raise ValueError(f"--resume {ns.resume!r}: no checkpoint.pkl and no run.json there; "
-                             f"nothing to resume.")
-        if state is not None:
-            sc = scenario.validate(state["scenario"], state["source"])
-        else:                                   # stopped before its first stage ended: start over
-            info = json.loads((out / "run.json").read_text())
-            sc = scenario.validate(info["scenario"], info.get("source", str(out / "run.json")))
+        if ns.overwrite:
+            raise ValueError("--resume and --overwrite exclude each other: --resume continues the "
+                             "run in DIR, --overwrite replaces it.")
+        sc = resumable(ns.resume)
+        out = Path(ns.resume)
     else:
         sc = scenario.load(ns.scenario)
-        out = check_out(ns.out if ns.out is not None else f"out/{sc.name}")
+        out = check_out(ns.out if ns.out is not None else f"out/{sc.name}", overwrite=ns.overwrite)
     if ns.vtk:
         sc = sc.replace(output={"vtk": True})
     progress = False if ns.quiet else None      # None: the scenario's [output] progress
     t0 = time.perf_counter()
     try:
-        res, sm, ctrl, csm = run_scenario(sc, out, progress=progress, resume=resume)
-    except KeyboardInterrupt:
-        print(f"granbreak: interrupted; the completed stages are in {out}/ (run.json status "
+        res, sm, ctrl, csm = run_scenario(sc, out, progress=progress, resume=resume,
+                                          overwrite=ns.overwrite)
+    except KeyboardInterrupt as err:
+        by = " by SIGTERM" if isinstance(err, Terminated) else ""
+        print(f"granbreak: interrupted{by}; the completed stages are in {out}/ (run.json status "
               f"'interrupted'); continue with: granbreak run --resume {out}", file=sys.stderr)
-        return 130
+        return 143 if by else 130
     except DEMFault as fault:
         where = getattr(fault, "out", out)
-        print(f"granbreak: {fault}; run stopped, state in {where}/fault.pkl and fault.png "
+        print(f"granbreak: {fault}; run stopped, state in {where}/fault.npz and fault.png "
               f"(run.json status 'failed')", file=sys.stderr)
+        return 1
+    except CheckFailure as failure:
+        where = getattr(failure, "out", out)
+        print(f"granbreak: {failure}; run stopped (run.json status 'failed' in {where}/, the "
+              f"grains in cases.json)", file=sys.stderr)
         return 1
     wall = time.perf_counter() - t0
     c = res.conservation
     print(f"{sc.name}: {len(res.stages)} stages, {res.n_parents} breakages "
-          f"({res.n_initial} -> {res.stages[-1].n_grains} grains), wall time {wall:.1f} s"
+          f"({res.n_initial} -> {res.stages[-1].n_grains} grains), {res.check_errors} of "
+          f"{res.n_checks} checks failed, wall time {wall:.1f} s"
           + (f" (resumed at stage {res.resumed_at[-1]})" if res.resumed_at else ""))
     print(f"  final e = {sm['final_void_ratio']:.4f}"
           + (f" (unbreakable control {csm['final_void_ratio']:.4f})" if csm else ""))
@@ -65,6 +68,12 @@ def _run(ns) -> int:
     if unbalanced:
         print(f"  NOT BALANCED: stage(s) {unbalanced} ended at max_cycles with grains still "
               f"breaking (ncl.csv balanced = False)")
+    unrelaxed = [s for s in res.stages if s.n_unrelaxed]
+    if unrelaxed:
+        print(f"  NOT RELAXED: {sum(s.n_unrelaxed for s in unrelaxed)} of "
+              f"{sum(s.n_relaxations for s in unrelaxed)} relaxations of stage(s) "
+              f"{[s.stage for s in unrelaxed]} ended at [relax] max_steps = {sc.relax.max_steps} "
+              f"above the tolerance (run.json unrelaxed)")
     fine = res.stages[-1].n_below_dt_floor
     if fine:
         print(f"  {fine} of {res.stages[-1].n_grains} grains finer than the diameter the time step "
@@ -119,6 +128,8 @@ def parser() -> argparse.ArgumentParser:
                    "progress)")
     r.add_argument("--resume", default=None, metavar="DIR",
                    help="continue the run in DIR from its last checkpoint (a completed stage, or a cycle of a long one)")
+    r.add_argument("--overwrite", action="store_true", help="replace the run already in the output "
+                   "directory (its granbreak files are removed first; other files stay)")
     r.add_argument("--vtk", action="store_true", help="ParaView files (grains.pvd, contacts.pvd) "
                    "at each stage end, as [output] vtk = true")
     r.set_defaults(func=_run)
@@ -152,7 +163,8 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     """The command; an expected failure is one line on stderr and a non-zero exit: 2 bad input
-    or output location, 1 a DEM fault or an error inside the run, 130 Ctrl-C."""
+    or output location, 1 a DEM fault, failed breakage checks or an error inside the run, 130
+    Ctrl-C, 143 SIGTERM."""
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
         if argv[:1] == ["disc"]:              # its own parser: options may come first
@@ -169,8 +181,9 @@ def main(argv=None) -> int:
         print("granbreak: interrupted", file=sys.stderr)
         return 130
     except Exception as err:                  # noqa: BLE001 — one line; run.json keeps the traceback
-        print(f"granbreak: error inside the run: {type(err).__name__}: {err} (traceback in the "
-              f"output directory's run.json when the run had started)", file=sys.stderr)
+        where = getattr(err, "traceback_in", None)
+        print(f"granbreak: error inside the run: {type(err).__name__}: {err}"
+              + (f" (traceback in {where})" if where else ""), file=sys.stderr)
         return 1
 
 

@@ -13,7 +13,8 @@ def no_figures(monkeypatch):
 
 # modules that read the shared tiny run (tests/tiny_run.py): one pytest-xdist worker runs them all,
 # so the run is made once a session
-TINY_RUN_READERS = {"test_animate", "test_dem", "test_docs", "test_sweep", "test_vtk"}
+TINY_RUN_READERS = {"test_animate", "test_benchmarks_dem_scale", "test_dem", "test_docs", "test_sweep",
+                    "test_vtk"}
 
 
 @pytest.hookimpl(tryfirst=True)

@@ -37,3 +37,15 @@ def test_json_rows(tmp_path):
     assert "overhead" in rows[0]["name"] and rows[0]["target"] == dem_scale.TARGET_OVERHEAD
     assert math.isfinite(rows[0]["measured"]) and rows[0]["measured"] > 0
     assert rows[0]["met"] == (rows[0]["measured"] <= rows[0]["target"])
+
+
+def test_checkpoint_of_a_run_is_read_in_the_safe_format():
+    """dem_scale.py --checkpoint DIR: the world of the run's checkpoint.npz, its last stage's
+    grains at its stress (internal units: σ / σ_min)."""
+    import csv
+    from tiny_run import ALL_OUTPUTS, tiny_run
+    out = tiny_run(**ALL_OUTPUTS)
+    oed, stress = dem_scale.restored(out, 20)
+    last = list(csv.DictReader(open(out / "ncl.csv")))[-1]
+    assert len(oed.world.grains) == int(last["n_grains"]) and oed.model is None
+    assert stress == float(last["sigma_v"]) / oed.units.stress

@@ -1,8 +1,11 @@
-"""Checkpoints: the World rebuilt from one steps bit for bit like any other rebuild of it, a cold
-model checks like the warm one, writes are atomic, and a run killed with SIGKILL (after a stage,
-or while writing a checkpoint) resumes to CSVs byte-identical to an uninterrupted run; one killed
-between two breakage cycles resumes from the cycle."""
+"""Checkpoints: plain arrays and JSON that load no Python objects and are checked field by field;
+the World rebuilt from one steps bit for bit like any other rebuild of it, a cold model checks like
+the warm one, writes are atomic, and a run killed with SIGKILL (after a stage, while writing a
+checkpoint, or between two breakage cycles) resumes to CSVs byte-identical to an uninterrupted
+run."""
 import hashlib
+import io
+import json
 import os
 import pickle
 import signal
@@ -36,9 +39,9 @@ def test_rebuilt_worlds_step_identically_and_keep_the_state():
     oed.build()
     oed.set_stage_dt(1.0)
     oed.world.step(150, 1.0)                          # moving grains, live contacts
-    state = checkpoint.capture(oed, 1, 1e6, 0)
+    state = checkpoint.capture(oed, 0, 1e6, 0)
     a = checkpoint.rebuild(oed, state)
-    b = checkpoint.rebuild(oed, pickle.loads(pickle.dumps(state)))      # as read from disk
+    b = checkpoint.rebuild(oed, checkpoint.decode(checkpoint.encode(state)))   # as read from disk
     assert state_digest(a) == state_digest(b) == state_digest(oed.world)
     assert [g.gid for g in a.grains.values()] == [g.gid for g in oed.world.grains.values()]
     assert (a.steps, a.dt, a.next_gid, a.piston_force) == (oed.world.steps, oed.world.dt,
@@ -72,44 +75,193 @@ def test_cold_model_checks_bitwise_like_the_warm_one():
         assert gb.BreakageModel(m, elements=32, grid=16).check(v, cs).load_factor == lf[0]
 
 
+def built_state(**sections):
+    """An Oedometer of a built tiny packing, stepped so that grains move and touch, and its state."""
+    oed = Oedometer(tiny(**sections), progress=False)
+    oed.build()
+    oed.set_stage_dt(1.0)
+    oed.world.step(60, 1.0)
+    return oed, checkpoint.capture(oed, 0, 0.0, 0)
+
+
 def test_checkpoint_write_is_atomic(tmp_path, monkeypatch):
-    checkpoint.write(tmp_path, {"format": checkpoint.FORMAT, "next_stage": 1})
+    oed, state = built_state(breakage={"enabled": False})
+    checkpoint.write(tmp_path, state)
+    later = checkpoint.capture(oed, 0, 0.0, 7)
 
     def killed(*a):
         raise KeyboardInterrupt                        # as if stopped between write and rename
     monkeypatch.setattr(os, "replace", killed)
     with pytest.raises(KeyboardInterrupt):
-        checkpoint.write(tmp_path, {"format": checkpoint.FORMAT, "next_stage": 2})
+        checkpoint.write(tmp_path, later)
     monkeypatch.undo()
-    assert checkpoint.read(tmp_path)["next_stage"] == 1
+    assert checkpoint.read(tmp_path)["broken_total"] == 0
     assert sorted(p.name for p in tmp_path.iterdir()) == [checkpoint.NAME]
-    (tmp_path / checkpoint.NAME).write_bytes(b"not a pickle")
-    with pytest.raises(ValueError, match="not a readable granbreak checkpoint"):
+    (tmp_path / checkpoint.NAME).write_bytes(b"not an archive")
+    with pytest.raises(ValueError, match="not a granbreak checkpoint"):
         checkpoint.read(tmp_path)
+
+
+def test_round_trip_is_exact_with_infinities_and_unchecked_grains():
+    """The unbreakable control's grains (ε = inf), a grain never checked (last_lf None) and one
+    checked at inf, an infinite conservation figure, an event: read back bit for bit."""
+    oed, _ = built_state(breakage={"enabled": False})
+    grains = list(oed.world.grains.values())
+    grains[0].last_lf, grains[0].last_load = float("inf"), 2.5
+    grains[1].last_lf = 0.7
+    oed.result.conservation["momentum_rel_change"] = float("inf")
+    oed.result.events.append(dict(step=3, stage=0, parent=4, generation=0, d=1.2e-3, load_factor=0.5,
+                                  n_fragments=2))
+    state = checkpoint.capture(oed, 0, 0.0, 0)
+    back = checkpoint.decode(checkpoint.encode(state, "run-1"))
+    assert back["run_id"] == "run-1" and back["kind"] == "checkpoint"
+    assert [r["last_lf"] for r in back["grains"]][:3] == [float("inf"), 0.7, None]
+    assert all(r["eps"] == float("inf") for r in back["grains"])
+    for key in ("position", "angle", "velocity", "angular_velocity"):
+        assert back[key].tobytes() == np.asarray(state[key]).tobytes()
+    for r0, r1 in zip(state["grains"], back["grains"]):
+        assert r0["vertices"].tobytes() == r1["vertices"].tobytes()
+        assert [p.tobytes() for p in r0["pieces"]] == [p.tobytes() for p in r1["pieces"]]
+        assert ({k: v for k, v in r0.items() if k not in ("vertices", "pieces")}
+                == {k: v for k, v in r1.items() if k not in ("vertices", "pieces")})
+    assert back["rng"] == state["rng"]
+    assert back["world"]["piston"]["position"] == list(state["world"]["piston"]["position"])
+    assert back["result"].conservation == state["result"].conservation
+    assert back["result"].events == state["result"].events
+    pk0, pk1 = state["result"].packing, back["result"].packing
+    assert [p.tobytes() for p in pk0.polygons] == [p.tobytes() for p in pk1.polygons]
+    assert (pk0.width, pk0.top) == (pk1.width, pk1.top)
+
+
+def _repack(data: bytes, **changes) -> bytes:
+    """The archive `data` with some members replaced (None: removed)."""
+    with np.load(io.BytesIO(data), allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    for k, v in changes.items():
+        if v is None:
+            arrays.pop(k)
+        else:
+            arrays[k] = v
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    return buf.getvalue()
+
+
+def _meta(data: bytes, **changes) -> np.ndarray:
+    """The archive's meta member with dotted keys changed."""
+    with np.load(io.BytesIO(data), allow_pickle=False) as z:
+        meta = json.loads(z["meta"].tobytes())
+    for dotted, v in changes.items():
+        *path, last = dotted.split(".")
+        d = meta
+        for k in path:
+            d = d[k]
+        d[last] = v
+    return np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
+
+
+@pytest.fixture(scope="module")
+def sound():
+    _, state = built_state()
+    return checkpoint.encode(state, "r")
+
+
+@pytest.mark.parametrize("change, field", [
+    (lambda d: _repack(d, grain_vertex_offsets=np.array([0, 3], dtype=np.int64)), "grain_vertex_offsets"),
+    (lambda d: _repack(d, position=np.full((20, 2), np.nan)), "position"),
+    (lambda d: _repack(d, grain_mass=np.ones(20, dtype=np.int64)), "grain_mass"),
+    (lambda d: _repack(d, angle=np.zeros(19)), "angle"),
+    (lambda d: _repack(d, extra=np.zeros(3)), "extra"),
+    (lambda d: _repack(d, stage_d=None), "stage_d"),
+    (lambda d: _repack(d, grain_eps=np.array([object()] * 20, dtype=object)), "grain_eps"),
+    (lambda d: _repack(d, meta=_meta(d, format=1)), "format"),
+    (lambda d: _repack(d, meta=_meta(d, **{"rng.bit_generator": "MT19937"})), "rng.bit_generator"),
+    (lambda d: _repack(d, meta=_meta(d, **{"world.dt": -1.0})), "world.dt"),
+    (lambda d: _repack(d, meta=_meta(d, **{"scenario.packing.n_grains": -3})), "scenario"),
+    (lambda d: _repack(d, meta=_meta(d, next_stage=2)), "result.stages"),
+    (lambda d: _repack(d, meta=_meta(d, **{"world.next_gid": 3})), "world.next_gid"),
+    (lambda d: _repack(d, meta=np.frombuffer(b"\xff{", dtype=np.uint8)), "meta"),
+])
+def test_every_field_is_checked_on_load(tmp_path, sound, change, field):
+    """A doctored or damaged checkpoint: one line naming the file and the field; a member holding
+    Python objects (a pickle inside the archive) is refused, not unpickled."""
+    (tmp_path / checkpoint.NAME).write_bytes(change(sound))
+    with pytest.raises(ValueError) as err:
+        checkpoint.read(tmp_path)
+    text = str(err.value)
+    assert "\n" not in text and str(tmp_path / checkpoint.NAME) in text and f"'{field}'" in text, text
+
+
+class _Payload:
+    """What a doctored pickle does when it is loaded: here, leave a file."""
+
+    def __init__(self, marker):
+        self.marker = marker
+
+    def __reduce__(self):
+        return (Path.touch, (Path(self.marker),))
+
+
+def test_old_pickle_checkpoint_is_refused_not_loaded(tmp_path, capsys):
+    """A checkpoint.pkl (the old format; here one whose loading runs code) is never unpickled:
+    --resume says it is of the old unsafe format, in one line, and nothing runs."""
+    marker = tmp_path / "payload-ran"
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "run.json").write_text(json.dumps({"status": "interrupted", "scenario": tiny().as_toml_dict()}))
+    (out / "checkpoint.pkl").write_bytes(pickle.dumps(_Payload(marker)))
+    assert cli.main(["run", "--resume", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "old pickle format" in err and "checkpoint.pkl" in err
+    assert not marker.exists()
+    with pytest.raises(ValueError, match="old pickle format"):
+        checkpoint.read(out)
+    (out / "fault.pkl").write_bytes(pickle.dumps(_Payload(marker)))
+    with pytest.raises(ValueError, match="fault.pkl: a checkpoint in the old pickle format"):
+        checkpoint.read(out, checkpoint.FAULT_NAME)
+    assert not marker.exists()
+
+
+def test_checkpoint_does_not_import_the_oedometer():
+    """checkpoint.py and oedometer.py no longer import each other: the checkpoint module knows the
+    Oedometer by the attributes it reads; the Oedometer of a checkpoint is
+    Oedometer.from_checkpoint, and checkpoint.inspect only a deprecated alias of it."""
+    import ast
+    tree = ast.parse((ROOT / "granbreak" / "dem" / "checkpoint.py").read_text())
+    deprecated = {id(n) for f in tree.body if isinstance(f, ast.FunctionDef) and f.name == "inspect"
+                  for n in ast.walk(f)}
+    imported = [getattr(n, "module", None) or n.names[0].name for n in ast.walk(tree)
+                if isinstance(n, (ast.Import, ast.ImportFrom)) and id(n) not in deprecated]
+    assert not [m for m in imported if "oedometer" in m], imported
+    assert callable(Oedometer.from_checkpoint)
+    with pytest.warns(DeprecationWarning, match="Oedometer.from_checkpoint"):
+        with pytest.raises(ValueError, match="no checkpoint.npz"):
+            checkpoint.inspect(ROOT / "tests")
 
 
 KILLER = """
 import os, signal, sys
+from pathlib import Path
 from granbreak.dem import scenario
 from granbreak.dem import checkpoint, run_scenario
 stage, when = int(sys.argv[3]), sys.argv[4]
-real_write, real_atomic = checkpoint.write, checkpoint.atomic_write
+real_atomic = checkpoint.atomic_write
 
-def write(directory, state, name=checkpoint.NAME):
+def atomic(path, data):
+    if Path(path).name != checkpoint.NAME:
+        return real_atomic(path, data)
+    state = checkpoint.decode(data)
     if when == "during_write" and state["next_stage"] == stage + 1:
-        def half(path, data):                          # the temporary file written, not renamed
-            with open(str(path) + ".partial.tmp", "wb") as fh:
-                fh.write(data[: len(data) // 2])
-            os.kill(os.getpid(), signal.SIGKILL)
-        checkpoint.atomic_write = half
-    path = real_write(directory, state, name)
+        with open(str(path) + ".partial.tmp", "wb") as fh:   # the temporary file written, not renamed
+            fh.write(data[: len(data) // 2])
+        os.kill(os.getpid(), signal.SIGKILL)
+    real_atomic(path, data)
     if when == "after" and state["next_stage"] == stage + 1:
         os.kill(os.getpid(), signal.SIGKILL)
-    if when == "between_cycles" and state.get("partial") and state["next_stage"] == stage:
+    if when == "between_cycles" and state["partial"] and state["next_stage"] == stage:
         os.kill(os.getpid(), signal.SIGKILL)
-    return path
 
-checkpoint.write = write
+checkpoint.atomic_write = atomic
 if __name__ == "__main__":
     run_scenario(scenario.load(sys.argv[1]), sys.argv[2], progress=False)
 """
@@ -149,7 +301,6 @@ def test_killed_run_resumes_to_identical_csvs(tmp_path, uninterrupted, when, sta
     assert cli.main(["run", "--resume", str(out), "--quiet"]) == 0
     for name in ("ncl.csv", "psd.csv", "events.csv"):
         assert (out / name).read_bytes() == (uninterrupted / name).read_bytes(), name
-    import json
     info = json.loads((out / "run.json").read_text())
     assert info["status"] == "complete" and info["resumed_at"] == [done]
     rows = read_csv(out / "ncl.csv")
@@ -162,12 +313,12 @@ def test_killed_run_resumes_to_identical_csvs(tmp_path, uninterrupted, when, sta
             assert sum(len(b.data) for b in meshio.read(f).cells) == int(r["n_grains"])
 
 
-def test_killed_between_cycles_resumes_from_the_next_cycle(tmp_path, uninterrupted, no_figures):
+def test_killed_between_cycles_resumes_to_identical_csvs(tmp_path, uninterrupted, no_figures):
     """checkpoint_minutes = 0: a checkpoint after each breakage cycle but a stage's last. SIGKILL
-    right after stage 1's; --resume goes on with stage 1's second cycle (no second ramp). Up to
-    the kill the run is the uninterrupted one (stage 0's row and every event before the checkpoint
-    byte-identical: writing it does not touch the run); after it, a run of its own (the rebuilt
-    World starts its contacts afresh), complete, with every event counted once, area conserved."""
+    right after stage 1's; --resume goes on with stage 1's second cycle (no second ramp) and ends
+    with the uninterrupted run's CSVs, byte for byte: both runs rebuild their World at every cycle
+    boundary, whether a checkpoint is written there or not, so pymunk's contact warm start is the
+    same in both."""
     path = tmp_path / "s.toml"
     path.write_text(to_toml(tiny(output={"checkpoint_minutes": 0.0}).as_toml_dict()))
     (tmp_path / "killer.py").write_text(KILLER)
@@ -179,13 +330,11 @@ def test_killed_between_cycles_resumes_from_the_next_cycle(tmp_path, uninterrupt
     assert state["next_stage"] == 1 and state["partial"]["cycle"] == 1
     before = len(state["result"].events)
     assert cli.main(["run", "--resume", str(out), "--quiet"]) == 0
-    got, whole = read_csv(out / "events.csv"), read_csv(uninterrupted / "events.csv")
-    assert before > 0 and got[:before] == whole[:before]
-    assert {e["stage"] for e in got[:before]} >= {"1"}                  # stage 1 had broken grains
-    rows, ref = read_csv(out / "ncl.csv"), read_csv(uninterrupted / "ncl.csv")
-    assert len(rows) == 3 and rows[0] == ref[0]
-    assert int(rows[1]["n_events"]) >= state["partial"]["n_events"] > 0
-    import json
+    for name in ("ncl.csv", "psd.csv", "events.csv"):
+        assert (out / name).read_bytes() == (uninterrupted / name).read_bytes(), name
+    got, rows = read_csv(out / "events.csv"), read_csv(out / "ncl.csv")
+    assert before > 0 and {e["stage"] for e in got[:before]} >= {"1"}     # stage 1 had broken grains
+    assert int(rows[1]["n_events"]) > state["partial"]["n_events"] > 0    # and broke more after it
     info = json.loads((out / "run.json").read_text())
     assert info["status"] == "complete" and info["resumed_at"] == [1]
     assert info["n_parents"] == len(got) == sum(int(r["n_events"]) for r in rows)

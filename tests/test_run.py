@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from granbreak.dem import scenario
-from granbreak.dem import Oedometer, run_scenario
+from granbreak.dem import Oedometer, checkpoint, run_scenario
 from granbreak.dem import faults
 from granbreak.dem.faults import DEMFault
 
@@ -139,8 +139,10 @@ def test_fault_stops_the_run_status_failed_state_written(tmp_path, capsys):
     info = json.loads((tmp_path / "o" / "run.json").read_text())
     assert info["status"] == "failed" and info["fault"]["stage"] == 0
     assert info["fault"]["step"] > 0 and "overlap" in info["fault"]["what"]
-    assert (tmp_path / "o" / "fault.pkl").stat().st_size > 0
-    assert (tmp_path / "o" / "fault.png").stat().st_size > 0
+    assert "fault.npz" in err and (tmp_path / "o" / "fault.png").stat().st_size > 0
+    fault = checkpoint.read(tmp_path / "o", checkpoint.FAULT_NAME)        # the failing state, checked
+    assert fault["kind"] == "fault" and fault["run_id"] == info["run_id"] != ""
+    assert len(fault["grains"]) >= sc.packing.n_grains and fault["next_stage"] == 0
     assert read_csv(tmp_path / "o" / "ncl.csv") == []       # no stage was completed
 
 
@@ -264,11 +266,13 @@ def alive(pid):
         return False
 
 
-@pytest.mark.parametrize("after", [0, 1])
-def test_sigint_ends_cleanly_interrupted_exit_130(tmp_path, after):
-    """Ctrl-C before the first stage ends (after = 0: the real model on a 2-worker CheckPool) or
-    after one (the stand-in model): one line, exit 130, run.json "interrupted", the CSVs valid
-    with the completed stages, the pool's workers gone."""
+@pytest.mark.parametrize("sig, after", [(signal.SIGINT, 0), (signal.SIGINT, 1), (signal.SIGTERM, 0)])
+def test_sigint_or_sigterm_ends_cleanly_interrupted(tmp_path, sig, after):
+    """Ctrl-C or SIGTERM (what timeout, systemd and batch schedulers send) before the first stage
+    ends (after = 0: the real model on a 2-worker CheckPool) or after one (the stand-in model):
+    one line, exit 130 (SIGINT) or 143 (SIGTERM), run.json "interrupted" and naming the signal,
+    the CSVs valid with the completed stages, the pool's workers gone, the run resumable."""
+    from granbreak.dem.run import resumable
     out = tmp_path / "o"
     pooled = after == 0
     sc = tiny(loading={"n_stages": 6, "sigma_max": 1e8}, model={"workers": 2 if pooled else 1},
@@ -277,16 +281,17 @@ def test_sigint_ends_cleanly_interrupted_exit_130(tmp_path, after):
     try:
         assert wait_for(lambda: stages_done(out) >= after and (not pooled or len(children(p.pid)) >= 2))
         workers = children(p.pid)
-        p.send_signal(signal.SIGINT)
+        p.send_signal(sig)
         _, err = p.communicate(timeout=120)
     finally:
         if p.poll() is None:
             p.kill()
-    assert p.returncode == 130, err
+    assert p.returncode == (130 if sig == signal.SIGINT else 143), err
     assert "Traceback" not in err and err.strip().splitlines()[-1].startswith("granbreak: interrupted")
     assert len([ln for ln in err.splitlines() if ln.startswith("granbreak:")]) == 1
     info = json.loads((out / "run.json").read_text())
-    assert info["status"] == "interrupted" and "SIGINT" in info["interrupted"]
+    assert info["status"] == "interrupted" and sig.name in info["interrupted"]
+    assert resumable(out).as_toml_dict() == sc.as_toml_dict()
     rows = read_csv(out / "ncl.csv")
     assert len(rows) == info["n_stages_done"] >= after
     assert [int(r["stage"]) for r in rows] == list(range(len(rows)))
@@ -346,3 +351,82 @@ def test_escape_case_no_silent_escape_fragments_below_dt_floor_reported(tmp_path
     info = json.loads((tmp_path / "run.json").read_text())
     assert info["status"] == "complete" and res.escaped == 0 == info["escaped"]
     assert info["n_below_dt_floor"][-1] > 0 and res.stages[-1].n_below_dt_floor > 0
+
+
+# --- failed breakage checks, relaxations that never settle ----------------------------------------
+def failing_factory(every: int, error=ValueError):
+    """The stand-in model, failing with `error` on every `every`-th check."""
+    def factory(material, criterion, **resolution):
+        from fake_model import FakeBreakageModel
+
+        class Failing(FakeBreakageModel):
+            def check(self, vertices, contacts, eps=None, pose=None):
+                self.calls += 1
+                if self.calls % every == 0:
+                    raise error("Allocation failed (probably too large)." if error is MemoryError else "no")
+                self.calls -= 1
+                out = super().check(vertices, contacts, eps, pose)
+                return out
+        return Failing(material, criterion)
+    sys.path.insert(0, str(TESTS))
+    return factory
+
+
+def one_granbreak_line(err: str) -> bool:
+    """The command's own message is one line, the last (the run's progress lines come before)."""
+    lines = err.strip().splitlines()
+    return [ln for ln in lines if ln.startswith("granbreak:")] == lines[-1:]
+
+
+def cli_in_process(monkeypatch, tmp_path, sc, factory):
+    """`granbreak run` of scenario sc with the breakage model `factory`: (exit code, stdout, stderr)."""
+    from granbreak import cli
+    import granbreak.dem.run as run_mod
+    path = tmp_path / "s.toml"
+    path.write_text(to_toml(sc.as_toml_dict()))
+    monkeypatch.setattr(run_mod, "write_figures", lambda *a, **k: None)
+    monkeypatch.setattr(run_mod, "Oedometer", lambda s, model_factory=None, **kw: Oedometer(
+        s, model_factory=factory, **kw))
+    return cli.main(["run", str(path), "--out", str(tmp_path / "o"), "--quiet"])
+
+
+def test_checks_failing_for_want_of_memory_fail_the_run(tmp_path, monkeypatch, capsys):
+    """Every check a MemoryError (what [model] elements = 1000000 gave): the run stops after the
+    first cycle, "failed", exit 1, one line saying how many checks of how many failed."""
+    code = cli_in_process(monkeypatch, tmp_path, tiny(), failing_factory(1, MemoryError))
+    err = capsys.readouterr().err
+    assert code == 1 and "Traceback" not in err and one_granbreak_line(err), err
+    info = json.loads((tmp_path / "o" / "run.json").read_text())
+    fail = info["check_failure"]
+    assert info["status"] == "failed" and fail["stage"] == 0
+    assert fail["check_errors"] == fail["n_checks"] > 0 and "MemoryError" in fail["what"]
+    assert f"{fail['check_errors']} of {fail['n_checks']} checks failed" in err and "memory" in err
+    assert read_csv(tmp_path / "o" / "ncl.csv") == []
+
+
+def test_checks_failing_past_the_share_fail_the_run(tmp_path, monkeypatch, capsys):
+    """One check in three failing (ValueError): past faults.CHECK_ERROR_SHARE_MAX (1 %) at the first
+    stage end, so the run is "failed", exit 1; the rule itself at its bound."""
+    code = cli_in_process(monkeypatch, tmp_path, tiny(), failing_factory(3))
+    err = capsys.readouterr().err
+    assert code == 1 and one_granbreak_line(err), err
+    info = json.loads((tmp_path / "o" / "run.json").read_text())
+    fail = info["check_failure"]
+    assert info["status"] == "failed" and info["check_error_share_max"] == faults.CHECK_ERROR_SHARE_MAX == 0.01
+    assert fail["check_errors"] == fail["n_checks"] // 3 > 0 and "more than 1 %" in fail["what"]
+    assert faults.failed_checks(1, 100) is None and faults.failed_checks(2, 100) is not None
+    assert faults.failed_checks(0, 0) is None and faults.failed_checks(1, 1000, "MemoryError: x") is not None
+
+
+def test_summary_line_says_failed_checks_and_unsettled_relaxations(tmp_path, monkeypatch, capsys):
+    """A run whose relaxations all end at max_steps (tolerance 1e-30): run.json counts them per
+    stage and the summary says so; the summary line says how many checks failed of how many."""
+    sc = tiny(relax={"tolerance": 1e-30, "min_steps": 100, "max_steps": 200})
+    assert cli_in_process(monkeypatch, tmp_path, sc, fake_factory) == 0
+    out = capsys.readouterr().out
+    info = json.loads((tmp_path / "o" / "run.json").read_text())
+    assert info["status"] == "complete" and info["unrelaxed_stages"] == [0, 1, 2]
+    assert info["unrelaxed"] == info["relaxations"] and min(info["relaxations"]) >= 1
+    assert f"0 of {info['n_checks']} checks failed" in out and info["n_checks"] > 0
+    assert (f"NOT RELAXED: {sum(info['unrelaxed'])} of {sum(info['relaxations'])} relaxations of "
+            f"stage(s) [0, 1, 2] ended at [relax] max_steps = 200") in out

@@ -155,3 +155,14 @@ def test_memory_estimate_against_the_machine(monkeypatch):
                                          r"check process\(es\): 0\.171 GB\), more than this machine's 0\.1 GB"):
         sc.replace(model={"elements": 1024})                                     # 172 MB
     assert scenario.machine_memory() == 10 ** 8
+
+
+def test_workers_beyond_the_cores_are_capped(monkeypatch):
+    """[model] workers = 100000 starts one process per core at most: the model factory is given the
+    core count, and the run says so in one line."""
+    from granbreak.dem import Oedometer
+    seen, said = {}, []
+    sc = scenario.load("oedometer_small").replace(model={"workers": 100000})
+    Oedometer(sc, model_factory=lambda m, c, **res: seen.update(res), progress=False, log=said.append)
+    assert seen["workers"] == scenario.cores() >= 1
+    assert said == [f"[model] workers = 100000 capped at the {scenario.cores()} cores of this machine"]

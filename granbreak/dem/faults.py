@@ -1,5 +1,8 @@
 """DEM fault detectors: a run that has gone wrong stops at once, saying where and what.
 
+Also the rule for failed breakage checks (`failed_checks`, `CheckFailure`): a run whose model
+fails on too many grains stops as "failed" too.
+
 Each detector is a plain function over arrays of the present state (internal units), returning
 None when the state is sound or a sentence saying what is wrong. The oedometer calls them while
 it steps (every `relax.check_every` steps) and at each cycle's end, and raises `DEMFault` with the
@@ -12,6 +15,37 @@ import math
 
 import numpy as np
 import shapely
+
+
+# A failed breakage check leaves its grain unbroken for that cycle (the run goes on, counting it in
+# run.json check_errors, its loads in cases.json). Up to 1 % of the checks missed can change a
+# run's breakage counts by about that share, below the model's own 2 % resolution error on the
+# load factor (docs/method.md); past it the run is not the scenario's and stops as "failed". A check
+# that failed for want of memory stops the run at once: every later check would fail the same way.
+CHECK_ERROR_SHARE_MAX = 0.01
+
+
+class CheckFailure(RuntimeError):
+    """Breakage checks failed past CHECK_ERROR_SHARE_MAX of the run's checks, or for want of
+    memory: stage, check_errors of n_checks, and what (`what`)."""
+
+    def __init__(self, stage: int, check_errors: int, n_checks: int, what: str):
+        self.stage, self.check_errors, self.n_checks, self.what = int(stage), int(check_errors), int(n_checks), what
+        super().__init__(f"breakage checks failed at stage {stage}: {what}")
+
+
+def failed_checks(check_errors: int, n_checks: int, memory_error: str | None = None,
+                  memory_only: bool = False) -> str | None:
+    """None while the run's failed checks are within bounds, else a sentence saying why not: a
+    check failed for want of memory (memory_error, its text), or (unless memory_only) more than
+    CHECK_ERROR_SHARE_MAX of the n_checks checks failed."""
+    if memory_error:
+        return (f"{check_errors} of {n_checks} checks failed, for want of memory ({memory_error}); "
+                f"lower [model] elements or grid, or workers")
+    if not memory_only and check_errors > CHECK_ERROR_SHARE_MAX * n_checks:
+        return (f"{check_errors} of {n_checks} checks failed, more than "
+                f"{100 * CHECK_ERROR_SHARE_MAX:g} % (their grains and loads are in cases.json)")
+    return None
 
 
 class DEMFault(RuntimeError):

@@ -7,11 +7,10 @@ cycle limit), then record the void ratio and the PSD.
 """
 from __future__ import annotations
 
-import functools
 import math
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 
 import numpy as np
 
@@ -19,9 +18,13 @@ from granbreak import replacement
 from granbreak.geometry import area_diameter
 from granbreak.records import Material
 from granbreak.dem import checkpoint, faults
+from granbreak.dem import scenario as scn
 from granbreak.dem.packing import Packing, auto_width, deposit, grain_shapes
 from granbreak.dem.crushing import Crusher
+from granbreak.dem.results import RunResult, StageRecord
 from granbreak.dem.world import Units, World
+
+__all__ = ["Oedometer", "RunResult", "StageRecord", "make_material", "default_model_factory"]
 
 
 def make_material(sc) -> Material:
@@ -52,44 +55,35 @@ def default_model_factory(material, criterion, workers=1, **resolution):
     return BreakageModel(material, criterion=criterion, **resolution)
 
 
-@dataclass
-class StageRecord:
-    stage: int
-    sigma_v: float              # Pa
-    void_ratio: float
-    n_grains: int
-    n_events: int               # breakages during this stage
-    d: np.ndarray               # grain diameters [m]
-    area: np.ndarray            # grain areas [m²]
-    steps: int
-    balanced: bool = True       # False: the stage hit max_cycles with grains still breaking
-    n_below_dt_floor: int = 0   # grains smaller than the diameter the time step is set for,
-                                # not made as heavy as that diameter by density scaling
+class _WatchedModel:
+    """The breakage hook as the Crusher sees it, counting the checks that failed for want of
+    memory: the Crusher counts every failed check and goes on (run.json check_errors), but a
+    MemoryError says the run cannot do what it was asked, and the Oedometer stops it."""
 
+    def __init__(self, model):
+        self.model = model
+        self.memory_errors = 0
+        self.memory_error = ""
 
-@dataclass
-class RunResult:
-    """What a run produced: stages, events, conservation figures, snapshots, packing used."""
+    def _watch(self, call, *args, **kwargs):
+        try:
+            return call(*args, **kwargs)
+        except MemoryError as err:
+            self.memory_errors += 1
+            self.memory_error = self.memory_error or f"MemoryError: {err}"
+            raise
 
-    stages: list = field(default_factory=list)
-    events: list = field(default_factory=list)        # dicts with the events.csv columns
-    conservation: dict = field(default_factory=dict)
-    snapshots: list = field(default_factory=list)     # (stage, sigma, polygons [m], gens, W, H)
-    n_initial: int = 0
-    n_fragments: int = 0
-    n_parents: int = 0
-    escaped: int = 0
-    check_errors: int = 0       # breakage checks the model could not complete
-    rejected_fragments: int = 0  # breakages whose fragments were invalid (not replaced)
-    cases: list = field(default_factory=list)        # reproducers of rejected breakages and failed checks
-    n_checks: int = 0           # grains handed to the model
-    n_screened: int = 0         # grains skipped by the screen
-    model_time: float = 0.0     # wall time inside the breakage model [s]
-    peak_ke_ratio: float = 0.0  # largest 2 KE / (M σ/ρ) while relaxing after replacements
-    width: float = 0.0          # m
-    packing: Packing | None = None
-    wall_time: float = 0.0
-    resumed_at: list = field(default_factory=list)    # stages a resumed run started from
+    def check(self, *args, **kwargs):
+        return self._watch(self.model.check, *args, **kwargs)
+
+    def check_many(self, *args, **kwargs):
+        return self._watch(self.model.check_many, *args, **kwargs)
+
+    def close(self):
+        return self.model.close()
+
+    def __getattr__(self, name):
+        return getattr(self.model, name)
 
 
 class Oedometer:
@@ -111,15 +105,22 @@ class Oedometer:
         self.units = Units(length=p.d_large, stress=scenario.loading.sigma_min, thickness=m.thickness)
         self.material = make_material(scenario)
         self.breakage = scenario.breakage.enabled
-        self.model = None
-        if self.breakage:
-            factory = model_factory or default_model_factory
-            self.model = factory(self.material, scenario.breakage.criterion,
-                                 **asdict(scenario.model))
-        self.rng = np.random.default_rng(self.material.seed)
-        self.packing = packing
         self.progress = scenario.output.progress if progress is None else progress
         self.log = log or (lambda s: print(s, file=sys.stderr))
+        self.model = None
+        resolution = asdict(scenario.model)
+        if resolution["workers"] > scn.cores():             # never more processes than cores
+            if self.breakage:
+                self.log(f"[model] workers = {resolution['workers']} capped at the {scn.cores()} "
+                         f"cores of this machine")
+            resolution["workers"] = scn.cores()
+        self.workers = resolution["workers"]
+        if self.breakage:
+            factory = model_factory or default_model_factory
+            model = factory(self.material, scenario.breakage.criterion, **resolution)
+            self.model = None if model is None else _WatchedModel(model)
+        self.rng = np.random.default_rng(self.material.seed)
+        self.packing = packing
         self.crusher = None
         self.result = RunResult()
         self.d_floor = max(0.2 * p.d_small, m.d_min) / self.units.length
@@ -127,6 +128,7 @@ class Oedometer:
         self.stage_hooks: list = []     # f(oedometer, StageRecord) at each stage end (VTK files)
         self.stage = -1                            # the stage being run (fault messages)
         self._ke_watch = faults.KineticWatch(scenario.faults.ke_ratio_max)
+        self.n_relaxations = self.n_unrelaxed = 0      # the present stage's (StageRecord)
         if self.breakage:
             self.crusher = Crusher(self.model, self.material, self.units, scenario.breakage,
                                    scenario.relax.average_steps, self.rng, self.result, self.log)
@@ -219,6 +221,7 @@ class Oedometer:
         w = self.world
         done = 0
         self._ke_watch.reset()
+        self.n_relaxations += 1
         while done < rx.max_steps:
             w.step(rx.check_every, sigma_int)
             done += rx.check_every
@@ -228,6 +231,8 @@ class Oedometer:
                 self.result.peak_ke_ratio = max(self.result.peak_ke_ratio, ratio)
             if done >= rx.min_steps and self.imbalance(sigma_int) < rx.tolerance:
                 break
+        else:                                   # max_steps, the tolerance not met (StageRecord)
+            self.n_unrelaxed += 1
         return done
 
     # --- faults -------------------------------------------------------------------------------
@@ -271,7 +276,8 @@ class Oedometer:
         below = int(np.count_nonzero(d / self.units.length < floor))
         return StageRecord(stage=stage, sigma_v=sigma_v, void_ratio=float(e),
                            n_grains=len(w.grains), n_events=n_events, d=d, area=area, steps=steps,
-                           balanced=balanced, n_below_dt_floor=below)
+                           balanced=balanced, n_below_dt_floor=below,
+                           n_relaxations=self.n_relaxations, n_unrelaxed=self.n_unrelaxed)
 
     def snapshot(self, stage, sigma_v):
         polys, gens = self.world.world_polygons()
@@ -287,12 +293,14 @@ class Oedometer:
     def run(self, on_stage=None, resume: dict | None = None, on_cycle=None) -> RunResult:
         """Run the stages; returns the RunResult.
 
-        At each stage end the World is rebuilt from its checkpoint state (see
-        granbreak.dem.checkpoint) and on_stage(self, state) is called with that state (the
-        caller writes the records and the checkpoint). After each breakage cycle that is not a
-        stage's last, on_cycle(self, capture) may call capture() for the state between cycles (a
-        mid-stage checkpoint; the World goes on as it is). resume: a checkpoint state to continue
-        from instead of building a new packing. A fault raises faults.DEMFault; the model's
+        Wherever a checkpoint may be written — at each stage end, and after each breakage cycle
+        that is not a stage's last — the state is captured (granbreak.dem.checkpoint.capture)
+        and the World rebuilt from it, so that a run resumed from that state steps what this one
+        steps. Then on_stage(self, state) (at a stage end) or on_cycle(self, state) (between
+        two cycles) is called with that state: the caller writes the records and, when it
+        chooses, the checkpoint. resume: a checkpoint state to continue from instead of building
+        a new packing. A DEM fault raises faults.DEMFault, failed breakage checks past
+        faults.CHECK_ERROR_SHARE_MAX (or any for want of memory) faults.CheckFailure; the model's
         worker processes are closed however the run ends.
         """
         try:
@@ -300,6 +308,22 @@ class Oedometer:
         finally:
             if self.model is not None:                   # a pool's workers are done
                 self.model.close()
+
+    def _say(self, msg: str):
+        from tqdm import tqdm
+        (tqdm.write(msg, file=sys.stderr) if self.progress else self.log(msg))
+
+    def _check_failures(self, stage: int, memory_only: bool = False):
+        """Raise faults.CheckFailure when a check failed for want of memory, or (memory_only
+        False: at a stage end) when more than CHECK_ERROR_SHARE_MAX of the run's checks failed."""
+        if self.model is None:
+            return
+        res = self.result
+        what = faults.failed_checks(res.check_errors, res.n_checks,
+                                    self.model.memory_error if self.model.memory_errors else None,
+                                    memory_only=memory_only)
+        if what is not None:
+            raise faults.CheckFailure(stage, res.check_errors, res.n_checks, what)
 
     def _run(self, on_stage, resume, on_cycle=None) -> RunResult:
         from tqdm import tqdm
@@ -331,6 +355,7 @@ class Oedometer:
                 sigma_int = sigma_v / self.units.stress
                 if partial is None:
                     start, n_events, first_cycle = self.world.steps, 0, 0
+                    self.n_relaxations = self.n_unrelaxed = 0
                     self.set_stage_dt(sigma_int)
                     nr = ld.ramp_steps
                     for k in range(1, nr + 1):
@@ -340,11 +365,13 @@ class Oedometer:
                     self.relax(sigma_int)
                 else:                                    # ramped, relaxed and partly crushed already
                     start, n_events, first_cycle = partial["start"], partial["n_events"], partial["cycle"]
+                    self.n_relaxations, self.n_unrelaxed = partial["n_relaxations"], partial["n_unrelaxed"]
                     partial = None
                 balanced = True
                 cycles = bk.max_cycles if self.breakage else 0
                 for cycle in range(first_cycle, cycles):
                     nb = self.crusher.cycle(self.world, stage, sigma_int, screen=cycle > 0)
+                    self._check_failures(stage, memory_only=True)
                     if nb == 0:
                         break
                     n_events += nb
@@ -353,18 +380,25 @@ class Oedometer:
                     self.relax(sigma_int, after_breakage=True)
                     self.watch_overlap()
                     e = self.world.void_ratio()
-                    msg = (f"step {self.world.steps:8d}  stage {stage}  sigma_v {sigma_v:.3e} Pa  "
-                           f"cycle {cycle}  broken {nb:4d}  grains {len(self.world.grains):5d}  "
-                           f"e {e:.4f}")
-                    (tqdm.write(msg, file=sys.stderr) if self.progress else self.log(msg))
-                    if on_cycle is not None and cycle + 1 < cycles:
-                        on_cycle(self, functools.partial(
-                            checkpoint.capture, self, stage, float(sigma_prev), broken_total,
-                            dict(cycle=cycle + 1, start=start, n_events=n_events)))
+                    self._say(f"step {self.world.steps:8d}  stage {stage}  sigma_v {sigma_v:.3e} Pa  "
+                              f"cycle {cycle}  broken {nb:4d}  grains {len(self.world.grains):5d}  "
+                              f"e {e:.4f}")
+                    if cycle + 1 < cycles:
+                        # a cycle boundary: the run continues from its checkpoint state, as a run
+                        # resumed from it would (the state is captured whether written or not)
+                        self.result.wall_time = wall0 + time.perf_counter() - t0
+                        state = checkpoint.capture(
+                            self, stage, float(sigma_prev), broken_total,
+                            dict(cycle=cycle + 1, start=start, n_events=n_events,
+                                 n_relaxations=self.n_relaxations, n_unrelaxed=self.n_unrelaxed))
+                        self.world = checkpoint.rebuild(self, state)
+                        if on_cycle is not None:
+                            on_cycle(self, state)
                 else:
                     # every cycle broke grains: the stage ends with grains still breaking
                     balanced = cycles == 0
                 self.watch_overlap()
+                self._check_failures(stage)
                 rec = self.record(stage, float(sigma_v), n_events, self.world.steps - start, balanced)
                 self.result.stages.append(rec)
                 for hook in self.stage_hooks:
@@ -376,9 +410,12 @@ class Oedometer:
                                     f"broken={broken_total}" + ("" if balanced else " UNBALANCED"))
                 bar.update(1)
                 if not balanced:
-                    msg = (f"stage {stage} (sigma_v {sigma_v:.3e} Pa) ended at max_cycles = "
-                           f"{cycles} with grains still breaking: recorded as not balanced")
-                    (tqdm.write(msg, file=sys.stderr) if self.progress else self.log(msg))
+                    self._say(f"stage {stage} (sigma_v {sigma_v:.3e} Pa) ended at max_cycles = "
+                              f"{cycles} with grains still breaking: recorded as not balanced")
+                if rec.n_unrelaxed:
+                    self._say(f"stage {stage} (sigma_v {sigma_v:.3e} Pa): {rec.n_unrelaxed} of "
+                              f"{rec.n_relaxations} relaxations ended at [relax] max_steps = "
+                              f"{self.sc.relax.max_steps} above the tolerance")
                 sigma_prev = sigma_v
                 self.result.wall_time = wall0 + time.perf_counter() - t0
                 self._conservation()
@@ -393,6 +430,21 @@ class Oedometer:
         self.result.wall_time = wall0 + time.perf_counter() - t0
         self._conservation()
         return self.result
+
+    @classmethod
+    def from_checkpoint(cls, directory, name: str = checkpoint.NAME, **sections):
+        """(Oedometer, state): the world a run left in `directory` (its checkpoint, or with
+        name = checkpoint.FAULT_NAME the failing state of a fault), without a breakage model,
+        to look at or step (sections: scenario tables to change first, as Scenario.replace
+        takes them). ValueError when there is none, or it is not sound."""
+        state = checkpoint.read(directory, name)
+        if state is None:
+            raise ValueError(f"{directory}: no {name} (has the run completed a stage?)")
+        sc = scn.validate(state["scenario"], state["source"])
+        oed = cls(sc.replace(**sections) if sections else sc, progress=False,
+                  model_factory=lambda *a, **k: None)
+        checkpoint.restore(oed, state)
+        return oed, state
 
     def _conservation(self):
         area_now = math.fsum(replacement.polygon_mass_properties(g.vertices)[0]

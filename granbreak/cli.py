@@ -110,8 +110,8 @@ def _sweep(ns) -> int:
     from granbreak.dem import sweep
     rows = sweep.run_sweep(ns.sweep, out=ns.out, scheduler=ns.scheduler, workers=ns.workers,
                            progress=not ns.quiet)
-    failed = [r for r in rows if r["status"] != "completed"]
-    print(f"{len(rows)} runs, {len(rows) - len(failed)} completed, {len(failed)} failed; "
+    failed = [r for r in rows if r["status"] != "complete"]
+    print(f"{len(rows)} runs, {len(rows) - len(failed)} complete, {len(failed)} failed; "
           f"summary in {sweep.out_dir(ns.sweep, ns.out) / 'summary.csv'}")
     return 1 if failed else 0
 

@@ -88,13 +88,54 @@ def test_failed_run_is_a_row(tmp_path):
     assert back["status"] == "failed" and "n_grains" in back["error"]
 
 
+def test_old_completed_status_is_read_as_complete(tmp_path):
+    """A sweep.json of an earlier granbreak says "completed": the run counts as complete (skipped,
+    its row says "complete"); any other word, or another scenario, reruns it."""
+    path = write_sweep(tmp_path, '"material.b" = [0.5]\n')
+    run = sweep.load_sweep(path).runs[0]
+    folder = tmp_path / "out" / run.name
+    folder.mkdir(parents=True)
+    for status, digest, done in (("completed", run.digest, True), ("complete", run.digest, True),
+                                 ("failed", run.digest, False), ("completed", "other", False)):
+        (folder / "sweep.json").write_text(json.dumps({"row": {"status": status, "final_void_ratio": 0.4},
+                                                       "digest": digest}))
+        row = sweep._done(run, folder)
+        assert (row is not None) == done and (row is None or row["status"] == "complete")
+
+
+def test_scheduler_security_is_handed_to_dask(tmp_path, monkeypatch):
+    """run_sweep(security=...) connects to the scheduler with it (Dask's TLS for a shared
+    cluster, docs/sweeps.md): the Client gets the Security object as given."""
+    seen = {}
+
+    class Stop(Exception):
+        pass
+
+    class FakeClient:
+        def __init__(self, address, timeout=None, security=None):
+            seen.update(address=address, security=security)
+            raise Stop
+    fake = type("distributed", (), {"Client": FakeClient, "LocalCluster": None, "as_completed": None})
+    monkeypatch.setattr(sweep, "_distributed", lambda: fake)
+    marker = object()
+    path = write_sweep(tmp_path, '"material.b" = [0.5]\n')
+    with pytest.raises(Stop):
+        sweep.run_sweep(path, out=tmp_path / "out", scheduler="tls://head:8786", security=marker,
+                        progress=False)
+    assert seen == {"address": "tls://head:8786", "security": marker}
+    text = (ROOT / "docs" / "sweeps.md").read_text()
+    for needed in ("pickle", "trusted", "distributed.security.Security", "--tls-ca-file", "--tls-cert",
+                   "--tls-key", "require-encryption", "tls://"):
+        assert needed in text, needed
+
+
 def _check_rows(out: Path, rows, keys):
     table = list(csv.DictReader(open(out / "summary.csv")))
     assert [r["run"] for r in table] == [r["run"] for r in rows]
     assert list(table[0])[:1 + len(keys)] == ["run", *keys]
     for r in table:
         info = json.loads((out / r["run"] / "run.json").read_text())
-        assert r["status"] == "completed"
+        assert r["status"] == "complete" == info["status"]          # one vocabulary
         assert float(r["final_void_ratio"]) == info["final_void_ratio"]
         assert int(r["events"]) == info["n_parents"]
         assert int(r["final_grains"]) == info["n_final"]
@@ -122,7 +163,7 @@ def test_local_cluster_two_runs_and_rerun_skips(tmp_path):
     t0 = time.perf_counter()
     again = sweep.run_sweep(path, out=out, workers=2, log=lines.append)
     assert time.perf_counter() - t0 < 5                      # no cluster started, no run
-    assert lines == ["sweep: 2/2 runs already completed, skipped"]
+    assert lines == ["sweep: 2/2 runs already complete, skipped"]
     assert [(out / r["run"] / "sweep.json").stat().st_mtime_ns for r in rows] == stamp
     assert [r["final_void_ratio"] for r in again] == [r["final_void_ratio"] for r in rows]
 
@@ -160,3 +201,10 @@ def test_scheduler_and_worker_on_loopback(tmp_path):
                 p.wait(timeout=10)
             except subprocess.TimeoutExpired:
                 p.kill()
+
+
+def test_latin1_sweep_file_names_the_file(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_bytes('scenario = "oedometer_small"\n# à\n'.encode("latin-1"))
+    with pytest.raises(ValueError, match=rf"{path}: not UTF-8"):
+        sweep.load_sweep(path)

@@ -12,9 +12,16 @@ A sweep file names a scenario, keys set for every run and keys varied over a gri
 Keys are "section.key" of the scenario schema (granbreak.dem.scenario.SCHEMA); every combination is
 validated before any run starts. Each run writes the usual outputs (granbreak.dem.run_scenario)
 into DIR/<run>/ and a DIR/<run>/sweep.json with its summary row; a re-run skips the runs whose
-sweep.json says completed for the same scenario. DIR/summary.csv has one row per run, failed runs
-included (status "failed" and the error), DIR/ncl_overlay.png and DIR/psd_overlay.png compare
-them.
+sweep.json says complete for the same scenario (a run's folder is the sweep's: a run that is
+not skipped replaces what is there, `overwrite=True`). DIR/summary.csv has one row per run, failed
+runs included (status "failed" and the error), DIR/ncl_overlay.png and DIR/psd_overlay.png compare
+them. The status words are run.json's ("complete", "failed"); a sweep.json of an earlier granbreak
+says "completed", which is read as "complete".
+
+Dask moves tasks and results between the client, the scheduler and the workers as pickles, and
+unpickling runs code: whoever can talk to the scheduler can run code on the workers and the
+client. A scheduler is trusted code; on a shared network use Dask's TLS (`security=`, a
+distributed.security.Security, or the `distributed.comm.tls` configuration; docs/sweeps.md).
 
 Each run is one task on one core: [model] workers is set to 1 unless [set] gives it (Dask's
 worker processes are daemonic and cannot start a CheckPool's processes). A script that calls
@@ -116,7 +123,7 @@ def load_sweep(path: str | Path) -> Sweep:
     if not path.is_file():
         raise ValueError(f"sweep file {str(path)!r} does not exist.")
     try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+        raw = tomllib.loads(scn.read_text(path))
     except tomllib.TOMLDecodeError as err:
         raise ValueError(f"{path}: not valid TOML: {err}") from None
     for k in raw:
@@ -164,15 +171,16 @@ def run_one(raw: dict, out: str, values: dict, digest: str) -> dict:
     """One run of a sweep (a Dask task): run_scenario into `out`, its summary row back.
 
     Any error becomes a row with status "failed" and the error text; the row is also written to
-    out/sweep.json so that a re-run skips completed runs."""
+    out/sweep.json so that a re-run skips complete runs. The folder is the sweep's: what an
+    earlier, failed or stopped, run left there is replaced (overwrite=True)."""
     t0 = time.perf_counter()
     row = dict(values)
     out_path = Path(out)
     try:
         from granbreak.dem import run_scenario
         sc = scn.validate(raw, f"<sweep run {out_path.name}>")
-        res, sm, _, _ = run_scenario(sc, out_path, progress=False)
-        row.update(status="completed", final_void_ratio=sm["final_void_ratio"],
+        res, sm, _, _ = run_scenario(sc, out_path, progress=False, overwrite=True)
+        row.update(status="complete", final_void_ratio=sm["final_void_ratio"],
                    ncl_slope_past_yield=sm["ncl_slope_past_yield"],
                    fractal_dimension=sm["fractal_dimension"], events=res.n_parents,
                    final_grains=res.stages[-1].n_grains, error="")
@@ -185,6 +193,12 @@ def run_one(raw: dict, out: str, values: dict, digest: str) -> dict:
     return row
 
 
+def old_status(status):
+    """A status as this granbreak says it (run.json's words): the "completed" of a sweep.json or
+    summary.csv of an earlier granbreak is "complete"."""
+    return "complete" if status == "completed" else status
+
+
 def _jsonable(row: dict) -> dict:
     return {k: (v if not isinstance(v, float) or math.isfinite(v) else repr(v)) for k, v in row.items()}
 
@@ -194,9 +208,9 @@ def _done(run: Run, folder: Path) -> dict | None:
         info = json.loads((folder / "sweep.json").read_text())
     except (OSError, ValueError):
         return None
-    if info.get("digest") != run.digest or info.get("row", {}).get("status") != "completed":
+    if info.get("digest") != run.digest or old_status(info.get("row", {}).get("status")) != "complete":
         return None
-    row = info["row"]
+    row = dict(info["row"], status="complete")
     return {k: (float(v) if isinstance(v, str) and v in ("nan", "inf", "-inf") else v)
             for k, v in row.items()}
 
@@ -215,10 +229,10 @@ def _distributed():
     return distributed
 
 
-def _client(scheduler, workers, n_tasks):
+def _client(scheduler, workers, n_tasks, security=None):
     Client, LocalCluster = _distributed().Client, _distributed().LocalCluster
     if scheduler:
-        return Client(scheduler, timeout="30s"), None
+        return Client(scheduler, timeout="30s", security=security), None
     n = min(workers or os.cpu_count() or 1, max(n_tasks, 1))
     import logging
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
@@ -227,10 +241,12 @@ def _client(scheduler, workers, n_tasks):
 
 
 def run_sweep(path, out=None, scheduler: str | None = None, workers: int | None = None,
-              progress: bool = True, log=None) -> list[dict]:
+              progress: bool = True, log=None, security=None) -> list[dict]:
     """Run a sweep file on Dask: a LocalCluster of `workers` processes (default one per core),
-    or the scheduler at `scheduler` (tcp://host:8786). Returns the summary rows (grid order) and
-    writes DIR/summary.csv, DIR/ncl_overlay.png, DIR/psd_overlay.png."""
+    or the scheduler at `scheduler` (tcp://host:8786, tls://host:8786). security: Dask's
+    distributed.security.Security for the scheduler's connection (None: Dask's configuration,
+    which is where `distributed.comm.tls` settings are read from). Returns the summary rows
+    (grid order) and writes DIR/summary.csv, DIR/ncl_overlay.png, DIR/psd_overlay.png."""
     log = log or (lambda s: print(s, file=sys.stderr, flush=True))
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
                                 or workers < 1):
@@ -251,10 +267,10 @@ def run_sweep(path, out=None, scheduler: str | None = None, workers: int | None 
             todo.append(run)
     total = len(sweep.runs)
     if progress and rows:
-        log(f"sweep: {len(rows)}/{total} runs already completed, skipped")
+        log(f"sweep: {len(rows)}/{total} runs already complete, skipped")
     if todo:
         as_completed = _distributed().as_completed
-        client, cluster = _client(scheduler, workers, len(todo))
+        client, cluster = _client(scheduler, workers, len(todo), security)
         try:
             futures = {client.submit(run_one, r.raw, str((root / r.name).resolve()), r.values,
                                      r.digest, key=f"granbreak-sweep-{r.name}-{r.digest}",
@@ -268,7 +284,7 @@ def run_sweep(path, out=None, scheduler: str | None = None, workers: int | None 
                                error=f"{type(err).__name__}: {err}")
                 rows[r.name] = row
                 if progress:
-                    n_failed = sum(1 for x in rows.values() if x["status"] != "completed")
+                    n_failed = sum(1 for x in rows.values() if x["status"] != "complete")
                     log(f"sweep: {len(rows)}/{total} runs done ({n_failed} failed); "
                         f"{r.name}: {row['status']} in {row['wall_time_s']:.1f} s")
         finally:
@@ -297,12 +313,12 @@ def _read_csv(path: Path) -> list[dict]:
 
 
 def plot_overlays(root: Path, sweep: Sweep, rows: list[dict]):
-    """ncl_overlay.png (e vs σ_v, log σ) and psd_overlay.png (final PSD, log d) of the completed
+    """ncl_overlay.png (e vs σ_v, log σ) and psd_overlay.png (final PSD, log d) of the complete
     runs, coloured by the first varied key (a colour bar when it is numeric, else a legend)."""
     from granbreak.dem.analysis import _plt
     plt = _plt()
     from matplotlib import cm, colors as mcolors
-    done = [r for r in rows if r["status"] == "completed" and (root / r["run"] / "ncl.csv").is_file()]
+    done = [r for r in rows if r["status"] == "complete" and (root / r["run"] / "ncl.csv").is_file()]
     keys = list(sweep.vary)
     key = keys[0] if keys else None
     vals = [r.get(key) for r in done] if key else []
@@ -332,7 +348,7 @@ def plot_overlays(root: Path, sweep: Sweep, rows: list[dict]):
         ax.set_xscale("log")
         ax.set_xlabel(xlabel)
         ax.set_ylabel(ylabel)
-        ax.set_title(f"{Path(sweep.source).stem}: {len(done)} completed runs"
+        ax.set_title(f"{Path(sweep.source).stem}: {len(done)} complete runs"
                      + (f" of {len(rows)}" if len(done) < len(rows) else ""))
         if numeric:
             fig.colorbar(cm.ScalarMappable(norm=norm, cmap=cmap), ax=ax, label=key)

@@ -30,9 +30,10 @@ RESOLUTION = {"elements": 128, "grid": 24}   # BreakageModel's default: load fac
 # (label, [(file suffix, function name)]) — cumulative times of these functions
 CATEGORIES = [
     ("pymunk step", [("pymunk/space.py", "step")]),
-    ("contact extraction", [("granbreak/dem/world.py", "arbiters"), ("granbreak/dem/contacts.py", "sanitize")]),
+    ("contact extraction", [("granbreak/dem/engine/world.py", "arbiters"), ("granbreak/dem/engine/loads.py", "pair_loads"),
+                            ("granbreak/dem/engine/loads.py", "body_loads"), ("granbreak/dem/engine/contacts.py", "sanitize")]),
     ("breakage checks", [("granbreak/model.py", "check_many"), ("granbreak/pool.py", "check_many")]),
-    ("replacement", [("granbreak/dem/oedometer.py", "replace")]),
+    ("replacement", [("granbreak/dem/crushing.py", "replace")]),
     ("output (CSV, JSON, figures)", [("granbreak/dem/run.py", "write_tables"),
                                      ("granbreak/dem/run.py", "write_info"),
                                      ("granbreak/dem/run.py", "write_figures"),

@@ -20,6 +20,27 @@ from shapely.geometry import Polygon
 
 from granbreak import geometry
 
+# names that lived here once: (where they are now, the object, why they moved)
+_MOVED = {
+    "equivalent_diameter": ("granbreak.geometry.area_diameter(area)", lambda: geometry.area_diameter,
+                            "it took an area, not a polygon; for a polygon use granbreak.geometry.equivalent_diameter"),
+    "area_diameter": ("granbreak.geometry.area_diameter", lambda: geometry.area_diameter, "one formula, one place"),
+    "polygon_area": ("granbreak.geometry.signed_area", lambda: geometry.signed_area, "one formula, one place"),
+    "strength": ("granbreak.Material.strength(d, rng) (the formula: granbreak.records.strength)",
+                 lambda: __import__("granbreak.records", fromlist=["strength"]).strength,
+                 "the size law lives with the Material"),
+}
+
+
+def __getattr__(name):
+    if name in _MOVED:
+        import warnings
+        where, get, why = _MOVED[name]
+        warnings.warn(f"granbreak.replacement.{name} is deprecated: use {where} ({why}).",
+                      DeprecationWarning, stacklevel=2)
+        return get()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 def polygon_mass_properties(v: np.ndarray) -> tuple[float, np.ndarray, float]:
     """Area A [m²], centroid c (2,) [m] and polar second moment of area about c, J = ∫|x−c|² dA [m⁴].
@@ -67,17 +88,65 @@ class FragmentBody:
     angular_velocity: float
 
 
+FRAME_RTOL = 1e-6      # fragments lie on their parent: vertices within this × d_eq, areas to this share
+
+
+def _misfit(fragments, parent) -> tuple[float, float]:
+    """(largest distance of a fragment vertex outside the parent polygon / its d_eq, |Σ fragment
+    areas / parent area − 1|)."""
+    poly = Polygon(parent)
+    pts = shapely.points(np.concatenate([np.asarray(f, dtype=float).reshape(-1, 2) for f in fragments]))
+    far = float(np.max(shapely.distance(poly, pts))) / geometry.area_diameter(poly.area)
+    area = math.fsum(abs(geometry.signed_area(np.asarray(f, dtype=float))) for f in fragments)
+    return far, abs(area / poly.area - 1.0)
+
+
+def body_frame_fragments(fragments, parent, position=(0.0, 0.0), angle: float = 0.0,
+                         rtol: float = FRAME_RTOL) -> list[np.ndarray]:
+    """The fragments of a check of `parent` in the parent's body frame, whichever frame they came in.
+
+    fragments: a Verdict or its list of (k,2) polygons — in the body frame (check without pose) or
+    in the world frame (check(..., pose=(position, angle)) returns them so); parent: (n,2) the
+    outline the check was given (body frame); position, angle: the parent's pose. The fragments
+    must lie on the parent (every vertex within rtol × d_eq of it, areas summing to its area within
+    rtol) in one of the two frames; otherwise ValueError with both misfits — fragments of another
+    grain, of another pose, or in other units (e.g. metres against a DEM's internal lengths).
+    """
+    frags = list(getattr(fragments, "fragments", fragments))
+    if len(frags) == 0:
+        raise ValueError("no fragments: the verdict did not break the grain.")
+    parent = np.asarray(parent, dtype=float)
+    body = _misfit(frags, parent)
+    if max(body) <= rtol:
+        return [np.asarray(f, dtype=float) for f in frags]
+    rot = geometry.rotation(angle)
+    pos = np.asarray(position, dtype=float).reshape(2)
+    world = _misfit(frags, parent @ rot.T + pos)
+    if max(world) <= rtol:
+        return [(np.asarray(f, dtype=float) - pos) @ rot for f in frags]
+    raise ValueError(f"the fragments do not lie on the parent: a vertex {body[0]:.3g} d_eq outside it and "
+                     f"areas off by {body[1]:.3g} in its body frame, {world[0]:.3g} d_eq and {world[1]:.3g} "
+                     f"in the world frame of its pose (tolerance {rtol:g}); pass the verdict of this grain's "
+                     f"check, its outline as checked, its pose, and lengths in the units of the check.")
+
+
 def fragment_bodies(fragments, density: float, position, angle: float, velocity,
-                    angular_velocity: float, parent_centroid=(0.0, 0.0)) -> list[FragmentBody]:
+                    angular_velocity: float, parent_centroid=(0.0, 0.0), parent=None) -> list[FragmentBody]:
     """Mass properties and inherited velocities of the fragments of a rigid parent.
 
-    fragments: list of (k,2) polygons in the parent's body frame; density: mass per area;
+    fragments: list of (k,2) polygons in the parent's body frame, or a Verdict; density: mass per area;
     position, angle: the parent body's pose (world position of its body-frame origin);
     velocity, angular_velocity: the parent's velocity at `parent_centroid` (its centre of mass in
     the body frame) and its ω. Fragment i gets v + ω × (c_i − c) and ω.
+    parent: the (n,2) body-frame outline that was checked. Given, the fragments may come in either
+    frame (world-frame ones, from check(..., pose=), are moved to the body frame) and must lie on it
+    (`body_frame_fragments`: a ValueError otherwise); without it, they are taken as body-frame.
     """
     if not (density > 0):
         raise ValueError(f"density must be positive, got {density!r}.")
+    if parent is not None:
+        fragments = body_frame_fragments(fragments, parent, position, angle)
+    fragments = list(getattr(fragments, "fragments", fragments))
     if len(fragments) == 0:
         raise ValueError("fragment_bodies needs at least one fragment.")
     rot = geometry.rotation(angle)

@@ -13,7 +13,7 @@ from granbreak import replacement as rp
 from granbreak.geometry import rotation, signed_area
 from granbreak.dem import scenario
 from granbreak.dem import Oedometer, run_scenario
-from granbreak.dem.world import World
+from granbreak.dem.engine import World
 
 
 def box(a, b):
@@ -255,7 +255,7 @@ def test_same_seed_identical_csvs_serial_or_pooled_screened_or_not(tmp_path, no_
 
 
 def test_sanitize_contacts_on_boundary_merged_and_clear():
-    from granbreak.dem.contacts import project_to_boundary, sanitize
+    from granbreak.dem.engine import project_to_boundary, sanitize
     sq = box(2.0, 2.0)                                    # perimeter 8, vertex 0 at (−1, −1)
     q, s = project_to_boundary(sq, np.array([[0.0, -1.1], [1.05, 0.3], [0.9, 0.0]]))
     np.testing.assert_allclose(q, [[0.0, -1.0], [1.0, 0.3], [1.0, 0.0]], atol=1e-15)

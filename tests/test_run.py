@@ -303,7 +303,7 @@ def test_contact_averaging_does_not_depend_on_pymunk_arbiter_order():
     of one pair that tie in impulse and first contact point but differ otherwise (several
     arbiters when a fragment's convex pieces touch one neighbour) must still sum in one order:
     the averaged contact is bitwise the same for any order of the list."""
-    from granbreak.dem.world import ArbiterData, World
+    from granbreak.dem.engine import ArbiterData, World
     w = World(width=10.0, wall_height=5.0)
     a = w.add_grain(np.array([[-1, -1], [1, -1], [1, 1], [-1, 1.0]]), (3.0, 2.0))
     b = w.add_grain(np.array([[-1, -1], [1, -1], [1, 1], [-1, 1.0]]), (5.0, 2.0))

@@ -18,8 +18,7 @@ from granbreak.geometry import area_diameter, signed_area
 from granbreak.geometry import as_polygon
 from granbreak.records import Contact, Material
 from granbreak.dem.scenario import BreakageSpec
-from granbreak.dem.contacts import sanitize
-from granbreak.dem.world import Units
+from granbreak.dem.engine import Units, fragment_states, sanitize
 
 
 MAX_CASES = 20          # reproducers kept per run (cases.json)
@@ -45,7 +44,8 @@ class Crusher:
 
     def averaged_contacts(self, world, sigma_int):
         """Contacts of every grain, forces averaged over `average_steps` steps, in body frames
-        and physical units: dict gid -> list[Contact]. Widths narrower than the material's contact
+        and physical units: dict gid -> list[Contact] (the World's moment-balanced points on the
+        outline, granbreak.dem.engine.loads). Widths narrower than the material's contact
         width (Material.contact_width × d) are left to the model (None), which spreads them over that:
         a pymunk point span is not a contact patch, and the load must not depend on the resolution."""
         raw = world.averaged_contacts(self.average_steps, sigma_int)
@@ -162,10 +162,8 @@ class Crusher:
         vel, om = np.array(b.velocity), float(b.angular_velocity)
         ke0 = replacement.kinetic_energy([b])
         p0 = b.mass * vel
-        frags = [np.asarray(f, dtype=float) / self.units.length for f in verdict.fragments]
-        bodies = replacement.fragment_bodies(frags, 1.0, pos, ang, vel, om)
-        total = math.fsum(fb.mass for fb in bodies)
-        scale = g.area / total                               # mass exactly conserved
+        # the grain's own mass (its area: density 1), split by area: mass exactly conserved
+        bodies = fragment_states(verdict, b, g.vertices, 1.0 / self.units.length, mass=g.area)
         d_phys = area_diameter([fb.area for fb in bodies]) * self.units.length
         eps = self.strength(d_phys)
         rho_parent = b.mass / g.area                         # 1 unless density-scaled
@@ -174,10 +172,10 @@ class Crusher:
         for fb, e in zip(bodies, eps):
             # a density-scaled fragment keeps the momentum its area had in the parent (so total
             # momentum is kept, and kinetic energy can only drop): velocities × ρ_parent / ρ
-            k = rho_parent / w.inertia_density(fb.mass * scale)
+            k = rho_parent / w.inertia_density(fb.mass)
             new.append(w.add_grain(fb.vertices, fb.position, fb.angle, fb.velocity * k,
-                                   fb.angular_velocity * k, mass=fb.mass * scale,
-                                   moment=fb.moment * scale, generation=g.generation + 1,
+                                   fb.angular_velocity * k, mass=fb.mass,
+                                   moment=fb.moment, generation=g.generation + 1,
                                    eps=e, parent=g.gid))
         ke1 = replacement.kinetic_energy([n.body for n in new])
         p1 = sum((n.body.mass * np.array(n.body.velocity) for n in new), np.zeros(2))

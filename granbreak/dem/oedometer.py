@@ -21,7 +21,7 @@ from granbreak.records import Material
 from granbreak.dem import checkpoint, faults
 from granbreak.dem.packing import Packing, auto_width, deposit, grain_shapes
 from granbreak.dem.crushing import Crusher
-from granbreak.dem.world import Units, World
+from granbreak.dem.engine import Units, World
 
 
 def make_material(sc) -> Material:

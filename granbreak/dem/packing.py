@@ -70,7 +70,7 @@ def deposit(world_factory, polygons, width: float, rng, steps: int, dt: float, b
         y = (r + 0.5) * 2 * cell
         world.add_grain(polygons[i], (x, y), angle=0.0)
     solid = world.solid_area()
-    world.space.gravity = (0.0, -width / solid)          # ρ g H ≈ 1 at the bottom
+    world.gravity = (0.0, -width / solid)               # ρ g H ≈ 1 at the bottom
     world.set_timestep(dt, bias, damping)
     mass = solid
     for _ in range(steps // 50):
@@ -78,7 +78,7 @@ def deposit(world_factory, polygons, width: float, rng, steps: int, dt: float, b
         ke = world.kinetic_energy(include_piston=False)
         if ke / mass < tol:
             break
-    world.space.gravity = (0.0, 0.0)
+    world.gravity = (0.0, 0.0)
     grains, pos, ang, _, _ = world.grain_state()
     polys = [g.vertices for g in grains]
     top = max(pos[k, 1] + float(np.max(_rotated_y(g.vertices, a)))

@@ -28,16 +28,10 @@ from pathlib import Path
 
 import meshio
 import numpy as np
-import pymunk.batch as pb
 
-from granbreak.dem.world import _columns
+from granbreak.dem.engine import read_arbiters
 from granbreak.geometry import rotation
 
-_AF = pb.ArbiterFields
-_FIELDS = (_AF.BODY_A_ID | _AF.BODY_B_ID | _AF.TOTAL_IMPULSE | _AF.CONTACT_COUNT | _AF.NORMAL
-           | _AF.POINT_A_1 | _AF.POINT_B_1 | _AF.POINT_A_2 | _AF.POINT_B_2)
-_COL = _columns(_AF, _FIELDS)
-_NF = sum(c.stop - c.start for c in _COL.values())
 KIND_GRAIN, KIND_WALL, KIND_PISTON = 0, 1, 2
 
 
@@ -86,26 +80,19 @@ def contact_lines(oed):
 
     Returns (points (2n,3) [m], lines (n,2) int, cell_data: name -> (n,) array)."""
     w, ell = oed.world, oed.units.length
-    buf = pb.Buffer()
-    pb.get_space_arbiters(w.space, _FIELDS, buf)
-    ints = np.frombuffer(buf.int_buf(), dtype=np.uintp).reshape(-1, 3)
-    fl = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(-1, _NF)
-    keep = ints[:, 2] > 0
-    ints, fl = ints[keep], fl[keep]
-    one = ints[:, 2] == 1
+    arb = read_arbiters(w.space)                        # one pymunk.batch read (the engine's)
     centre = {g.body.id: np.array(g.body.position) for g in w.grains.values()}
     piston = w.piston.id if w.piston is not None else None
     ends, force, normal, kind = [], [], [], []
-    for (a, b, n_pts), row, single in zip(ints, fl, one):
+    for (a, b), impulse, n_vec, seg_a, seg_b in zip(arb.ids, arb.impulse, arb.normal, arb.point_a, arb.point_b):
         a, b = int(a), int(b)
         if a not in centre and b not in centre:
             continue                                    # piston on a wall: not a contact
-        imp = row[_COL["TOTAL_IMPULSE"]] / w.dt
+        imp = impulse / w.dt
         mag = float(np.hypot(*imp))
         if mag == 0.0:
             continue
-        pa = row[_COL["POINT_A_1"]] if single else 0.5 * (row[_COL["POINT_A_1"]] + row[_COL["POINT_A_2"]])
-        pb_ = row[_COL["POINT_B_1"]] if single else 0.5 * (row[_COL["POINT_B_1"]] + row[_COL["POINT_B_2"]])
+        pa, pb_ = seg_a.mean(axis=0), seg_b.mean(axis=0)   # the middle of the span (a line end only)
         if a in centre and b in centre:
             ends.append((centre[a], centre[b]))
             kind.append(KIND_GRAIN)
@@ -114,7 +101,7 @@ def contact_lines(oed):
             ends.append((grain_end, other))
             kind.append(KIND_PISTON if piston in (a, b) else KIND_WALL)
         force.append(oed.units.force(mag))
-        normal.append(oed.units.force(abs(float(np.dot(imp, row[_COL["NORMAL"]])))))
+        normal.append(oed.units.force(abs(float(np.dot(imp, n_vec)))))
     n = len(ends)
     pts = _xyz(np.array(ends).reshape(-1, 2) * ell) if n else np.zeros((0, 3))
     lines = np.arange(2 * n, dtype=np.int64).reshape(n, 2)

@@ -1,0 +1,133 @@
+"""Moment balance of the contacts read from pymunk: the mean of an arbiter's points against the
+moment-balanced points of granbreak.dem.engine.loads, on a relaxed packing.
+
+    python benchmarks/contact_balance.py [--scenario oedometer_small] [--stages 3] [--steps 40]
+
+The scenario's packing, without breakage, is taken through its first stages (ramp, relax: what an
+oedometer stage does before its breakage check); after each, its contacts are averaged over
+`--steps` steps and every grain with two or more contacts is checked by the scenario's model
+(BreakageModel at its resolution, residuals not warned), contacts read two ways:
+
+- **mid**: each arbiter's force at the mean of its two contact points, width the span (the read
+  before);
+- **balanced**: at the point of the span that keeps the grain in moment balance, on its outline
+  (`engine.body_loads`, what the oedometer hands over now).
+
+Printed per stage: the share of grains whose relative residual |(ΣF, ΣM/ℓ)| / Σ|F| exceeds
+`bem.RESIDUAL_TOL` (the model's ResidualWarning), the median and the largest residual; and, as the
+reference neither read can see, the residual of the per-point impulses pymunk's solver applied
+(read from its private cffi struct, `cpContact.jnAcc/jtAcc`): how far the grains really are from
+equilibrium. No timing: numbers of physics, the same run to run.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+
+import numpy as np
+
+from granbreak import BreakageModel
+from granbreak.bem import RESIDUAL_TOL
+from granbreak.dem import Oedometer, scenario
+from granbreak.dem.engine import body_loads, pair_loads, sanitize
+from granbreak.geometry import Boundary
+from granbreak.records import Contact
+
+
+def true_loads(space, dt):
+    """{body id: (net force (2,), net moment about the body origin, world frame)} of the per-point
+    impulses of the last step (pymunk's private cffi struct: not for production code)."""
+    from pymunk._chipmunk_cffi import ffi, lib
+    out = {}
+    for arb in space._get_arbiters():
+        count = lib.cpArbiterGetCount(arb)
+        if count == 0:
+            continue
+        n = arb.n
+        for body, r_of, sign in ((arb.body_a, "r1", -1.0), (arb.body_b, "r2", 1.0)):
+            key = int(ffi.cast("uintptr_t", lib.cpBodyGetUserData(body)))
+            f_sum, m_sum = out.get(key, (np.zeros(2), 0.0))
+            cog = lib.cpBodyGetPosition(body)
+            for i in range(count):
+                c = arb.contacts[i]
+                j = sign * np.array([n.x * c.jnAcc - n.y * c.jtAcc, n.y * c.jnAcc + n.x * c.jtAcc]) / dt
+                r = getattr(c, r_of)                  # from the body's centre of gravity, world frame
+                f_sum = f_sum + j
+                m_sum += r.x * j[1] - r.y * j[0]
+            out[key] = (f_sum, m_sum)
+    return out
+
+
+def residuals(oed, model, steps: int, sigma_int: float) -> dict:
+    """Residuals per rule ("mid", "balanced", "pymunk") of every grain with two or more contacts."""
+    w = oed.world
+    collected, truth = [], {}
+    for _ in range(steps):
+        w.step(1, sigma_int)
+        collected.append(w.arbiters())
+        for key, (f, m) in true_loads(w.space, w.dt).items():
+            f0, m0 = truth.get(key, (np.zeros(2), 0.0))
+            truth[key] = (f0 + f / steps, m0 + m / steps)
+    grains, pos, ang, _, _ = w.grain_state()
+    pairs = pair_loads(collected, w.dt, w.contact_keys())
+    gids = [g.gid for g in grains]
+    outlines = {g.gid: g.vertices for g in grains}
+    by_gid = {g.gid: g for g in grains}
+    out = {"mid": [], "balanced": [], "pymunk": []}
+    reads = {rule: body_loads(pairs, gids, pos, ang, outlines=outlines, points=rule) for rule in ("mid", "balanced")}
+    ell_m = oed.units.length
+    for gid in reads["balanced"]:
+        g = by_gid[gid]
+        if len(reads["balanced"][gid][1]) < 2:
+            continue
+        for rule in ("mid", "balanced"):
+            pt, f, wd = sanitize(g.vertices, *reads[rule][gid])
+            cs = [Contact(p * ell_m, oed.units.force(ff), float(x * ell_m) if x > 0 else None)
+                  for p, ff, x in zip(pt, f, wd)]
+            out[rule].append(model.check(g.vertices * ell_m, cs, eps=1e300).residual)
+        f_net, m_net = truth.get(g.body.id, (np.zeros(2), 0.0))
+        ell = Boundary(g.vertices).perimeter / (2 * math.pi)
+        total = float(np.hypot(*reads["balanced"][gid][1].T).sum())
+        out["pymunk"].append(math.hypot(f_net[0], f_net[1], m_net / ell) / total)
+    return {k: np.array(v) for k, v in out.items()}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", default="oedometer_small")
+    ap.add_argument("--stages", type=int, default=3, help="stages to take the packing through")
+    ap.add_argument("--steps", type=int, default=40, help="steps the contacts are averaged over")
+    ap.add_argument("--grains", type=int, default=0, help="n_grains (0: the scenario's)")
+    ns = ap.parse_args(argv)
+    sc = scenario.load(ns.scenario).replace(breakage={"enabled": False, "control": False},
+                                            output={"progress": False})
+    if ns.grains:
+        sc = sc.replace(packing={"n_grains": ns.grains})
+    oed = Oedometer(sc)
+    oed.build()
+    m = sc.model
+    model = BreakageModel(oed.material, elements=m.elements, grid=m.grid, on_residual="ignore")
+    print(f"{ns.scenario}: {len(oed.world.grains)} grains, contacts averaged over {ns.steps} steps, "
+          f"share of grains with residual > {RESIDUAL_TOL}")
+    print("| stage | sigma_v [Pa] | grains | mid: share | mid: median / max | balanced: share "
+          "| balanced: median / max | pymunk per-point: share | median / max |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    prev = 0.0
+    for stage, sigma in enumerate(oed.stresses()[:ns.stages]):
+        s_int = sigma / oed.units.stress
+        oed.stage = stage
+        oed.set_stage_dt(s_int)
+        nr = sc.loading.ramp_steps
+        for k in range(1, nr + 1):
+            oed.world.step(1, prev / oed.units.stress + (s_int - prev / oed.units.stress) * k / nr)
+        oed.relax(s_int)
+        r = residuals(oed, model, ns.steps, s_int)
+        cells = [f"{np.mean(r[k] > RESIDUAL_TOL):.1%} | {np.median(r[k]):.3g} / {r[k].max():.3g}"
+                 for k in ("mid", "balanced", "pymunk")]
+        print(f"| {stage} | {sigma:.3g} | {len(r['mid'])} | " + " | ".join(cells) + " |")
+        prev = sigma
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

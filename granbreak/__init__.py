@@ -9,6 +9,16 @@ from granbreak.pool import CheckPool
 from granbreak import bem, contacts, geometry, landscape, criterion, fragments, lab, model, replacement
 
 __version__ = "0.1.0"
+
+
+def __getattr__(name):
+    if name == "disc":                       # gb.disc became gb.lab.disc with the lab/ folder
+        import warnings
+        warnings.warn("granbreak.disc is deprecated: use granbreak.lab.disc (the Brazilian disc "
+                      "configurations and critical forces).", DeprecationWarning, stacklevel=2)
+        return lab.disc
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 __all__ = ["Contact", "Material", "Verdict", "Landscape", "BreakageHook", "BreakageModel", "CheckPool", "sub_particle_stress", "solve", "psi",
            "disc_polygon", "GranbreakWarning", "ResidualWarning", "FewContactsWarning", "ShapeCacheWarning",
            "bem", "contacts", "geometry", "landscape", "criterion", "fragments", "lab", "model", "replacement"]

@@ -28,25 +28,55 @@ def test_mkdocs_build_strict(tmp_path):
         assert f"granbreak.{name}" in api or name in api
     outputs = (site / "api" / "outputs" / "index.html").read_text()
     assert "VtkWriter" in outputs and "run_sweep" in outputs
-    assert "fragment_bodies" in (site / "custom_loop" / "index.html").read_text()   # the script
+    assert "body_contacts" in (site / "custom_loop" / "index.html").read_text()     # the script
+    assert "pair_loads" in (site / "api" / "engine" / "index.html").read_text()
     assert '"material.b"' in (site / "sweeps" / "index.html").read_text().replace("&quot;", '"')
 
 
-def test_custom_loop_example_runs_conserving_mass(capsys):
-    """docs/custom_loop.py, the pymunk-free loop of the README: it breaks grains stage after stage and
-    the solid mass never changes by more than round-off. Run through its first 6 of 11 pressures
-    (4 grains -> about 70; the last 5 pressures repeat the same code on up to 260 grains, 6 of 7 s)."""
+def custom_loop_lines(capsys, size="dict(grains=16, stages=3, relax_steps=2000)"):
+    """docs/custom_loop.py at a tiny size (16 grains, 3 stages: 4 s), its stage lines parsed."""
     import re
-    path = Path(__file__).parent.parent / "docs" / "custom_loop.py"
+    path = ROOT / "docs" / "custom_loop.py"
     source = path.read_text()
-    pressures = "np.geomspace(1e6, 1e8, 11)"
-    assert source.count(pressures) == 1
-    exec(compile(source.replace(pressures, pressures + "[:6]"), str(path), "exec"), {"__name__": "__main__"})
-    lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("step")]
-    grains = [int(re.search(r"grains\s+(\d+)", ln).group(1)) for ln in lines]
-    changes = [float(re.search(r"mass change\s+(\S+)", ln).group(1)) for ln in lines]
-    assert len(lines) >= 5 and grains[-1] > grains[0]
-    assert max(abs(c) for c in changes) < 1e-12
+    default = "SIZE = dict(grains=40, stages=5, relax_steps=3000)"
+    assert source.count(default) == 1
+    exec(compile(source.replace(default, f"SIZE = {size}"), str(path), "exec"), {"__name__": "__main__"})
+    lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("stage")]
+    number = r"([-+0-9.e]+)"
+    fields = {"broken": rf"broken\s+{number}", "intact": rf"max {number} before any breakage",
+              "over": rf"> 0.05 in {number} of", "checks": rf"of {number} checks",
+              "area": rf"area error {number}", "mass": rf"mass error {number}",
+              "momentum": rf"momentum change {number}"}
+    return [{k: float(re.search(p, ln).group(1)) for k, p in fields.items()} for ln in lines]
+
+
+def test_custom_loop_example_breaks_grains_conserving_and_balanced(capsys):
+    """docs/custom_loop.py, your own pymunk loop: grains break; area, mass and momentum are kept to
+    round-off; the relaxed packing's contacts, read by engine.body_contacts, load every grain with a
+    residual under bem.RESIDUAL_TOL (0.0079 measured before the first breakage; the mean of each
+    arbiter's points put a quarter of the grains above it), and after breakage hardly any check is
+    above it (0 of 186 here, 12 of 1293 at the script's full size: creeping fragments, tips where
+    the core merges nearly opposite forces of two neighbours)."""
+    import warnings
+    import granbreak as gb
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        rows = custom_loop_lines(capsys)
+    assert len(rows) == 3 and rows[-1]["broken"] >= 1
+    assert max(r["area"] for r in rows) < 1e-10 and max(r["mass"] for r in rows) < 1e-14
+    assert max(r["momentum"] for r in rows) < 1e-9
+    assert rows[-1]["intact"] < 0.02
+    assert rows[-1]["over"] <= 0.02 * rows[-1]["checks"]
+    assert sum(issubclass(w.category, gb.ResidualWarning) for w in caught) <= rows[-1]["over"]
+
+
+def test_custom_loop_glue_is_under_sixty_lines():
+    """The hook glue of the pymunk loop — collect, check, replace, and its bookkeeping — between its
+    two marks."""
+    lines = (ROOT / "docs" / "custom_loop.py").read_text().splitlines()
+    start = next(i for i, ln in enumerate(lines) if ln.startswith("# --- the hook glue"))
+    end = next(i for i, ln in enumerate(lines) if ln.startswith("# --- end of the hook glue"))
+    assert 0 < end - start - 1 <= 60
 
 
 def test_comminution_fines_table_counts_every_grain_once():

@@ -80,8 +80,9 @@ def random_steps(rng, n_steps=5, ids=(101, 202, 303, 404)):
 
 
 def plain_pair_loads(steps, dt, key_of):
-    """The averaging of engine.pair_loads as a plain loop: per pair (A < B by key), the impulse sum
-    / (n dt) and the impulse-weighted mean of each side's points, entries added in sorted order."""
+    """The averaging of engine.pair_loads as a plain loop: entries put A < B by key and their points
+    in tangent order, sorted on every column; per pair the impulse sum / (n dt) and per side the
+    impulse-weighted mean midpoint and span. Returns (entries in order, {pair: (force, sides)})."""
     rows = []
     for s in steps:
         for (a, b), j, pa, pb in zip(s.ids, s.impulse, s.point_a, s.point_b):
@@ -89,20 +90,32 @@ def plain_pair_loads(steps, dt, key_of):
             j, pa, pb = np.array(j, dtype=float), np.array(pa, dtype=float), np.array(pb, dtype=float)
             if ka > kb:
                 ka, kb, j, pa, pb = kb, ka, -j, pb, pa
-            t = np.array([-j[1], j[0]])
-            if (pa[1] - pa[0]) @ t < 0:
+            if (pa[1] - pa[0]) @ np.array([-j[1], j[0]]) < 0:
                 pa, pb = pa[::-1], pb[::-1]
             rows.append((ka, kb, j, pa, pb))
     rows.sort(key=lambda r: (r[0], r[1], r[2][0], r[2][1], *r[3].ravel(), *r[4].ravel()))
-    out = {}
-    for ka, kb, j, pa, pb in rows:
-        f, wa, wb, wsum, na, nb, cnt = out.get((ka, kb), (np.zeros(2), np.zeros((2, 2)), np.zeros((2, 2)), 0.0,
-                                                           np.zeros((2, 2)), np.zeros((2, 2)), 0))
-        w = math.hypot(*j)
-        out[ka, kb] = (f + j, wa + w * pa, wb + w * pb, wsum + w, na + pa, nb + pb, cnt + 1)
     n = len(steps)
-    return {k: (f / (n * dt), wa / ws if ws > 0 else na / c, wb / ws if ws > 0 else nb / c)
-            for k, (f, wa, wb, ws, na, nb, c) in out.items()}
+    pairs = {}
+    for ka, kb, j, pa, pb in rows:
+        pairs.setdefault((ka, kb), []).append((j, pa, pb))
+    out = {}
+    for key, entries in pairs.items():
+        force = np.zeros(2)
+        for j, _, _ in entries:
+            force = force + j
+        w = [math.hypot(*j) for j, _, _ in entries]
+        if sum(w) == 0:
+            w = [1.0] * len(w)
+        sides = []
+        for side in (1, 2):
+            mid, span_len, wsum = np.zeros(2), 0.0, 0.0
+            for e, wi in zip(entries, w):
+                mid = mid + wi * 0.5 * (e[side][0] + e[side][1])
+                span_len += wi * math.hypot(*(e[side][1] - e[side][0]))
+                wsum += wi
+            sides.append((mid / wsum, span_len / wsum))
+        out[key] = (force / (n * dt), sides)
+    return [(r[2] / (n * dt), r[3], r[4]) for r in rows], out
 
 
 def test_pair_loads_equals_its_plain_loop_twin_bit_for_bit():
@@ -110,13 +123,19 @@ def test_pair_loads_equals_its_plain_loop_twin_bit_for_bit():
     steps = random_steps(rng)
     key_of = {101: 7, 202: -2, 303: 0, 404: 3}
     got = engine.pair_loads(steps, 0.01, key_of)
-    ref = plain_pair_loads(steps, 0.01, key_of)
+    entries, ref = plain_pair_loads(steps, 0.01, key_of)
     assert [tuple(k) for k in got.keys] == sorted(ref)
-    for k, f, sa, sb in zip(got.keys, got.force, got.seg_a, got.seg_b):
-        rf, rsa, rsb = ref[tuple(k)]
-        np.testing.assert_allclose(f, rf, rtol=1e-13, atol=1e-15)
-        np.testing.assert_allclose(sa, rsa, rtol=1e-13, atol=1e-15)
-        np.testing.assert_allclose(sb, rsb, rtol=1e-13, atol=1e-15)
+    for i, k in enumerate(got.keys):
+        force, sides = ref[tuple(k)]
+        np.testing.assert_allclose(got.force[i], force, rtol=1e-13, atol=1e-15)
+        for side, (mid, span_len) in enumerate(sides):
+            np.testing.assert_allclose(got.point[i, side], mid, rtol=1e-13, atol=1e-15)
+            assert got.width[i, side] == pytest.approx(span_len, rel=1e-13, abs=1e-15)
+    assert len(entries) == len(got.pair)
+    for (j, pa, pb), gj, gpa, gpb in zip(entries, got.impulse, got.point_a, got.point_b):
+        np.testing.assert_array_equal(gpa, pa)
+        np.testing.assert_array_equal(gpb, pb)
+        np.testing.assert_allclose(gj, j, rtol=1e-15)
 
 
 def test_pair_loads_do_not_depend_on_arbiter_order_or_ids():
@@ -133,8 +152,8 @@ def test_pair_loads_do_not_depend_on_arbiter_order_or_ids():
             o = perm.permutation(len(s.ids))
             shuffled.append(ArbiterData(s.ids[o] * 3 + 5, s.impulse[o], s.point_a[o], s.point_b[o], s.count[o]))
         other = engine.pair_loads(shuffled, 0.02, {101 * 3 + 5: 0, 202 * 3 + 5: 1, 303 * 3 + 5: 2, 404 * 3 + 5: 3})
-        for x, y in zip((base.keys, base.force, base.seg_a, base.seg_b), (other.keys, other.force, other.seg_a, other.seg_b)):
-            assert x.tobytes() == y.tobytes()
+        for name in ("keys", "force", "point", "width", "pair", "impulse", "point_a", "point_b"):
+            assert getattr(base, name).tobytes() == getattr(other, name).tobytes(), name
     with pytest.raises(ValueError, match="no key"):
         engine.pair_loads(steps, 0.02, {101: 0, 202: 1})
 

@@ -17,8 +17,8 @@ from __future__ import annotations
 import numpy as np
 
 from granbreak.contacts import FILL, MERGE, prepare
-from granbreak.geometry import Boundary
-from granbreak.records import Contact
+from granbreak.geometry import Boundary, equivalent_diameter
+from granbreak.records import DEFAULT_CONTACT_WIDTH, Contact
 from granbreak.dem.engine.arbiters import read_bodies
 from granbreak.dem.engine.loads import body_loads, pair_loads
 
@@ -34,7 +34,8 @@ def body_keys(space, bodies) -> dict:
     return {b.id: k for k, b in enumerate(order)}
 
 
-def body_contacts(space, steps, dt: float, outlines: dict, units=None, points: str = "balanced") -> dict:
+def body_contacts(space, steps, dt: float, outlines: dict, units=None, points: str = "balanced",
+                  min_width: float = DEFAULT_CONTACT_WIDTH) -> dict:
     """{body: [gb.Contact]} for the bodies of `outlines` that touch anything in `steps`.
 
     space: the pymunk space (its bodies' present poses define their frames); steps: the
@@ -43,8 +44,10 @@ def body_contacts(space, steps, dt: float, outlines: dict, units=None, points: s
     units} — the grains (walls, pistons and other bodies without an outline get no contacts but
     load the grains they touch); units: a `Units` (points and widths × units.length, forces →
     newtons for units.thickness) or None (returned in the space's units).
-    Moments are balanced about each body's centre of gravity; points lie on the outline; a width
-    is None where the contact has no span (the model's default then applies)."""
+    Moments are balanced about each body's centre of gravity; points lie on the outline. A width is
+    None (the model's default, Material.contact_width × d_eq) where the patch is narrower than
+    min_width × the grain's d_eq: a short pymunk point span is not a contact patch, and a load
+    spread over less than an element would depend on the BEM resolution."""
     bodies = list(outlines)
     key_of = body_keys(space, bodies)
     ids, pos, ang, _, _ = read_bodies(space)
@@ -60,9 +63,12 @@ def body_contacts(space, steps, dt: float, outlines: dict, units=None, points: s
                                                   for k, b in enumerate(bodies)}, points=points)
     length = 1.0 if units is None else units.length
     force = 1.0 if units is None else units.scale("force")
-    return {bodies[k]: [Contact(p * length, f * force, float(w * length) if w > 0 else None)
-                        for p, f, w in zip(pts, fs, ws)]
-            for k, (pts, fs, ws) in loads.items()}
+    out = {}
+    for k, (pts, fs, ws) in loads.items():
+        narrow = min_width * equivalent_diameter(outlines[bodies[k]])
+        out[bodies[k]] = [Contact(p * length, f * force, float(w * length) if w >= narrow and w > 0 else None)
+                          for p, f, w in zip(pts, fs, ws)]
+    return out
 
 
 def project_to_boundary(vertices: np.ndarray, points: np.ndarray):

@@ -26,6 +26,7 @@ nav:
       - Core: api/core.md
       - Single particle: api/disc.md
       - DEM: api/dem.md
+      - DEM engine: api/engine.md
       - Outputs and sweeps: api/outputs.md
 markdown_extensions:
   - tables

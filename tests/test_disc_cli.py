@@ -60,3 +60,17 @@ def test_bad_name_is_a_value_error(tmp_path):
     with pytest.raises(ValueError, match="not of the form"):
         disc_cli.main(["4x90", "--out", str(tmp_path)])
     assert cli.main(["disc", "4x90", "--out", str(tmp_path)]) == 2
+
+
+def test_fig6_line_is_the_mean_per_number_of_contacts(out, capsys):
+    """`granbreak disc` prints the Fig. 6 ratios the README quotes: F_c/F_c(2) per N, the mean over
+    the configurations of each N."""
+    recs = [{"N": 2, "normalised": {"landscape": 1.0}}, {"N": 4, "normalised": {"landscape": 1.5}},
+            {"N": 4, "normalised": {"landscape": 1.7}}, {"N": 3, "normalised": {"landscape": 1.444}}]
+    assert disc_cli.by_n(recs) == ("Fig. 6, landscape: F_c/F_c(2) by N (mean over its configurations): "
+                                   "N=2 1.00, N=3 1.44, N=4 1.60")
+    fc = {r["config"]: float(r["normalised"]) for r in rows(out / "fig6_critical_force.csv")
+          if r["criterion"] == "landscape"}
+    assert disc_cli.main(["2", "4-90", "--out", str(out), "--dpi", "50", "--quiet"]) == 0
+    line = next(ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("Fig. 6"))
+    assert line.endswith(f"N=2 {fc['2']:.2f}, N=4 {fc['4-90']:.2f}")

@@ -52,8 +52,18 @@ def main(argv=None) -> int:
     fig3(out, records[0], ns.dpi)
     fig5(out, records, ns.dpi)
     fig6(out, records, ns.dpi)
+    print(by_n(records))
     print(f"granbreak disc: {len(records)} configurations, figures and CSV in {out}/")
     return 0
+
+
+def by_n(records, criterion: str = "landscape") -> str:
+    """The Fig. 6 line: F_c / F_c(diametric) per number of contacts N, the mean over the
+    configurations of that N (what the figure's lines join and the README quotes)."""
+    ns = sorted({r["N"] for r in records})
+    means = [float(np.mean([r["normalised"][criterion] for r in records if r["N"] == n])) for n in ns]
+    return (f"Fig. 6, {criterion}: F_c/F_c(2) by N (mean over its configurations): "
+            + ", ".join(f"N={n} {m:.2f}" for n, m in zip(ns, means)))
 
 
 def _names(names) -> list[str]:

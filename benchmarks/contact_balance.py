@@ -2,6 +2,7 @@
 moment-balanced points of granbreak.dem.engine.loads, on a relaxed packing.
 
     python benchmarks/contact_balance.py [--scenario oedometer_small] [--stages 3] [--steps 40]
+    python benchmarks/contact_balance.py --checkpoint out/oedometer_small   # a crushed packing
 
 The scenario's packing, without breakage, is taken through its first stages (ramp, relax: what an
 oedometer stage does before its breakage check); after each, its contacts are averaged over
@@ -17,7 +18,8 @@ Printed per stage: the share of grains whose relative residual |(ΣF, ΣM/ℓ)| 
 `bem.RESIDUAL_TOL` (the model's ResidualWarning), the median and the largest residual; and, as the
 reference neither read can see, the residual of the per-point impulses pymunk's solver applied
 (read from its private cffi struct, `cpContact.jnAcc/jtAcc`): how far the grains really are from
-equilibrium. No timing: numbers of physics, the same run to run.
+equilibrium. With `--checkpoint DIR` the packing is the one a run left (fragments of several convex
+pieces among them), relaxed again at its last stress. No timing: numbers of physics, the same run to run.
 """
 from __future__ import annotations
 
@@ -59,7 +61,8 @@ def true_loads(space, dt):
 
 
 def residuals(oed, model, steps: int, sigma_int: float) -> dict:
-    """Residuals per rule ("mid", "balanced", "pymunk") of every grain with two or more contacts."""
+    """Residuals per rule ("mid", "balanced", "pymunk") of every grain with two or more contacts (NaN
+    where the model refused the check), and "errors": (rule, gid, message, contacts) of those."""
     w = oed.world
     collected, truth = [], {}
     for _ in range(steps):
@@ -73,7 +76,7 @@ def residuals(oed, model, steps: int, sigma_int: float) -> dict:
     gids = [g.gid for g in grains]
     outlines = {g.gid: g.vertices for g in grains}
     by_gid = {g.gid: g for g in grains}
-    out = {"mid": [], "balanced": [], "pymunk": []}
+    out = {"mid": [], "balanced": [], "pymunk": [], "errors": []}
     reads = {rule: body_loads(pairs, gids, pos, ang, outlines=outlines, points=rule) for rule in ("mid", "balanced")}
     ell_m = oed.units.length
     for gid in reads["balanced"]:
@@ -82,14 +85,46 @@ def residuals(oed, model, steps: int, sigma_int: float) -> dict:
             continue
         for rule in ("mid", "balanced"):
             pt, f, wd = sanitize(g.vertices, *reads[rule][gid])
+            wd = np.where(wd >= oed.material.contact_width * g.d, wd, 0.0)      # as the oedometer hands over
             cs = [Contact(p * ell_m, oed.units.force(ff), float(x * ell_m) if x > 0 else None)
                   for p, ff, x in zip(pt, f, wd)]
-            out[rule].append(model.check(g.vertices * ell_m, cs, eps=1e300).residual)
+            try:
+                out[rule].append(model.check(g.vertices * ell_m, cs, eps=1e300).residual)
+            except ValueError as err:                 # a check the model refuses: counted, not measured
+                out["errors"].append((rule, gid, str(err), cs))
+                out[rule].append(np.nan)
         f_net, m_net = truth.get(g.body.id, (np.zeros(2), 0.0))
         ell = Boundary(g.vertices).perimeter / (2 * math.pi)
         total = float(np.hypot(*reads["balanced"][gid][1].T).sum())
         out["pymunk"].append(math.hypot(f_net[0], f_net[1], m_net / ell) / total)
-    return {k: np.array(v) for k, v in out.items()}
+    errors = out.pop("errors")
+    res = {k: np.array(v) for k, v in out.items()}
+    res["errors"] = errors
+    return res
+
+
+def crushed(directory, steps: int) -> int:
+    """The table's row for the state a run left in `directory`, relaxed again at its stress."""
+    from granbreak.dem import checkpoint
+    oed, state = checkpoint.inspect(directory)
+    s_int = state["sigma_prev"] / oed.units.stress
+    oed.stage = state["next_stage"]
+    oed.set_stage_dt(s_int)
+    oed.relax(s_int)
+    m = oed.sc.model
+    model = BreakageModel(oed.material, elements=m.elements, grid=m.grid, on_residual="ignore")
+    r = residuals(oed, model, steps, s_int)
+    multi = sum(len(g.shapes) > 1 for g in oed.world.grains.values())
+    print(f"{directory}: {len(oed.world.grains)} grains ({multi} of several convex pieces) at "
+          f"{state['sigma_prev']:.3g} Pa, {len(r['mid'])} with two or more contacts; share above {RESIDUAL_TOL}:")
+    print("| read | share | median | max |")
+    print("|---|---|---|---|")
+    for k in ("mid", "balanced", "pymunk"):
+        x = r[k][np.isfinite(r[k])]
+        print(f"| {k} | {np.mean(x > RESIDUAL_TOL):.1%} | {np.median(x):.3g} | {x.max():.3g} |")
+    if r["errors"]:
+        print(f"checks the model refused: {len(r['errors'])} ({'; '.join(sorted({e[0] + ': ' + e[2] for e in r['errors']}))})")
+    return 0
 
 
 def main(argv=None):
@@ -98,7 +133,10 @@ def main(argv=None):
     ap.add_argument("--stages", type=int, default=3, help="stages to take the packing through")
     ap.add_argument("--steps", type=int, default=40, help="steps the contacts are averaged over")
     ap.add_argument("--grains", type=int, default=0, help="n_grains (0: the scenario's)")
+    ap.add_argument("--checkpoint", help="a run's directory: its end state instead of a new packing")
     ns = ap.parse_args(argv)
+    if ns.checkpoint:
+        return crushed(ns.checkpoint, ns.steps)
     sc = scenario.load(ns.scenario).replace(breakage={"enabled": False, "control": False},
                                             output={"progress": False})
     if ns.grains:
@@ -122,8 +160,8 @@ def main(argv=None):
             oed.world.step(1, prev / oed.units.stress + (s_int - prev / oed.units.stress) * k / nr)
         oed.relax(s_int)
         r = residuals(oed, model, ns.steps, s_int)
-        cells = [f"{np.mean(r[k] > RESIDUAL_TOL):.1%} | {np.median(r[k]):.3g} / {r[k].max():.3g}"
-                 for k in ("mid", "balanced", "pymunk")]
+        fin = {k: r[k][np.isfinite(r[k])] for k in ("mid", "balanced", "pymunk")}
+        cells = [f"{np.mean(x > RESIDUAL_TOL):.1%} | {np.median(x):.3g} / {x.max():.3g}" for x in fin.values()]
         print(f"| {stage} | {sigma:.3g} | {len(r['mid'])} | " + " | ".join(cells) + " |")
         prev = sigma
     return 0

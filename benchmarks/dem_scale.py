@@ -1,11 +1,14 @@
 """DEM at scale: granbreak's step against bare pymunk, and the wall time of a run against its size.
 
-    python benchmarks/dem_scale.py [--grains 20000] [--steps 60] [--rounds 3] [--json FILE]
+    python benchmarks/dem_scale.py [--grains 20000] [--steps 60] [--rounds 3] [--json FILE] [--tiny]
 
 **overhead** — a packing as it is late in a crushing run, built without crushing: a Voronoi
 tessellation of the box (cells of varied size, slightly swollen so neighbours press on each other)
 whose cells are cut, generation after generation, by ridge-like polylines with a few kinks (so most
-fragments are non-convex, as the model's fragments are) down to d_large/20. The packing goes
+fragments are non-convex, as the model's fragments are) down to d_large/20, no piece below the
+model's chip rule (3 % of its parent: a smaller one lay inside its sibling's convex cover, and the
+run's fault detection stopped the first relaxation when pymunk pushed it out through a wall). The
+packing goes
 into granbreak's Oedometer (its World, its collision shapes, its relaxation loop with the balance
 check every `check_every` steps: everything granbreak does per step) and, grain for grain, into a
 bare pymunk space with one convex shape per grain (the fragment's convex hull: same sizes, same
@@ -46,6 +49,7 @@ _KEEP = []                  # worlds kept to the end: see main's note on exiting
 TARGET_OVERHEAD = 1.5       # granbreak step / bare pymunk step at 20 000 grains (≤)
 TARGET_EXPONENT = 1.2       # d log(wall) / d log(final grains) (≤)
 D_MIN = 1 / 20              # smallest fragment / largest grain
+MIN_FRAGMENT = 0.03        # the model's chip rule (Material.min_fragment): no piece below this share of its parent
 KINKS, TURN = 3, 60.0       # a cut line's corners and their turn [degrees, standard deviation]
 
 
@@ -69,9 +73,9 @@ def _ridge_cut(poly: Polygon, rng) -> list:
         return [poly]                                   # a line that crosses itself: not a ridge
     pieces = [p for p in shapely.get_parts(split(poly, line))
               if p.geom_type == "Polygon" and p.area > 0]
-    if (len(pieces) < 2 or any(p.area < math.pi / 4 * D_MIN ** 2 for p in pieces)
+    if (len(pieces) < 2 or any(p.area < max(math.pi / 4 * D_MIN ** 2, MIN_FRAGMENT * poly.area) for p in pieces)
             or any(len(p.interiors) for p in pieces)):
-        return [poly]                                   # a miss, a chip below d_min, or a hole
+        return [poly]                                   # a miss, a chip (below d_min or the chip rule), or a hole
     return pieces
 
 
@@ -203,9 +207,9 @@ def overhead(n_grains: int, steps: int, rounds: int, numerics=None, log=print, c
                 generations=int(max(gens)), granbreak_ms=gb_ms, bare_ms=bare_ms, ratio=gb_ms / bare_ms)
 
 
-def exponent(sizes=(40, 80, 160), log=print) -> dict:
+def exponent(sizes=(40, 80, 160), log=print, stages: int = 4) -> dict:
     base = scenario.load("oedometer_small").replace(breakage={"control": False}, output={"progress": False},
-                                                    loading={"n_stages": 4})
+                                                    loading={"n_stages": stages})
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         run_scenario(base.replace(packing={"n_grains": 8, "deposit_steps": 300}), Path(tmp) / "warm",
@@ -238,7 +242,13 @@ def main(argv=None):
     ap.add_argument("--checkpoint", metavar="DIR",
                     help="overhead on the state a run left in DIR (e.g. out/comminution) instead of a built packing")
     ap.add_argument("--json", help="write the target rows here")
+    ap.add_argument("--tiny", action="store_true",
+                    help="400 grains, 20 steps, one round, exponent over 6/8/10 grains and 2 stages (the smoke "
+                         "test; its numbers mean nothing)")
     ns = ap.parse_args(argv)
+    stages = 4
+    if ns.tiny:
+        ns.grains, ns.steps, ns.rounds, ns.sizes, stages = 400, 20, 1, "6,8,10", 2
     skip = set(filter(None, ns.skip.split(",")))
     targets = []
     if "overhead" not in skip:
@@ -256,7 +266,7 @@ def main(argv=None):
     if "exponent" not in skip:
         sizes = tuple(int(s) for s in ns.sizes.split(","))
         print(f"exponent over initial sizes {sizes}:")
-        e = exponent(sizes)
+        e = exponent(sizes, stages=stages)
         print("| initial grains | final grains | DEM steps | wall [s] | CPU [s] |")
         print("|---|---|---|---|---|")
         for r in e["rows"]:

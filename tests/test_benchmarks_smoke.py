@@ -164,3 +164,78 @@ def test_unknown_section_is_refused(bench, capsys):
     with pytest.raises(SystemExit) as e:
         run.main(["--sections", "1,9"])
     assert e.value.code == 2 and "unknown sections ['9']; choose from 1,2,3,4,5" in capsys.readouterr().err
+
+
+# --- every benchmark the README and the docs name, at a tiny size, in this process ----------------
+def _module(name):
+    sys.path.insert(0, str(BENCH))
+    try:
+        return __import__(name)
+    finally:
+        sys.path.remove(str(BENCH))
+
+
+def test_dem_scale_tiny_passes_the_runs_fault_detection(capsys, tmp_path):
+    """benchmarks/dem_scale.py (README: the DEM step against bare pymunk, the run-time exponent):
+    its built late packing relaxes without a DEMFault (at HEAD 2 grains left the box at step 20 of
+    the 20 000-grain packing), and both target rows come out finite."""
+    dem_scale = _module("dem_scale")
+    rows_file = tmp_path / "rows.json"
+    assert dem_scale.main(["--tiny", "--json", str(rows_file)]) == 0
+    rows = json.loads(rows_file.read_text())
+    assert [r["name"].split(" at ")[0] for r in rows] == ["DEM step overhead", "DEM run time exponent vs final grain count (CPU time)"]
+    assert rows[0]["measured"] > 0 and math.isfinite(rows[1]["measured"])   # a slope over 3 tiny runs: any sign
+    table = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("| 4")]
+    assert table and float(table[0].split("|")[2]) >= 1.0          # shapes per grain
+
+
+def test_dem_scale_late_packing_obeys_the_chip_rule():
+    """No piece of the built packing is below 3 % of the grain it was cut from, nor below D_MIN."""
+    dem_scale = _module("dem_scale")
+    rng = __import__("numpy").random.default_rng(4)
+    import shapely
+    cell = shapely.box(0, 0, 0.8, 0.8)
+    for _ in range(40):
+        pieces = dem_scale._ridge_cut(cell, rng)
+        if len(pieces) > 1:
+            assert min(p.area for p in pieces) >= max(dem_scale.MIN_FRAGMENT * cell.area,
+                                                       math.pi / 4 * dem_scale.D_MIN ** 2)
+
+
+def test_resolution_tiny_rows(capsys):
+    """benchmarks/resolution.py (README: the load factor at the DEM resolution against converged)."""
+    resolution = _module("resolution")
+    rows = resolution.main(["--scale", "0.03", "--reference", "48/16", "--resolutions", "32/12"])
+    assert [r["unit"] for r in rows] == ["relative", "ms", "ms"]
+    assert all(math.isfinite(r["measured"]) and r["measured"] >= 0 for r in rows)
+    assert "| 128 (default) | 24 |" in capsys.readouterr().out
+
+
+def test_hook_frames_prints_its_table(capsys):
+    """benchmarks/hook_frames.py (docs/integration.md: cost of a check by check number and frame)."""
+    _module("hook_frames").main()
+    out = capsys.readouterr().out
+    assert re.search(r"world-frame vertices, new pose each check: [0-9.]+ ms", out)
+    assert out.count("| holds |") == 1 and out.count("| breaks |") == 1
+
+
+def test_first_costs_tiny(capsys, tmp_path):
+    """benchmarks/first_costs.py (docs/integration.md: the first check in a process, the first round,
+    when a pool pays): every number finite, the first round dearer than later ones."""
+    first_costs = _module("first_costs")
+    out = tmp_path / "costs.json"
+    assert first_costs.main(["--tiny", "--json", str(out)]) == 0
+    res = json.loads(out.read_text())
+    assert res["first_check"]["cached"]["first"] > res["first_check"]["cached"]["second"] > 0
+    assert res["first_round"]["first"] > res["first_round"]["later"] > 0
+    assert [r["n"] for r in res["pool"]["rows"]] == [1, 3]
+    assert all(r["one"] > 0 and r["pool"] > 0 for r in res["pool"]["rows"])
+
+
+def test_contact_balance_one_stage(capsys):
+    """benchmarks/contact_balance.py (docs/dem.md, docs/integration.md: the residual shares of the
+    two contact reads): the balanced read's share is 0 % on the relaxed packing."""
+    assert _module("contact_balance").main(["--stages", "1"]) == 0
+    row = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("| 0 |")][0]
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert float(cells[3].rstrip("%")) > 10 and cells[5] == "0.0%"

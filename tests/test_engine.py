@@ -274,7 +274,7 @@ def test_relaxed_packing_balanced_read_gives_no_residual_warning():
     r = cb.residuals(oed, model, 40, 1.0)
     assert len(r["mid"]) >= 20
     assert np.mean(r["mid"] > gb.bem.RESIDUAL_TOL) > 0.2            # the old read: a quarter or more
-    assert r["balanced"].max() < 0.2 * gb.bem.RESIDUAL_TOL           # measured 0.0056
+    assert np.nanmax(r["balanced"]) < 0.2 * gb.bem.RESIDUAL_TOL        # measured 0.0056
     assert r["pymunk"].max() < 1e-6                                  # the solver's own balance
     # the oedometer's own hand-over (Crusher.averaged_contacts) to a model that warns: no warning
     from granbreak.dem.crushing import Crusher

@@ -200,7 +200,13 @@ class VtkWriter:
         self.stage = record.stage + 1
 
     def write(self, oed, stage: int, sigma_v: float, final: bool, void_ratio: float | None = None):
+        """One grain and one contact file; a stage end at the step of the last file written (a
+        relaxation that stopped on a multiple of `every`) replaces that file instead of adding a
+        second one with the same time."""
         w = oed.world
+        t = float(sigma_v) if self.every == 0 else float(w.steps)
+        if self.entries and self.entries[-1][0] == t:
+            self.entries.pop()
         k = len(self.entries)
         folder = self.out / "vtk"
         folder.mkdir(parents=True, exist_ok=True)
@@ -217,7 +223,6 @@ class VtkWriter:
         cp, lines, cdata = contact_lines(oed)
         write_vtu(self.out / c_name, cp, [("line", lines)], {n: [v] for n, v in cdata.items()},
                   fields)
-        t = float(sigma_v) if self.every == 0 else float(w.steps)
         self.entries.append((t, g_name, c_name))
         write_pvd(self.out / "grains.pvd", [(t, g) for t, g, _ in self.entries])
         write_pvd(self.out / "contacts.pvd", [(t, c) for t, _, c in self.entries])

@@ -105,9 +105,12 @@ def pair_loads(steps, dt: float, key_of) -> PairLoads:
     order = np.lexsort((pb[:, 1, 1], pb[:, 1, 0], pb[:, 0, 1], pb[:, 0, 0], pa[:, 1, 1], pa[:, 1, 0],
                         pa[:, 0, 1], pa[:, 0, 0], imp[:, 1], imp[:, 0], keys[:, 1], keys[:, 0]))
     keys, imp, pa, pb = keys[order], imp[order], pa[order], pb[order]
-    pairs, inv, cnt = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
-    inv = inv.ravel()
+    new = np.ones(len(keys), dtype=bool)                     # sorted: a pair's entries are consecutive
+    new[1:] = np.any(keys[1:] != keys[:-1], axis=1)
+    inv = np.cumsum(new) - 1
+    pairs = keys[new]
     m = len(pairs)
+    cnt = np.bincount(inv, minlength=m)
     force = np.zeros((m, 2))
     np.add.at(force, inv, imp)
     force /= n * dt
@@ -274,16 +277,19 @@ def body_loads(pairs: PairLoads, keys, position, angle, centres=None, outlines=N
     group = np.zeros(len(k), dtype=np.int64)
     if outlines is not None:
         from granbreak.geometry import Boundary
-        for b in np.unique(k):
-            key = int(keys[b])
+        by = np.lexsort((pair, k))                           # rows of one body, then of one pair, together
+        cuts = np.flatnonzero(np.diff(k[by])) + 1
+        for rows in np.split(by, cuts):
+            key = int(keys[k[rows[0]]]) if len(rows) else None
             if key not in outlines:
                 continue
-            rows = np.flatnonzero(k == b)
             bound = Boundary(np.asarray(outlines[key], dtype=float))
             arc, _ = bound.project_many(mid[rows])
-            for p in np.unique(pair[rows]):
-                sel = rows[pair[rows] == p]
-                group[sel] = _arc_groups(arc[pair[rows] == p], merge * bound.perimeter, bound.perimeter)
+            starts = np.flatnonzero(np.diff(pair[rows])) + 1
+            gap = merge * bound.perimeter
+            for sel, a in zip(np.split(rows, starts), np.split(arc, starts)):
+                if len(sel) > 1 and a.max() - a.min() >= gap:     # else one stretch (most pairs)
+                    group[sel] = _arc_groups(a, gap, bound.perimeter)
     order = np.lexsort((group, e_side, pair, k))             # contacts in body, pair, side, group order
     k, pair, e_side, group = k[order], pair[order], e_side[order], group[order]
     first, second, j, mid = first[order], second[order], j[order], mid[order]

@@ -130,6 +130,23 @@ def body_frame_fragments(fragments, parent, position=(0.0, 0.0), angle: float = 
                      f"check, its outline as checked, its pose, and lengths in the units of the check.")
 
 
+def _near_centroid(fragments, centroid):
+    """ValueError when body-frame fragments cannot be: the fragments of a parent tile it, so their
+    centroid is the parent's; one farther from `centroid` than the fragments reach is in another frame
+    (world-frame fragments of check(..., pose=) passed as body-frame ones put the centroids at
+    (4.3, 15.1) mm instead of (4.7, 6.7) mm, silently)."""
+    props = [polygon_mass_properties(np.asarray(f, dtype=float)) for f in fragments]
+    area = sum(a for a, _, _ in props)
+    c = sum(a * ci for a, ci, _ in props) / area
+    reach = max(float(np.max(np.hypot(*(np.asarray(f, dtype=float) - c).T))) for f in fragments)
+    off = float(np.hypot(*(c - np.asarray(centroid, dtype=float))))
+    if off > reach:
+        raise ValueError(f"the fragments' centroid {c.tolist()} lies {off:.3g} from the parent's centre of mass "
+                         f"{np.asarray(centroid, dtype=float).tolist()} in its body frame, farther than the fragments "
+                         f"reach ({reach:.3g}): are they in the world frame (check(..., pose=) returns them so)? "
+                         f"Pass parent=<the outline checked> and either frame is taken.")
+
+
 def fragment_bodies(fragments, density: float, position, angle: float, velocity,
                     angular_velocity: float, parent_centroid=(0.0, 0.0), parent=None) -> list[FragmentBody]:
     """Mass properties and inherited velocities of the fragments of a rigid parent.
@@ -140,7 +157,9 @@ def fragment_bodies(fragments, density: float, position, angle: float, velocity,
     the body frame) and its ω. Fragment i gets v + ω × (c_i − c) and ω.
     parent: the (n,2) body-frame outline that was checked. Given, the fragments may come in either
     frame (world-frame ones, from check(..., pose=), are moved to the body frame) and must lie on it
-    (`body_frame_fragments`: a ValueError otherwise); without it, they are taken as body-frame.
+    (`body_frame_fragments`: a ValueError otherwise); without it, they are taken as body-frame, and
+    a set whose centroid lies farther from parent_centroid than the fragments reach is a ValueError
+    (they cannot tile a parent there: another frame).
     """
     if not (density > 0):
         raise ValueError(f"density must be positive, got {density!r}.")
@@ -149,6 +168,8 @@ def fragment_bodies(fragments, density: float, position, angle: float, velocity,
     fragments = list(getattr(fragments, "fragments", fragments))
     if len(fragments) == 0:
         raise ValueError("fragment_bodies needs at least one fragment.")
+    if parent is None:
+        _near_centroid(fragments, parent_centroid)
     rot = geometry.rotation(angle)
     pos = np.asarray(position, dtype=float)
     vel = np.asarray(velocity, dtype=float)

@@ -360,6 +360,11 @@ def test_core_fragment_bodies_with_parent_checks_the_frame():
         np.testing.assert_allclose(x.vertices, y.vertices, atol=1e-14)
     with pytest.raises(ValueError, match="do not lie on the parent"):
         rp.fragment_bodies([f + 1.0 for f in world], 2.0, (4.0, 6.0), 0.7, (0.0, 0.0), 0.0, parent=v)
+    # without parent=: world-frame fragments taken as body-frame ones cannot tile a parent about the
+    # origin (their centroid is 7.2 away, they reach 1.1): an error, not centroids at the wrong place
+    with pytest.raises(ValueError, match="are they in the world frame"):
+        rp.fragment_bodies(world, 2.0, (4.0, 6.0), 0.7, (0.0, 0.0), 0.0)
+    assert len(rp.fragment_bodies(halves(v), 2.0, (4.0, 6.0), 0.7, (0.0, 0.0), 0.0)) == 2
 
 
 # --- the World's covers --------------------------------------------------------------------------

@@ -21,7 +21,7 @@ import warnings
 import numpy as np
 
 from granbreak.contacts import as_contacts
-from granbreak.geometry import as_polygon, equivalent_diameter
+from granbreak.geometry import area_diameter, signed_area
 from granbreak.records import GranbreakWarning, Material
 
 PULL = 0.1                  # a force pulls when its outward normal component exceeds this × |F|
@@ -71,10 +71,14 @@ def input_warnings(vertices, contacts, material: Material, eps: float | None = N
     one frame; material: the check's Material; eps: the check's threshold [Pa] (only named in the
     messages); stress_range: (low, high) [Pa] of σ_c = max|F| / (d_eq × thickness) that passes.
     Fixed supports are not judged (their force is the reaction)."""
-    v = as_polygon(vertices)
+    v = np.asarray(vertices, dtype=float).reshape(-1, 2)  # no validation: check validates (this costs 0.1 ms)
+    area = signed_area(v)
+    if area < 0:
+        v, area = v[::-1], -area
+    v = v[np.any(v != np.roll(v, -1, axis=0), axis=1)]       # repeated vertices: no zero-length edges
     cs = [c for c in as_contacts(contacts) if not c.fixed]
     out = []
-    d = equivalent_diameter(v)
+    d = area_diameter(area)
     if cs:
         p = np.array([c.point for c in cs], dtype=float)
         f = np.array([c.force for c in cs], dtype=float)

@@ -60,3 +60,11 @@ def test_forces_far_off_scale_say_the_range_and_why():
 def test_fixed_supports_are_not_judged():
     cs = [gb.Contact((0, 1e-3), (0.0, -10.0)), gb.Contact((0, -1e-3), (0.0, -99.0), fixed=True)]
     assert input_warnings(SQUARE, cs, MAT, emit=False) == []
+
+
+def test_repeated_vertices_do_not_hide_a_pull():
+    """A fragment with a repeated vertex (zero-length edge, as cuts leave them): still judged."""
+    doubled = np.insert(SQUARE, 1, SQUARE[1], axis=0)
+    flipped = [gb.Contact(c.point, (-c.force[0], -c.force[1])) for c in PRESS]
+    assert kinds(input_warnings(doubled, flipped, MAT, emit=False)) == ["PullingContactWarning"]
+    assert input_warnings(doubled, PRESS, MAT, emit=False) == []

@@ -397,3 +397,12 @@ def test_old_dem_paths_warn_and_name_the_new_place(module, name):
     with pytest.warns(DeprecationWarning, match=rf"granbreak\.dem\.engine\.{name}"):
         obj = getattr(mod, name)
     assert obj is getattr(engine, name)
+
+
+def test_sanitize_takes_a_vanishing_width_as_a_point():
+    """A balanced point at an end of its span has a width of ~1e-17: prepare's arc arithmetic made it
+    0.0 and Contact refused it, which stopped the default oedometer run at 9.8 MPa."""
+    sq = box(2.0, 2.0)
+    _, f, w = engine.sanitize(sq, [[0.3, -1.0], [0.0, 1.0]], [[0.0, 1.0], [0.0, -1.0]], [1e-17, 0.5])
+    np.testing.assert_array_equal(w, [0.0, 0.5])
+    np.testing.assert_array_equal(f, [[0.0, 1.0], [0.0, -1.0]])

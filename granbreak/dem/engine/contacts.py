@@ -92,7 +92,10 @@ def sanitize(vertices, points, forces, widths, merge: float = MERGE, fill: float
     widths = np.asarray(widths, dtype=float).reshape(-1)
     if len(forces) == 0:
         return np.zeros((0, 2)), forces, widths
-    raw = [Contact(p, f, float(w) if w > 0 else None)
+    # a width of a billionth of the perimeter is a point (prepare's arc arithmetic made one 0.0 and
+    # Contact refused it, stopping the default oedometer run at 9.8 MPa)
+    tiny = 1e-9 * Boundary(np.asarray(vertices, dtype=float)).perimeter
+    raw = [Contact(p, f, float(w) if w > tiny else None)
            for p, f, w in zip(np.asarray(points, dtype=float).reshape(-1, 2), forces, widths)]
     # no distance limit: with the mean of an arbiter's points a contact across a corner lay 0.13-0.19
     # d_eq inside the grain (oedometer_small); it is still that contact

@@ -322,6 +322,7 @@ def body_loads(pairs: PairLoads, keys, position, angle, centres=None, outlines=N
     pt = ref + shift[:, None] * np.column_stack([-force[:, 1], force[:, 0]]) / mag[:, None]
     t_mean = np.bincount(cid, ww * t, n_c) / wsum
     width = 2 * np.minimum(t_mean, 1 - t_mean) * span_len
+    width[width <= 1e-6 * span_len] = 0.0                   # t at an end of its span: a point
     return _by_body(keys, ck, pt, force, width, outlines)
 
 

@@ -103,6 +103,44 @@ def residuals(oed, model, steps: int, sigma_int: float) -> dict:
     return res
 
 
+def point_offsets(oed) -> dict:
+    """Where each two-point arbiter's force acts, against where pymunk's own per-point normal
+    impulses put it (t* = jn₂ / (jn₁ + jn₂) along the span, from its private cffi struct), one step:
+    distances along the span in units of the largest grain diameter, for the balanced point (this
+    step's arbiters balanced per grain) and for the midpoint."""
+    from pymunk._chipmunk_cffi import lib
+    from granbreak.dem.engine import loads
+    w = oed.world
+    w.step(1, -w.piston_force / w.width)
+    a = w.arbiters()
+    tstar = []
+    for arb in w.space._get_arbiters():                   # the batch walks the same cached arbiters
+        n = lib.cpArbiterGetCount(arb)
+        if n:
+            j1, j2 = (arb.contacts[0].jnAcc, arb.contacts[1].jnAcc) if n == 2 else (0.0, 0.0)
+            tstar.append(j2 / (j1 + j2) if j1 + j2 > 0 else np.nan)
+    tstar = np.array(tstar)
+    grains, pos, _, _, _ = w.grain_state()
+    idx = {g.gid: i for i, g in enumerate(grains)}
+    first, second, force, body, which = [], [], [], [], []
+    for e, ((ka, kb), imp, pa, pb_) in enumerate(zip(loads.stable_keys(a.ids, w.contact_keys()), a.impulse,
+                                                     a.point_a, a.point_b)):
+        for key, pts, sign in ((ka, pa, 1.0), (kb, pb_, -1.0)):
+            if int(key) in idx:
+                c = pos[idx[int(key)]]
+                first.append(pts[0] - c), second.append(pts[1] - c), force.append(sign * imp)
+                body.append(idx[int(key)]), which.append(e)
+    first, second, force, body, which = map(np.array, (first, second, force, body, which))
+    t = loads.balance(first, second, force, body)
+    span = np.hypot(*(second - first).T)
+    sel = np.isfinite(tstar[which]) & (span > 1e-3)
+    out = {"n": int(sel.sum())}
+    for name, tt in (("balanced", t[sel]), ("mid", np.full(sel.sum(), 0.5))):
+        d = np.abs(tt - tstar[which][sel]) * span[sel]
+        out[name] = (float(np.median(d)), float(np.quantile(d, 0.9)))
+    return out
+
+
 def crushed(directory, steps: int) -> int:
     """The table's row for the state a run left in `directory`, relaxed again at its stress."""
     from granbreak.dem import checkpoint
@@ -164,6 +202,10 @@ def main(argv=None):
         cells = [f"{np.mean(x > RESIDUAL_TOL):.1%} | {np.median(x):.3g} / {x.max():.3g}" for x in fin.values()]
         print(f"| {stage} | {sigma:.3g} | {len(r['mid'])} | " + " | ".join(cells) + " |")
         prev = sigma
+    off = point_offsets(oed)
+    print(f"\nwhere the force acts on a two-point arbiter, against pymunk's own per-point impulses ({off['n']} "
+          f"grain sides, one step), in largest grain diameters: balanced point median {off['balanced'][0]:.2g} "
+          f"(90 % {off['balanced'][1]:.2g}), midpoint median {off['mid'][0]:.2g} (90 % {off['mid'][1]:.2g})")
     return 0
 
 

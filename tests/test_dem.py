@@ -13,7 +13,7 @@ from granbreak import replacement as rp
 from granbreak.geometry import rotation, signed_area
 from granbreak.dem import scenario
 from granbreak.dem import Oedometer, run_scenario
-from granbreak.dem.world import World
+from granbreak.dem.engine import World
 
 
 def box(a, b):
@@ -138,11 +138,12 @@ def test_replacement_in_world_conserves_mass_momentum_energy():
 # --- the small scenario, end to end --------------------------------------------------------------
 @pytest.fixture(scope="module")
 def small_run(tmp_path_factory):
-    """The shipped oedometer_small with its control at 20 of its 40 grains (deposited in 1500 of 3000
-    steps): every property below holds at either size (measured at 20 and 40 grains: final e 0.353
-    / 0.296 with breakage against 0.438 / 0.408 for the control, 48 / 137 grains broken). The control's figures are not drawn (no test reads them), the run's are."""
+    """The shipped oedometer_small with its control (40 grains): final e 0.359 with breakage against
+    0.408 for the control, 76 grains broken (at 20 grains, with the moment-balanced contacts and
+    contact zones, 0.433 against 0.438: too few breakages to tell). The control's figures are not
+    drawn (no test reads them), the run's are."""
     import granbreak.dem.run as dem_run
-    sc = scenario.load("oedometer_small").replace(packing={"n_grains": 20, "deposit_steps": 1500})
+    sc = scenario.load("oedometer_small")
     out = tmp_path_factory.mktemp("small")
     real = dem_run.write_figures
 
@@ -254,28 +255,30 @@ def test_same_seed_identical_csvs_serial_or_pooled_screened_or_not(tmp_path, no_
         assert (tmp_path / name).read_text() == (alone / name).read_text(), name
 
 
-def test_sanitize_contacts_on_boundary_merged_and_clear():
-    from granbreak.dem.contacts import project_to_boundary, sanitize
+def test_sanitize_contacts_on_boundary_shared_and_clear():
+    from granbreak.dem.engine import project_to_boundary, sanitize
     sq = box(2.0, 2.0)                                    # perimeter 8, vertex 0 at (−1, −1)
     q, s = project_to_boundary(sq, np.array([[0.0, -1.1], [1.05, 0.3], [0.9, 0.0]]))
     np.testing.assert_allclose(q, [[0.0, -1.0], [1.0, 0.3], [1.0, 0.0]], atol=1e-15)
     np.testing.assert_allclose(s, [1.0, 3.3, 3.0], atol=1e-15)
-    # two contacts 0.05 apart on the bottom face merge (forces summed, force-weighted position);
-    # a wide contact on the right face is narrowed so it clears the one at the corner
+    # two contacts 0.05 apart on the bottom face keep their forces (no merged point load) and share
+    # the overlap of their default intervals at its middle; a wide contact on the right face gives up
+    # its overlap with the one at the corner in proportion to their widths
     pts = np.array([[0.0, -1.0], [0.05, -1.0], [1.0, 0.2], [0.95, 1.0]])
     f = np.array([[0.0, 3.0], [0.0, 1.0], [-2.0, 0.0], [0.0, -1.0]])
     w = np.array([0.0, 0.0, 1.6, 0.1])
-    p2, f2, w2 = sanitize(sq, pts, f, w, merge=0.02)
-    assert len(f2) == 3
-    np.testing.assert_allclose(f2.sum(axis=0), f.sum(axis=0), atol=1e-15)
-    np.testing.assert_allclose(p2[0], [0.0125, -1.0], atol=1e-12)
-    np.testing.assert_allclose(f2[0], [0.0, 4.0])
+    p2, f2, w2 = sanitize(sq, pts, f, w)
+    assert len(f2) == 4 and np.all(w2 > 0)
+    np.testing.assert_allclose(f2, f, atol=1e-15)
     _, s2 = project_to_boundary(sq, p2)
+    np.testing.assert_allclose(s2[0] + 0.5 * w2[0], 1.025, rtol=1e-12)          # the gap's middle
+    cut = 3.2 + 0.85 * 1.6 / 1.7
+    np.testing.assert_allclose(s2[2] + 0.5 * w2[2], cut, rtol=1e-12)
+    np.testing.assert_allclose(s2[3] - 0.5 * w2[3], cut, rtol=1e-12)
     order = np.argsort(s2)
     gaps = np.mod(np.roll(s2[order], -1) - s2[order], 8.0)
     half = 0.5 * w2[order]
-    assert np.all(gaps - half - np.roll(half, -1) > 0)   # load intervals do not overlap
-    assert w2[1] == pytest.approx(0.9 * (4.05 - 3.2), rel=1e-12)   # capped by the gap to the next
+    assert np.all(gaps - half - np.roll(half, -1) > -1e-12)   # load intervals do not overlap
 
 
 def test_material_from_scenario_and_brazilian_strength():

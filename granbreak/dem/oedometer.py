@@ -22,7 +22,7 @@ from granbreak.dem import scenario as scn
 from granbreak.dem.packing import Packing, auto_width, deposit, grain_shapes
 from granbreak.dem.crushing import Crusher
 from granbreak.dem.results import RunResult, StageRecord
-from granbreak.dem.world import Units, World
+from granbreak.dem.engine import Units, World
 
 __all__ = ["Oedometer", "RunResult", "StageRecord", "make_material", "default_model_factory"]
 

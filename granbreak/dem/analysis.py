@@ -3,6 +3,13 @@
 2D conventions: a grain's size is its area-equivalent diameter d = sqrt(4A/π); the PSD is the
 percent by area finer than d; a fractal PSD is F(d) = (d/d_max)^(2−D) in percent/100 (the 2D
 analogue of (d/d_max)^(3−D) by mass in 3D).
+
+The yardsticks (docs/comminution.md, "Yardsticks"): Einav's relative breakage with the ultimate
+grading cut at d_min (`relative_breakage_of`) and how far a grading passes the ultimate
+(`ultimate_overshoot`); D over the self-similar range only (`self_similar_fit`) beside the area
+share of the modal half-decade (`hump`); yield against the unbreakable control (`yield_stage`);
+re-breakage by generation and size (`rebreakage`, `rebreakage_by_size`,
+`dimension_from_rebreakage`) and the survival of the initial grains (`survival_by_size`).
 """
 from __future__ import annotations
 
@@ -48,21 +55,114 @@ def fractal_psd(sizes: np.ndarray, d_max: float, dimension: float) -> np.ndarray
     return 100.0 * np.minimum(1.0, (np.asarray(sizes) / d_max) ** (2.0 - dimension))
 
 
-def relative_breakage(sizes, initial, current, d_max: float,
-                      dimension: float = ULTIMATE_FRACTAL_DIMENSION) -> float:
-    """Einav's relative breakage B_r = ∫(F − F0) dlog d / ∫(F_u − F0) dlog d over `sizes`.
+def _check_range(d_min: float, d_max: float, dimension: float):
+    if not (0 < d_min < d_max):
+        raise ValueError(f"relative breakage needs 0 < d_min < d_max, got d_min={d_min!r}, "
+                         f"d_max={d_max!r}.")
+    if not dimension < 2.0:
+        raise ValueError(f"the ultimate fractal dimension must be < 2 (2D, by area), got {dimension!r}.")
 
-    initial, current: percent finer of the initial and present PSD at `sizes` (log-spaced, from
-    the smallest size considered, d_m, to d_max); F_u the fractal ultimate PSD of dimension D.
-    """
-    x = np.log(np.asarray(sizes, dtype=float))
-    f0 = np.asarray(initial, dtype=float)
-    f = np.asarray(current, dtype=float)
-    fu = np.maximum(fractal_psd(sizes, d_max, dimension), f0)
-    bp = np.trapezoid(fu - f0, x)
+
+def ultimate_psd(sizes, d_min: float, d_max: float,
+                 dimension: float = ULTIMATE_FRACTAL_DIMENSION) -> np.ndarray:
+    """Percent finer of Einav's ultimate grading cut at d_min [%]: the fractal of dimension D of a
+    material whose grains end at d_min, 100 (x^k − x_m^k)/(1 − x_m^k), x = d/d_max, x_m =
+    d_min/d_max, k = 2 − D; 0 at and below d_min, 100 at and above d_max."""
+    _check_range(d_min, d_max, dimension)
+    k = 2.0 - dimension
+    x = np.clip(np.asarray(sizes, dtype=float), d_min, d_max) / d_max
+    xm = (d_min / d_max) ** k
+    return 100.0 * (x ** k - xm) / (1.0 - xm)
+
+
+def ultimate_log_integral(d_min: float, d_max: float,
+                          dimension: float = ULTIMATE_FRACTAL_DIMENSION) -> float:
+    """∫ F_u d(ln d) from d_min to d_max of `ultimate_psd` (F_u as a fraction), in closed form:
+    [(1 − x_m^k)/k − x_m^k ln(d_max/d_min)] / (1 − x_m^k)."""
+    _check_range(d_min, d_max, dimension)
+    k = 2.0 - dimension
+    xm = (d_min / d_max) ** k
+    return float(((1.0 - xm) / k - xm * np.log(d_max / d_min)) / (1.0 - xm))
+
+
+def log_integral(d, area, d_min: float, d_max: float) -> float:
+    """∫ F d(ln d) from d_min to d_max of the area grading of grains (F as a fraction), exactly:
+    Σ a_i ln(d_max / clip(d_i, d_min, d_max)) / Σ a_i. A grain finer than d_min is in F over the
+    whole range, as one at d_min; one coarser than d_max nowhere in it."""
+    d = np.asarray(d, dtype=float)
+    area = np.asarray(area, dtype=float)
+    if d.shape != area.shape or d.ndim != 1 or len(d) == 0 or not (area.sum() > 0):
+        raise ValueError("log_integral needs two equal-length non-empty 1D arrays d and area "
+                         "with a positive total area.")
+    return float(np.sum(area * np.log(d_max / np.clip(d, d_min, d_max))) / area.sum())
+
+
+def relative_breakage_of(d0, area0, d, area, d_min: float, d_max: float,
+                         dimension: float = ULTIMATE_FRACTAL_DIMENSION) -> float:
+    """Einav's (2007) relative breakage of a grading of grains, B_r = B_t / B_p,
+
+        B_t = ∫ (F − F_0) d(ln d),   B_p = ∫ (F_u − F_0) d(ln d),   both from d_min to d_max,
+
+    F, F_0 the current and initial area gradings (fractions), F_u the ultimate one cut at d_min
+    (`ultimate_psd`, D = 1.5 in 2D by area; Einav's by mass in 3D is (d/d_M)^(3−α), α ≈ 2.5–2.6).
+    d_min: the smallest size considered (the material's unbreakable diameter); grains finer than
+    it count as at d_min (they are in F(d_min)): the chips a run makes below d_min are crushed
+    material, not outside the measure. Exact (no sieves: `log_integral`, `ultimate_log_integral`).
+
+    0 for the initial grading, 1 for the ultimate one, in [0, 1] for any grading with
+    F_0 ≤ F ≤ F_u at every size. Not clipped: a grading finer than the ultimate somewhere gives
+    what it measures, and B_r > 1 only where some of it is finer than the ultimate
+    (`ultimate_overshoot` > 0). The ultimate keeps more than 29 % of the area above d_max/2
+    (1 − 2^−0.5 uncut), where a run that breaks nearly every initial grain keeps almost none: its
+    grading has then passed the ultimate at the coarse end, and clipping to 1 would report the
+    ultimate grading reached by a grading that is not it.
+    d0, area0, d, area: (n0,), (n,) diameters [m] and areas [m²]; d_min, d_max [m]."""
+    i0 = log_integral(d0, area0, d_min, d_max)
+    bp = ultimate_log_integral(d_min, d_max, dimension) - i0
     if not (bp > 0):
-        raise ValueError("The ultimate PSD is not coarser-bounded above the initial one on these sizes.")
-    return float(np.trapezoid(f - f0, x) / bp)
+        raise ValueError(f"the initial grading is not coarser than the ultimate one between "
+                         f"d_min={d_min!r} and d_max={d_max!r} (B_p = {bp!r}).")
+    return float((log_integral(d, area, d_min, d_max) - i0) / bp)
+
+
+def ultimate_overshoot(d0, area0, d, area, d_min: float, d_max: float,
+                       dimension: float = ULTIMATE_FRACTAL_DIMENSION, n_sizes: int = 2000) -> float:
+    """How far a grading is finer than Einav's ultimate one: ∫ max(F − F_u, 0) d(ln d) / B_p from
+    d_min to d_max (trapezoid on n_sizes log-spaced sizes), in the units of B_r. 0 when F ≤ F_u
+    at every size, and then B_r ≤ 1; B_r − 1 ≤ this always."""
+    sizes = np.geomspace(d_min, d_max, n_sizes)
+    x = np.log(sizes)
+    fu = ultimate_psd(sizes, d_min, d_max, dimension)
+    over = np.maximum(percent_finer(d, area, sizes) - fu, 0.0) / 100.0
+    bp = ultimate_log_integral(d_min, d_max, dimension) - log_integral(d0, area0, d_min, d_max)
+    return float(np.trapezoid(over, x) / bp)
+
+
+def relative_breakage(sizes, initial, current, d_max: float,
+                      dimension: float = ULTIMATE_FRACTAL_DIMENSION, d_min: float | None = None) -> float:
+    """Einav's B_r (`relative_breakage_of`) of gradings given as percent finer at sieve sizes,
+    as psd.csv holds them: trapezoid on log d from d_min (default sizes[0]) to d_max, F and F_0
+    interpolated on log d at d_min and d_max, the ultimate cut at d_min.
+
+    sizes: (m,) increasing [m], spanning [d_min, d_max]; initial, current: (m,) percent finer.
+    The trapezoid of a step-function grading differs from the exact grain sum by the sieve
+    spacing: on psd.csv's 40 sieves (tests: a few 1e-3 of B_r)."""
+    s = np.asarray(sizes, dtype=float)
+    lo = float(s[0]) if d_min is None else float(d_min)
+    if s.ndim != 1 or len(s) < 2 or np.any(np.diff(s) <= 0) or s[0] > lo * (1 + 1e-12) \
+            or s[-1] < d_max * (1 - 1e-12):
+        raise ValueError(f"relative_breakage needs increasing sieve sizes spanning d_min={lo!r} "
+                         f"to d_max={d_max!r}, got {s[0]!r} to {s[-1]!r}.")
+    x = np.log(s)
+    xs = np.concatenate([[np.log(lo)], x[(x > np.log(lo)) & (x < np.log(d_max))], [np.log(d_max)]])
+    f0 = np.interp(xs, x, np.asarray(initial, dtype=float))
+    f = np.interp(xs, x, np.asarray(current, dtype=float))
+    fu = ultimate_psd(np.exp(xs), lo, d_max, dimension)
+    bp = np.trapezoid(fu - f0, xs)
+    if not (bp > 0):
+        raise ValueError(f"the initial grading is not coarser than the ultimate one between "
+                         f"d_min={lo!r} and d_max={d_max!r} (B_p = {bp!r}).")
+    return float(np.trapezoid(f - f0, xs) / bp)
 
 
 @dataclass(frozen=True)
@@ -84,6 +184,11 @@ class FractalFit:
     def decades(self) -> float:
         """How many decades of size the fit spans."""
         return float(np.log10(self.d_hi / self.d_lo)) if self.n else 0.0
+
+    @property
+    def self_similar(self) -> bool:
+        """Straight over at least SELF_SIMILAR_DECADES (1) of size: a power law, not a flank."""
+        return self.decades >= SELF_SIMILAR_DECADES - 1e-9
 
 
 NO_FIT = FractalFit(float("nan"), float("nan"), float("nan"), float("nan"), 0, float("nan"), float("nan"))
@@ -112,10 +217,265 @@ def fractal_fit(d: np.ndarray, area: np.ndarray, d_fit_max: float | None = None,
                       float(slope), float(intercept))
 
 
+SELF_SIMILAR_R2 = 0.98        # a straight stretch of log F – log d: R² at least this ...
+SELF_SIMILAR_SLOPE_TOL = 0.15  # ... and every local slope within this of the fit's (in D)
+SELF_SIMILAR_DECADES = 1.0     # a grading is self-similar over at least this many decades
+
+
+def self_similar_fit(d, area, d_hi: float | None = None, d_lo: float | None = None,
+                     per_decade: int = 10, r2_min: float = SELF_SIMILAR_R2,
+                     slope_tol: float = SELF_SIMILAR_SLOPE_TOL, local_decades: float = 0.3) -> FractalFit:
+    """D fitted over the self-similar range only: the longest stretch of sizes, between d_lo
+    (default: the smallest grain) and d_hi (default: the largest), over which log F vs log d is
+    straight; NO_FIT when no stretch of `local_decades` is.
+
+    On sizes from d_lo to d_hi log-spaced at least `per_decade` a decade (F > 0 and below 100 %
+    there), every window of at
+    least `local_decades` is fitted by least squares; it is straight when R² ≥ r2_min and every
+    local slope (least squares over `local_decades` inside it) lies within slope_tol of the
+    window's slope. The longest straight window wins (the higher R² between equals). One fit over
+    a fixed range says little: a hump's flank or a grading bending under a pile of unbreakable
+    chips fits a line with R² 0.95 (the comminution run at 50–90 MPa). Returns a FractalFit:
+    D = 2 − slope, its range [d_lo, d_hi] [m] and `decades`, R², the sizes used."""
+    d = np.asarray(d, dtype=float)
+    area = np.asarray(area, dtype=float)
+    if d.shape != area.shape or d.ndim != 1 or len(d) == 0:
+        raise ValueError("self_similar_fit needs two equal-length non-empty 1D arrays d and area.")
+    lo = float(d.min()) if d_lo is None else max(float(d_lo), float(d.min()))
+    hi = float(d.max()) if d_hi is None else float(d_hi)
+    m = max(2, int(round(local_decades * per_decade))) + 1          # points of a local fit
+    n_sizes = int(np.ceil(np.log10(hi / lo) * per_decade - 1e-9)) + 1 if hi > lo else 0
+    if n_sizes < m:
+        return NO_FIT
+    sizes = np.geomspace(lo, hi, n_sizes)                   # at most 1/per_decade apart
+    f = percent_finer(d, area, sizes)
+    ok = (f > 0) & (f < 100)
+    x_all, y_all = np.log10(sizes), np.log10(np.where(ok, f, 1.0))
+    best = None
+    # runs of consecutive usable sizes; windows never straddle a gap
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], ok.astype(int), [0]])))
+    for a, b in zip(edges[::2], edges[1::2]):
+        x, y = x_all[a:b], y_all[a:b]
+        # local slopes of every m-point window, least squares
+        k = len(x) - m + 1
+        if k < 1:
+            continue
+        xs = np.lib.stride_tricks.sliding_window_view(x, m)
+        ys = np.lib.stride_tricks.sliding_window_view(y, m)
+        xc = xs - xs.mean(axis=1, keepdims=True)
+        local = np.sum(xc * (ys - ys.mean(axis=1, keepdims=True)), axis=1) / np.sum(xc ** 2, axis=1)
+        for i in range(len(x) - m + 1):
+            for j in range(len(x), i + m - 1, -1):              # longest first
+                if best is not None and x[j - 1] - x[i] < best[0] - 1e-12:
+                    break
+                xw, yw = x[i:j], y[i:j]
+                slope, intercept = np.polyfit(xw, yw, 1)
+                ss = np.sum((yw - yw.mean()) ** 2)
+                r2 = 1.0 - float(np.sum((yw - slope * xw - intercept) ** 2) / ss) if ss > 0 else 1.0
+                if r2 < r2_min or np.max(np.abs(local[i:j - m + 1] - slope)) > slope_tol:
+                    continue
+                cand = (x[j - 1] - x[i], r2, a + i, a + j, float(slope), float(intercept))
+                if best is None or cand[0] > best[0] + 1e-12 or (abs(cand[0] - best[0]) <= 1e-12
+                                                                  and r2 > best[1]):
+                    best = cand
+                break
+    if best is None:
+        return NO_FIT
+    _, r2, i, j, slope, intercept = best
+    return FractalFit(2.0 - slope, float(sizes[i]), float(sizes[j - 1]), float(r2), int(j - i), slope,
+                      intercept)
+
+
+@dataclass(frozen=True)
+class Hump:
+    """The modal window of a grading: share, the area fraction of the grains in [d_lo, d_hi]
+    (d_hi = d_lo 10^width) of those considered; d_lo, d_hi [m]."""
+
+    share: float
+    d_lo: float
+    d_hi: float
+
+
+NO_HUMP = Hump(float("nan"), float("nan"), float("nan"))
+
+
+def power_law_hump_share(dimension: float, width: float = 0.5) -> float:
+    """The modal share a power law F ∝ d^(2−D) spanning more than `width` decades below its cap
+    gives: its top window, 1 − 10^(−(2−D) width) (0.44 at D = 1.5, 0.68 at 1, 0.78 at 0.7)."""
+    return float(1.0 - 10.0 ** (-(2.0 - dimension) * width))
+
+
+def hump(d, area, d_hi: float | None = None, width: float = 0.5) -> Hump:
+    """The area share of the modal half-decade (`width` decades) of d: the largest fraction of
+    the area of the grains with d ≤ d_hi (default: all) that lies in one window [x, x 10^width],
+    found exactly over the windows starting at each grain. NO_HUMP without grains.
+
+    By area a power law puts much of its area high: its modal window is its top one, with
+    `power_law_hump_share` of the area (0.44 at D = 1.5). A share above that of the D a fit
+    reports, or a modal window well inside the range, is a hump, not a power law."""
+    d = np.asarray(d, dtype=float)
+    area = np.asarray(area, dtype=float)
+    if d.shape != area.shape or d.ndim != 1:
+        raise ValueError("hump needs two equal-length 1D arrays d and area.")
+    keep = d <= (np.inf if d_hi is None else d_hi)
+    d, area = d[keep], area[keep]
+    if len(d) == 0 or not (area.sum() > 0):
+        return NO_HUMP
+    order = np.argsort(d)
+    x, a = np.log10(d[order]), area[order]
+    cum = np.concatenate([[0.0], np.cumsum(a)])
+    end = np.searchsorted(x, x + width * (1 + 1e-12), side="right")
+    inside = cum[end] - cum[:-1]
+    k = int(np.argmax(inside))
+    return Hump(float(inside[k] / cum[-1]), float(10 ** x[k]), float(10 ** (x[k] + width)))
+
+
 def fractal_dimension(d: np.ndarray, area: np.ndarray, d_fit_max: float | None = None,
                       n_sizes: int = 30, f_min: float = 0.0) -> float:
     """Fractal dimension D of a PSD (`fractal_fit`'s), nan when fewer than 3 sizes qualify."""
     return fractal_fit(d, area, d_fit_max, n_sizes, f_min).dimension
+
+
+# --- re-breakage and survival -----------------------------------------------------------------
+def dimension_from_rebreakage(p, n_children: int = 4):
+    """D of the grading hierarchical fragmentation leaves when every breaking grain splits into
+    n_children equal pieces and each piece breaks again with probability p, in 2D by area:
+
+        D = 2 + 2 ln p / ln n      (n = 4, Sammis' square into four halves: D = 2 + log2 p).
+
+    Derivation: a piece of generation k holds 1/n^k of its initial grain's area, so its size is
+    d_k = d_0 n^(−k/2). Of the n pieces of a breaking grain n p break again: generation k has
+    n (n p)^(k−1) pieces per initial grain, a share 1 − p of them unbroken, holding (1 − p) p^(k−1)
+    of its area. The area finer than d_k is Σ_{j≥k} (1 − p) p^(j−1) = p^(k−1), exactly so also in
+    a tree that ends at a last generation K whose pieces cannot break (they hold p^(K−1)). So
+    F(d_k) ∝ p^k = (d_k/d_0)^(−2 ln p/ln n), and F ∝ d^(2−D) gives D (by number,
+    N(>d_k) ∝ (n p)^k = (d_k/d_0)^(−D): the same D). D = 1.5 needs p = 0.71 at n = 4 (0.84 at
+    n = 2); n p = 1, one piece breaking again per breakage, gives D = 0.
+    p: a share or an array of them; n_children: pieces per breakage (≥ 2)."""
+    p = np.asarray(p, dtype=float)
+    if n_children < 2:
+        raise ValueError(f"n_children must be an integer >= 2, got {n_children!r}.")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = 2.0 + 2.0 * np.log(p) / np.log(n_children)
+    return float(out) if out.ndim == 0 else out
+
+
+@dataclass(frozen=True)
+class Rebreakage:
+    """Re-breakage by generation from a run's breakage events (events.csv).
+
+    generation: (G,) g = 1..G, G one above the highest generation that broke; events: (G,)
+    breakages of grains of generation g; fragments: (G,) fragments of generation g made (by the
+    events of generation g − 1); share: (G,) P_g = events / fragments (nan where none were made);
+    pooled: Σ events / Σ fragments over g = 1..max(G − 1, 1); mean_fragments: fragments per
+    breakage, over all events."""
+
+    generation: np.ndarray
+    events: np.ndarray
+    fragments: np.ndarray
+    share: np.ndarray
+    pooled: float
+    mean_fragments: float
+
+    def dimension(self, n_children: int = 4) -> float:
+        """D = 2 + 2 ln P / ln n of the pooled P (`dimension_from_rebreakage`; n = 4: 2 + log2 P)."""
+        return dimension_from_rebreakage(self.pooled, n_children)
+
+
+def rebreakage(generation, n_fragments) -> Rebreakage:
+    """P_g, the share of generation g's fragments that break again, per generation and pooled.
+
+    generation, n_fragments: (n,) per breakage event, the generation of the grain that broke (0:
+    an initial grain) and the fragments it made (events.csv columns). The youngest generation G,
+    made by the breakages of the highest generation that broke, has by construction not broken:
+    the pool leaves it out (unless it is generation 1), since in a growing tree it is the most
+    numerous and would pull P to 0 (a tree with P = 0.7 of seven generations pools 0.25 with
+    it). Fragments of the last generations pooled had less time to break, some escaped the
+    box, and chips below d_min cannot: P is a lower bound of the share that would break."""
+    g = np.asarray(generation)
+    nf = np.asarray(n_fragments)
+    if g.shape != nf.shape or g.ndim != 1:
+        raise ValueError("rebreakage needs two equal-length 1D arrays generation and n_fragments.")
+    if len(g) and (np.any(g < 0) or np.any(nf < 0)):
+        raise ValueError("rebreakage needs generations and fragment counts >= 0.")
+    top = int(g.max()) + 1 if len(g) else 0                 # G
+    gi = g.astype(int)
+    events = np.bincount(gi, minlength=top + 1)[1:top + 1]
+    made = np.bincount(gi, weights=nf, minlength=top)[:top]  # made[k]: of generation k + 1
+    with np.errstate(divide="ignore", invalid="ignore"):
+        share = np.where(made > 0, events / np.where(made > 0, made, 1), np.nan)
+    pool = slice(0, max(top - 1, 1))
+    total = made[pool].sum()
+    return Rebreakage(np.arange(1, top + 1), events.astype(int), made.astype(int), share,
+                      float(events[pool].sum() / total) if total > 0 else float("nan"),
+                      float(nf.mean()) if len(nf) else float("nan"))
+
+
+@dataclass(frozen=True)
+class SizeClasses:
+    """Counts per size class [edges[i], edges[i+1]) of d [m]: edges (m + 1,), and per class the
+    counts and share named by the function that made it."""
+
+    edges: np.ndarray
+    total: np.ndarray
+    count: np.ndarray
+    share: np.ndarray
+
+
+def _classes(edges, d):
+    e = np.asarray(edges, dtype=float)
+    if e.ndim != 1 or len(e) < 2 or np.any(np.diff(e) <= 0):
+        raise ValueError("size-class edges must be an increasing 1D array of at least 2 sizes [m].")
+    k = np.searchsorted(e, np.asarray(d, dtype=float), side="right") - 1
+    return e, np.where((k >= 0) & (k < len(e) - 1), k, -1)
+
+
+def _per_class(edges, d, hit) -> SizeClasses:
+    e, k = _classes(edges, d)
+    m = len(e) - 1
+    inside = k >= 0
+    total = np.bincount(k[inside], minlength=m)
+    count = np.bincount(k[inside], weights=np.asarray(hit, dtype=float)[inside], minlength=m)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        share = np.where(total > 0, count / np.where(total > 0, total, 1), np.nan)
+    return SizeClasses(e, total.astype(int), count.astype(int), share)
+
+
+def breakage_by_size(edges, event_d) -> np.ndarray:
+    """Breakages per size class: events by the diameter of the grain that broke [m]; (m,)."""
+    e, k = _classes(edges, event_d)
+    return np.bincount(k[k >= 0], minlength=len(e) - 1).astype(int)
+
+
+def rebreakage_by_size(edges, event_d, event_generation, survivor_d, survivor_generation) -> SizeClasses:
+    """The share of fragments of each size class that broke again.
+
+    Every fragment (generation ≥ 1) the run made either broke again — an event of generation ≥ 1,
+    with its diameter event_d — or is still there at the end (survivor_d, survivor_generation:
+    the final grains). Per class: total, the fragments seen; count, those that broke; share.
+    (Fragments that escaped the box are in neither.)"""
+    ed, eg = np.asarray(event_d, dtype=float), np.asarray(event_generation)
+    sd, sg = np.asarray(survivor_d, dtype=float), np.asarray(survivor_generation)
+    if ed.shape != eg.shape or sd.shape != sg.shape:
+        raise ValueError("rebreakage_by_size needs equal-length d and generation arrays for the "
+                         "events and for the survivors.")
+    broke, alive = ed[eg >= 1], sd[sg >= 1]
+    return _per_class(edges, np.concatenate([broke, alive]),
+                      np.concatenate([np.ones(len(broke)), np.zeros(len(alive))]))
+
+
+def survival_by_size(edges, d_initial, alive) -> SizeClasses:
+    """Survival of the initial grains per size class: total, the initial grains of the class;
+    count, those still unbroken at the end; share = count / total.
+
+    d_initial: (n,) the initial grains' diameters [m]; alive: (n,) bool, unbroken at the end.
+    From a run: the final grains of generation 0 (alive) and the events of generation 0 (their
+    d is the initial grain's: a grain changes only by breaking)."""
+    d = np.asarray(d_initial, dtype=float)
+    a = np.asarray(alive, dtype=bool)
+    if d.shape != a.shape or d.ndim != 1:
+        raise ValueError("survival_by_size needs equal-length 1D arrays d_initial and alive.")
+    return _per_class(edges, d, a)
 
 
 def ncl_slope(sigma: np.ndarray, e: np.ndarray, start: int = 0) -> float:
@@ -128,8 +488,9 @@ def ncl_slope(sigma: np.ndarray, e: np.ndarray, start: int = 0) -> float:
 
 
 def yield_stage(n_events: np.ndarray, e=None, e_control=None, drop: float = YIELD_DROP) -> int:
-    """Stage of yield: the first whose void ratio e is `drop` below the unbreakable control's
-    e_control (same stages); without a control, the first stage with breakage.
+    """Stage of yield: the first whose void ratio e is `drop` (2 %) below the unbreakable
+    control's e_control at the same stage, e ≤ (1 − drop) e_control (stages beyond the shorter of
+    the two are not compared); without a control, the first stage with breakage.
     len(n_events) when there is none."""
     n = np.asarray(n_events)
     if e is not None and e_control is not None:

@@ -219,11 +219,12 @@ def test_small_outputs_contract(small_run):
         assert (out / name).stat().st_size > 0, name
     assert list(read_csv(out / "ncl.csv")[0]) == ["stage", "sigma_v", "void_ratio", "n_grains",
                                                   "n_events", "relative_breakage", "fractal_dimension",
-                                                  "fractal_d_lo", "fractal_d_hi", "fractal_r2", "balanced"]
+                                                  "fractal_d_lo", "fractal_d_hi", "fractal_r2", "balanced",
+                                                  "fractal_decades", "hump_share", "ultimate_overshoot"]
     rows = read_csv(out / "ncl.csv")
     last = rows[-1]
     # the last stage's fit is the one run.json reports; its range lies below d_small, R² in [0, 1]
-    assert float(last["fractal_d_hi"]) == pytest.approx(small_run["sc"].packing.d_small)
+    assert float(last["fractal_d_hi"]) <= small_run["sc"].packing.d_small * (1 + 1e-12)
     assert float(last["fractal_d_lo"]) < float(last["fractal_d_hi"]) and 0 <= float(last["fractal_r2"]) <= 1
     assert list(read_csv(out / "psd.csv")[0]) == ["stage", "sigma_v", "d", "percent_finer"]
     with open(out / "events.csv") as fh:

@@ -35,7 +35,8 @@ from granbreak.dem.oedometer import Oedometer, RunResult
 
 STATUSES = ("running", "complete", "interrupted", "failed")
 NCL_COLUMNS = ("stage", "sigma_v", "void_ratio", "n_grains", "n_events", "relative_breakage",
-               "fractal_dimension", "fractal_d_lo", "fractal_d_hi", "fractal_r2", "balanced")
+               "fractal_dimension", "fractal_d_lo", "fractal_d_hi", "fractal_r2", "balanced",
+               "fractal_decades", "hump_share", "ultimate_overshoot")
 PSD_COLUMNS = ("stage", "sigma_v", "d", "percent_finer")
 EVENT_COLUMNS = ("step", "stage", "parent", "generation", "d", "load_factor", "n_fragments")
 
@@ -60,30 +61,33 @@ def sizes_of(result: RunResult, scenario) -> np.ndarray:
 
 
 def fractal_fit_of(stage, scenario) -> analysis.FractalFit:
-    """The fractal fit of one stage's PSD: over the sizes finer than the initial smallest grain
-    (d_small, where the fragments are) with at least 1 % finer, leaving out the sparse tail of chips."""
-    return analysis.fractal_fit(stage.d, stage.area, d_fit_max=scenario.packing.d_small, f_min=1.0)
+    """The fractal fit of one stage's PSD over its self-similar range below the initial smallest
+    grain (d_small, where the fragments are): analysis.self_similar_fit."""
+    return analysis.self_similar_fit(stage.d, stage.area, d_hi=scenario.packing.d_small)
 
 
 def summary(result: RunResult, scenario, control: dict | None = None) -> dict:
-    """Per-stage table (the ncl.csv rows: void ratio, B_r, fractal fit, balanced) and derived
+    """Per-stage table (the ncl.csv rows: void ratio, Einav's B_r with the ultimate cut at d_min and
+    its overshoot, D over the self-similar range below d_small and the hump share, balanced) and derived
     numbers: yield (the first stage whose e is 2 % below the control's; without a control, the
     first with breakage), the NCL fitted on log e – log σ from half a decade past yield
     (analysis.NCLFit, with McDowell's −(2 − D)/b from the final D), the final fractal fit, final
     void ratio."""
     sizes = sizes_of(result, scenario)
-    f0 = analysis.percent_finer(result.stages[0].d, result.stages[0].area, sizes)
-    d_max = scenario.packing.d_large
+    s0, d_max = result.stages[0], scenario.packing.d_large
+    d_min = scenario.material.d_min or 0.1 * scenario.packing.d_small     # B_r's smallest size
     rows, fits = [], []
     for s in result.stages:
-        f = analysis.percent_finer(s.d, s.area, sizes)
-        br = analysis.relative_breakage(sizes, f0, f, d_max)
+        br = analysis.relative_breakage_of(s0.d, s0.area, s.d, s.area, d_min, d_max)
+        over = analysis.ultimate_overshoot(s0.d, s0.area, s.d, s.area, d_min, d_max)
         fit = fractal_fit_of(s, scenario)
         fits.append(fit)
         rows.append(dict(stage=s.stage, sigma_v=s.sigma_v, void_ratio=s.void_ratio,
                          n_grains=s.n_grains, n_events=s.n_events, relative_breakage=br,
                          fractal_dimension=fit.dimension, fractal_d_lo=fit.d_lo, fractal_d_hi=fit.d_hi,
-                         fractal_r2=fit.r2, balanced=bool(s.balanced)))
+                         fractal_r2=fit.r2, balanced=bool(s.balanced), fractal_decades=fit.decades,
+                         hump_share=analysis.hump(s.d, s.area, d_hi=scenario.packing.d_small).share,
+                         ultimate_overshoot=over))
     sig = np.array([r["sigma_v"] for r in rows])
     e = np.array([r["void_ratio"] for r in rows])
     e_ctrl = None if control is None else [r["void_ratio"] for r in control["rows"]]
@@ -164,6 +168,8 @@ def write_info(result: RunResult, scenario, out: Path, sm: dict | None, status: 
                     mcdowell_slope=nf.predicted, mcdowell_agreement=nf.agreement,
                     fractal_dimension_final=sm["fractal_dimension"], fractal_r2_final=ff.r2,
                     fractal_fit_range_m=[ff.d_lo, ff.d_hi], fractal_fit_decades=ff.decades,
+                    fractal_self_similar_final=ff.self_similar, hump_share_final=sm["rows"][-1]["hump_share"],
+                    relative_breakage_final=sm["rows"][-1]["relative_breakage"],
                     final_void_ratio=sm["final_void_ratio"])
     if control is not None:
         info["control"] = {"final_void_ratio": control["final_void_ratio"],
@@ -194,7 +200,7 @@ def write_result(result: RunResult, scenario, out: Path, control: dict | None = 
     """Write the CSVs, run.json and figures of one run into `out`; returns its summary."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    sm = write_tables(result, scenario, out)
+    sm = write_tables(result, scenario, out, control)
     write_info(result, scenario, out, sm, status, control, problem)
     if sm is not None:
         write_figures(result, scenario, out, sm, control)

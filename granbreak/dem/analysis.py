@@ -236,7 +236,7 @@ def self_similar_fit(d, area, d_hi: float | None = None, d_lo: float | None = No
     window's slope. The longest straight window wins (the higher R² between equals). One fit over
     a fixed range says little: a hump's flank or a grading bending under a pile of unbreakable
     chips fits a line with R² 0.95 (the comminution run at 50–90 MPa). Returns a FractalFit:
-    D = 2 − slope, its range [d_lo, d_hi] [m] and `decades`, R², the sizes used."""
+    D = 2 − slope, its range d_lo to d_hi [m] and `decades`, R², the sizes used."""
     d = np.asarray(d, dtype=float)
     area = np.asarray(area, dtype=float)
     if d.shape != area.shape or d.ndim != 1 or len(d) == 0:

@@ -340,6 +340,9 @@ def test_self_similar_fit_picks_the_longer_power_law():
     whole = an.fractal_fit(d, area)
     assert abs(whole.dimension - 1.5) > 0.1
     assert an.self_similar_fit(np.array([1e-3]), np.array([1.0])).n == 0
+    # a few fragments a decade apart: F is flat between them, and a flat stretch is no power law
+    # (it would read as D = 2 with R² = 1)
+    assert an.self_similar_fit(np.array([1e-5, 1e-4, 1e-3]), np.ones(3), d_hi=2e-3).n == 0
 
 
 def test_power_law_hump_share():

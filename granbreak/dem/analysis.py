@@ -230,12 +230,13 @@ def self_similar_fit(d, area, d_hi: float | None = None, d_lo: float | None = No
     straight; NO_FIT when no stretch of `local_decades` is.
 
     On sizes from d_lo to d_hi log-spaced at least `per_decade` a decade (F > 0 and below 100 %
-    there), every window of at
-    least `local_decades` is fitted by least squares; it is straight when R² ≥ r2_min and every
-    local slope (least squares over `local_decades` inside it) lies within slope_tol of the
-    window's slope. The longest straight window wins (the higher R² between equals). One fit over
-    a fixed range says little: a hump's flank or a grading bending under a pile of unbreakable
-    chips fits a line with R² 0.95 (the comminution run at 50–90 MPa). Returns a FractalFit:
+    there), every window of at least `local_decades` is fitted by least squares; it is straight
+    when R² ≥ r2_min and every local slope (least squares over `local_decades` inside it) lies
+    within slope_tol of the window's slope. A flat window (no grains in it) is not straight: a
+    power law has grains at every size. The longest straight window wins (the higher R² between
+    equals). One fit over a fixed range says little: a hump's flank or a grading bending under a
+    pile of unbreakable chips fits a line with R² 0.92–0.95 (the comminution run at 50–90 MPa).
+    Returns a FractalFit:
     D = 2 − slope, its range d_lo to d_hi [m] and `decades`, R², the sizes used."""
     d = np.asarray(d, dtype=float)
     area = np.asarray(area, dtype=float)
@@ -256,10 +257,9 @@ def self_similar_fit(d, area, d_hi: float | None = None, d_lo: float | None = No
     edges = np.flatnonzero(np.diff(np.concatenate([[0], ok.astype(int), [0]])))
     for a, b in zip(edges[::2], edges[1::2]):
         x, y = x_all[a:b], y_all[a:b]
-        # local slopes of every m-point window, least squares
-        k = len(x) - m + 1
-        if k < 1:
+        if len(x) < m:
             continue
+        # local slopes of every m-point window, least squares
         xs = np.lib.stride_tricks.sliding_window_view(x, m)
         ys = np.lib.stride_tricks.sliding_window_view(y, m)
         xc = xs - xs.mean(axis=1, keepdims=True)
@@ -270,8 +270,9 @@ def self_similar_fit(d, area, d_hi: float | None = None, d_lo: float | None = No
                     break
                 xw, yw = x[i:j], y[i:j]
                 slope, intercept = np.polyfit(xw, yw, 1)
-                ss = np.sum((yw - yw.mean()) ** 2)
-                r2 = 1.0 - float(np.sum((yw - slope * xw - intercept) ** 2) / ss) if ss > 0 else 1.0
+                if np.ptp(yw) < 1e-9:                              # flat: no grains in it
+                    continue
+                r2 = 1.0 - float(np.sum((yw - slope * xw - intercept) ** 2) / np.sum((yw - yw.mean()) ** 2))
                 if r2 < r2_min or np.max(np.abs(local[i:j - m + 1] - slope)) > slope_tol:
                     continue
                 cand = (x[j - 1] - x[i], r2, a + i, a + j, float(slope), float(intercept))

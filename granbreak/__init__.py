@@ -1,5 +1,6 @@
 """granbreak: energy-landscape breakage of crushable grains for 2D DEM."""
-from granbreak.records import (BreakageHook, Contact, ContactDepthWarning, FewContactsWarning, GranbreakWarning, Landscape, Material,
+from granbreak.records import (BreakageHook, Contact, ContactDepthWarning, FewContactsWarning, PullingContactWarning,
+                               StressScaleWarning, ThicknessWarning, GranbreakWarning, Landscape, Material,
                                ResidualWarning, ShapeCacheWarning, Verdict)
 from granbreak.bem import solve, sub_particle_stress
 from granbreak.psi import psi
@@ -20,5 +21,5 @@ def __getattr__(name):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 __all__ = ["Contact", "Material", "Verdict", "Landscape", "BreakageHook", "BreakageModel", "CheckPool", "sub_particle_stress", "solve", "psi",
-           "disc_polygon", "GranbreakWarning", "ResidualWarning", "ContactDepthWarning", "FewContactsWarning", "ShapeCacheWarning",
+           "disc_polygon", "GranbreakWarning", "ResidualWarning", "ContactDepthWarning", "PullingContactWarning", "ThicknessWarning", "StressScaleWarning", "FewContactsWarning", "ShapeCacheWarning",
            "bem", "contacts", "geometry", "landscape", "criterion", "fragments", "lab", "model", "replacement"]

@@ -18,6 +18,7 @@ from granbreak.criterion import CRITERIA, averaged, select, tree
 from granbreak.frames import centred, rotation_of, to_frame
 from granbreak.geometry import Boundary, centroid, equivalent_diameter
 from granbreak.items import check_each
+from granbreak.plausibility import input_warnings
 from granbreak.landscape import check_grid, enough_samples, psi_field, sample_grid
 from granbreak.psi import psi
 from granbreak.records import Contact, Landscape, Material, Verdict
@@ -44,13 +45,15 @@ class BreakageModel:
     on_residual: "warn" (ResidualWarning), "raise" (ValueError) or "ignore" when the input loads'
     relative equilibrium residual exceeds bem.RESIDUAL_TOL (0.05); tolerance: how far outside the
     outline a contact point may lie [× d_eq] before it is an error (points inside are projected at any
-    depth; granbreak.contacts.prepare), the default of every check. See docs/integration.md.
+    depth; granbreak.contacts.prepare), the default of every check; plausibility: warn of inputs that
+    pass every check and still mislead (granbreak.plausibility: pulling contacts, the default 1 m
+    thickness on a millimetre grain, forces off by orders of magnitude). See docs/integration.md.
     """
 
     def __init__(self, material: Material, criterion: str = "landscape", elements: int = DEFAULT_ELEMENTS,
                  grid: int = DEFAULT_GRID, keep_landscape: bool = False, screen: bool = False,
                  cache_bytes: int = 2 << 30, cache_size: int = 100_000, on_residual: str = "warn",
-                 tolerance: float = TOLERANCE):
+                 tolerance: float = TOLERANCE, plausibility: bool = True):
         if not isinstance(material, Material):
             raise TypeError("material must be a granbreak.Material.")
         if criterion not in CRITERIA:
@@ -60,6 +63,7 @@ class BreakageModel:
                              f"{DEFAULT_ELEMENTS}).")
         bem.check_residual(0.0, on_residual)
         self.tolerance = check_tolerance(tolerance)
+        self.plausibility = bool(plausibility)
         self.material = material
         self.criterion = criterion
         self.elements = bem.check_elements(elements)
@@ -89,6 +93,8 @@ class BreakageModel:
         if rot is not None:                              # world → body: x_b = Rᵀ (x_w − p), f_b = Rᵀ f_w
             contacts = [Contact((np.asarray(c.point) - shift) @ rot, np.asarray(c.force) @ rot, c.width, c.fixed)
                         for c in contacts]
+        if self.plausibility:
+            input_warnings(vertices, contacts, self.material, eps, stacklevel=3)
         key = shape_key(vertices)
         shape = self.shapes.get(key)                     # a cached shape was validated when it was built
         if shape is None:

@@ -22,7 +22,7 @@ import numpy as np
 
 from granbreak.contacts import as_contacts
 from granbreak.geometry import area_diameter, signed_area
-from granbreak.records import GranbreakWarning, Material
+from granbreak.records import Material, PullingContactWarning, StressScaleWarning, ThicknessWarning
 
 PULL = 0.1                  # a force pulls when its outward normal component exceeds this × |F|
 MM_GRAIN = 0.01             # m: a grain smaller than this with a 1 m thickness is a millimetre grain
@@ -30,21 +30,6 @@ STRESS_RANGE = (10.0, 1e11)  # Pa: σ_c outside this range is no grain's load (m
 RANGE_WHY = ("10 Pa is below the load of any grain that matters (a 1 mm sand grain at the bottom of a "
              "1 cm layer already carries ~260 Pa); 1e11 Pa is above the theoretical strength of the "
              "stiffest solids (diamond, ~E/10)")
-
-
-class PullingContactWarning(GranbreakWarning):
-    """A contact force points out of the grain: a contact can only push (are the signs flipped,
-    forces ON the neighbour instead of ON the grain?)."""
-
-
-class ThicknessWarning(GranbreakWarning):
-    """Material.thickness is the default 1 m while the grain is millimetres: forces are taken as
-    newtons for a 1 m deep prism."""
-
-
-class StressScaleWarning(GranbreakWarning):
-    """The stress the contacts imply is outside what any grain carries: impulses passed as forces,
-    or a unit slip."""
 
 
 def _normals(v: np.ndarray, points: np.ndarray):
@@ -69,7 +54,8 @@ def input_warnings(vertices, contacts, material: Material, eps: float | None = N
 
     vertices (n,2) [m] and contacts (gb.Contact or tuples) as `BreakageModel.check` takes them, in
     one frame; material: the check's Material; eps: the check's threshold [Pa] (only named in the
-    messages); stress_range: (low, high) [Pa] of σ_c = max|F| / (d_eq × thickness) that passes.
+    messages); stress_range: (low, high) [Pa] of σ_c = max|F| / (d_eq × thickness) that passes (the
+    low bound only for grains under MM_GRAIN: a toy problem in metres and newtons is not a slip).
     Fixed supports are not judged (their force is the reaction)."""
     v = np.asarray(vertices, dtype=float).reshape(-1, 2)  # no validation: check validates (this costs 0.1 ms)
     area = signed_area(v)
@@ -98,6 +84,8 @@ def input_warnings(vertices, contacts, material: Material, eps: float | None = N
                 f"Material(thickness=...) (a 1 mm deep grain checked with 1 m is 1000x too strong)."))
         sigma = float(mag.max()) / (d * t)
         lo, hi = stress_range
+        if d >= MM_GRAIN:                        # a scaled toy problem (a 2 m disc under 3 N) is not a slip
+            lo = 0.0
         if mag.max() > 0 and not lo <= sigma <= hi:
             what = "impulses passed as forces (× dt)?" if sigma < lo else "forces in the wrong unit?"
             strength = "" if eps is None else f", against a strength eps = {eps:.3g} Pa"

@@ -34,6 +34,21 @@ class ContactDepthWarning(GranbreakWarning):
     onto the outline as that grain's contact — is it in the grain's frame?"""
 
 
+class PullingContactWarning(GranbreakWarning):
+    """A contact force points out of the grain: a contact can only push (are the signs flipped,
+    forces ON the neighbour instead of ON the grain?)."""
+
+
+class ThicknessWarning(GranbreakWarning):
+    """Material.thickness is the default 1 m while the grain is millimetres: forces are taken as
+    newtons for a 1 m deep prism."""
+
+
+class StressScaleWarning(GranbreakWarning):
+    """The stress the contacts imply is outside what any grain carries: impulses passed as forces,
+    or a unit slip."""
+
+
 class ShapeCacheWarning(GranbreakWarning):
     """A model keeps building new shapes for what looks like one grain (world-frame vertices?)."""
 

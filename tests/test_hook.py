@@ -31,7 +31,8 @@ def squeeze(v, depth):
 def test_penalty_contacts_inside_the_grain_are_projected_and_returned():
     v = ten_gon()
     d = gb.geometry.equivalent_diameter(v)
-    model = gb.BreakageModel(MAT, elements=48, grid=24)
+    mat = gb.Material(nu=0.25, eps=1.0, thickness=1e-3)                # a 2 mm grain, 1 mm deep
+    model = gb.BreakageModel(mat, elements=48, grid=24)
     with warnings.catch_warnings():
         warnings.simplefilter("error")                                  # balanced after projection: silent
         vd = model.check(v, squeeze(v, 0.04 * d), eps=1.0)      # 4 % of d inside: a deep penalty overlap
@@ -52,7 +53,7 @@ def test_penalty_contacts_inside_the_grain_are_projected_and_returned():
         model.check(v, outside)
     far = model.check(v, outside, tolerance=0.5)
     assert np.isfinite(far.load_factor) and boundary.project_many(np.array([c.point for c in far.contacts]))[1].max() < 1e-15
-    assert gb.BreakageModel(MAT, elements=48, grid=24, tolerance=0.5).check(v, outside).load_factor == far.load_factor
+    assert gb.BreakageModel(mat, elements=48, grid=24, tolerance=0.5).check(v, outside).load_factor == far.load_factor
     with pytest.raises(ValueError, match="tolerance"):
         model.check(v, outside, tolerance=-1.0)
 
@@ -272,3 +273,19 @@ def test_penalty_dem_example_runs_and_breaks_a_grain_conserving_area(capsys):
 
 def row_index(row, word):
     return row.index(word) + 1
+
+
+def test_check_warns_of_inputs_that_pass_and_still_mislead():
+    """model.check runs granbreak.plausibility on its input: flipped forces (every contact pulling),
+    the default 1 m thickness on a millimetre grain; plausibility=False silences it."""
+    v = ten_gon()
+    push = squeeze(v, 0.0)
+    mat = gb.Material(nu=0.25, eps=1e6, thickness=1e-3)
+    with pytest.warns(gb.PullingContactWarning, match="2 of 2 contact forces point out of the grain"):
+        gb.BreakageModel(mat, elements=48, grid=24).check(v, [gb.Contact(c.point, -np.asarray(c.force)) for c in push])
+    with pytest.warns(gb.ThicknessWarning, match="default 1 m"):
+        gb.BreakageModel(gb.Material(nu=0.25, eps=1e6), elements=48, grid=24).check(v, push)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        gb.BreakageModel(gb.Material(nu=0.25, eps=1e6), elements=48, grid=24, plausibility=False).check(v, push)
+        gb.BreakageModel(mat, elements=48, grid=24).check(v, push)

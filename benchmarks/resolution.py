@@ -1,18 +1,30 @@
-"""Load factor against resolution: error and cost of BreakageModel at elements x grid.
+"""Load factor against resolution: error and cost of BreakageModel at elements x grid, on synthetic
+grains and on contact sets harvested from DEM runs.
 
-    python benchmarks/resolution.py [--scale 0.5] [--reference 256/32] [--verify 512/64] [--json FILE]
+    python benchmarks/resolution.py [--scale 0.5] [--reference 512/64] [--verify 1024/96]
+                                    [--harvested FILE] [--harvest-step 1] [--json FILE]
 
-On the seeded grains of `granbreak.testing.suite` (packing grains with 2-6 equilibrated contacts,
-non-convex pieces, slivers of aspect 3, smooth outlines of 128-400 vertices; every contact with an
-explicit width of 2-25 % of d) it prints, for each resolution, the load factor's relative error
-against the reference resolution (median and max over the grains) and the cost of a check of a
+Synthetic: the seeded grains of `granbreak.testing.suite` (packing grains with 2-6 equilibrated
+contacts, non-convex pieces, slivers of aspect 3, smooth outlines of 128-400 vertices; every contact
+with an explicit width of 2-25 % of d). For each resolution: the load factor's relative error
+against the reference resolution (median and max over the grains), and the cost of a check of a
 grain that holds (eps = 2 psi*): *cold* = a new model's first check (operator, samples and the
 displacement-to-stress map built), *warm* = a repeated check of the cached shape (5 per grain),
-medians over the grains of the CPU time of this process (the checks are single-threaded, and on
-a small shared machine the wall-clock time also counts the other processes; it is printed too).
-`--verify` also compares the reference with a finer resolution on every grain. With `--json FILE`
-it writes rows {name, measured, target, unit, met}: the max error at the default resolution, and
-its warm and cold costs.
+medians over the grains of the CPU time of this process (and the wall-clock time beside it).
+
+Harvested (`--harvested`, default benchmarks/data/harvested_oedometer.json from
+`benchmarks/harvest.py`): what real loops hand the hook — the oedometer adapter's contacts and a
+custom pymunk loop's raw arbiter contacts (corner contacts at vertices, whole-face contacts, large
+grains with many contacts, fragments of fragments), each with its own threshold. Against the
+reference resolution: median / max error and the count over 2 %, over all grains and over those
+near breakage (reference load factor 0.5-2), and the verdict flips (broken at one resolution, not
+at the other). At the default resolution, on the grains near breakage: the largest change of the
+load factor when every contact moves along the outline by up to 0.1 % of the perimeter (3 random
+moves each), and the verdicts that change when the vertices are renumbered (each start vertex).
+
+`--json FILE` writes rows {name, measured, target, unit, met}: the max errors at the default
+resolution (synthetic; harvested near breakage), the harvested flips, the move and renumbering
+checks, the warm and cold costs.
 """
 from __future__ import annotations
 
@@ -21,6 +33,7 @@ import json
 import os
 import statistics
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -28,12 +41,18 @@ import granbreak as gb
 from granbreak.model import DEFAULT_ELEMENTS, DEFAULT_GRID
 from granbreak.testing import suite
 
-TARGETS = {"error": 0.02, "warm": 2.0, "cold": 10.0}     # max relative error; median ms
-RESOLUTIONS = ((32, 16), (64, 16), (64, 24), (96, 24), (128, 24), (128, 32))
+HERE = Path(__file__).parent
+HARVESTED = HERE / "data" / "harvested_oedometer.json"
+TARGETS = {"error": 0.02, "warm": 2.0, "cold": 10.0, "flips": 0, "move": 0.02, "renumbered": 0}
+RESOLUTIONS = ((128, 24), (192, 28), (192, 32), (256, 32))
+NEAR = (0.5, 2.0)                 # reference load factors of grains "near breakage"
+# the material of the harvested runs (the default oedometer scenario's, without Weibull scatter: each
+# grain's own threshold comes with it)
+HARVEST_MATERIAL = dict(nu=0.2, eps=1.0, thickness=1e-3, min_fragment=0.01)
 
 
 def load_factors(cases, elements, grid, material):
-    model = gb.BreakageModel(material, elements=elements, grid=grid)
+    model = gb.BreakageModel(material, elements=elements, grid=grid, plausibility=False)
     return np.array([model.check(c.vertices, c.contacts).load_factor for c in cases])
 
 
@@ -54,7 +73,7 @@ def costs(cases, elements, grid, material, lf_ref):
     cold, warm = [], []
     for c, lf in zip(cases, lf_ref):
         eps = 2.0 * material.eps / lf if np.isfinite(lf) else material.eps
-        model = gb.BreakageModel(material, elements=elements, grid=grid)
+        model = gb.BreakageModel(material, elements=elements, grid=grid, plausibility=False)
         cold.append(_timed(lambda: model.check(c.vertices, c.contacts, eps)))
         warm += [_timed(lambda: model.check(c.vertices, c.contacts, eps)) for _ in range(5)]
     return [1e3 * statistics.median(t) for t in (*zip(*cold), *zip(*warm))]     # cold cpu, wall, warm cpu, wall
@@ -66,28 +85,108 @@ def _timed(f):
     return time.process_time() - t, time.perf_counter() - w
 
 
+# --- harvested DEM contact sets ----------------------------------------------------------------------
+def harvested(path=HARVESTED, step: int = 1) -> list[dict]:
+    """The contact sets of a harvest file, every `step`-th: {source, vertices (n,2), contacts, eps}."""
+    rows = json.loads(Path(path).read_text())[::step]
+    return [dict(source=r["source"], vertices=np.array(r["vertices"]), eps=float(r["eps"]),
+                 contacts=[gb.Contact(tuple(p), tuple(f), w) for p, f, w in r["contacts"]]) for r in rows]
+
+
+def harvested_factors(sets, elements, grid, **kw):
+    model = gb.BreakageModel(gb.Material(**HARVEST_MATERIAL), elements=elements, grid=grid, on_residual="ignore",
+                             plausibility=False, **kw)
+    return np.array([model.check(s["vertices"], s["contacts"], s["eps"]).load_factor for s in sets])
+
+
+def moved(sets, rng, share: float = 1e-3, repeats: int = 3):
+    """Largest relative change of the default load factor when each contact moves along the outline by
+    up to `share` of the perimeter (repeats random moves per grain)."""
+    model = gb.BreakageModel(gb.Material(**HARVEST_MATERIAL), on_residual="ignore", plausibility=False)
+    worst = 0.0
+    for s in sets:
+        base = model.check(s["vertices"], s["contacts"], s["eps"])
+        b = gb.geometry.Boundary(gb.geometry.as_polygon(s["vertices"]))
+        arc, _ = b.project_many(np.array([c.point for c in base.contacts]))
+        for _ in range(repeats):
+            pts = b.point(arc + rng.uniform(-share, share, len(arc)) * b.perimeter)
+            lf = model.check(s["vertices"], [gb.Contact(tuple(p), c.force, c.width)
+                                             for p, c in zip(pts, base.contacts)], s["eps"]).load_factor
+            worst = max(worst, float(relative_error([lf], [base.load_factor])[0]))
+    return worst
+
+
+def renumbered(sets):
+    """(verdicts that change, largest relative load-factor change) over every start vertex."""
+    model = gb.BreakageModel(gb.Material(**HARVEST_MATERIAL), on_residual="ignore", plausibility=False)
+    flips, worst = 0, 0.0
+    for s in sets:
+        base = model.check(s["vertices"], s["contacts"], s["eps"])
+        for k in range(1, len(s["vertices"])):
+            vd = model.check(np.roll(s["vertices"], k, axis=0), s["contacts"], s["eps"])
+            flips += vd.broken != base.broken
+            worst = max(worst, float(relative_error([vd.load_factor], [base.load_factor])[0]))
+    return flips, worst
+
+
+def harvested_report(path, step, ref_res, resolutions, verify=None, seed=0):
+    sets = harvested(path, step)
+    source = np.array([s["source"] for s in sets])
+    t = time.perf_counter()
+    ref = harvested_factors(sets, *ref_res)
+    print(f"\n{len(sets)} harvested contact sets from {Path(path).name} ({np.sum(source == 'adapter')} "
+          f"oedometer adapter, {np.sum(source == 'arbiter')} raw pymunk arbiters), reference "
+          f"{ref_res[0]}/{ref_res[1]} ({time.perf_counter() - t:.0f} s)")
+    near = (ref >= NEAR[0]) & (ref <= NEAR[1])
+    if verify:
+        d = relative_error(harvested_factors([s for s, n in zip(sets, near) if n], *verify), ref[near])
+        print(f"reference vs {verify[0]}/{verify[1]} near breakage: median {100 * np.median(d):.2f} %, "
+              f"max {100 * d.max():.2f} %, over 2 %: {np.sum(d > 0.02)}")
+    print(f"\n| elements | grid | all: median | all: over 2 % | near breakage ({near.sum()}): median | max | over 2 % "
+          f"| verdict flips |")
+    print("|---|---|---|---|---|---|---|---|")
+    rows = {}
+    for e, g in resolutions:
+        lf = harvested_factors(sets, e, g)
+        err = relative_error(lf, ref)
+        flips = int(np.sum((lf <= 1) != (ref <= 1)))
+        mark = " (default)" if (e, g) == (DEFAULT_ELEMENTS, DEFAULT_GRID) else ""
+        print(f"| {e}{mark} | {g} | {100 * np.median(err):.2f} % | {np.sum(err > 0.02)} | "
+              f"{100 * np.median(err[near]):.2f} % | {100 * err[near].max():.1f} % | {np.sum(err[near] > 0.02)} | "
+              f"{flips} |", flush=True)
+        rows[(e, g)] = (float(err[near].max()), flips)
+    close = [s for s, n in zip(sets, near) if n]
+    move = moved(close, np.random.default_rng(seed))
+    flips, worst = renumbered(close)
+    print(f"\nat the default resolution, near breakage: contacts moved by up to 0.1 % of the perimeter change "
+          f"the load factor by at most {100 * move:.2f} %; renumbering the vertices changes {flips} verdicts "
+          f"(load factor by at most {100 * worst:.3f} %)")
+    return rows, move, flips
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scale", type=float, default=1.0, help="share of each group of the suite")
+    ap.add_argument("--scale", type=float, default=1.0, help="share of each group of the synthetic suite")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--reference", default="256/32", help="converged resolution, elements/grid")
+    ap.add_argument("--reference", default="512/64", help="converged resolution, elements/grid")
     ap.add_argument("--verify", default=None, help="a finer resolution to check the reference against")
     ap.add_argument("--resolutions", default=None, help="elements/grid,... instead of the table's")
+    ap.add_argument("--harvested", default=str(HARVESTED), help="harvested contact sets (JSON); 'none' to skip")
+    ap.add_argument("--harvest-step", type=int, default=1, help="every n-th harvested set")
     ap.add_argument("--json", default=None, help="write {name, measured, target, unit, met} rows here")
     args = ap.parse_args(argv)
     material = gb.Material(nu=0.25, eps=1.0)
     cases = suite(args.seed, args.scale)
     load_factors(cases[:1], 32, 16, material)                    # numba compile / load
-    ref_e, ref_g = map(int, args.reference.split("/"))
-    ref = load_factors(cases, ref_e, ref_g, material)
-    print(f"{len(cases)} grains, reference {ref_e} elements / grid {ref_g}; load average "
+    parse = lambda r: tuple(map(int, r.split("/")))
+    ref_res = parse(args.reference)
+    ref = load_factors(cases, *ref_res, material)
+    print(f"{len(cases)} synthetic grains, reference {ref_res[0]} elements / grid {ref_res[1]}; load average "
           f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores\n")
     if args.verify:
-        e, g = map(int, args.verify.split("/"))
-        d = relative_error(load_factors(cases, e, g, material), ref)
-        print(f"reference vs {e}/{g}: median {100 * np.median(d):.3f} %, max {100 * d.max():.3f} %\n")
-    resolutions = ([tuple(map(int, r.split("/"))) for r in args.resolutions.split(",")] if args.resolutions
-                   else list(RESOLUTIONS))
+        d = relative_error(load_factors(cases, *parse(args.verify), material), ref)
+        print(f"reference vs {args.verify}: median {100 * np.median(d):.3f} %, max {100 * d.max():.3f} %\n")
+    resolutions = [parse(r) for r in args.resolutions.split(",")] if args.resolutions else list(RESOLUTIONS)
     if (DEFAULT_ELEMENTS, DEFAULT_GRID) not in resolutions:
         resolutions.append((DEFAULT_ELEMENTS, DEFAULT_GRID))
     print("| elements | grid | error median | error max | worst grain | cold [ms CPU] | warm [ms CPU] | "
@@ -102,13 +201,26 @@ def main(argv=None):
         print(f"| {e}{mark} | {g} | {100 * np.median(err):.2f} % | {100 * err.max():.2f} % | {worst} | "
               f"{cold:.1f} | {warm:.2f} | {cold_wall:.1f} | {warm_wall:.2f} |", flush=True)
         rows[(e, g)] = (float(err.max()), cold, warm)
-    err, cold, warm = rows[(DEFAULT_ELEMENTS, DEFAULT_GRID)]
-    out = [dict(name=f"max load-factor error at the default resolution {DEFAULT_ELEMENTS}/{DEFAULT_GRID}",
+    default = (DEFAULT_ELEMENTS, DEFAULT_GRID)
+    err, cold, warm = rows[default]
+    out = [dict(name=f"max load-factor error at the default resolution {default[0]}/{default[1]}, synthetic grains",
                 measured=err, target=TARGETS["error"], unit="relative"),
            dict(name="warm check (cached shape, holds), median CPU time", measured=warm, target=TARGETS["warm"],
                 unit="ms"),
            dict(name="cold check (new shape, holds), median CPU time", measured=cold, target=TARGETS["cold"],
                 unit="ms")]
+    if args.harvested != "none":
+        hrows, move, renum = harvested_report(args.harvested, args.harvest_step, ref_res, resolutions,
+                                              parse(args.verify) if args.verify else None, args.seed)
+        herr, hflips = hrows[default]
+        out += [dict(name=f"max load-factor error at the default resolution, harvested DEM grains near breakage",
+                     measured=herr, target=TARGETS["error"], unit="relative"),
+                dict(name="verdict flips default vs reference, harvested DEM grains", measured=hflips,
+                     target=TARGETS["flips"], unit="grains"),
+                dict(name="load-factor change under a 0.1 % move of the contacts, near breakage", measured=move,
+                     target=TARGETS["move"], unit="relative"),
+                dict(name="verdicts changed by renumbering the vertices, near breakage", measured=renum,
+                     target=TARGETS["renumbered"], unit="grains")]
     for r in out:
         r["met"] = bool(r["measured"] <= r["target"])
     if args.json:

@@ -301,6 +301,17 @@ def _along(line, pos):
     return line[a, 0] + t * (line[a + 1, 0] - line[a, 0]), line[a, 1] + t * (line[a + 1, 1] - line[a, 1])
 
 
+def piece_weight(share: float, min_piece: float) -> float:
+    """The weight of a join's level whose cut leaves a smallest piece of `share` of the area: 0 below
+    min_piece (a chip: local crushing, not breakage), rising linearly to 1 at twice min_piece. A hard
+    threshold made the load factor jump where a contact's move carried a chip across it (on harvested
+    DEM grains near breakage, 0.1 % of the perimeter took one from 1.83 to 0.29); with the ramp a
+    piece about min_fragment breaks off at a load that rises smoothly as it shrinks to nothing."""
+    if share <= min_piece:
+        return 0.0
+    return min(1.0, (share - min_piece) / min_piece)
+
+
 class Cutter:
     """Fragmenting line of a join (Section 2.3), or None when its cut would only chip a sliver.
 
@@ -314,45 +325,58 @@ class Cutter:
     the chord 7).
 
     tree: the spanning forest of the merge tree (`criterion.tree.forest`), mask: the contact zones
-    (`criterion.tree.contact_zones`); arcs: (segments (S,4), contact of each (S,)) — the loaded arcs
-    (`criterion.tree.arc_segments`); reach (K,): the zones' depths [m], where a traced line ends.
+    (`criterion.tree.contact_zones`); intervals (K,2): the contacts' load intervals in arc length;
+    reach (K,): the zones' depths [m], where a traced line ends.
     """
 
-    def __init__(self, v, grid, values, tree, mask, arcs, reach, min_fragment, boundary=None, d_eq=None):
+    def __init__(self, v, grid, values, tree, mask, intervals, reach, min_fragment, boundary=None, d_eq=None):
         self.v, self.grid, self.values, self.tree, self.mask = v, grid, values, tree, mask
-        self.seg, self.owner = arcs
+        self.intervals = np.asarray(intervals, dtype=float).reshape(-1, 2)
         self.reach_k = np.asarray(reach, dtype=float)
         self.min_piece = max(min_fragment, 1e-6)
         self.reach = 0.05 * (equivalent_diameter(v) if d_eq is None else d_eq)   # lines reach this past the boundary
         self._slopes = None
-        bd = Boundary(v) if boundary is None else boundary          # (a cached shape's, with v its vertices)
-        self._convex = bd if bd.convex else None
+        self.bd = Boundary(v) if boundary is None else boundary     # (a cached shape's, with v its vertices)
+        self._convex = self.bd if self.bd.convex else None
 
     def __call__(self, join, trace: bool):
+        """(line, weight) of a join — the fragmenting line (traced along the ridge when `trace`) and
+        the weight of its level, `piece_weight` of the piece its chord cuts off — or None for a chip."""
         (ka, pa, ea), (kb, pb, eb) = [self._tree_end(join, side) for side in (join.side_a, join.side_b)]
-        if self.chips(ea, eb):
+        weight = piece_weight(self.share(ea, eb), self.min_piece)
+        if weight == 0.0:
             return None
         rough = extend(simplify(np.vstack([ea, pa[::-1], join.point, pb, eb]), 0.75 * self.grid.h), self.reach)
         if not trace:
-            return rough
+            return rough, weight
         # follow the ridge of ψ (Eq. 8), to within h/2 (finer than the samples); a traced ridge that
         # cuts a sliver (it left the ridge) falls back to the tree path, and that to the chord, which
         # the chip test passed: the line that cuts never leaves a piece below min_fragment
         traced = extend(simplify(self._trace(join, ((ka, pa, ea), (kb, pb, eb))), 0.5 * self.grid.h), self.reach)
         if self._whole(traced):
-            return traced
-        return rough if self._whole(rough) else self.chord(ea, eb)
+            return traced, weight
+        return (rough if self._whole(rough) else self.chord(ea, eb)), weight
 
-    def nearest_on_arc(self, k: int, x) -> np.ndarray:
-        """The point (2,) of contact k's loaded arc nearest to x (2,)."""
-        return _nearest_on_segments(self.seg, self.owner, int(k), float(x[0]), float(x[1]))
+    def foot(self, k: int, x) -> np.ndarray:
+        """The point (2,) of contact k's load interval nearest along the outline to x's own nearest
+        outline point: under x when x faces the interval (a whole face under load), else the
+        interval's nearer end — a narrow contact's point, give or take its half-width. (The point of
+        the arc nearest to x in the plane jumped between the legs of an arc round a corner: a move
+        of 0.1 % of the perimeter took a chip's chord from 0.9 % to 6.5 % of the area.)"""
+        P = self.bd.perimeter
+        s = self.bd.project(np.asarray(x, dtype=float))[0]
+        a, b = self.intervals[k]
+        off = np.mod(s - a, P)
+        if off > b - a:                                  # outside: the nearer end round the outline
+            s = b if off - (b - a) < P - off else a
+        return self.bd.point(s)[0]
 
-    def chips(self, ea, eb) -> bool:
-        """Whether the cut between boundary points ea and eb (2,) only chips a piece below min_fragment."""
+    def share(self, ea, eb) -> float:
+        """Area share of the smaller piece the chord between boundary points ea and eb (2,) cuts off."""
         if self._convex is not None:             # the chord stays inside: the arc it closes
             s = self._convex.project_many(np.array([ea, eb]))[0]
-            return self._convex.chord_share(s[0], s[1]) < self.min_piece
-        return not self._whole(self.chord(ea, eb))
+            return self._convex.chord_share(s[0], s[1])
+        return smallest_piece(self.v, self.chord(ea, eb))
 
     def chord(self, ea, eb) -> np.ndarray:
         """The straight cut between boundary points ea and eb, extended past the boundary."""
@@ -366,7 +390,7 @@ class Cutter:
         """(contact, spanning-tree path (points), end point on its arc) of the contact a join reaches on
         one side — of that side's contacts the one whose arc is nearest to the connection point (the
         first the spanning tree reaches changed with the grid and, with it, whether the join chips)."""
-        ends = [self.nearest_on_arc(k, join.point) for k in side]
+        ends = [self.foot(k, join.point) for k in side]
         i = int(np.argmin([np.hypot(*(e - join.point)) for e in ends])) if len(side) > 1 else 0
         k = side[i]
         path = tree_path(self.tree, join.sample, (self.mask & (1 << k)) != 0)
@@ -381,26 +405,6 @@ class Cutter:
             halves.append(trace_ridge(self.grid, *self._slopes, join.point, end,
                                       max(1.5 * self.grid.h, self.reach_k[k]), heading=heading))
         return np.vstack([halves[0][::-1], halves[1][1:]])
-
-
-@njit(cache=True)
-def _nearest_on_segments(seg, owner, k, x, y):
-    """The point (2,) nearest to (x, y) on the segments (S,4) whose owner is k."""
-    best, bx, by = np.inf, x, y
-    for q in range(seg.shape[0]):
-        if owner[q] != k:
-            continue
-        ax, ay = seg[q, 0], seg[q, 1]
-        dx, dy = seg[q, 2] - ax, seg[q, 3] - ay
-        ll = dx * dx + dy * dy
-        t = 0.0 if ll == 0.0 else min(1.0, max(0.0, ((x - ax) * dx + (y - ay) * dy) / ll))
-        px, py = ax + t * dx, ay + t * dy
-        d = (px - x) ** 2 + (py - y) ** 2
-        if d < best:
-            best, bx, by = d, px, py
-    out = np.empty(2)
-    out[0], out[1] = bx, by
-    return out
 
 
 def cut(verdict: Verdict, v, lines, min_fragment: float):

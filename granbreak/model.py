@@ -185,7 +185,7 @@ class BreakageModel:
             if verdict is not None:
                 return verdict
         reach = np.maximum(depth, tree.SEED_SPACINGS * h) * np.ones(len(intervals))
-        cutter = fragments.Cutter(v, grid, values, tree.forest(edges, len(pts)), mask, arcs, reach,
+        cutter = fragments.Cutter(v, grid, values, tree.forest(edges, len(pts)), mask, intervals, reach,
                                   m.min_fragment, *a.op.outline_of(v))
         verdict = select.decide(joins, eps, m.lam, cutter, a.residual, trace_all=self.keep_landscape,
                                 crush=(crush, lambda: averaged.principal_split(v, averaged.averaged_stress(

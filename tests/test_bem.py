@@ -325,3 +325,20 @@ def test_equilibrated_forces_are_the_least_squares_projection():
         assert residual == pytest.approx(np.linalg.norm(C @ f) / np.hypot(*forces.T).sum(), rel=1e-12)
         if K > 1:
             np.testing.assert_allclose(C @ got.reshape(-1), 0.0, atol=1e-12)
+
+
+def test_a_contact_before_the_first_node_of_a_cached_mesh_is_loaded():
+    """A cached mesh starts at its first corner, not at vertex 0: a contact between s = 0 and that node
+    lay "before" every element (load_pieces: "covers no boundary element", a harvested DEM grain at
+    32 elements). Vertex 0 mid-edge of a square, a contact just after it: the cached operator's stress
+    equals the one on a mesh fitted to the contacts."""
+    sq = np.array([[0.05, -1.0], [1, -1], [1, 1], [-1, 1], [-1, -1.0]])     # vertex 0 not a corner
+    op = gb.bem.Operator(sq, 0.25, elements=128, eager_G=False)
+    s0 = op.mesh.s[0]
+    assert s0 > 0.0
+    x = 0.05 + 0.5 * s0 + 0.15                      # the contact over s in [s0/2, s0/2 + 0.3]
+    cs = [gb.Contact((x, -1.0), (0.0, 1.0), width=0.3), gb.Contact((0.0, 1.0), (0.0, -1.0), width=0.3)]
+    pts = np.array([[0.0, 0.0], [0.3, -0.5], [-0.4, 0.6]])
+    cached = gb.bem.Analysis(sq, cs, 0.25, operator=op).stress(pts)
+    fitted = gb.bem.Analysis(sq, cs, 0.25, elements=512).stress(pts)
+    np.testing.assert_allclose(cached, fitted, atol=0.005 * np.abs(fitted).max())

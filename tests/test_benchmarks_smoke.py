@@ -205,8 +205,9 @@ def test_dem_scale_late_packing_obeys_the_chip_rule():
 def test_resolution_tiny_rows(capsys):
     """benchmarks/resolution.py (README: the load factor at the DEM resolution against converged)."""
     resolution = _module("resolution")
-    rows = resolution.main(["--scale", "0.03", "--reference", "48/16", "--resolutions", "32/12"])
-    assert [r["unit"] for r in rows] == ["relative", "ms", "ms"]
+    rows = resolution.main(["--scale", "0.03", "--reference", "48/16", "--resolutions", "32/12",
+                            "--harvest-step", "60"])
+    assert [r["unit"] for r in rows] == ["relative", "ms", "ms", "relative", "grains", "relative", "grains"]
     assert all(math.isfinite(r["measured"]) and r["measured"] >= 0 for r in rows)
     assert "| 192 (default) | 32 |" in capsys.readouterr().out
 

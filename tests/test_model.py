@@ -254,20 +254,16 @@ def test_finely_sampled_ellipse_matches_1024_elements(axis):
 
 
 def test_chip_rule_verdict_does_not_flip_with_resolution():
-    """The grain whose two contacts squeeze one corner (the chord between their points leaves 2.4 % of
-    the area, under min_fragment = 3 %): its verdict once flipped between a chip and a load factor of
-    0.12 with the resolution. The chip test on the chord between the points of the contacts' loaded
-    arcs nearest the connection point, and the contact zones, give one verdict at every resolution,
-    its load factor within 1 % of the finest from the default resolution on (2 % at 64 elements)."""
+    """The grain whose two contacts squeeze one corner: the chord between them leaves 2.4 % of the area,
+    under min_fragment = 3 %, so it is a chip at every resolution (the line through the samples made
+    it 3.2 % at 256 elements / grid 32, which broke it with load factor 0.12; a chord from the points of
+    the contacts' arcs nearest the connection point in the plane, 3 %+ at some resolutions)."""
     case = json.loads((Path(__file__).parent / "data" / "chip_rule_flip.json").read_text())
     contacts = [gb.Contact(tuple(p), tuple(f)) for p, f in case["contacts"]]
-    got = {}
     for elements, grid in ((64, 32), (256, 32), (256, 64), (None, None), (1024, 64)):
         model = gb.BreakageModel(MAT) if elements is None else gb.BreakageModel(MAT, elements=elements, grid=grid)
-        got[(elements, grid)] = model.check(case["vertices"], contacts)
-    assert len({v.reason for v in got.values()}) == 1
-    err = {k: abs(v.load_factor / got[(1024, 64)].load_factor - 1) for k, v in got.items()}
-    assert err[(64, 32)] <= 0.025 and max(err[k] for k in err if k != (64, 32)) <= 0.01
+        vd = model.check(case["vertices"], contacts)
+        assert not vd.broken and vd.load_factor == np.inf
 
 
 # ---- the contact sets a DEM hands the hook ------------------------------------------------------

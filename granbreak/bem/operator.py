@@ -496,8 +496,8 @@ def load_pieces(op: Operator, contacts, thickness: float, intervals: np.ndarray)
     narrow as it is (`load` would spread it over the whole element)."""
     mesh = op.mesh
     P, n = mesh.period, mesh.n
-    s_ext = np.concatenate([mesh.s, mesh.s + P, [2 * P]])      # element starts over two turns
-    start = np.mod(intervals[:, 0], P)
+    s_ext = np.concatenate([mesh.s, mesh.s + P, [mesh.s[0] + 2 * P]])      # element starts over two turns
+    start = mesh.s[0] + np.mod(intervals[:, 0] - mesh.s[0], P)   # from node 0 on (it need not sit at s = 0)
     end = start + (intervals[:, 1] - intervals[:, 0])
     first_e = np.searchsorted(s_ext, start, side="right") - 1
     last_e = np.searchsorted(s_ext, end, side="left") - 1

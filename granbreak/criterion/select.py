@@ -38,29 +38,36 @@ def crush_level(psi, share: float) -> float:
 
 def decide(joins, eps: float, lam: float, line_of, residual: float = 0.0, trace_all: bool = False,
            crush: tuple | None = None) -> Verdict:
-    """Verdict of the joins (decreasing level): line_of(join, trace) is the fragmenting line (or list of
-    lines) of a join, or None when it does not break the grain (`fragments.Cutter`); trace: whether
-    the line will cut (a broken grain, or all with trace_all). crush: (level, line(), point) — the
-    `crush_level`: where it lies above every join, ψ* is that level, its connection point `point`
-    (the centroid) and the first line is line() (a split along the most compressive direction of
-    the averaged stress, Eq. 1). Fragments are not cut here."""
+    """Verdict of the joins (decreasing level): line_of(join, trace) is (fragmenting line(s), weight)
+    of a join, or None for a chip (`fragments.Cutter`: the weight of its level from the piece it
+    cuts off, `fragments.piece_weight`); trace: whether the line will cut (a broken grain, or all
+    with trace_all). ψ* is the highest weighted level, the load factor ε/ψ*; joins whose weighted
+    level is at least λψ* add their lines. crush: (level, line(), point) — the `crush_level`, a join
+    of weight 1 at the centroid whose line is line() (a split along the most compressive direction
+    of the averaged stress, Eq. 1). Fragments are not cut here."""
     if crush is not None and crush[0] > 0:
         joins = sorted([*joins, Join(-1, np.asarray(crush[2], float), float(crush[0]), [], [])], key=lambda j: -j.level)
-    chosen, lines = [], []
-    for j in joins:                          # decreasing level
-        if chosen and j.level < lam * chosen[0].level:
+    found = []                                   # (weighted level, join)
+    for j in joins:                              # decreasing level: no later join can weigh more
+        best = max((w for w, _ in found), default=0.0)
+        if j.level < lam * best:
             break
-        trace = trace_all or eps <= (chosen[0] if chosen else j).level
-        line = crush[1]() if j.sample < 0 else line_of(j, trace=trace)
-        if line is not None:                 # None: a chip at a contact, not breakage
-            chosen.append(j)
-            lines.extend(line if isinstance(line, list) else [line])
+        cut = (None, 1.0) if j.sample < 0 else line_of(j, trace=False)
+        if cut is not None:
+            found.append((j.level * cut[1], j))
     verdict = Verdict(broken=False, load_factor=np.inf, residual=residual, reason="only_chips")
-    if chosen and chosen[0].level > 0:
-        verdict.load_factor = eps / chosen[0].level
-        verdict.broken = bool(verdict.load_factor <= 1.0)
-        verdict.reason = "broken" if verdict.broken else "holds"
-        verdict.connection_points = np.array([j.point for j in chosen])
-        verdict.join_levels = np.array([j.level for j in chosen])
-        verdict.lines = lines
+    if not found or max(w for w, _ in found) <= 0:
+        return verdict
+    top = max(w for w, _ in found)
+    chosen = sorted([(w, j) for w, j in found if w >= lam * top], key=lambda wj: -wj[0])
+    verdict.load_factor = eps / top
+    verdict.broken = bool(verdict.load_factor <= 1.0)
+    verdict.reason = "broken" if verdict.broken else "holds"
+    verdict.connection_points = np.array([j.point for _, j in chosen])
+    verdict.join_levels = np.array([w for w, _ in chosen])
+    lines = []
+    for _, j in chosen:
+        line = crush[1]() if j.sample < 0 else line_of(j, trace=trace_all or verdict.broken)[0]
+        lines.extend(line if isinstance(line, list) else [line])
+    verdict.lines = lines
     return verdict

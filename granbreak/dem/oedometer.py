@@ -50,6 +50,9 @@ def default_model_factory(material, criterion, workers=1, **resolution):
     # DEM contact forces averaged over steps are never exactly balanced (the equilibrium
     # projection handles that); a warning per grain would drown the run's own messages
     resolution.setdefault("on_residual", "ignore")
+    # the adapter's contacts are physical by construction (its own units, frames and thickness); a
+    # friction-dominated contact at a corner reads as "pulling" against the outline's normal there
+    resolution.setdefault("plausibility", False)
     if criterion == "landscape" and workers > 1:
         return CheckPool(material, workers=workers, criterion=criterion, **resolution)
     return BreakageModel(material, criterion=criterion, **resolution)

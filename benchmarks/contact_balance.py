@@ -143,7 +143,7 @@ def point_offsets(oed) -> dict:
 
 def crushed(directory, steps: int) -> int:
     """The table's row for the state a run left in `directory`, relaxed again at its stress."""
-    from granbreak.dem import checkpoint
+    from granbreak.dem.protocol import checkpoint
     oed, state = checkpoint.inspect(directory)
     s_int = state["sigma_prev"] / oed.units.stress
     oed.stage = state["next_stage"]

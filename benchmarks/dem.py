@@ -33,16 +33,16 @@ CATEGORIES = [
     ("contact extraction", [("granbreak/dem/engine/world.py", "arbiters"), ("granbreak/dem/engine/loads.py", "pair_loads"),
                             ("granbreak/dem/engine/loads.py", "body_loads"), ("granbreak/dem/engine/contacts.py", "sanitize")]),
     ("breakage checks", [("granbreak/model.py", "check_many"), ("granbreak/pool.py", "check_many")]),
-    ("replacement", [("granbreak/dem/crushing.py", "replace")]),
+    ("replacement", [("granbreak/dem/protocol/crushing.py", "replace")]),
     ("output (CSV, JSON, figures)", [("granbreak/dem/run.py", "write_tables"),
                                      ("granbreak/dem/run.py", "write_info"),
                                      ("granbreak/dem/run.py", "write_figures"),
-                                     ("granbreak/dem/oedometer.py", "snapshot")]),
-    ("checkpoints and stage-boundary rebuilds", [("granbreak/dem/checkpoint.py", "capture"),
-                                                 ("granbreak/dem/checkpoint.py", "rebuild"),
-                                                 ("granbreak/dem/checkpoint.py", "write")]),
-    ("fault checks", [("granbreak/dem/oedometer.py", "watch"),
-                      ("granbreak/dem/oedometer.py", "watch_overlap")]),
+                                     ("granbreak/dem/protocol/oedometer.py", "snapshot")]),
+    ("checkpoints and stage-boundary rebuilds", [("granbreak/dem/protocol/checkpoint.py", "capture"),
+                                                 ("granbreak/dem/protocol/checkpoint.py", "rebuild"),
+                                                 ("granbreak/dem/protocol/checkpoint.py", "write")]),
+    ("fault checks", [("granbreak/dem/protocol/oedometer.py", "watch"),
+                      ("granbreak/dem/protocol/oedometer.py", "watch_overlap")]),
 ]
 
 

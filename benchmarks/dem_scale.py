@@ -41,7 +41,7 @@ from shapely.ops import split
 
 from granbreak.dem import scenario
 from granbreak.dem import Oedometer, run_scenario
-from granbreak.dem.packing import Packing
+from granbreak.dem.protocol.packing import Packing
 from granbreak.geometry import area_diameter
 from granbreak.replacement import polygon_mass_properties
 

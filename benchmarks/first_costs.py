@@ -33,7 +33,7 @@ import time, json
 t0 = time.perf_counter()
 import numpy as np
 import granbreak as gb
-from granbreak.dem.packing import random_grain
+from granbreak.dem.protocol.packing import random_grain
 t1 = time.perf_counter()
 rng = np.random.default_rng(7)
 v = random_grain(rng, 2e-3, 10, 1.2)
@@ -59,7 +59,7 @@ def first_check(cache_dir: str) -> dict:
 def grains(n: int, seed: int):
     """n 10-vertex grains of 1.5-2.5 mm squeezed between their top and bottom vertices (20 N, held)."""
     import granbreak as gb
-    from granbreak.dem.packing import random_grain
+    from granbreak.dem.protocol.packing import random_grain
     rng = np.random.default_rng(seed)
     out = []
     for _ in range(n):

@@ -25,8 +25,8 @@ from pathlib import Path
 import numpy as np
 
 from granbreak.dem import scenario as scenarios
-from granbreak.dem.crushing import Crusher
-from granbreak.dem.oedometer import Oedometer
+from granbreak.dem.protocol.crushing import Crusher
+from granbreak.dem.protocol.oedometer import Oedometer
 
 HERE = Path(__file__).parent
 

@@ -17,7 +17,7 @@ import math
 import time
 
 from granbreak.dem import scenario
-from granbreak.dem.oedometer import Oedometer
+from granbreak.dem.protocol.oedometer import Oedometer
 from granbreak.dem.run import fractal_fit_of
 
 PROBED = {"material": {"eps": 2.0e7, "b": 1.0, "weibull_m": 2.0},

@@ -20,7 +20,7 @@ import pymunk
 
 import granbreak as gb
 from granbreak.dem import engine
-from granbreak.dem.packing import random_grain
+from granbreak.dem.protocol.packing import random_grain
 
 SIZE = dict(grains=40, stages=5, relax_steps=3000)
 

@@ -12,7 +12,7 @@ def _run(ns) -> int:
     from pathlib import Path
     from granbreak.dem import scenario
     from granbreak.dem import run_scenario
-    from granbreak.dem.faults import CheckFailure, DEMFault
+    from granbreak.dem.protocol.faults import CheckFailure, DEMFault
     from granbreak.dem.run import Terminated, check_out, resumable
     resume = ns.resume is not None
     if resume:
@@ -83,7 +83,7 @@ def _run(ns) -> int:
 
 
 def _animate(ns) -> int:
-    from granbreak.dem.animate import animate
+    from granbreak.dem.outputs.animate import animate
     path = animate(ns.dir, color=ns.color, fps=ns.fps, fmt="gif" if ns.gif else None)
     print(f"wrote {path}")
     return 0

@@ -367,7 +367,7 @@ def test_yield_is_the_first_stage_two_percent_below_the_control():
 
 def _stages(sigma, e, crush=True):
     """StageRecords of a run: with crush, stage k has its 10 coarsest grains split in 4 halves."""
-    from granbreak.dem.oedometer import StageRecord
+    from granbreak.dem.protocol.oedometer import StageRecord
     d0, _ = initial_grains(60)
     out, d = [], d0.copy()
     for k, (s, v) in enumerate(zip(sigma, e)):
@@ -385,7 +385,7 @@ def test_summary_yield_against_control_and_yardsticks_in_ncl_csv(tmp_path):
     import csv
     import json
     from granbreak.dem import run, scenario
-    from granbreak.dem.oedometer import RunResult
+    from granbreak.dem.protocol.oedometer import RunResult
     sc = scenario.load("oedometer_small")
     sigma = np.geomspace(3e5, 3e7, 5)
     result = RunResult(stages=_stages(sigma, [0.40, 0.395, 0.385, 0.36, 0.34]))

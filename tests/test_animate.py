@@ -5,8 +5,8 @@ import imageio.v2 as imageio
 import numpy as np
 import pytest
 
-from granbreak.dem.animate import animate, render_frames
-from granbreak.dem.vtk import read_pvd
+from granbreak.dem.outputs.animate import animate, render_frames
+from granbreak.dem.outputs.vtk import read_pvd
 from tiny_run import ALL_OUTPUTS, tiny_run
 
 

@@ -18,9 +18,10 @@ import pytest
 
 import granbreak as gb
 from granbreak import cli
-from granbreak.dem import Oedometer, checkpoint, run_scenario
+from granbreak.dem import Oedometer, run_scenario
+from granbreak.dem.protocol import checkpoint
 import granbreak.dem.run as run_module
-from granbreak.dem.packing import random_grain
+from granbreak.dem.protocol.packing import random_grain
 
 from test_run import read_csv, tiny, to_toml
 from tiny_run import skip_figures
@@ -227,7 +228,7 @@ def test_checkpoint_does_not_import_the_oedometer():
     Oedometer by the attributes it reads; the Oedometer of a checkpoint is
     Oedometer.from_checkpoint, and checkpoint.inspect only a deprecated alias of it."""
     import ast
-    tree = ast.parse((ROOT / "granbreak" / "dem" / "checkpoint.py").read_text())
+    tree = ast.parse((ROOT / "granbreak" / "dem" / "protocol" / "checkpoint.py").read_text())
     deprecated = {id(n) for f in tree.body if isinstance(f, ast.FunctionDef) and f.name == "inspect"
                   for n in ast.walk(f)}
     imported = [getattr(n, "module", None) or n.names[0].name for n in ast.walk(tree)
@@ -243,7 +244,8 @@ KILLER = """
 import os, signal, sys
 from pathlib import Path
 from granbreak.dem import scenario
-from granbreak.dem import checkpoint, run_scenario
+from granbreak.dem import run_scenario
+from granbreak.dem.protocol import checkpoint
 stage, when = int(sys.argv[3]), sys.argv[4]
 real_atomic = checkpoint.atomic_write
 
@@ -284,7 +286,7 @@ def test_killed_run_resumes_to_identical_csvs(tmp_path, uninterrupted, when, sta
     The run killed after stage 1 writes VTK (which only reads the DEM state): its resumed grains.pvd
     lists one file per stage, in stress order, each holding that stage's grains (the series is
     continued, not restarted)."""
-    from granbreak.dem.vtk import read_pvd
+    from granbreak.dem.outputs.vtk import read_pvd
     import meshio
     vtk = when == "after"
     path = tmp_path / "s.toml"

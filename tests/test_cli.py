@@ -203,7 +203,7 @@ def test_fresh_run_never_reads_a_checkpoint_it_did_not_write(tmp_path, monkeypat
     of a checkpoint found in the directory (with --overwrite it is removed first; and a
     checkpoint of another run id is not resumed)."""
     from granbreak.dem import run as run_mod
-    from granbreak.dem import checkpoint
+    from granbreak.dem.protocol import checkpoint
     out = tmp_path / "o"
     out.mkdir()
     (out / "checkpoint.npz").write_bytes(b"foreign")

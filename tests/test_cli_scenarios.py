@@ -7,7 +7,7 @@ import pytest
 
 from granbreak import cli
 from granbreak.dem import scenario
-from granbreak.dem.vtk import read_pvd
+from granbreak.dem.outputs.vtk import read_pvd
 from tiny_run import TINY_TOML
 
 

@@ -277,7 +277,7 @@ def test_relaxed_packing_balanced_read_gives_no_residual_warning():
     assert np.nanmax(r["balanced"]) < 0.2 * gb.bem.RESIDUAL_TOL        # measured 0.0056
     assert r["pymunk"].max() < 1e-6                                  # the solver's own balance
     # the oedometer's own hand-over (Crusher.averaged_contacts) to a model that warns: no warning
-    from granbreak.dem.crushing import Crusher
+    from granbreak.dem.protocol.crushing import Crusher
     warned = gb.BreakageModel(oed.material, elements=32, grid=16)    # on_residual="warn"
     crusher = Crusher(warned, oed.material, oed.units, sc.breakage, 40, np.random.default_rng(0), oed.result,
                       print)

@@ -97,7 +97,7 @@ def test_crushing_run_fragment_with_a_needle_piece():
     from pathlib import Path
     import granbreak as gb
     from granbreak.dem import scenario
-    from granbreak.dem.oedometer import make_material
+    from granbreak.dem.protocol.oedometer import make_material
     case = json.loads((Path(__file__).parent / "data" / "needle_split.json").read_text())
     mat = make_material(scenario.load("comminution"))
     contacts = [gb.Contact(tuple(p), tuple(f), w) for p, f, w in case["contacts"]]
@@ -118,7 +118,7 @@ def test_default_run_fragment_with_a_spike_on_a_clockwise_fold():
     from pathlib import Path
     import granbreak as gb
     from granbreak.dem import scenario
-    from granbreak.dem.oedometer import make_material
+    from granbreak.dem.protocol.oedometer import make_material
     case = json.loads((Path(__file__).parent / "data" / "fold_spike.json").read_text())
     sc = scenario.load("oedometer")
     contacts = [gb.Contact(tuple(p), tuple(f), w) for p, f, w in case["contacts"]]

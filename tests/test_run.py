@@ -14,9 +14,10 @@ import numpy as np
 import pytest
 
 from granbreak.dem import scenario
-from granbreak.dem import Oedometer, checkpoint, run_scenario
-from granbreak.dem import faults
-from granbreak.dem.faults import DEMFault
+from granbreak.dem import Oedometer, run_scenario
+from granbreak.dem.protocol import checkpoint
+from granbreak.dem.protocol import faults
+from granbreak.dem.protocol.faults import DEMFault
 
 ROOT = Path(__file__).resolve().parents[1]
 TESTS = Path(__file__).resolve().parent

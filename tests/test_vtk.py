@@ -8,7 +8,7 @@ import meshio
 import numpy as np
 import pytest
 
-from granbreak.dem.vtk import VtkWriter, read_pvd, write_pvd
+from granbreak.dem.outputs.vtk import VtkWriter, read_pvd, write_pvd
 from tiny_run import ALL_OUTPUTS, tiny_run
 
 

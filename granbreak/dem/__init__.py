@@ -4,8 +4,10 @@
     from granbreak.dem import run_scenario
     run_scenario(scenario.load("oedometer_small"), "out/oedometer_small")
 """
-from granbreak.dem.oedometer import Oedometer, RunResult, StageRecord, make_material
+from granbreak.dem.protocol import scenario
+from granbreak.dem.protocol.oedometer import Oedometer, make_material
+from granbreak.dem.protocol.results import RunResult, StageRecord
 from granbreak.dem.run import run_scenario, summary, write_result
 
 __all__ = ["Oedometer", "RunResult", "StageRecord", "make_material", "run_scenario", "summary",
-           "write_result"]
+           "write_result", "scenario"]

@@ -44,11 +44,11 @@ from pathlib import Path
 import numpy as np
 
 from granbreak.dem import analysis
-from granbreak.dem import checkpoint
-from granbreak.dem import scenario as scn
-from granbreak.dem.faults import CHECK_ERROR_SHARE_MAX, CheckFailure, DEMFault
-from granbreak.dem.oedometer import Oedometer, RunResult
-from granbreak.dem.results import EVENT_COLUMNS
+from granbreak.dem.protocol import checkpoint
+from granbreak.dem.protocol import scenario as scn
+from granbreak.dem.protocol.faults import CHECK_ERROR_SHARE_MAX, CheckFailure, DEMFault
+from granbreak.dem.protocol.oedometer import Oedometer, RunResult
+from granbreak.dem.protocol.results import EVENT_COLUMNS
 
 # one vocabulary: run.json "status", and a sweep's summary.csv and sweep.json "status" too
 STATUSES = ("running", "complete", "interrupted", "failed")
@@ -695,7 +695,7 @@ def _run_locked(scenario, out: Path, model_factory, progress, resume):
     def make(sc, packing):
         oed = Oedometer(sc, model_factory=model_factory, packing=packing, progress=progress)
         if sc is scenario and (outputs.vtk or outputs.movie):    # the movie's frames are the VTK files
-            from granbreak.dem.vtk import VtkWriter
+            from granbreak.dem.outputs.vtk import VtkWriter
             VtkWriter(out, every=outputs.vtk_every).attach(oed)
         return oed
 
@@ -715,6 +715,6 @@ def _run_locked(scenario, out: Path, model_factory, progress, resume):
         ctrl_sm = crec.finish(ctrl_res, "complete")
     sm = rec.finish(res, "complete", control=ctrl_sm)
     if outputs.movie:
-        from granbreak.dem.animate import animate
+        from granbreak.dem.outputs.animate import animate
         animate(out)
     return res, sm, ctrl_res, ctrl_sm

@@ -9,7 +9,7 @@ A sweep file names a scenario, keys set for every run and keys varied over a gri
     "material.b" = [0.3, 0.5, 0.8]
     "packing.seed" = [1, 2, 3]
 
-Keys are "section.key" of the scenario schema (granbreak.dem.scenario.SCHEMA); every combination is
+Keys are "section.key" of the scenario schema (granbreak.dem.protocol.scenario.SCHEMA); every combination is
 validated before any run starts. Each run writes the usual outputs (granbreak.dem.run_scenario)
 into DIR/<run>/ and a DIR/<run>/sweep.json with its summary row; a re-run skips the runs whose
 sweep.json says complete for the same scenario (a run's folder is the sweep's: a run that is
@@ -43,7 +43,7 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-from granbreak.dem import scenario as scn
+from granbreak.dem.protocol import scenario as scn
 
 SUMMARY_TAIL = ("status", "final_void_ratio", "ncl_slope_past_yield", "fractal_dimension",
                 "events", "final_grains", "wall_time_s", "error")

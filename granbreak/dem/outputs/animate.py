@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from granbreak.dem.vtk import read_pvd
+from granbreak.dem.outputs.vtk import read_pvd
 
 COLORS = ("generation", "d", "strength", "load_factor")
 FRAME_PX = 800                      # frames are FRAME_PX square (a multiple of 16 for H.264)

@@ -17,11 +17,11 @@ import numpy as np
 from granbreak import replacement
 from granbreak.geometry import area_diameter
 from granbreak.records import Material
-from granbreak.dem import checkpoint, faults
-from granbreak.dem import scenario as scn
-from granbreak.dem.packing import Packing, auto_width, deposit, grain_shapes
-from granbreak.dem.crushing import Crusher
-from granbreak.dem.results import RunResult, StageRecord
+from granbreak.dem.protocol import checkpoint, faults
+from granbreak.dem.protocol import scenario as scn
+from granbreak.dem.protocol.packing import Packing, auto_width, deposit, grain_shapes
+from granbreak.dem.protocol.crushing import Crusher
+from granbreak.dem.protocol.results import RunResult, StageRecord
 from granbreak.dem.engine import Units, World
 
 __all__ = ["Oedometer", "RunResult", "StageRecord", "make_material", "default_model_factory"]
@@ -97,7 +97,7 @@ class Oedometer:
     (default: granbreak.BreakageModel). packing: reuse a settled Packing (the control run uses
     the packing of the main run). build_hooks / stage_hooks: callables run once the world is
     built (hook(oedometer)) and at each stage end (hook(oedometer, StageRecord)), e.g. the VTK
-    writer of granbreak.dem.vtk.
+    writer of granbreak.dem.outputs.vtk.
     """
 
     def __init__(self, scenario, model_factory=None, packing: Packing | None = None,
@@ -297,7 +297,7 @@ class Oedometer:
         """Run the stages; returns the RunResult.
 
         Wherever a checkpoint may be written — at each stage end, and after each breakage cycle
-        that is not a stage's last — the state is captured (granbreak.dem.checkpoint.capture)
+        that is not a stage's last — the state is captured (granbreak.dem.protocol.checkpoint.capture)
         and the World rebuilt from it, so that a run resumed from that state steps what this one
         steps. Then on_stage(self, state) (at a stage end) or on_cycle(self, state) (between
         two cycles) is called with that state: the caller writes the records and, when it

@@ -45,8 +45,8 @@ from pathlib import Path
 
 import numpy as np
 
-from granbreak.dem.packing import Packing
-from granbreak.dem.results import EVENT_COLUMNS, RunResult, StageRecord
+from granbreak.dem.protocol.packing import Packing
+from granbreak.dem.protocol.results import EVENT_COLUMNS, RunResult, StageRecord
 
 FORMAT = 2
 NAME = "checkpoint.npz"
@@ -386,7 +386,7 @@ def _split(off, flat):
 
 
 def _memory_bytes() -> int:
-    from granbreak.dem.scenario import machine_memory
+    from granbreak.dem.protocol.scenario import machine_memory
     return machine_memory()
 
 
@@ -435,7 +435,7 @@ def decode(data: bytes, where: str = "<checkpoint>") -> dict:
 
 
 def _state(ck: _Checker, meta, a: dict) -> dict:
-    from granbreak.dem import scenario as scn
+    from granbreak.dem.protocol import scenario as scn
     ck.dict("meta", meta, ("magic", "format", "kind", "run_id", "scenario", "source", "next_stage",
                            "sigma_prev", "broken_total", "partial", "world", "rng", "initial_area",
                            "initial_mass", "result"))
@@ -657,5 +657,5 @@ def inspect(directory: str | Path, **sections):
     warnings.warn("granbreak.dem.checkpoint.inspect is deprecated; use "
                   "granbreak.dem.Oedometer.from_checkpoint(directory, **sections).",
                   DeprecationWarning, stacklevel=2)
-    from granbreak.dem.oedometer import Oedometer          # deprecated path only
+    from granbreak.dem.protocol.oedometer import Oedometer          # deprecated path only
     return Oedometer.from_checkpoint(directory, **sections)

@@ -17,7 +17,7 @@ from granbreak import replacement
 from granbreak.geometry import area_diameter, signed_area
 from granbreak.geometry import as_polygon
 from granbreak.records import Contact, Material
-from granbreak.dem.scenario import BreakageSpec
+from granbreak.dem.protocol.scenario import BreakageSpec
 from granbreak.dem.engine import Units, fragment_states, sanitize
 
 

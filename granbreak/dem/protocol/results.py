@@ -1,6 +1,6 @@
 """The records of an oedometer run: one StageRecord per completed stage, and the RunResult.
 
-Plain data, in their own module so that the checkpoint format (granbreak.dem.checkpoint) can
+Plain data, in their own module so that the checkpoint format (granbreak.dem.protocol.checkpoint) can
 build them back without importing the Oedometer that fills them.
 """
 from __future__ import annotations
@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from granbreak.dem.packing import Packing
+from granbreak.dem.protocol.packing import Packing
 
 # the keys of a RunResult event (what the crusher records per breakage): events.csv's columns
 EVENT_COLUMNS = ("step", "stage", "parent", "generation", "d", "load_factor", "n_fragments")

@@ -224,20 +224,20 @@ def test_old_pickle_checkpoint_is_refused_not_loaded(tmp_path, capsys):
 
 
 def test_checkpoint_does_not_import_the_oedometer():
-    """checkpoint.py and oedometer.py no longer import each other: the checkpoint module knows the
-    Oedometer by the attributes it reads; the Oedometer of a checkpoint is
-    Oedometer.from_checkpoint, and checkpoint.inspect only a deprecated alias of it."""
+    """protocol/checkpoint.py imports no Oedometer at all: it knows the Oedometer by the attributes it
+    reads; the Oedometer of a checkpoint is Oedometer.from_checkpoint, and the old path's
+    checkpoint.inspect only a deprecated alias of it (in the deprecated module, not in this one)."""
     import ast
     tree = ast.parse((ROOT / "granbreak" / "dem" / "protocol" / "checkpoint.py").read_text())
-    deprecated = {id(n) for f in tree.body if isinstance(f, ast.FunctionDef) and f.name == "inspect"
-                  for n in ast.walk(f)}
     imported = [getattr(n, "module", None) or n.names[0].name for n in ast.walk(tree)
-                if isinstance(n, (ast.Import, ast.ImportFrom)) and id(n) not in deprecated]
+                if isinstance(n, (ast.Import, ast.ImportFrom))]
     assert not [m for m in imported if "oedometer" in m], imported
+    assert not hasattr(checkpoint, "inspect")
     assert callable(Oedometer.from_checkpoint)
+    from granbreak.dem import checkpoint as old
     with pytest.warns(DeprecationWarning, match="Oedometer.from_checkpoint"):
         with pytest.raises(ValueError, match="no checkpoint.npz"):
-            checkpoint.inspect(ROOT / "tests")
+            old.inspect(ROOT / "tests")
 
 
 KILLER = """

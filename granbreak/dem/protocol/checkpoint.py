@@ -28,8 +28,8 @@ The breakage model's per-shape cache changes only how fast a check is, not its r
 shape's first and later checks compute the stress by the same products), so a resumed run's
 cold model gives the same verdicts as the warm one of the uninterrupted run.
 
-This module knows the Oedometer only by the attributes it reads (`capture`, `restore`); the
-Oedometer of a checkpoint, to look at or step, is `Oedometer.from_checkpoint`.
+This module knows the Oedometer only by the attributes it reads (`capture`, `restore`) and does
+not import it; the Oedometer of a checkpoint, to look at or step, is `Oedometer.from_checkpoint`.
 """
 from __future__ import annotations
 
@@ -38,7 +38,6 @@ import json
 import math
 import os
 import tempfile
-import warnings
 import zipfile
 from dataclasses import MISSING, fields
 from pathlib import Path
@@ -651,11 +650,3 @@ def _result(ck: _Checker, r, a: dict) -> RunResult:
                               angles=a["packing_angles"], top=ck.float("result.packing.top", pk["top"]))
     return out
 
-
-def inspect(directory: str | Path, **sections):
-    """Deprecated: `granbreak.dem.Oedometer.from_checkpoint(directory, **sections)`."""
-    warnings.warn("granbreak.dem.checkpoint.inspect is deprecated; use "
-                  "granbreak.dem.Oedometer.from_checkpoint(directory, **sections).",
-                  DeprecationWarning, stacklevel=2)
-    from granbreak.dem.protocol.oedometer import Oedometer          # deprecated path only
-    return Oedometer.from_checkpoint(directory, **sections)

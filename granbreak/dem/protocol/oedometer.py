@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import sys
 import time
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
@@ -89,6 +89,21 @@ class _WatchedModel:
         return getattr(self.model, name)
 
 
+@dataclass
+class _Stage:
+    """The stage being run: its index, σ_v [Pa] and sigma (σ_v in internal units), the World step
+    it began at, its breakages so far, the next breakage cycle, and whether it ended with a cycle
+    that broke nothing (balanced; False: max_cycles reached with grains still breaking)."""
+
+    index: int
+    sigma_v: float
+    sigma: float
+    start: int
+    n_events: int = 0
+    cycle: int = 0
+    balanced: bool = True
+
+
 class Oedometer:
     """One oedometric compression run of a scenario.
 
@@ -132,6 +147,8 @@ class Oedometer:
         self.stage = -1                            # the stage being run (fault messages)
         self._ke_watch = faults.KineticWatch(scenario.faults.ke_ratio_max)
         self.n_relaxations = self.n_unrelaxed = 0      # the present stage's (StageRecord)
+        self.sigma_prev = 0.0                      # the last stage's σ_v [Pa] (the next ramp's start)
+        self.broken_total = 0                      # grains broken so far in the run
         if self.breakage:
             self.crusher = Crusher(self.model, self.material, self.units, scenario.breakage,
                                    scenario.relax.average_steps, self.rng, self.result, self.log)
@@ -296,21 +313,178 @@ class Oedometer:
     def run(self, on_stage=None, resume: dict | None = None, on_cycle=None) -> RunResult:
         """Run the stages; returns the RunResult.
 
-        Wherever a checkpoint may be written — at each stage end, and after each breakage cycle
-        that is not a stage's last — the state is captured (granbreak.dem.protocol.checkpoint.capture)
-        and the World rebuilt from it, so that a run resumed from that state steps what this one
-        steps. Then on_stage(self, state) (at a stage end) or on_cycle(self, state) (between
-        two cycles) is called with that state: the caller writes the records and, when it
-        chooses, the checkpoint. resume: a checkpoint state to continue from instead of building
-        a new packing. A DEM fault raises faults.DEMFault, failed breakage checks past
-        faults.CHECK_ERROR_SHARE_MAX (or any for want of memory) faults.CheckFailure; the model's
-        worker processes are closed however the run ends.
+        Each stage: `_ramp` (the piston stress raised to the stage's and relaxed), `_cycles`
+        (breakage cycles until one breaks nothing), `_close` (watch, record, hooks, snapshot,
+        the checkpoint state). Wherever a checkpoint may be written — at each stage end, and after
+        each breakage cycle that is not a stage's last — the state is captured
+        (granbreak.dem.protocol.checkpoint.capture) and the World rebuilt from it, so that a run
+        resumed from that state steps what this one steps. Then on_stage(self, state) (at a stage
+        end) or on_cycle(self, state) (between two cycles) is called with that state: the caller
+        writes the records and, when it chooses, the checkpoint. resume: a checkpoint state to
+        continue from instead of building a new packing. A DEM fault raises faults.DEMFault,
+        failed breakage checks past faults.CHECK_ERROR_SHARE_MAX (or any for want of memory)
+        faults.CheckFailure; the model's worker processes are closed however the run ends.
         """
         try:
             return self._run(on_stage, resume, on_cycle)
         finally:
             if self.model is not None:                   # a pool's workers are done
                 self.model.close()
+
+    def _run(self, on_stage, resume, on_cycle) -> RunResult:
+        first, partial = self._begin(resume)
+        sigmas = self.stresses()
+        bar = self._progress_bar(first, len(sigmas))
+        n_snap = self.sc.output.snapshots
+        snap_at = set(np.unique(np.linspace(0, len(sigmas) - 1, n_snap).round().astype(int))) \
+            if n_snap else set()
+        try:
+            for index in range(first, len(sigmas)):
+                stage = self._ramp(index, sigmas[index]) if partial is None else \
+                    self._continue(index, sigmas[index], partial)
+                partial = None
+                self._cycles(stage, on_cycle)
+                self._close(stage, on_stage, bar, snapshot=index in snap_at)
+        finally:
+            bar.close()
+        self.stage = len(sigmas)
+        self._clock()
+        self._conservation()
+        return self.result
+
+    def _begin(self, resume: dict | None):
+        """A new packing built, or the checkpoint state `resume` restored; the build hooks run.
+        Returns (the first stage to run, the partial stage record of a stage stopped between two
+        cycles or None)."""
+        self._t0 = time.perf_counter()
+        if resume is None:
+            self.build()
+            first, self.sigma_prev, self.broken_total, partial = 0, 0.0, 0, None
+        else:
+            checkpoint.restore(self, resume)
+            first, self.sigma_prev, self.broken_total = (resume["next_stage"], resume["sigma_prev"],
+                                                         resume["broken_total"])
+            partial = resume.get("partial")              # a stage stopped between two cycles
+            self.result.resumed_at.append(first)
+        self._wall0 = self.result.wall_time
+        for hook in self.build_hooks:
+            hook(self)
+        return first, partial
+
+    def _progress_bar(self, first: int, n_stages: int):
+        from tqdm import tqdm
+        label = self.sc.name + ("" if self.breakage else " (unbreakable)")
+        return tqdm(total=n_stages, initial=first, desc=label, disable=not self.progress,
+                    file=sys.stderr, leave=True)
+
+    def _clock(self):
+        """The run's wall time so far into the RunResult (a resumed run's own time added to it)."""
+        self.result.wall_time = self._wall0 + time.perf_counter() - self._t0
+
+    def _ramp(self, index: int, sigma_v) -> _Stage:
+        """Stage `index` begins: the piston stress raised linearly from the last stage's to σ_v
+        [Pa] over [loading] ramp_steps (the state watched every [relax] check_every steps), then
+        relaxed at σ_v."""
+        self.stage = index
+        st = _Stage(index, sigma_v, sigma_v / self.units.stress, start=self.world.steps)
+        self.n_relaxations = self.n_unrelaxed = 0
+        self.set_stage_dt(st.sigma)
+        nr, every = self.sc.loading.ramp_steps, self.sc.relax.check_every
+        s0 = self.sigma_prev / self.units.stress
+        for k in range(1, nr + 1):
+            self.world.step(1, s0 + (st.sigma - s0) * k / nr)
+            if k % every == 0 or k == nr:
+                self.watch(st.sigma)
+        self.relax(st.sigma)
+        return st
+
+    def _continue(self, index: int, sigma_v, partial: dict) -> _Stage:
+        """Stage `index` as a checkpoint between two of its cycles left it: ramped, relaxed and
+        partly crushed already."""
+        self.stage = index
+        self.n_relaxations, self.n_unrelaxed = partial["n_relaxations"], partial["n_unrelaxed"]
+        return _Stage(index, sigma_v, sigma_v / self.units.stress, start=partial["start"],
+                      n_events=partial["n_events"], cycle=partial["cycle"])
+
+    def _cycles(self, st: _Stage, on_cycle):
+        """Breakage cycles of stage `st` until one breaks nothing (balanced) or [breakage]
+        max_cycles have all broken grains (not balanced); the control run has none. Between two
+        cycles the run goes on from the captured state, as a run resumed from it would (the state
+        is captured whether it is written or not), and on_cycle(self, state) is called."""
+        cycles = self.sc.breakage.max_cycles if self.breakage else 0
+        for cycle in range(st.cycle, cycles):
+            if self._crush(st, cycle) == 0:
+                return
+            if cycle + 1 < cycles:
+                st.cycle = cycle + 1
+                state = self._rebuild(st.index, dict(cycle=st.cycle, start=st.start, n_events=st.n_events,
+                                                     n_relaxations=self.n_relaxations,
+                                                     n_unrelaxed=self.n_unrelaxed))
+                if on_cycle is not None:
+                    on_cycle(self, state)
+        st.balanced = cycles == 0           # every cycle broke grains: the stage ends still breaking
+
+    def _crush(self, st: _Stage, cycle: int) -> int:
+        """One breakage cycle of stage `st` (cycle 0 checks every loaded grain, later ones screen
+        by the last load factor): the broken grains replaced, the packing relaxed and watched.
+        Returns the number of grains broken."""
+        nb = self.crusher.cycle(self.world, st.index, st.sigma, screen=cycle > 0)
+        self._check_failures(st.index, memory_only=True)
+        if nb == 0:
+            return 0
+        st.n_events += nb
+        self.broken_total += nb
+        self.set_stage_dt(st.sigma)
+        self.relax(st.sigma, after_breakage=True)
+        self.watch_overlap()
+        e = self.world.void_ratio()
+        self._say(f"step {self.world.steps:8d}  stage {st.index}  sigma_v {st.sigma_v:.3e} Pa  "
+                  f"cycle {cycle}  broken {nb:4d}  grains {len(self.world.grains):5d}  e {e:.4f}")
+        return nb
+
+    def _close(self, st: _Stage, on_stage, bar, snapshot: bool):
+        """Stage `st` ends: watched (overlap, failed checks), recorded (StageRecord, the stage
+        hooks, escaped grains, the snapshot, the progress bar and its messages), then the run goes
+        on from the captured state of the next stage and on_stage(self, state) is called."""
+        self.watch_overlap()
+        self._check_failures(st.index)
+        rec = self.record(st.index, float(st.sigma_v), st.n_events, self.world.steps - st.start,
+                          st.balanced)
+        self.result.stages.append(rec)
+        for hook in self.stage_hooks:
+            hook(self, rec)
+        self.result.escaped = max(self.result.escaped, self.count_escaped())
+        if snapshot:
+            self.snapshot(st.index, float(st.sigma_v))
+        self._report(st, rec, bar)
+        self.sigma_prev = st.sigma_v
+        self._conservation()
+        state = self._rebuild(st.index + 1)
+        if on_stage is not None:
+            on_stage(self, state)
+
+    def _report(self, st: _Stage, rec: StageRecord, bar):
+        """The progress bar one stage on; a line for a stage that ended still breaking or with
+        relaxations that did not settle."""
+        bar.set_postfix_str(f"stage={st.index} σ_v={st.sigma_v:.2e} Pa e={rec.void_ratio:.4f} "
+                            f"broken={self.broken_total}" + ("" if st.balanced else " UNBALANCED"))
+        bar.update(1)
+        if not st.balanced:
+            self._say(f"stage {st.index} (sigma_v {st.sigma_v:.3e} Pa) ended at max_cycles = "
+                      f"{self.sc.breakage.max_cycles} with grains still breaking: recorded as not balanced")
+        if rec.n_unrelaxed:
+            self._say(f"stage {st.index} (sigma_v {st.sigma_v:.3e} Pa): {rec.n_unrelaxed} of "
+                      f"{rec.n_relaxations} relaxations ended at [relax] max_steps = "
+                      f"{self.sc.relax.max_steps} above the tolerance")
+
+    def _rebuild(self, next_stage: int, partial: dict | None = None) -> dict:
+        """The state where a checkpoint may be written, captured (a stage end: `next_stage` the
+        stage to run next; between two cycles: `partial`, the stage's progress), and the World
+        rebuilt from it. Returns the state."""
+        self._clock()
+        state = checkpoint.capture(self, next_stage, float(self.sigma_prev), self.broken_total, partial)
+        self.world = checkpoint.rebuild(self, state)
+        return state
 
     def _say(self, msg: str):
         from tqdm import tqdm
@@ -327,112 +501,6 @@ class Oedometer:
                                     memory_only=memory_only)
         if what is not None:
             raise faults.CheckFailure(stage, res.check_errors, res.n_checks, what)
-
-    def _run(self, on_stage, resume, on_cycle=None) -> RunResult:
-        from tqdm import tqdm
-        t0 = time.perf_counter()
-        if resume is None:
-            self.build()
-            first, sigma_prev, broken_total, partial = 0, 0.0, 0, None
-        else:
-            checkpoint.restore(self, resume)
-            first, sigma_prev, broken_total = resume["next_stage"], resume["sigma_prev"], resume["broken_total"]
-            partial = resume.get("partial")              # a stage stopped between two cycles
-            self.result.resumed_at.append(first)
-        wall0 = self.result.wall_time
-        for hook in self.build_hooks:
-            hook(self)
-        ld, bk = self.sc.loading, self.sc.breakage
-        sigmas = self.stresses()
-        n_snap = self.sc.output.snapshots
-        snap_at = set(np.unique(np.linspace(0, len(sigmas) - 1, n_snap).round().astype(int))) \
-            if n_snap else set()
-        label = self.sc.name + ("" if self.breakage else " (unbreakable)")
-        bar = tqdm(total=len(sigmas), initial=first, desc=label, disable=not self.progress,
-                   file=sys.stderr, leave=True)
-        every = self.sc.relax.check_every
-        try:
-            for stage in range(first, len(sigmas)):
-                sigma_v = sigmas[stage]
-                self.stage = stage
-                sigma_int = sigma_v / self.units.stress
-                if partial is None:
-                    start, n_events, first_cycle = self.world.steps, 0, 0
-                    self.n_relaxations = self.n_unrelaxed = 0
-                    self.set_stage_dt(sigma_int)
-                    nr = ld.ramp_steps
-                    for k in range(1, nr + 1):
-                        self.world.step(1, sigma_prev / self.units.stress + (sigma_int - sigma_prev / self.units.stress) * k / nr)
-                        if k % every == 0 or k == nr:
-                            self.watch(sigma_int)
-                    self.relax(sigma_int)
-                else:                                    # ramped, relaxed and partly crushed already
-                    start, n_events, first_cycle = partial["start"], partial["n_events"], partial["cycle"]
-                    self.n_relaxations, self.n_unrelaxed = partial["n_relaxations"], partial["n_unrelaxed"]
-                    partial = None
-                balanced = True
-                cycles = bk.max_cycles if self.breakage else 0
-                for cycle in range(first_cycle, cycles):
-                    nb = self.crusher.cycle(self.world, stage, sigma_int, screen=cycle > 0)
-                    self._check_failures(stage, memory_only=True)
-                    if nb == 0:
-                        break
-                    n_events += nb
-                    broken_total += nb
-                    self.set_stage_dt(sigma_int)
-                    self.relax(sigma_int, after_breakage=True)
-                    self.watch_overlap()
-                    e = self.world.void_ratio()
-                    self._say(f"step {self.world.steps:8d}  stage {stage}  sigma_v {sigma_v:.3e} Pa  "
-                              f"cycle {cycle}  broken {nb:4d}  grains {len(self.world.grains):5d}  "
-                              f"e {e:.4f}")
-                    if cycle + 1 < cycles:
-                        # a cycle boundary: the run continues from its checkpoint state, as a run
-                        # resumed from it would (the state is captured whether written or not)
-                        self.result.wall_time = wall0 + time.perf_counter() - t0
-                        state = checkpoint.capture(
-                            self, stage, float(sigma_prev), broken_total,
-                            dict(cycle=cycle + 1, start=start, n_events=n_events,
-                                 n_relaxations=self.n_relaxations, n_unrelaxed=self.n_unrelaxed))
-                        self.world = checkpoint.rebuild(self, state)
-                        if on_cycle is not None:
-                            on_cycle(self, state)
-                else:
-                    # every cycle broke grains: the stage ends with grains still breaking
-                    balanced = cycles == 0
-                self.watch_overlap()
-                self._check_failures(stage)
-                rec = self.record(stage, float(sigma_v), n_events, self.world.steps - start, balanced)
-                self.result.stages.append(rec)
-                for hook in self.stage_hooks:
-                    hook(self, rec)
-                self.result.escaped = max(self.result.escaped, self.count_escaped())
-                if stage in snap_at:
-                    self.snapshot(stage, float(sigma_v))
-                bar.set_postfix_str(f"stage={stage} σ_v={sigma_v:.2e} Pa e={rec.void_ratio:.4f} "
-                                    f"broken={broken_total}" + ("" if balanced else " UNBALANCED"))
-                bar.update(1)
-                if not balanced:
-                    self._say(f"stage {stage} (sigma_v {sigma_v:.3e} Pa) ended at max_cycles = "
-                              f"{cycles} with grains still breaking: recorded as not balanced")
-                if rec.n_unrelaxed:
-                    self._say(f"stage {stage} (sigma_v {sigma_v:.3e} Pa): {rec.n_unrelaxed} of "
-                              f"{rec.n_relaxations} relaxations ended at [relax] max_steps = "
-                              f"{self.sc.relax.max_steps} above the tolerance")
-                sigma_prev = sigma_v
-                self.result.wall_time = wall0 + time.perf_counter() - t0
-                self._conservation()
-                # the stage boundary: the run continues from its checkpoint state, as a resumed run would
-                state = checkpoint.capture(self, stage + 1, float(sigma_prev), broken_total)
-                self.world = checkpoint.rebuild(self, state)
-                if on_stage is not None:
-                    on_stage(self, state)
-        finally:
-            bar.close()
-        self.stage = len(sigmas)
-        self.result.wall_time = wall0 + time.perf_counter() - t0
-        self._conservation()
-        return self.result
 
     @classmethod
     def from_checkpoint(cls, directory, name: str = checkpoint.NAME, **sections):

@@ -34,9 +34,9 @@ CATEGORIES = [
                             ("granbreak/dem/engine/loads.py", "body_loads"), ("granbreak/dem/engine/contacts.py", "sanitize")]),
     ("breakage checks", [("granbreak/model.py", "check_many"), ("granbreak/pool.py", "check_many")]),
     ("replacement", [("granbreak/dem/protocol/crushing.py", "replace")]),
-    ("output (CSV, JSON, figures)", [("granbreak/dem/run.py", "write_tables"),
-                                     ("granbreak/dem/run.py", "write_info"),
-                                     ("granbreak/dem/run.py", "write_figures"),
+    ("output (CSV, JSON, figures)", [("granbreak/dem/outputs/tables.py", "write_tables"),
+                                     ("granbreak/dem/outputs/info.py", "write_info"),
+                                     ("granbreak/dem/outputs/figures.py", "write_figures"),
                                      ("granbreak/dem/protocol/oedometer.py", "snapshot")]),
     ("checkpoints and stage-boundary rebuilds", [("granbreak/dem/protocol/checkpoint.py", "capture"),
                                                  ("granbreak/dem/protocol/checkpoint.py", "rebuild"),
@@ -97,7 +97,7 @@ def section(cfg, res):
         wall, r, s = best[c]
         steps = sum(st.steps for st in r.stages)
         rows.append([c, f"{wall:.2f}", r.n_parents, r.stages[-1].n_grains, steps, r.n_checks,
-                     f"{r.model_time:.2f}", f"{1e3 * wall / steps:.3g}", f"{s['final_void_ratio']:.4f}"])
+                     f"{r.model_time:.2f}", f"{1e3 * wall / steps:.3g}", f"{s.final_void_ratio:.4f}"])
     (wl, rl, _), (wa, ra, _) = best["landscape"], best[AVERAGED]
     ratio = wl / wa
     steps_l, steps_a = (sum(st.steps for st in r.stages) for r in (rl, ra))

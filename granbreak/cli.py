@@ -13,7 +13,8 @@ def _run(ns) -> int:
     from granbreak.dem import scenario
     from granbreak.dem import run_scenario
     from granbreak.dem.protocol.faults import CheckFailure, DEMFault
-    from granbreak.dem.run import Terminated, check_out, resumable
+    from granbreak.dem.outputs.rundir import check_out
+    from granbreak.dem.run import Terminated, resumable
     resume = ns.resume is not None
     if resume:
         if ns.scenario is not None or ns.out is not None:
@@ -55,10 +56,10 @@ def _run(ns) -> int:
           f"({res.n_initial} -> {res.stages[-1].n_grains} grains), {res.check_errors} of "
           f"{res.n_checks} checks failed, wall time {wall:.1f} s"
           + (f" (resumed at stage {res.resumed_at[-1]})" if res.resumed_at else ""))
-    print(f"  final e = {sm['final_void_ratio']:.4f}"
-          + (f" (unbreakable control {csm['final_void_ratio']:.4f})" if csm else ""))
-    nf, ff = sm["ncl_fit"], sm["fractal_fit"]
-    print(f"  yield (stage {sm['yield_stage']}, sigma_v {nf.yield_stress:.3g} Pa); NCL slope d log e / d log sigma "
+    print(f"  final e = {sm.final_void_ratio:.4f}"
+          + (f" (unbreakable control {csm.final_void_ratio:.4f})" if csm else ""))
+    nf, ff = sm.ncl_fit, sm.fractal_fit
+    print(f"  yield (stage {sm.yield_stage}, sigma_v {nf.yield_stress:.3g} Pa); NCL slope d log e / d log sigma "
           f"past yield: {nf.slope:.3f} over {nf.n} stages, McDowell -(2-D)/b: {nf.predicted:.3f}")
     print(f"  fractal dimension of the final PSD: D = {ff.dimension:.3f} (R^2 {ff.r2:.3f}, "
           f"{ff.decades:.2f} decades of size below d_small)")

@@ -7,8 +7,8 @@ from tiny_run import skip_figures
 @pytest.fixture
 def no_figures(monkeypatch):
     """DEM runs in this test write no figures (everything else as usual)."""
-    import granbreak.dem.run as dem_run
-    monkeypatch.setattr(dem_run, "write_figures", skip_figures)
+    from granbreak.dem.outputs import figures
+    monkeypatch.setattr(figures, "write_figures", skip_figures)
 
 
 # modules that read the shared tiny run (tests/tiny_run.py): one pytest-xdist worker runs them all,

@@ -187,13 +187,14 @@ def test_ncl_slope_of_power_law():
 
 
 def test_plots_write_labelled_figures(tmp_path):
+    from granbreak.dem.outputs import figures
     s = np.geomspace(1e5, 1e7, 4)
-    an.plot_ncl(tmp_path / "ncl.png", {"a": (s, 0.5 - 0.01 * np.arange(4)), "b": (s, 0.5 + 0 * s)})
+    figures.plot_ncl(tmp_path / "ncl.png", {"a": (s, 0.5 - 0.01 * np.arange(4)), "b": (s, 0.5 + 0 * s)})
     sizes = an.sieve_sizes(1e-4, 2e-3)
-    an.plot_psd(tmp_path / "psd.png", sizes, [(x, an.fractal_psd(sizes, 2e-3, 1.2 + 0.1 * k))
-                                              for k, x in enumerate(s)])
+    figures.plot_psd(tmp_path / "psd.png", sizes, [(x, an.fractal_psd(sizes, 2e-3, 1.2 + 0.1 * k))
+                                                   for k, x in enumerate(s)])
     sq = np.array([[0, 0], [1e-3, 0], [1e-3, 1e-3], [0, 1e-3]])
-    an.plot_packing(tmp_path / "p.png", [sq, sq + 1e-3], [0, 2], 3e-3, 3e-3, "t")
+    figures.plot_packing(tmp_path / "p.png", [sq, sq + 1e-3], [0, 2], 3e-3, 3e-3, "t")
     for name in ("ncl.png", "psd.png", "p.png"):
         assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
@@ -250,15 +251,16 @@ def test_ncl_fit_and_mcdowell():
 
 
 def test_plots_with_fits(tmp_path):
+    from granbreak.dem.outputs import figures
     s = np.geomspace(1e5, 1e8, 7)
     e = 0.3 * (s / 1e5) ** -0.3
     fit = an.ncl_fit(s, e, 1, 1.5, 1.0)
-    an.plot_ncl(tmp_path / "ncl.png", {"run": (s, e), "control": (s, 0.32 + 0 * s)}, fit)
+    figures.plot_ncl(tmp_path / "ncl.png", {"run": (s, e), "control": (s, 0.32 + 0 * s)}, fit)
     sizes = an.sieve_sizes(2e-5, 2e-3)
     grains = [fractal_grains(1.2 + 0.1 * k) for k in range(len(s))]
     fits = [an.fractal_fit(d, a, 1e-3, f_min=1.0) for d, a in grains]
-    an.plot_psd(tmp_path / "psd.png", sizes, [(x, an.percent_finer(d, a, sizes)) for x, (d, a) in zip(s, grains)],
-                fits)
+    figures.plot_psd(tmp_path / "psd.png", sizes,
+                     [(x, an.percent_finer(d, a, sizes)) for x, (d, a) in zip(s, grains)], fits)
     for name in ("ncl.png", "psd.png"):
         assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
@@ -367,7 +369,7 @@ def test_yield_is_the_first_stage_two_percent_below_the_control():
 
 def _stages(sigma, e, crush=True):
     """StageRecords of a run: with crush, stage k has its 10 coarsest grains split in 4 halves."""
-    from granbreak.dem.protocol.oedometer import StageRecord
+    from granbreak.dem.protocol.results import StageRecord
     d0, _ = initial_grains(60)
     out, d = [], d0.copy()
     for k, (s, v) in enumerate(zip(sigma, e)):
@@ -380,38 +382,39 @@ def _stages(sigma, e, crush=True):
 
 
 def test_summary_yield_against_control_and_yardsticks_in_ncl_csv(tmp_path):
-    """run.summary: yield by the control (not the first breakage), B_r with the ultimate cut at
+    """summary: yield by the control (not the first breakage), B_r with the ultimate cut at
     d_min, D over the self-similar range, the hump; write_result passes its control on."""
     import csv
     import json
-    from granbreak.dem import run, scenario
-    from granbreak.dem.protocol.oedometer import RunResult
+    from granbreak.dem import scenario, summary, write_result
+    from granbreak.dem.protocol.results import RunResult
     sc = scenario.load("oedometer_small")
     sigma = np.geomspace(3e5, 3e7, 5)
     result = RunResult(stages=_stages(sigma, [0.40, 0.395, 0.385, 0.36, 0.34]))
     csc = sc.replace(breakage={"enabled": False, "control": False})
-    control = run.summary(RunResult(stages=_stages(sigma, [0.40, 0.399, 0.398, 0.397, 0.396], False)), csc)
-    sm = run.summary(result, sc, control)
-    assert sm["yield_stage"] == 2 and run.summary(result, sc)["yield_stage"] == 1
-    rows = sm["rows"]
+    control = summary(RunResult(stages=_stages(sigma, [0.40, 0.399, 0.398, 0.397, 0.396], False)), csc)
+    sm = summary(result, sc, control)
+    assert sm.yield_stage == 2 and sm.yield_rule == "control"
+    assert summary(result, sc).yield_stage == 1 and summary(result, sc).yield_rule == "first breakage"
+    rows = sm.rows
     d_min = sc.material.d_min or 0.1 * sc.packing.d_small
     for r, st in zip(rows, result.stages):
-        assert r["relative_breakage"] == pytest.approx(an.relative_breakage_of(
+        assert r.relative_breakage == pytest.approx(an.relative_breakage_of(
             result.stages[0].d, result.stages[0].area, st.d, st.area, d_min, sc.packing.d_large))
         fit = an.self_similar_fit(st.d, st.area, d_hi=sc.packing.d_small)
-        assert r["fractal_dimension"] == fit.dimension or np.isnan(fit.dimension)
-        assert r["fractal_decades"] == fit.decades
+        assert r.fractal_dimension == fit.dimension or np.isnan(fit.dimension)
+        assert r.fractal_decades == fit.decades
         h = an.hump(st.d, st.area, d_hi=sc.packing.d_small).share
-        assert r["hump_share"] == h or np.isnan(h)
-    assert rows[0]["relative_breakage"] == 0 and np.all(np.diff([r["relative_breakage"] for r in rows]) > 0)
-    run.write_result(result, sc, tmp_path, control=control)
+        assert r.hump_share == h or np.isnan(h)
+    assert rows[0].relative_breakage == 0 and np.all(np.diff([r.relative_breakage for r in rows]) > 0)
+    write_result(result, sc, tmp_path, control=control)
     info = json.loads((tmp_path / "run.json").read_text())
     assert info["yield_rule"] == "control" and info["yield_stage"] == 2
-    assert info["relative_breakage_final"] == pytest.approx(rows[-1]["relative_breakage"])
+    assert info["relative_breakage_final"] == pytest.approx(rows[-1].relative_breakage)
     with open(tmp_path / "ncl.csv") as fh:
         header, *table = list(csv.reader(fh))
     assert [float(r[header.index("relative_breakage")]) for r in table] == \
-        [r["relative_breakage"] for r in rows]                   # plain floats, read back exactly
+        [r.relative_breakage for r in rows]                      # plain floats, read back exactly
     assert header[:11] == ["stage", "sigma_v", "void_ratio", "n_grains", "n_events", "relative_breakage",
                            "fractal_dimension", "fractal_d_lo", "fractal_d_hi", "fractal_r2", "balanced"]
     assert header[11:] == ["fractal_decades", "hump_share", "ultimate_overshoot"]

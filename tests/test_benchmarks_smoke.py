@@ -41,11 +41,11 @@ def bench():
 def report(bench):
     """Every section at tiny sizes. The DEM runs of section 5 write no figures: they were 65-75 % of
     its time there, and test_dem's output contract checks the figures of a run."""
-    import granbreak.dem.run as dem_run
+    from granbreak.dem.outputs import figures
     run, _ = bench
     cfg = run.config(quick=True, tiny=True)
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(dem_run, "write_figures", lambda *a, **k: None)
+        mp.setattr(figures, "write_figures", lambda *a, **k: None)
         res, parts = run.run_sections(list(run.SECTIONS), cfg, echo=lambda *a, **k: None)
     return "\n\n".join(parts), run.target_rows(res), res
 

@@ -20,7 +20,7 @@ import granbreak as gb
 from granbreak import cli
 from granbreak.dem import Oedometer, run_scenario
 from granbreak.dem.protocol import checkpoint
-import granbreak.dem.run as run_module
+from granbreak.dem.outputs import figures
 from granbreak.dem.protocol.packing import random_grain
 
 from test_run import read_csv, tiny, to_toml
@@ -273,7 +273,7 @@ if __name__ == "__main__":
 def uninterrupted(tmp_path_factory):
     out = tmp_path_factory.mktemp("whole")
     with pytest.MonkeyPatch.context() as mp:           # the CSVs are compared, not the figures
-        mp.setattr(run_module, "write_figures", skip_figures)
+        mp.setattr(figures, "write_figures", skip_figures)
         res, _, _, _ = run_scenario(tiny(), out, progress=False)
     assert [s.n_events > 0 for s in res.stages][1:] == [True, True]   # breakage before the kill
     return out

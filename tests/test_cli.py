@@ -123,9 +123,10 @@ def test_second_run_into_a_locked_directory_is_refused_at_once(tmp_path, capsys,
     run_scenario, is refused before anything else, naming the directory and the holder's pid."""
     import os
     from granbreak.dem import run as run_mod
+    from granbreak.dem.outputs import rundir
     out = tmp_path / "o"
     out.mkdir()
-    fd = run_mod.lock(out)                                  # as a run in progress holds it
+    fd = rundir.lock(out)                                  # as a run in progress holds it
     try:
         assert cli.main(["run", "oedometer_small", "--out", str(out)]) == 2
         one_line_error(capsys, str(out), "in use by another granbreak run", f"pid {os.getpid()}")
@@ -134,7 +135,7 @@ def test_second_run_into_a_locked_directory_is_refused_at_once(tmp_path, capsys,
         with pytest.raises(ValueError, match="in use by another granbreak run"):
             run_mod.run_scenario(scenario.load("oedometer_small"), out)
     finally:
-        run_mod.unlock(fd)
+        rundir.unlock(fd)
     assert not no_run and sorted(p.name for p in out.iterdir()) == [".granbreak.lock"]
 
 
@@ -143,18 +144,18 @@ def test_lock_of_a_killed_run_is_free_again(tmp_path):
     import signal
     import subprocess
     import sys
-    from granbreak.dem import run as run_mod
-    code = ("import sys, time; from pathlib import Path; from granbreak.dem import run; "
-            "run.lock(Path(sys.argv[1])); print('locked', flush=True); time.sleep(60)")
+    from granbreak.dem.outputs import rundir
+    code = ("import sys, time; from pathlib import Path; from granbreak.dem.outputs import rundir; "
+            "rundir.lock(Path(sys.argv[1])); print('locked', flush=True); time.sleep(60)")
     p = subprocess.Popen([sys.executable, "-c", code, str(tmp_path)], stdout=subprocess.PIPE, text=True)
     try:
         assert p.stdout.readline().strip() == "locked"
         with pytest.raises(ValueError, match=rf"in use by another granbreak run \(pid {p.pid}\)"):
-            run_mod.lock(tmp_path)
+            rundir.lock(tmp_path)
     finally:
         p.send_signal(signal.SIGKILL)
         p.wait(timeout=10)
-    run_mod.unlock(run_mod.lock(tmp_path))
+    rundir.unlock(rundir.lock(tmp_path))
 
 
 def finished_run_dir(path):
@@ -195,7 +196,8 @@ def test_finished_run_is_refused_unless_overwrite_which_removes_only_its_files(t
     empty = tmp_path / "e"
     empty.mkdir()
     (empty / "notes.txt").write_text("x")
-    assert run_mod.check_out(empty) == empty
+    from granbreak.dem.outputs.rundir import check_out
+    assert check_out(empty) == empty
 
 
 def test_fresh_run_never_reads_a_checkpoint_it_did_not_write(tmp_path, monkeypatch):

@@ -142,16 +142,16 @@ def small_run(tmp_path_factory):
     0.408 for the control, 76 grains broken (at 20 grains, with the moment-balanced contacts and
     contact zones, 0.433 against 0.438: too few breakages to tell). The control's figures are not
     drawn (no test reads them), the run's are."""
-    import granbreak.dem.run as dem_run
+    from granbreak.dem.outputs import figures
     sc = scenario.load("oedometer_small")
     out = tmp_path_factory.mktemp("small")
-    real = dem_run.write_figures
+    real = figures.write_figures
 
     def main_run_only(result, scenario, where, *args, **kwargs):
         if Path(where) != out / "control":
             real(result, scenario, where, *args, **kwargs)
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(dem_run, "write_figures", main_run_only)
+        mp.setattr(figures, "write_figures", main_run_only)
         res, sm, ctrl, csm = run_scenario(sc, out, progress=False)
     assert (out / "ncl.png").exists() and not (out / "control" / "ncl.png").exists()
     return dict(sc=sc, out=out, res=res, sm=sm, ctrl=ctrl, csm=csm)
@@ -191,8 +191,8 @@ def test_small_conservation(small_run):
 
 @pytest.mark.slow
 def test_small_breakage_compresses_more_than_control(small_run):
-    e_break = small_run["sm"]["final_void_ratio"]
-    e_ctrl = small_run["csm"]["final_void_ratio"]
+    e_break = small_run["sm"].final_void_ratio
+    e_ctrl = small_run["csm"].final_void_ratio
     assert small_run["ctrl"].n_parents == 0
     assert e_break < e_ctrl - 0.01
     # both runs started from the same packing
@@ -333,7 +333,7 @@ def test_invalid_fragments_are_rejected_not_replaced():
     assert bad["kind"] == tiling["kind"] == "rejected_fragments" and "fragment" in bad["why"]
     assert "sum to" in tiling["why"] and tiling["contacts"][1][1] == [-1.0, 0.0] and tiling["eps"] == g.eps
     np.testing.assert_array_equal(tiling["vertices"], g.model_vertices)
-    from granbreak.dem.run import write_result
+    from granbreak.dem import write_result
     import tempfile
     from pathlib import Path
     with tempfile.TemporaryDirectory() as tmp:

@@ -176,19 +176,19 @@ def test_stage_at_max_cycles_still_breaking_is_flagged(tmp_path, no_figures):
 def test_records_on_disk_at_each_stage_end(tmp_path, no_figures):
     """After each stage the CSVs on disk hold exactly the stages so far and run.json says running."""
     seen = []
-    import granbreak.dem.run as run_mod
-    real = run_mod._Recorder.stage
+    from granbreak.dem.outputs.recorder import Recorder
+    real = Recorder.stage
 
     def spy(self, oed, state):
         real(self, oed, state)
         info = json.loads((self.out / "run.json").read_text())
         seen.append((info["status"], len(read_csv(self.out / "ncl.csv")), info["n_stages_done"],
                      len(read_csv(self.out / "events.csv")), len(oed.result.events)))
-    run_mod._Recorder.stage = spy
+    Recorder.stage = spy
     try:
         run_scenario(tiny(), tmp_path, model_factory=fake_factory, progress=False)
     finally:
-        run_mod._Recorder.stage = real
+        Recorder.stage = real
     assert [s[:3] for s in seen] == [("running", k, k) for k in (1, 2, 3)]
     assert all(s[3] == s[4] for s in seen)
     assert json.loads((tmp_path / "run.json").read_text())["status"] == "complete"
@@ -383,9 +383,10 @@ def cli_in_process(monkeypatch, tmp_path, sc, factory):
     """`granbreak run` of scenario sc with the breakage model `factory`: (exit code, stdout, stderr)."""
     from granbreak import cli
     import granbreak.dem.run as run_mod
+    from granbreak.dem.outputs import figures
     path = tmp_path / "s.toml"
     path.write_text(to_toml(sc.as_toml_dict()))
-    monkeypatch.setattr(run_mod, "write_figures", lambda *a, **k: None)
+    monkeypatch.setattr(figures, "write_figures", lambda *a, **k: None)
     monkeypatch.setattr(run_mod, "Oedometer", lambda s, model_factory=None, **kw: Oedometer(
         s, model_factory=factory, **kw))
     return cli.main(["run", str(path), "--out", str(tmp_path / "o"), "--quiet"])

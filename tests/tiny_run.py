@@ -46,7 +46,7 @@ progress = false
 
 
 def skip_figures(*args, **kwargs):
-    """Stand-in for granbreak.dem.run.write_figures: the ncl/psd/packing PNGs take most of a small
+    """Stand-in for granbreak.dem.outputs.figures.write_figures: the ncl/psd/packing PNGs take most of a small
     run's time (3.5 of 7.4 s of this tiny run); tests that read only CSVs, run.json or VTK skip
     them (the `no_figures` fixture). test_dem's output contract and test_analysis check figures."""
 
@@ -68,9 +68,10 @@ def tiny_run(**output) -> Path:
     """Run the tiny scenario once per session (per set of [output] keys); its output folder. No
     figures: its readers take the CSVs, VTK files and movie (test_dem checks a run's figures)."""
     import pytest
-    import granbreak.dem.run as dem_run
+    from granbreak.dem import run_scenario
+    from granbreak.dem.outputs import figures
     out = Path(tempfile.mkdtemp(prefix="granbreak-tiny-"))
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(dem_run, "write_figures", skip_figures)
-        dem_run.run_scenario(tiny_scenario(**output), out)
+        mp.setattr(figures, "write_figures", skip_figures)
+        run_scenario(tiny_scenario(**output), out)
     return out

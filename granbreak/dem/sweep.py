@@ -180,9 +180,9 @@ def run_one(raw: dict, out: str, values: dict, digest: str) -> dict:
         from granbreak.dem import run_scenario
         sc = scn.validate(raw, f"<sweep run {out_path.name}>")
         res, sm, _, _ = run_scenario(sc, out_path, progress=False, overwrite=True)
-        row.update(status="complete", final_void_ratio=sm["final_void_ratio"],
-                   ncl_slope_past_yield=sm["ncl_slope_past_yield"],
-                   fractal_dimension=sm["fractal_dimension"], events=res.n_parents,
+        row.update(status="complete", final_void_ratio=sm.final_void_ratio,
+                   ncl_slope_past_yield=sm.ncl_slope_past_yield,
+                   fractal_dimension=sm.fractal_dimension, events=res.n_parents,
                    final_grains=res.stages[-1].n_grains, error="")
     except Exception as err:                     # noqa: BLE001 — a failed run is a row
         row.update(status="failed", error=f"{type(err).__name__}: {err}".replace("\n", " "))
@@ -315,8 +315,8 @@ def _read_csv(path: Path) -> list[dict]:
 def plot_overlays(root: Path, sweep: Sweep, rows: list[dict]):
     """ncl_overlay.png (e vs σ_v, log σ) and psd_overlay.png (final PSD, log d) of the complete
     runs, coloured by the first varied key (a colour bar when it is numeric, else a legend)."""
-    from granbreak.dem.analysis import _plt
-    plt = _plt()
+    from granbreak.dem.outputs.figures import pyplot
+    plt = pyplot()
     from matplotlib import cm, colors as mcolors
     done = [r for r in rows if r["status"] == "complete" and (root / r["run"] / "ncl.csv").is_file()]
     keys = list(sweep.vary)

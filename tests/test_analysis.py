@@ -19,6 +19,23 @@ def test_void_ratio():
         an.void_ratio(0.5, 1.0)
 
 
+def test_the_world_void_ratio_is_the_one_function():
+    """World.void_ratio is analysis.void_ratio of the box below the piston and the grains' area:
+    a 0.5 x 0.5 grain under a piston at 0.5 in a box 1 wide, e = (0.5 − 0.25) / 0.25 = 1; a piston
+    below the solid (more overlap than void) is the function's error, not a negative e."""
+    from granbreak.dem.engine import World
+    square = np.array([[-0.25, -0.25], [0.25, -0.25], [0.25, 0.25], [-0.25, 0.25]])
+    worlds = []
+    for top in (0.5, 0.2):
+        w = World(1.0, 2.0)
+        w.add_grain(square, (0.5, 0.25))
+        w.add_piston(top, 1.0)
+        worlds.append(w)
+    assert worlds[0].void_ratio() == an.void_ratio(0.5, 0.25) == 1.0
+    with pytest.raises(ValueError, match=r"needs 0 < A_solid <= A_box, got A_box=0\.19"):
+        worlds[1].void_ratio()
+
+
 def test_percent_finer_by_area():
     d = np.array([1.0, 2.0, 3.0])
     area = np.array([1.0, 1.0, 2.0])

@@ -24,6 +24,7 @@ from shapely.geometry import Polygon
 
 from granbreak.geometry import area_diameter, rotation, signed_area
 from granbreak.replacement import kinetic_energy, polygon_mass_properties
+from granbreak.dem.analysis import void_ratio
 from granbreak.dem.engine.arbiters import ARBITER_FIELDS, BODY_FIELDS, ArbiterData, read_arbiters, read_bodies
 from granbreak.dem.engine.bodies import convex_shapes
 from granbreak.dem.engine.loads import body_loads, pair_loads
@@ -336,9 +337,8 @@ class World:
         return self.width * self.piston_y
 
     def void_ratio(self) -> float:
-        """e = (A_box − A_solid) / A_solid of the sample below the piston."""
-        solid = self.solid_area()
-        return (self.box_area() - solid) / solid
+        """e = (A_box − A_solid) / A_solid of the sample below the piston (analysis.void_ratio)."""
+        return void_ratio(self.box_area(), self.solid_area())
 
     def kinetic_ratio(self, stress: float) -> float:
         """2 KE / (M σ/ρ): the mean squared speed over the squared stress-wave-speed scale (ρ = 1,

@@ -29,6 +29,7 @@ from pathlib import Path
 import meshio
 import numpy as np
 
+from granbreak.dem import analysis
 from granbreak.dem.engine import read_arbiters
 from granbreak.geometry import rotation
 
@@ -212,7 +213,7 @@ class VtkWriter:
         folder.mkdir(parents=True, exist_ok=True)
         pts, cells, data, solid = grain_cells(oed)
         box = w.width * w.piston_y * oed.units.length ** 2
-        e = (box - solid) / solid if void_ratio is None else void_ratio
+        e = analysis.void_ratio(box, solid) if void_ratio is None else void_ratio
         fields = dict(stage=int(stage), stage_end=int(final), step=int(w.steps),
                       sigma_v=float(sigma_v), void_ratio=float(e), solid_area=float(solid),
                       box_width=float(w.width * oed.units.length),

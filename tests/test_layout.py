@@ -40,3 +40,35 @@ def test_only_the_engine_imports_pymunk():
                      [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
             offenders += [f"dem/{'/'.join(rel)}: {n}" for n in names if n.startswith("pymunk")]
     assert offenders == []
+
+
+ROOMS = {"analysis": 0, "engine": 1, "protocol": 2, "outputs": 3}     # anything else of dem/: 4
+
+
+def _room(dotted: str) -> int:
+    """The floor of a granbreak.dem module path: analysis 0, engine 1, protocol 2, outputs 3, the rest
+    (run, sweep, the package, the deprecated paths) 4."""
+    parts = dotted.split(".")
+    return ROOMS.get(parts[2], 4) if len(parts) > 2 else 4
+
+
+def test_the_dem_rooms_import_downwards():
+    """run.py and sweep.py → outputs → protocol → engine, and every room → analysis.py, which imports
+    nothing of granbreak.dem: no room reaches one above it (the protocol never imports the outputs)."""
+    upwards = []
+    for path in (PACKAGE / "dem").rglob("*.py"):
+        rel = path.relative_to(PACKAGE / "dem").with_suffix("").parts
+        here = _room("granbreak.dem." + ".".join(rel))
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module == "granbreak.dem":
+                targets = [f"granbreak.dem.{a.name}" for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                targets = [node.module or ""]
+            else:
+                continue
+            upwards += [f"dem/{'/'.join(rel)}.py: {t}" for t in targets
+                        if t.startswith("granbreak.dem") and _room(t) > here]
+    assert upwards == []
+    assert _room("granbreak.dem.outputs.vtk") == 3 and _room("granbreak.dem.run") == 4

@@ -44,7 +44,7 @@ from granbreak.testing import suite
 HERE = Path(__file__).parent
 HARVESTED = HERE / "data" / "harvested_oedometer.json"
 TARGETS = {"error": 0.02, "warm": 2.0, "cold": 10.0, "flips": 0, "move": 0.02, "renumbered": 0}
-RESOLUTIONS = ((128, 24), (192, 28), (192, 32), (256, 32))
+RESOLUTIONS = ((128, 24), (160, 32), (176, 32), (192, 32), (256, 32))
 NEAR = (0.5, 2.0)                 # reference load factors of grains "near breakage"
 # the material of the harvested runs (the default oedometer scenario's, without Weibull scatter: each
 # grain's own threshold comes with it)

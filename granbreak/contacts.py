@@ -137,28 +137,32 @@ def _shared(s, width, force, fixed, P, near):
     order = np.argsort(s, kind="stable")
     s, w, f, fx = s[order], width[order], force[order], fixed[order]
     n = len(s)
+    nxt = (np.arange(n) + 1) % n
     if n > 1:
-        cut = np.mod(np.roll(s, -1) - s, P) >= near              # a new run starts after contact i
-        if cut.any():
-            first = (int(np.flatnonzero(cut)[-1]) + 1) % n        # a run's first contact
-            roll = lambda x: np.roll(x, -first, axis=0)
-            s, w, f, fx, cut = roll(s), roll(w), roll(f), roll(fx), roll(cut)
-            s = np.where(np.arange(n) > 0, s + P * (s < s[0]), s)  # unwrapped round the outline
-            starts = np.concatenate([[0], np.flatnonzero(cut[:-1]) + 1])
-        else:
-            starts = np.zeros(1, dtype=np.int64)
-        if len(starts) < n:
+        cut = (s[nxt] - s) % P >= near                         # a new run starts after contact i
+        if not cut.all():                                      # (the common case: none closer)
+            if cut.any():
+                first = (int(np.flatnonzero(cut)[-1]) + 1) % n     # a run's first contact
+                turn = (np.arange(n) + first) % n
+                s, w, f, fx, cut = s[turn], w[turn], f[turn], fx[turn], cut[turn]
+                s = np.where(np.arange(n) > 0, s + P * (s < s[0]), s)     # unwrapped round the outline
+                starts = np.concatenate([[0], np.flatnonzero(cut[:-1]) + 1])
+            else:
+                starts = np.zeros(1, dtype=np.int64)
             mixed = np.maximum.reduceat(fx, starts) != np.minimum.reduceat(fx, starts)
             if mixed.any():
                 raise ValueError(f"a fixed support and a loaded contact meet at boundary arc length "
                                  f"{np.mod(s[starts[np.argmax(mixed)]], P):.3g} m; give one of them only.")
             s, w, f, fx = s[starts], np.maximum.reduceat(w, starts), np.add.reduceat(f, starts), fx[starts]
+            n = len(s)
+            nxt = (np.arange(n) + 1) % n
     half = 0.5 * w
-    if len(s) > 1:
-        gap = np.mod(np.roll(s, -1) - s, P)
-        share = w / (w + np.roll(w, -1))                         # of the gap to the next, this one's
+    if n > 1:
+        gap = (s[nxt] - s) % P
+        share = w / (w + w[nxt])                               # of the gap to the next, this one's
         right = np.minimum(half, gap * share)
-        left = np.minimum(half, np.roll(gap * (1.0 - share), 1))
+        prev = (np.arange(n) - 1) % n
+        left = np.minimum(half, (gap * (1.0 - share))[prev])
     else:
         right = left = half
-    return np.mod(s + 0.5 * (right - left), P), f, left + right, fx
+    return (s + 0.5 * (right - left)) % P, f, left + right, fx

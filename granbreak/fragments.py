@@ -339,13 +339,18 @@ class Cutter:
         self.bd = Boundary(v) if boundary is None else boundary     # (a cached shape's, with v its vertices)
         self._convex = self.bd if self.bd.convex else None
 
-    def __call__(self, join, trace: bool):
-        """(line, weight) of a join — the fragmenting line (traced along the ridge when `trace`) and
-        the weight of its level, `piece_weight` of the piece its chord cuts off — or None for a chip."""
-        (ka, pa, ea), (kb, pb, eb) = [self._tree_end(join, side) for side in (join.side_a, join.side_b)]
+    def __call__(self, join, trace: bool | None):
+        """(line, weight) of a join — the fragmenting line (traced along the ridge when `trace`; None:
+        the weight alone, no line) and the weight of its level, `piece_weight` of the piece its chord
+        cuts off — or None for a chip."""
+        ka, kb = self._side_contact(join, join.side_a), self._side_contact(join, join.side_b)
+        ea, eb = self.toward(ka, kb), self.toward(kb, ka)
         weight = piece_weight(self.share(ea, eb), self.min_piece)
         if weight == 0.0:
             return None
+        if trace is None:
+            return None, weight
+        pa, pb = self._path(join, ka), self._path(join, kb)
         rough = extend(simplify(np.vstack([ea, pa[::-1], join.point, pb, eb]), 0.75 * self.grid.h), self.reach)
         if not trace:
             return rough, weight
@@ -359,17 +364,30 @@ class Cutter:
 
     def foot(self, k: int, x) -> np.ndarray:
         """The point (2,) of contact k's load interval nearest along the outline to x's own nearest
-        outline point: under x when x faces the interval (a whole face under load), else the
-        interval's nearer end — a narrow contact's point, give or take its half-width. (The point of
-        the arc nearest to x in the plane jumped between the legs of an arc round a corner: a move
-        of 0.1 % of the perimeter took a chip's chord from 0.9 % to 6.5 % of the area.)"""
+        outline point (`_clamp`)."""
+        return self._clamp(k, self.bd.project(np.asarray(x, dtype=float))[0])
+
+    def toward(self, k: int, j: int) -> np.ndarray:
+        """Where a cut from contact j enters contact k: the point of k's load interval nearest along
+        the outline to j's middle — a narrow contact's own point, the near end of a whole face under
+        load. It depends on the contacts alone: measured from the connection point (the foot under
+        it on a wide face), a chip's share moved with the grid (5.7 % at 512/64 against 6.0 %)."""
+        a, b = self.intervals[j]
+        return self._clamp(k, 0.5 * (a + b))
+
+    def _clamp(self, k: int, s: float) -> np.ndarray:
+        """The point of contact k's load interval nearest along the outline to arc length s: s itself
+        inside it, else its nearer end. (The point of the arc nearest in the plane jumped between the
+        legs of an arc round a corner: a move of 0.1 % of the perimeter took a chip's chord from
+        0.9 % to 6.5 % of the area.)"""
         P = self.bd.perimeter
-        s = self.bd.project(np.asarray(x, dtype=float))[0]
         a, b = self.intervals[k]
-        off = np.mod(s - a, P)
+        off = (s - a) % P
         if off > b - a:                                  # outside: the nearer end round the outline
             s = b if off - (b - a) < P - off else a
-        return self.bd.point(s)[0]
+        s %= P
+        i = min(int(np.searchsorted(self.bd.s_vertex, s, side="right")) - 1, len(self.bd.vertices) - 1)
+        return np.array(self.bd._at(s, i))
 
     def share(self, ea, eb) -> float:
         """Area share of the smaller piece the chord between boundary points ea and eb (2,) cuts off."""
@@ -386,15 +404,16 @@ class Cutter:
         """Whether an (extended) line's cut leaves no piece below min_fragment."""
         return smallest_piece(self.v, line) >= self.min_piece
 
-    def _tree_end(self, join, side):
-        """(contact, spanning-tree path (points), end point on its arc) of the contact a join reaches on
-        one side — of that side's contacts the one whose arc is nearest to the connection point (the
-        first the spanning tree reaches changed with the grid and, with it, whether the join chips)."""
-        ends = [self.foot(k, join.point) for k in side]
-        i = int(np.argmin([np.hypot(*(e - join.point)) for e in ends])) if len(side) > 1 else 0
-        k = side[i]
-        path = tree_path(self.tree, join.sample, (self.mask & (1 << k)) != 0)
-        return k, self.grid.points[path[1:]], ends[i]
+    def _side_contact(self, join, side) -> int:
+        """Of a side's contacts, the one whose load interval is nearest to the connection point (the
+        first the spanning tree reached changed with the grid and, with it, whether the join chipped)."""
+        if len(side) == 1:
+            return side[0]
+        return side[int(np.argmin([np.hypot(*(self.foot(k, join.point) - join.point)) for k in side]))]
+
+    def _path(self, join, k: int) -> np.ndarray:
+        """The spanning-tree path (points) from the connection point to contact k's zone."""
+        return self.grid.points[tree_path(self.tree, join.sample, (self.mask & (1 << k)) != 0)[1:]]
 
     def _trace(self, join, ends):
         if self._slopes is None:

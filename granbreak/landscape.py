@@ -147,7 +147,7 @@ def _derivatives(values, ij, table, indptr, indices, h):
     return grad, hess
 
 
-SKIN = 0.1             # the outline's own samples lie this many spacings inside it
+SKIN = 0.25            # the outline's own samples lie this many spacings inside it (0.1: the same errors, a 50 % dearer S map)
 THIN = 3.0             # the spacing follows a sliver's thickness down to 1/THIN of the disc's (aspect ~10)
 
 
@@ -206,9 +206,10 @@ def sample_grid(vertices: np.ndarray, n: int = 32) -> Grid:
         return Grid(pts, h, origin, ij, table, g_indptr, g_indices)
     idx = np.arange(n_grid, n_grid + len(skin))
     tree = cKDTree(pts)
-    near = tree.query_ball_point(skin, 1.5 * h)
-    a = np.repeat(idx, [len(q) for q in near])
-    b = np.concatenate([np.asarray(q, dtype=np.int64) for q in near]) if len(a) else np.zeros(0, np.int64)
+    dist, near = tree.query(skin, k=min(9, n_grid), distance_upper_bound=1.5 * h)   # (≤ 8 lie that near)
+    dist, near = dist.reshape(len(skin), -1), near.reshape(len(skin), -1)
+    hit = np.isfinite(dist)
+    a, b = np.repeat(idx, hit.sum(axis=1)), near[hit].astype(np.int64)
     step = np.hypot(*(np.roll(skin, -1, axis=0) - skin).T) <= 1.6 * h               # along the outline
     nxt = np.roll(idx, -1)
     # rows: a grid sample's 8 neighbours (as on the grid alone), then its row neighbours; a row sample's
@@ -217,7 +218,7 @@ def sample_grid(vertices: np.ndarray, n: int = 32) -> Grid:
     order = np.argsort(src, kind="stable")
     indptr = np.zeros(n_grid + len(skin) + 1, dtype=np.int64)
     np.cumsum(np.bincount(src, minlength=n_grid + len(skin)), out=indptr[1:])
-    host = np.concatenate([np.arange(n_grid), tree.query(skin)[1]]).astype(np.int64)
+    host = np.concatenate([np.arange(n_grid), np.where(hit[:, 0], near[:, 0], tree.query(skin)[1])]).astype(np.int64)
     return Grid(np.vstack([pts, skin]), h, origin, ij, table, indptr, dst[order].astype(np.int64),
                 g_indptr, g_indices, host)
 

@@ -24,8 +24,8 @@ from granbreak.psi import psi
 from granbreak.records import Contact, Landscape, Material, Verdict
 from granbreak.shapes import CacheInfo, ShapeCache, shape_key
 
-DEFAULT_ELEMENTS = 192   # 192 and 32: the load factor within 2 % of the converged one on 155 of 159 grains
-DEFAULT_GRID = 32        # near breakage harvested from DEM runs, no verdict flipped (128/24: 147, 1 flip;
+DEFAULT_ELEMENTS = 176   # 176 and 32: the load factor within 2 % of the converged one on 141 of 146 grains
+DEFAULT_GRID = 32        # near breakage harvested from DEM runs, 1 verdict flipped (128/24: 137, 1 flip;
                          # benchmarks/resolution.py; docs/method.md has the table)
 
 
@@ -33,7 +33,7 @@ class BreakageModel:
     """Energy-landscape breakage (Sections 2.2–2.3), or an averaged-stress baseline (Eq. 1).
 
     material: gb.Material; criterion: "landscape", "hydrostatic", "von_mises" or "max_principal";
-    elements: boundary elements per particle (default 192); grid: sample spacings across the grain's
+    elements: boundary elements per particle (default 176); grid: sample spacings across the grain's
     hydraulic diameter 4A/P (default 32) — the load factor there is within 2 % of the converged one
     on packing grains and on contact sets harvested from DEM runs (docs/method.md, "Resolution");
     keep_landscape: attach the samples and ψ to each Verdict;

@@ -209,7 +209,7 @@ def test_resolution_tiny_rows(capsys):
                             "--harvest-step", "60"])
     assert [r["unit"] for r in rows] == ["relative", "ms", "ms", "relative", "grains", "relative", "grains"]
     assert all(math.isfinite(r["measured"]) and r["measured"] >= 0 for r in rows)
-    assert "| 192 (default) | 32 |" in capsys.readouterr().out
+    assert "| 176 (default) | 32 |" in capsys.readouterr().out
 
 
 def test_hook_frames_prints_its_table(capsys):

@@ -360,7 +360,7 @@ def test_narrow_contacts_are_solved_on_a_fitted_mesh(n):
     forces = [(-np.cos(a), -np.sin(a)) for a in angles]
     cs = [gb.Contact((R_MM * np.cos(a), R_MM * np.sin(a)), f, w) for a, f in zip(angles, forces)]
     disc = gb.disc_polygon(R_MM, 2048)
-    assert gb.bem.narrow(gb.bem.Operator(disc, 0.25, elements=192, eager_G=False).mesh,
+    assert gb.bem.narrow(gb.bem.Operator(disc, 0.25, elements=176, eager_G=False).mesh,
                          gb.bem.contact_intervals(gb.geometry.Boundary(disc), cs, 1.0, 2 * R_MM))
     vd = gb.BreakageModel(MAT_MM).check(disc, cs)
     if n == 2:

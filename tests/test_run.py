@@ -24,8 +24,9 @@ TESTS = Path(__file__).resolve().parent
 
 
 def tiny(**sections):
-    """20 grains, 3 stages from 2 to 10 MPa: breakage in every stage, seconds to run."""
-    base = dict(packing={"n_grains": 20, "deposit_steps": 2000},
+    """20 grains, 3 stages from 2 to 10 MPa: breakage in every stage, in stage 1 in both its cycles
+    (eps 1.4e7 Pa; at oedometer_small's 2e7, stage 1's second cycle broke nothing), seconds to run."""
+    base = dict(packing={"n_grains": 20, "deposit_steps": 2000}, material={"eps": 1.4e7},
                 loading={"sigma_min": 2e6, "sigma_max": 1e7, "n_stages": 3, "ramp_steps": 100},
                 relax={"min_steps": 100, "max_steps": 600},
                 breakage={"control": False, "max_cycles": 2}, output={"snapshots": 0, "progress": False})

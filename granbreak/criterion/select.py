@@ -41,7 +41,7 @@ def decide(joins, eps: float, lam: float, line_of, residual: float = 0.0, trace_
     """Verdict of the joins (decreasing level): line_of(join, trace) is (fragmenting line(s), weight)
     of a join, or None for a chip (`fragments.Cutter`: the weight of its level from the piece it
     cuts off, `fragments.piece_weight`); trace: whether the line will cut (a broken grain, or all
-    with trace_all). ψ* is the highest weighted level, the load factor ε/ψ*; joins whose weighted
+    with trace_all), None: the weight alone. ψ* is the highest weighted level, the load factor ε/ψ*; joins whose weighted
     level is at least λψ* add their lines. crush: (level, line(), point) — the `crush_level`, a join
     of weight 1 at the centroid whose line is line() (a split along the most compressive direction
     of the averaged stress, Eq. 1). Fragments are not cut here."""
@@ -52,7 +52,7 @@ def decide(joins, eps: float, lam: float, line_of, residual: float = 0.0, trace_
         best = max((w for w, _ in found), default=0.0)
         if j.level < lam * best:
             break
-        cut = (None, 1.0) if j.sample < 0 else line_of(j, trace=False)
+        cut = (None, 1.0) if j.sample < 0 else line_of(j, trace=None)
         if cut is not None:
             found.append((j.level * cut[1], j))
     verdict = Verdict(broken=False, load_factor=np.inf, residual=residual, reason="only_chips")

@@ -106,18 +106,19 @@ def test_relative_breakage_zero_initial_one_ultimate_linear_between():
     assert an.relative_breakage_of(d0, a0, d0, a0, D_MIN, D_MAX) == 0.0
     # the ultimate grading as 4000 grains: 1 to the step of the sampling (F a step function)
     assert an.relative_breakage_of(d0, a0, du, au, D_MIN, D_MAX) == pytest.approx(1.0, abs=2e-3)
-    # B_t is linear in the area: a mixture (1 − λ) initial + λ ultimate has B_r = λ B_r(ultimate)
+    # B_t is linear in the area where F <= F_u: a mixture (1 − λ) initial + λ ultimate has
+    # B_r = λ B_r(ultimate), to where the sampled ultimate's steps pass F_u (a few 1e-6)
     bu = an.relative_breakage_of(d0, a0, du, au, D_MIN, D_MAX)
     for lam in (0.1, 0.5, 0.9):
         d = np.concatenate([d0, du])
         a = np.concatenate([(1 - lam) * a0 / a0.sum(), lam * au / au.sum()])
-        assert an.relative_breakage_of(d0, a0, d, a, D_MIN, D_MAX) == pytest.approx(lam * bu, rel=1e-12)
+        assert an.relative_breakage_of(d0, a0, d, a, D_MIN, D_MAX) == pytest.approx(lam * bu, rel=2e-5)
 
 
 def test_relative_breakage_grows_as_grains_are_crushed():
     """Progressive crushing: each round breaks the coarsest breakable grains into four of half the
-    size (pieces below d_min go on as chips): B_r grows with every round while a piece lands
-    above d_min."""
+    size (pieces below d_min go on as chips): B_r grows with every round until it reaches its
+    bound 1, and stays there."""
     rng = np.random.default_rng(3)
     d0, a0 = initial_grains()
     d = d0.copy()
@@ -128,7 +129,9 @@ def test_relative_breakage_grows_as_grains_are_crushed():
         pick = pick[rng.random(len(pick)) < 0.8]
         d = np.concatenate([np.delete(d, pick), np.repeat(d[pick] / 2, 4)])
         br.append(an.relative_breakage_of(d0, a0, d, d ** 2, D_MIN, D_MAX))
-    assert br[0] == 0 and np.all(np.diff(br) > 0), br
+    below = np.array(br) < 1
+    assert br[0] == 0 and np.all(np.diff(br)[below[:-1]] > 0) and np.all(np.diff(br) >= 0), br
+    assert br[-1] == 1.0 and below.sum() >= 8
     # how fine the chips below d_min are does not move it: only their area counts
     chips = np.where(d < D_MIN, d / 10, d)
     assert an.relative_breakage_of(d0, a0, chips, d ** 2, D_MIN, D_MAX) == pytest.approx(br[-1], rel=1e-12)
@@ -154,17 +157,20 @@ def test_relative_breakage_within_bounds_between_initial_and_ultimate():
     assert an.ultimate_overshoot(d0, a0, du, au, D_MIN, D_MAX) < 2e-3
 
 
-def test_relative_breakage_finer_than_ultimate_reported_not_clipped():
-    """All the area at d_min, the finest grading there is: B_r = (ln 40 − I_0) / (I_u − I_0) > 1,
-    and its overshoot (the area finer than the ultimate over B_p) is B_r − 1 exactly."""
+def test_relative_breakage_bounded_finer_than_ultimate_reported_as_overshoot():
+    """All the area at d_min, the finest grading there is: B_r = 1 (finer than the ultimate counts
+    as the ultimate), and the overshoot is what the unbounded ratio (ln 40 − I_0) / (I_u − I_0)
+    adds past 1, exactly."""
     d0, a0 = initial_grains()
     i0 = an.log_integral(d0, a0, D_MIN, D_MAX)
-    expected = (np.log(40) - i0) / (an.ultimate_log_integral(D_MIN, D_MAX) - i0)
-    br = an.relative_breakage_of(d0, a0, [D_MIN], [1.0], D_MIN, D_MAX)
-    assert br == pytest.approx(expected, rel=1e-12) and br == pytest.approx(3.16, abs=0.01)
-    assert an.ultimate_overshoot(d0, a0, [D_MIN], [1.0], D_MIN, D_MAX) == pytest.approx(br - 1, rel=1e-3)
-    # the comminution run's shape: 60 % of the area at 0.1–0.4 d_small, almost nothing above
-    # d_small: finer than the ultimate at the coarse end, B_r well past 1 though D is small
+    unbounded = (np.log(40) - i0) / (an.ultimate_log_integral(D_MIN, D_MAX) - i0)
+    assert an.relative_breakage_of(d0, a0, [D_MIN], [1.0], D_MIN, D_MAX) == 1.0
+    assert an.ultimate_overshoot(d0, a0, [D_MIN], [1.0], D_MIN, D_MAX) == pytest.approx(unbounded - 1,
+                                                                                         rel=1e-12)
+    assert unbounded == pytest.approx(3.16, abs=0.01)
+    # the comminution run's old shape: 60 % of the area at 0.1–0.4 d_small, almost nothing above
+    # d_small: finer than the ultimate at every size, so B_r = 1 and the overshoot is all that
+    # the unbounded ratio adds past 1
     rng = np.random.default_rng(1)
     shares = {(0.01, 0.05): 2.8, (0.05, 0.1): 9.8, (0.1, 0.2): 24.1, (0.2, 0.4): 35.4,
               (0.4, 0.7): 21.7, (0.7, 1.0): 5.9, (1.0, 2.0): 0.3}
@@ -172,7 +178,27 @@ def test_relative_breakage_finer_than_ultimate_reported_not_clipped():
                         for lo, hi in shares])
     a = np.concatenate([np.full(3000, s / 3000) for s in shares.values()])
     br = an.relative_breakage_of(d0, a0, d, a, D_MIN, D_MAX)
-    assert 1.6 < br < 1.8 and an.ultimate_overshoot(d0, a0, d, a, D_MIN, D_MAX) >= br - 1
+    over = an.ultimate_overshoot(d0, a0, d, a, D_MIN, D_MAX)
+    unbounded = (an.log_integral(d, a, D_MIN, D_MAX) - i0) / (an.ultimate_log_integral(D_MIN, D_MAX) - i0)
+    assert br == pytest.approx(1.0, abs=1e-12) and over == pytest.approx(0.72, abs=0.01)
+    assert br + over == pytest.approx(unbounded, rel=1e-12)
+
+
+def test_relative_breakage_matches_a_fine_sieve_integral_of_min_f_fu():
+    """The exact grain form of ∫ min(F, F_u) against a trapezoid on 200 001 sieves, on random
+    gradings reaching below d_min and past the ultimate: agreement to 1e-5."""
+    d0, a0 = initial_grains()
+    rng = np.random.default_rng(5)
+    s = np.geomspace(D_MIN, D_MAX, 200_001)
+    x, fu, f0 = np.log(s), an.ultimate_psd(s, D_MIN, D_MAX), an.percent_finer(d0, a0, s)
+    for _ in range(5):
+        d = np.exp(rng.uniform(np.log(D_MIN / 5), np.log(D_MAX), 300))
+        a = d ** rng.uniform(0.0, 2.5)
+        f = an.percent_finer(d, a, s)
+        fine = np.trapezoid(np.minimum(f, fu) - f0, x) / np.trapezoid(fu - f0, x)
+        over = np.trapezoid(np.maximum(f - fu, 0), x) / np.trapezoid(fu - f0, x)
+        assert an.relative_breakage_of(d0, a0, d, a, D_MIN, D_MAX) == pytest.approx(fine, abs=1e-5)
+        assert an.ultimate_overshoot(d0, a0, d, a, D_MIN, D_MAX) == pytest.approx(over, abs=1e-5)
 
 
 def test_relative_breakage_on_sieves_matches_the_grains():

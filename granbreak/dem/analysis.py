@@ -100,51 +100,87 @@ def log_integral(d, area, d_min: float, d_max: float) -> float:
     return float(np.sum(area * np.log(d_max / np.clip(d, d_min, d_max))) / area.sum())
 
 
-def relative_breakage_of(d0, area0, d, area, d_min: float, d_max: float,
-                         dimension: float = ULTIMATE_FRACTAL_DIMENSION) -> float:
-    """Einav's (2007) relative breakage of a grading of grains, B_r = B_t / B_p,
+def _ultimate_antiderivative(y, xm: float, k: float):
+    """∫ F_u dy of `ultimate_psd` (as a fraction) at y = ln(d/d_max) ≤ 0, above d_min:
+    (e^(ky)/k − x_m y) / (1 − x_m)."""
+    return (np.exp(k * y) / k - xm * y) / (1.0 - xm)
 
-        B_t = ∫ (F − F_0) d(ln d),   B_p = ∫ (F_u − F_0) d(ln d),   both from d_min to d_max,
 
-    F, F_0 the current and initial area gradings (fractions), F_u the ultimate one cut at d_min
-    (`ultimate_psd`, D = 1.5 in 2D by area; Einav's by mass in 3D is (d/d_M)^(3−α), α ≈ 2.5–2.6).
-    d_min: the smallest size considered (the material's unbreakable diameter); grains finer than
-    it count as at d_min (they are in F(d_min)): the chips a run makes below d_min are crushed
-    material, not outside the measure. Exact (no sieves: `log_integral`, `ultimate_log_integral`).
+def _log_integral_below_ultimate(d, area, d_min: float, d_max: float, dimension: float) -> float:
+    """∫ min(F, F_u) d(ln d) from d_min to d_max, exactly: F (the area grading, grains finer than
+    d_min at d_min) is constant between two grain sizes, F_u increasing, so on each such interval
+    the integral is F_u's up to where F_u reaches F (closed form, `_ultimate_antiderivative`),
+    F's after."""
+    k = 2.0 - dimension
+    xm = (d_min / d_max) ** k
+    d = np.clip(np.asarray(d, dtype=float), d_min, None)
+    area = np.asarray(area, dtype=float)
+    inside = d < d_max
+    order = np.argsort(d[inside])
+    y_grains = np.log(d[inside][order] / d_max)
+    # F on [y_j, y_{j+1}): the area at sizes ≤ y_j; the ends y(d_min) and 0 (d_max)
+    y = np.concatenate([[np.log(d_min / d_max)], y_grains, [0.0]])
+    level = np.concatenate([[0.0], np.cumsum(area[inside][order])]) / area.sum()
+    lo, hi = y[:-1], y[1:]
+    # where F_u = level: x^k = x_m + level (1 − x_m)
+    cross = np.log(np.clip(xm + level * (1.0 - xm), xm, 1.0)) / k
+    t = np.clip(cross, lo, hi)
+    return float(np.sum(_ultimate_antiderivative(t, xm, k) - _ultimate_antiderivative(lo, xm, k)
+                        + level * (hi - t)))
 
-    0 for the initial grading, 1 for the ultimate one, in [0, 1] for any grading with
-    F_0 ≤ F ≤ F_u at every size. Not clipped: a grading finer than the ultimate somewhere gives
-    what it measures, and B_r > 1 only where some of it is finer than the ultimate
-    (`ultimate_overshoot` > 0). The ultimate keeps more than 29 % of the area above d_max/2
-    (1 − 2^−0.5 uncut), where a run that breaks nearly every initial grain keeps almost none: its
-    grading has then passed the ultimate at the coarse end, and clipping to 1 would report the
-    ultimate grading reached by a grading that is not it.
-    d0, area0, d, area: (n0,), (n,) diameters [m] and areas [m²]; d_min, d_max [m]."""
+
+def _breakage_potential(d0, area0, d_min: float, d_max: float, dimension: float):
+    """(∫ F_0, B_p = ∫ (F_u − F_0)) in d(ln d) from d_min to d_max; B_p must be positive."""
     i0 = log_integral(d0, area0, d_min, d_max)
     bp = ultimate_log_integral(d_min, d_max, dimension) - i0
     if not (bp > 0):
         raise ValueError(f"the initial grading is not coarser than the ultimate one between "
                          f"d_min={d_min!r} and d_max={d_max!r} (B_p = {bp!r}).")
-    return float((log_integral(d, area, d_min, d_max) - i0) / bp)
+    return i0, bp
+
+
+def relative_breakage_of(d0, area0, d, area, d_min: float, d_max: float,
+                         dimension: float = ULTIMATE_FRACTAL_DIMENSION) -> float:
+    """Einav's (2007) relative breakage of a grading of grains, B_r = B_t / B_p, in [0, 1]:
+
+        B_t = ∫ (min(F, F_u) − F_0) d(ln d),   B_p = ∫ (F_u − F_0) d(ln d),   from d_min to d_max,
+
+    F, F_0 the current and initial area gradings (fractions), F_u the ultimate one cut at d_min
+    (`ultimate_psd`, D = 1.5 in 2D by area; Einav's by mass in 3D is (d/d_M)^(3−α), α ≈ 2.5–2.6).
+    d_min: the smallest size considered (the material's unbreakable diameter); grains finer than
+    it count as at d_min (they are in F(d_min)): the chips a run makes below d_min are crushed
+    material, not outside the measure. Exact (no sieves: `log_integral`, closed forms of F_u).
+
+    0 for the initial grading, 1 for the ultimate one, linear in between for F_0 ≤ F ≤ F_u. The
+    ultimate grading is the end of crushing in Einav's measure, so a grading finer than it at some
+    size counts there as the ultimate (the min): B_r is bounded by construction, as DESIGN.md
+    defines it, and how far a grading passes the ultimate is measured on its own by
+    `ultimate_overshoot` (a run that breaks nearly every initial grain keeps almost no area above
+    d_max/2, where the ultimate keeps 29 %: it has B_r near 1 and an overshoot, not B_r > 1).
+    Clipped to [0, 1] against rounding (and an initial grading finer than F_u somewhere).
+    d0, area0: (n0,), d, area: (n,) diameters [m] and areas [m²]; d_min, d_max [m]."""
+    i0, bp = _breakage_potential(d0, area0, d_min, d_max, dimension)
+    log_integral(d, area, d_min, d_max)                          # the same checks of d and area
+    bt = _log_integral_below_ultimate(d, area, d_min, d_max, dimension) - i0
+    return float(np.clip(bt / bp, 0.0, 1.0))
 
 
 def ultimate_overshoot(d0, area0, d, area, d_min: float, d_max: float,
-                       dimension: float = ULTIMATE_FRACTAL_DIMENSION, n_sizes: int = 2000) -> float:
+                       dimension: float = ULTIMATE_FRACTAL_DIMENSION) -> float:
     """How far a grading is finer than Einav's ultimate one: ∫ max(F − F_u, 0) d(ln d) / B_p from
-    d_min to d_max (trapezoid on n_sizes log-spaced sizes), in the units of B_r. 0 when F ≤ F_u
-    at every size, and then B_r ≤ 1; B_r − 1 ≤ this always."""
-    sizes = np.geomspace(d_min, d_max, n_sizes)
-    x = np.log(sizes)
-    fu = ultimate_psd(sizes, d_min, d_max, dimension)
-    over = np.maximum(percent_finer(d, area, sizes) - fu, 0.0) / 100.0
-    bp = ultimate_log_integral(d_min, d_max, dimension) - log_integral(d0, area0, d_min, d_max)
-    return float(np.trapezoid(over, x) / bp)
+    d_min to d_max, exactly, in the units of B_r: what `relative_breakage_of` leaves out when it
+    counts F as at most F_u. 0 when F ≤ F_u at every size; the unbounded ratio ∫ (F − F_0) / B_p
+    is B_r + this (for an initial grading coarser than the ultimate at every size)."""
+    i0, bp = _breakage_potential(d0, area0, d_min, d_max, dimension)
+    over = log_integral(d, area, d_min, d_max) - _log_integral_below_ultimate(d, area, d_min, d_max,
+                                                                               dimension)
+    return float(max(over, 0.0) / bp)
 
 
 def relative_breakage(sizes, initial, current, d_max: float,
                       dimension: float = ULTIMATE_FRACTAL_DIMENSION, d_min: float | None = None) -> float:
-    """Einav's B_r (`relative_breakage_of`) of gradings given as percent finer at sieve sizes,
-    as psd.csv holds them: trapezoid on log d from d_min (default sizes[0]) to d_max, F and F_0
+    """Einav's B_r (`relative_breakage_of`, bounded: F counts as at most F_u) of gradings given as
+    percent finer at sieve sizes, as psd.csv holds them: trapezoid on log d from d_min (default sizes[0]) to d_max, F and F_0
     interpolated on log d at d_min and d_max, the ultimate cut at d_min.
 
     sizes: (m,) increasing [m], spanning [d_min, d_max]; initial, current: (m,) percent finer.
@@ -165,7 +201,7 @@ def relative_breakage(sizes, initial, current, d_max: float,
     if not (bp > 0):
         raise ValueError(f"the initial grading is not coarser than the ultimate one between "
                          f"d_min={lo!r} and d_max={d_max!r} (B_p = {bp!r}).")
-    return float(np.trapezoid(f - f0, xs) / bp)
+    return float(np.clip(np.trapezoid(np.minimum(f, fu) - f0, xs) / bp, 0.0, 1.0))
 
 
 @dataclass(frozen=True)

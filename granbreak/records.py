@@ -54,8 +54,10 @@ class ShapeCacheWarning(GranbreakWarning):
 
 
 def strength(d, eps: float, b: float = 0.0, d_ref: float | None = None, weibull_m: float | None = None,
-             rng: np.random.Generator | None = None, d_min: float = 0.0) -> np.ndarray:
-    """Damage thresholds ε(d) = eps (d/d_ref)^(−b) × Weibull factor [Pa] for diameters d [m] (array).
+             rng: np.random.Generator | None = None, d_min: float = 0.0, d_cap: float = 0.0) -> np.ndarray:
+    """Damage thresholds ε(d) = eps (max(d, d_cap)/d_ref)^(−b) × Weibull factor [Pa] for diameters
+    d [m] (array): the size law stops at d_cap (0: never), grains below it are as strong as one of
+    d_cap.
 
     With weibull_m, each value is multiplied by an independent Weibull(m) factor scaled to mean 1,
     drawn from `rng` (a seeded numpy Generator, required then; one draw per diameter, all at once,
@@ -70,7 +72,7 @@ def strength(d, eps: float, b: float = 0.0, d_ref: float | None = None, weibull_
     if b > 0:
         if not (d_ref and d_ref > 0):
             raise ValueError("The size law with b > 0 needs a positive d_ref.")
-        e = e * (d / d_ref) ** (-b)
+        e = e * (np.maximum(d, d_cap) / d_ref) ** (-b)
     if weibull_m:
         if rng is None:
             raise ValueError("Weibull scatter needs a numpy Generator (rng).")
@@ -132,7 +134,8 @@ class Material:
     strength scatter (None: no scatter); seed: seed of that scatter; min_fragment: joins whose cut
     would leave a piece smaller than this fraction of the parent's area are local crushing
     (chipping), not breakage, and no fragment below this fraction leaves the hook (merged into a
-    neighbour); d_min: fragments smaller than this diameter [m] are unbreakable; contact_width: the
+    neighbour); d_min: fragments smaller than this diameter [m] are unbreakable; d_cap: the size law
+    stops below this diameter [m] (0: never; grains finer are as strong as one of d_cap); contact_width: the
     load width of a Contact without one, as a fraction of the grain's area-equivalent diameter
     (a physical length, independent of the BEM resolution; shrunk to stay clear of neighbours).
     """
@@ -149,10 +152,11 @@ class Material:
     min_fragment: float = 0.03
     d_min: float = 0.0
     contact_width: float = DEFAULT_CONTACT_WIDTH
+    d_cap: float = 0.0
 
     def __post_init__(self):
         for name in ("nu", "eps", "b", "lam", "thickness", "min_fragment", "d_min", "contact_width", "d_ref",
-                     "weibull_m"):
+                     "weibull_m", "d_cap"):
             value = getattr(self, name)
             if value is None and name in ("d_ref", "weibull_m"):
                 continue
@@ -180,6 +184,8 @@ class Material:
             raise ValueError(f"Material min_fragment must be in [0, 0.5), got {self.min_fragment!r}.")
         if not (self.d_min >= 0):
             raise ValueError(f"Material d_min (smallest breakable diameter) must be >= 0 m, got {self.d_min!r}.")
+        if not (self.d_cap >= 0):
+            raise ValueError(f"Material d_cap (where the size law stops) must be >= 0 m, got {self.d_cap!r}.")
         if not (0.0 < self.contact_width <= 0.5):
             raise ValueError(f"Material contact_width (fraction of d_eq) must be in (0, 0.5], "
                              f"got {self.contact_width!r}.")
@@ -207,13 +213,14 @@ class Material:
 
     def strength(self, d, rng: np.random.Generator | None = None):
         """Damage threshold ε(d) [Pa] of grains of area-equivalent diameter d [m] (scalar → float,
-        array → array): the size law eps (d/d_ref)^(-b), times a Weibull(weibull_m) factor of mean 1
+        array → array): the size law eps (max(d, d_cap)/d_ref)^(-b), times a Weibull(weibull_m) factor of mean 1
         drawn from rng when both are given (rng None: no scatter), +inf below d_min (unbreakable).
 
         The one strength formula of granbreak: BreakageModel.check uses it without rng (size law and
         d_min) when it is given no eps, and the DEM draws every grain's strength with its seeded rng.
         """
-        e = strength(d, self.eps, self.b, self.d_ref, self.weibull_m if rng is not None else None, rng, self.d_min)
+        e = strength(d, self.eps, self.b, self.d_ref, self.weibull_m if rng is not None else None, rng, self.d_min,
+                     self.d_cap)
         return float(e[0]) if np.ndim(d) == 0 else e
 
     def threshold(self, eps, d: float) -> float:

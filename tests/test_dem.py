@@ -294,6 +294,25 @@ def test_material_from_scenario_and_brazilian_strength():
     assert m2.eps == pytest.approx(float(gb.psi(centre, m2.nu, m2.plane)[0]), rel=1e-12)
 
 
+def test_fragments_second_strength_set():
+    """[material] fragment_strength / fragment_weibull_m: the fragments' Material is the grains'
+    with ε scaled and its own Weibull modulus; at the defaults it is the grains' own (same draws)."""
+    from granbreak.dem import make_material
+    from granbreak.dem.protocol.oedometer import fragment_material
+    sc = scenario.load("oedometer_small")
+    m = make_material(sc)
+    assert fragment_material(m, sc.material) is m
+    spec = sc.replace(material={"fragment_strength": 0.5, "fragment_weibull_m": 2.0}).material
+    f = fragment_material(m, spec)
+    assert f.eps == 0.5 * m.eps and f.weibull_m == 2.0 and (f.b, f.d_ref, f.d_min) == (m.b, m.d_ref, m.d_min)
+    # mean over many draws: half the grains' at every size (Weibull factors of mean 1)
+    d = np.full(200_000, 1e-3)
+    ratio = f.strength(d, np.random.default_rng(1)).mean() / m.strength(d, np.random.default_rng(1)).mean()
+    assert ratio == pytest.approx(0.5, rel=0.01)
+    with pytest.raises(ValueError, match="fragment_strength"):
+        sc.replace(material={"fragment_strength": 0.0})
+
+
 def test_collision_shapes_simplified_within_tolerance_mass_exact():
     from shapely.geometry import Polygon
     w = World(width=10.0, wall_height=5.0, slop=0.01, shape_tolerance=0.005)

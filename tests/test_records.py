@@ -21,7 +21,18 @@ def test_material_strength_is_the_one_formula():
     assert m.strength(1e-5) == math.inf and isinstance(m.strength(2e-3), float)
 
 
-@pytest.mark.parametrize("kw,name", [(dict(d_min=-1.0), "d_min"), (dict(d_min=float("nan")), "d_min"),
+def test_size_law_stops_at_d_cap():
+    """d_cap: below it every grain is as strong as one of d_cap; above, the size law unchanged."""
+    m = gb.Material(nu=0.2, eps=1e7, b=1.0, d_ref=2e-3, d_cap=2.5e-4, d_min=5e-5)
+    d = np.array([4e-3, 2e-3, 5e-4, 2.5e-4, 1e-4, 6e-5, 4e-5])
+    expected = 1e7 * 2e-3 / np.maximum(d, 2.5e-4)
+    expected[d < 5e-5] = np.inf
+    np.testing.assert_allclose(m.strength(d), expected, rtol=1e-14)
+    no_cap = gb.Material(nu=0.2, eps=1e7, b=1.0, d_ref=2e-3)
+    assert no_cap.strength(1e-4) == pytest.approx(2e8, rel=1e-14)
+
+
+@pytest.mark.parametrize("kw,name", [(dict(d_cap=-1e-4), "d_cap"), (dict(d_min=-1.0), "d_min"), (dict(d_min=float("nan")), "d_min"),
                                      (dict(b=float("nan")), "b"), (dict(d_ref=float("nan")), "d_ref"),
                                      (dict(thickness=float("inf")), "thickness"), (dict(lam=float("nan")), "lam"),
                                      (dict(contact_width=0.0), "contact_width"), (dict(weibull_m=0.0), "weibull_m"),

@@ -30,17 +30,21 @@ class Crusher:
     model: the breakage hook; material: the run's Material (contact width, strengths of new
     fragments); units: the World's units; spec: the scenario's [breakage] table; average_steps:
     steps the contact forces are averaged over; rng: the strength scatter's generator; result:
-    the RunResult the counts and conservation figures go to; log: one-line messages.
+    the RunResult the counts and conservation figures go to; log: one-line messages;
+    fragment_material: the Material fragments draw their strengths from (None: material).
     """
 
     def __init__(self, model, material: Material, units: Units, spec: BreakageSpec, average_steps: int,
-                 rng: np.random.Generator, result, log):
+                 rng: np.random.Generator, result, log, fragment_material: Material | None = None):
         self.model, self.material, self.units, self.spec = model, material, units, spec
         self.average_steps, self.rng, self.result, self.log = average_steps, rng, result, log
+        self.fragment_material = fragment_material or material
 
-    def strength(self, d_phys) -> np.ndarray:
-        """Damage thresholds of grains of diameter d [m] (size law, Weibull scatter, d_min)."""
-        return self.material.strength(np.atleast_1d(d_phys), self.rng)
+    def strength(self, d_phys, fragments: bool = False) -> np.ndarray:
+        """Damage thresholds of grains (fragments: of new fragments) of diameter d [m] (size law,
+        Weibull scatter, d_min)."""
+        m = self.fragment_material if fragments else self.material
+        return m.strength(np.atleast_1d(d_phys), self.rng)
 
     def averaged_contacts(self, world, sigma_int):
         """Contacts of every grain, forces averaged over `average_steps` steps, in body frames
@@ -165,7 +169,7 @@ class Crusher:
         # the grain's own mass (its area: density 1), split by area: mass exactly conserved
         bodies = fragment_states(verdict, b, g.vertices, 1.0 / self.units.length, mass=g.area)
         d_phys = area_diameter([fb.area for fb in bodies]) * self.units.length
-        eps = self.strength(d_phys)
+        eps = self.strength(d_phys, fragments=True)
         rho_parent = b.mass / g.area                         # 1 unless density-scaled
         w.remove_grain(g)
         new = []

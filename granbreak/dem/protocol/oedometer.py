@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace as _replace
 
 import numpy as np
 
@@ -34,11 +34,21 @@ def make_material(sc) -> Material:
     seed = p.seed if m.seed < 0 else m.seed
     kw = dict(b=m.b, d_ref=m.d_ref or p.d_large, lam=m.lam, plane=m.plane,
               weibull_m=m.weibull_m or None, seed=seed, min_fragment=m.min_fragment,
-              d_min=m.d_min)
+              d_min=m.d_min, d_cap=m.d_cap)
     if m.tensile_strength > 0:        # ε such that a disc of diameter d_ref breaks at σ_t
         return Material.from_brazilian(m.nu, kw["d_ref"] / 2, m.thickness,
                                        tensile_strength=m.tensile_strength, **kw)
     return Material(nu=m.nu, eps=m.eps, thickness=m.thickness, **kw)
+
+
+def fragment_material(material: Material, spec) -> Material:
+    """The Material whose strengths fragments draw: the grains' with ε × [material]
+    fragment_strength and Weibull modulus fragment_weibull_m (0: the grains'); the grains' own
+    Material itself when both are the defaults (the same draws, so the same run)."""
+    if spec.fragment_strength == 1.0 and spec.fragment_weibull_m in (0.0, spec.weibull_m):
+        return material
+    return _replace(material, eps=material.eps * spec.fragment_strength,
+                               weibull_m=spec.fragment_weibull_m or material.weibull_m)
 
 
 def default_model_factory(material, criterion, workers=1, **resolution):
@@ -151,7 +161,8 @@ class Oedometer:
         self.broken_total = 0                      # grains broken so far in the run
         if self.breakage:
             self.crusher = Crusher(self.model, self.material, self.units, scenario.breakage,
-                                   scenario.relax.average_steps, self.rng, self.result, self.log)
+                                   scenario.relax.average_steps, self.rng, self.result, self.log,
+                                   fragment_material(self.material, m))
 
     @property
     def result(self) -> RunResult:

@@ -141,6 +141,9 @@ class MaterialSpec:
     min_fragment: float = _key(0.03, lambda v: 0 <= v < 0.5)
     d_min: float = _key(2.5e-4, _nonneg)              # fragments below: unbreakable [m]
     seed: int = _key(-1, lambda v: v >= -1)           # strength scatter seed; -1: packing seed
+    d_cap: float = _key(0.0, _nonneg)                 # the size law stops below this d [m]; 0: never
+    fragment_strength: float = _key(1.0, _positive)   # fragments' ε × this (a second strength set)
+    fragment_weibull_m: float = _key(0.0, _nonneg)    # their Weibull modulus; 0: weibull_m
 
 
 @dataclass(frozen=True)

@@ -1,5 +1,6 @@
 """The `granbreak` command: `granbreak run [SCENARIO] [--out DIR]`, `granbreak disc ...`,
-`granbreak animate DIR`, `granbreak sweep SWEEP.toml`, `granbreak scenarios [NAME]`."""
+`granbreak animate DIR`, `granbreak diagnose DIR`, `granbreak sweep SWEEP.toml`,
+`granbreak scenarios [NAME]`."""
 from __future__ import annotations
 
 import argparse
@@ -90,6 +91,13 @@ def _animate(ns) -> int:
     return 0
 
 
+def _diagnose(ns) -> int:
+    from granbreak.dem.outputs.diagnostics import write_diagnostics
+    print(write_diagnostics(ns.dir), end="")
+    print(f"wrote {ns.dir}/diagnostics.md and diagnostics.png")
+    return 0
+
+
 def _scenarios(ns) -> int:
     from importlib import resources
     from granbreak.dem import scenario
@@ -144,6 +152,11 @@ def parser() -> argparse.ArgumentParser:
                    "up to 20 frames, else 10)")
     a.add_argument("--gif", action="store_true", help="write compression.gif even with ffmpeg")
     a.set_defaults(func=_animate)
+    d = sub.add_parser("diagnose", help="why a run's fragments stop breaking: re-breakage by "
+                       "generation, survival by size, load factor against coordination, chips "
+                       "(DIR/diagnostics.md and .png)")
+    d.add_argument("dir", help="output directory of a run (its events.csv and checkpoint.npz)")
+    d.set_defaults(func=_diagnose)
     w = sub.add_parser("sweep", help="parameter sweep of a scenario on Dask (grid of [vary] keys)")
     w.add_argument("sweep", help="sweep TOML: scenario, [set], [vary] (see docs/sweeps.md)")
     w.add_argument("--out", default=None, help="output directory (default: out/<sweep file stem>)")

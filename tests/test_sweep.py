@@ -47,6 +47,34 @@ def test_grid_names_and_overrides(tmp_path):
     assert r.raw["model"]["workers"] == 1                                  # one task, one core
 
 
+def test_cases_one_lever_at_a_time_times_the_grid(tmp_path):
+    """[cases]: each named case is one set of overrides on top of [set], run over the [vary] grid;
+    its name leads the folder name and is summary.csv's "case" column."""
+    path = write_sweep(tmp_path, '"packing.seed" = [1, 2]\n[cases]\nbase = {}\n'
+                       'von_mises = {"breakage.criterion" = "von_mises"}\n'
+                       '"b=1" = {"material.b" = 1.0, "relax.max_steps" = 300}\n')
+    sw = sweep.load_sweep(path)
+    assert [r.name for r in sw.runs] == ["base_seed=1", "base_seed=2", "von_mises_seed=1",
+                                         "von_mises_seed=2", "b=1_seed=1", "b=1_seed=2"]
+    assert sw.keys == ["case", "packing.seed"]
+    vm, b1 = sw.runs[3], sw.runs[5]
+    assert vm.values == {"case": "von_mises", "packing.seed": 2}
+    assert vm.raw["breakage"]["criterion"] == "von_mises" and vm.raw["material"]["b"] == 0.5
+    assert b1.raw["material"]["b"] == 1.0 and b1.raw["relax"]["max_steps"] == 300   # over [set]
+    assert sw.runs[0].raw["relax"]["max_steps"] == 400
+    # without [vary]: the case names alone
+    alone = tmp_path / "c.toml"
+    alone.write_text('scenario = "oedometer_small"\n[cases]\nbase = {}\nsoft = {"material.eps" = 1e7}\n')
+    assert [r.name for r in sweep.load_sweep(alone).runs] == ["base", "soft"]
+    for bad, match in (('[cases]\n"a/b" = {}\n', "not a folder name"),
+                       ('[cases]\nx = 3\n', "must be a table"),
+                       ('[cases]\nx = {"material.bb" = 1}\n', "'material.bb' is unknown"),
+                       ('[vary]\n"material.b" = [1.0]\n[cases]\nx = {"material.b" = 2.0}\n', "both in")):
+        alone.write_text('scenario = "oedometer_small"\n' + bad)
+        with pytest.raises(ValueError, match=match):
+            sweep.load_sweep(alone)
+
+
 @pytest.mark.parametrize("vary, match", [
     ('"material.bb" = [1.0]\n', "'material.bb' is unknown"),
     ('"materials.b" = [1.0]\n', "'materials.b' has no scenario section"),

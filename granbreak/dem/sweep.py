@@ -43,11 +43,16 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
+from granbreak.dem import analysis
 from granbreak.dem.protocol import scenario as scn
 
 SUMMARY_TAIL = ("status", "final_void_ratio", "ncl_slope_past_yield", "fractal_dimension",
-                "events", "final_grains", "wall_time_s", "error")
-_TOP_KEYS = ("scenario", "set", "vary")
+                "events", "final_grains", "yield_stress", "ncl_slope_predicted", "fractal_decades",
+                "hump_share", "relative_breakage", "ultimate_overshoot", "rebreakage_pooled",
+                "wall_time_s", "error")
+_TOP_KEYS = ("scenario", "set", "vary", "cases")
 
 
 @dataclass(frozen=True)
@@ -69,7 +74,13 @@ class Sweep:
     source: str
     scenario: str
     vary: dict            # dotted key -> list of values, in file order
-    runs: list            # list[Run], grid order (last key fastest)
+    runs: list            # list[Run]: case by case, each the grid in order (last key fastest)
+    cases: tuple = ()     # the [cases] names, in file order (none: the grid alone)
+
+    @property
+    def keys(self) -> list[str]:
+        """summary.csv's columns between run and status: "case" (with [cases]) and the varied keys."""
+        return (["case"] if self.cases else []) + list(self.vary)
 
 
 def _flatten(table: dict, where: str, prefix: str = "") -> dict:
@@ -137,7 +148,9 @@ def load_sweep(path: str | Path) -> Sweep:
     base = scn.load(candidate if candidate.is_file() else name)
     fixed = _flatten(raw.get("set", {}), f"{path} [set]")
     vary = _flatten(raw.get("vary", {}), f"{path} [vary]")
-    for where, table in ((f"{path} [set]", fixed), (f"{path} [vary]", vary)):
+    cases = _cases(raw.get("cases"), path)
+    for where, table in ((f"{path} [set]", fixed), (f"{path} [vary]", vary),
+                         *((f"{path} [cases] {n}", c) for n, c in cases.items())):
         for dotted in table:
             _split(dotted, where)
     for dotted, values in vary.items():
@@ -147,24 +160,51 @@ def load_sweep(path: str | Path) -> Sweep:
     both = set(fixed) & set(vary)
     if both:
         raise ValueError(f"{path}: {sorted(both)[0]!r} is both in [set] and in [vary].")
+    for case, table in cases.items():
+        if set(table) & set(vary):
+            raise ValueError(f"{path}: {sorted(set(table) & set(vary))[0]!r} is both in [vary] and "
+                             f"in [cases] {case}.")
     if "model.workers" not in fixed:
         fixed["model.workers"] = 1              # one task, one core (see the module docstring)
     keys = list(vary)
     combos = list(itertools.product(*(vary[k] for k in keys)))
-    names = run_names(keys, combos)
-    if len(set(names)) != len(names):
-        raise ValueError(f"{path} [vary]: two runs would share a folder name; make the values "
-                         "distinct.")
+    grid = run_names(keys, combos) if keys else [""]
     runs = []
-    for run_name, combo in zip(names, combos):
-        values = dict(zip(keys, combo))
-        try:
-            sc = base.replace(**_tables({**fixed, **values}))
-        except ValueError as err:
-            raise ValueError(f"{path}: run {run_name}: {err}") from None
-        sc = sc.replace(**{"": {"name": f"{base.name}-{run_name}"}}, output={"progress": False})
-        runs.append(Run(name=run_name, values=values, raw=sc.as_toml_dict()))
-    return Sweep(source=str(path), scenario=name, vary=vary, runs=runs)
+    for case, overrides in (cases or {"": {}}).items():
+        for grid_name, combo in zip(grid, combos):
+            run_name = "_".join(x for x in (case, grid_name) if x) or "run"
+            values = ({"case": case} if cases else {}) | dict(zip(keys, combo))
+            try:
+                sc = base.replace(**_tables({**fixed, **overrides, **dict(zip(keys, combo))}))
+            except ValueError as err:
+                raise ValueError(f"{path}: run {run_name}: {err}") from None
+            sc = sc.replace(**{"": {"name": f"{base.name}-{run_name}"}}, output={"progress": False})
+            runs.append(Run(name=run_name, values=values, raw=sc.as_toml_dict()))
+    names = [r.name for r in runs]
+    if len(set(names)) != len(names):
+        raise ValueError(f"{path}: two runs would share a folder name; make the [vary] values "
+                         "and the [cases] names distinct.")
+    return Sweep(source=str(path), scenario=name, vary=vary, runs=runs, cases=tuple(cases))
+
+
+def _cases(table, path) -> dict:
+    """[cases]: name = {"section.key" = value, ...}, one run each (times the [vary] grid): the
+    levers of a study, one at a time. {} without [cases]."""
+    if table is None:
+        return {}
+    if not isinstance(table, dict) or not table:
+        raise ValueError(f"{path} [cases]: a table of named cases, each a table of "
+                         f"'section.key' = value (an empty one for the base), got {table!r}.")
+    out = {}
+    for name, case in table.items():
+        if not isinstance(case, dict):
+            raise ValueError(f"{path} [cases]: case {name!r} must be a table of 'section.key' = "
+                             f"value, got {case!r}.")
+        if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._+=-]*", name):
+            raise ValueError(f"{path} [cases]: case name {name!r} is not a folder name (letters, "
+                             f"digits and . _ + = -, not starting with a sign).")
+        out[name] = _flatten(case, f"{path} [cases] {name}")
+    return out
 
 
 def run_one(raw: dict, out: str, values: dict, digest: str) -> dict:
@@ -180,10 +220,16 @@ def run_one(raw: dict, out: str, values: dict, digest: str) -> dict:
         from granbreak.dem import run_scenario
         sc = scn.validate(raw, f"<sweep run {out_path.name}>")
         res, sm, _, _ = run_scenario(sc, out_path, progress=False, overwrite=True)
+        last = sm.rows[-1]
+        rb = analysis.rebreakage(np.array([e["generation"] for e in res.events], dtype=int),
+                                 np.array([e["n_fragments"] for e in res.events], dtype=int))
         row.update(status="complete", final_void_ratio=sm.final_void_ratio,
                    ncl_slope_past_yield=sm.ncl_slope_past_yield,
                    fractal_dimension=sm.fractal_dimension, events=res.n_parents,
-                   final_grains=res.stages[-1].n_grains, error="")
+                   final_grains=res.stages[-1].n_grains, yield_stress=sm.ncl_fit.yield_stress,
+                   ncl_slope_predicted=sm.ncl_fit.predicted, fractal_decades=sm.fractal_fit.decades,
+                   hump_share=last.hump_share, relative_breakage=last.relative_breakage,
+                   ultimate_overshoot=last.ultimate_overshoot, rebreakage_pooled=rb.pooled, error="")
     except Exception as err:                     # noqa: BLE001 — a failed run is a row
         row.update(status="failed", error=f"{type(err).__name__}: {err}".replace("\n", " "))
     row["wall_time_s"] = time.perf_counter() - t0
@@ -292,7 +338,7 @@ def run_sweep(path, out=None, scheduler: str | None = None, workers: int | None 
             if cluster is not None:
                 cluster.close()
     ordered = [dict(run=r.name, **rows[r.name]) for r in sweep.runs]
-    write_summary(root / "summary.csv", list(sweep.vary), ordered)
+    write_summary(root / "summary.csv", sweep.keys, ordered)
     plot_overlays(root, sweep, ordered)
     return ordered
 
@@ -319,7 +365,7 @@ def plot_overlays(root: Path, sweep: Sweep, rows: list[dict]):
     plt = pyplot()
     from matplotlib import cm, colors as mcolors
     done = [r for r in rows if r["status"] == "complete" and (root / r["run"] / "ncl.csv").is_file()]
-    keys = list(sweep.vary)
+    keys = sweep.keys
     key = keys[0] if keys else None
     vals = [r.get(key) for r in done] if key else []
     numeric = bool(vals) and all(isinstance(v, (int, float)) and not isinstance(v, bool)

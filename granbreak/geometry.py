@@ -71,7 +71,10 @@ def _drop_spikes(v: np.ndarray) -> np.ndarray:
     """`ccw_ring`'s micro-spikes: of two vertices within SNAP × TOUCH × the extent, the second is
     dropped when that changes the area by less than 1e-10 of it, else the first (which of the two
     sits on the fold depends on the ring's direction: the default run's grain 1615 kept a fragment
-    whose vertex 21 lay 8e-13 from edge 19 when GEOS gave the ring clockwise), until none is left."""
+    whose vertex 21 lay 8e-13 from edge 19 when GEOS gave the ring clockwise); and the tip of a
+    needle of zero area, however long (the outline runs out and back along one line: a vertex whose
+    neighbours lie on the same side of it, within the same area tolerance — three breakages of a
+    crushing run were refused for a vertex 1e-20 from the edge after next), until none is left."""
     def tri(p, q, r):
         a, b = q - p, r - p
         return 0.5 * np.abs(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])
@@ -80,7 +83,9 @@ def _drop_spikes(v: np.ndarray) -> np.ndarray:
         prev, nxt, prev2 = np.roll(v, 1, axis=0), np.roll(v, -1, axis=0), np.roll(v, 2, axis=0)
         near = np.hypot(*(v - prev).T) <= SNAP * TOUCH * np.ptp(v, axis=0).max()
         tol = 1e-10 * abs(signed_area(v))
-        drop = near & (tri(prev, v, nxt) <= tol)                              # the second of the pair
+        flat = tri(prev, v, nxt) <= tol
+        fold = flat & (np.einsum("ij,ij->i", prev - v, nxt - v) > 0)          # a needle's tip
+        drop = (near & flat) | fold                                           # the second of the pair
         first = near & ~drop & (tri(prev2, prev, v) <= tol)                  # else the first
         drop |= np.roll(first, -1) & ~np.roll(drop, -1) & ~drop
         if not drop.any() or (~drop).sum() < 3:

@@ -46,6 +46,26 @@ def test_cut_face_with_a_micro_spike_is_cleaned_not_refused():
     assert geometry.area(clean) == pytest.approx(geometry.area(ring), rel=1e-10)
 
 
+@pytest.mark.parametrize("roll", range(7))
+@pytest.mark.parametrize("off", [0.0, 1e-20, -1e-20])
+def test_a_needle_of_zero_area_is_cut_off_wherever_the_ring_starts(roll, off):
+    """A cut face whose outline runs out along an edge and back (a needle of zero area, its tip
+    0.2 of the extent away: no micro-spike) leaves ccw_ring as the plain square, area kept, whatever
+    vertex GEOS starts the ring at; as input it is refused. (Three breakages of a crushing run were
+    refused for "vertex 0 lies 1e-20 from edge 1".)"""
+    ring = np.array([[0, 0], [1, 0], [1, 1], [0.5, 1], [0.7, 1 + off], [0.2, 1], [0, 1]])
+    ring = np.roll(ring, roll, axis=0)
+    with pytest.raises(ValueError, match="simple polygon"):
+        geometry.as_polygon(ring)
+    clean = geometry.as_polygon(geometry.ccw_ring(ring))
+    assert geometry.area(clean) == pytest.approx(1.0, rel=1e-12)
+    kept = {tuple(p) for p in clean}
+    assert {(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)} <= kept and (0.7, 1 + off) not in kept
+    # a real spike (area 0.05 of the square's) is a shape, not noise: kept
+    spiky = np.array([[0, 0], [1, 0], [1, 1], [0.55, 1], [0.5, 1.5], [0.45, 1], [0, 1.0]])
+    assert len(geometry.ccw_ring(spiky)) == 7
+
+
 def test_area_diameter_takes_an_area_equivalent_diameter_a_polygon():
     import math
     from granbreak.geometry import area_diameter, disc_polygon, equivalent_diameter

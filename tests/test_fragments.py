@@ -129,3 +129,31 @@ def test_default_run_fragment_with_a_spike_on_a_clockwise_fold():
     for f in verdict.fragments:
         gb.geometry.as_polygon(f, "fragment")
     assert sum(gb.geometry.area(f) for f in verdict.fragments) == pytest.approx(gb.geometry.area(v), rel=1e-9)
+
+
+def test_crushing_run_fragment_with_a_needle_tip():
+    """A breakage an eps = 5 MPa oedometer run refused ("vertex 1 lies 6.84e-21 from edge 2": GEOS
+    left a needle of zero area on a cut face), replayed from its cases.json: the fragments are
+    simple polygons now, and tile the grain."""
+    import json
+    from pathlib import Path
+    import granbreak as gb
+    from granbreak.dem import scenario
+    from granbreak.dem.protocol.oedometer import make_material
+    case = json.loads((Path(__file__).parent / "data" / "needle_tip.json").read_text())[0]
+    def refused(f):
+        try:
+            gb.geometry.as_polygon(np.array(f))
+        except ValueError as err:
+            return "simple polygon" in str(err)
+        return False
+    assert sum(map(refused, case["fragments"])) == 1     # what the run's check returned then
+    sc = scenario.load("oedometer")
+    contacts = [gb.Contact(tuple(p), tuple(f), w) for p, f, w in case["contacts"]]
+    v = np.array(case["vertices"])
+    verdict = gb.BreakageModel(make_material(sc), elements=sc.model.elements, grid=sc.model.grid).check(
+        v, contacts, case["eps"])
+    assert verdict.broken and len(verdict.fragments) >= 2
+    for f in verdict.fragments:
+        gb.geometry.as_polygon(f, "fragment")
+    assert sum(gb.geometry.area(f) for f in verdict.fragments) == pytest.approx(gb.geometry.area(v), rel=1e-9)

@@ -33,6 +33,7 @@ import json
 import os
 import statistics
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -96,15 +97,17 @@ def harvested(path=HARVESTED, step: int = 1) -> list[dict]:
 def harvested_factors(sets, elements, grid, **kw):
     model = gb.BreakageModel(gb.Material(**HARVEST_MATERIAL), elements=elements, grid=grid, on_residual="ignore",
                              plausibility=False, **kw)
-    return np.array([model.check(s["vertices"], s["contacts"], s["eps"]).load_factor for s in sets])
+    with warnings.catch_warnings():          # a harvest holds lone and pulling contacts: what DEMs hand
+        warnings.simplefilter("ignore", gb.GranbreakWarning)
+        return np.array([model.check(s["vertices"], s["contacts"], s["eps"]).load_factor for s in sets])
 
 
 def moved(sets, rng, share: float = 1e-3, repeats: int = 3):
-    """Largest relative change of the default load factor when each contact moves along the outline by
-    up to `share` of the perimeter (repeats random moves per grain)."""
+    """Per grain, the largest relative change of the default load factor when each contact moves along
+    the outline by up to `share` of the perimeter (repeats random moves per grain)."""
     model = gb.BreakageModel(gb.Material(**HARVEST_MATERIAL), on_residual="ignore", plausibility=False)
-    worst = 0.0
-    for s in sets:
+    worst = np.zeros(len(sets))
+    for i, s in enumerate(sets):
         base = model.check(s["vertices"], s["contacts"], s["eps"])
         b = gb.geometry.Boundary(gb.geometry.as_polygon(s["vertices"]))
         arc, _ = b.project_many(np.array([c.point for c in base.contacts]))
@@ -112,7 +115,7 @@ def moved(sets, rng, share: float = 1e-3, repeats: int = 3):
             pts = b.point(arc + rng.uniform(-share, share, len(arc)) * b.perimeter)
             lf = model.check(s["vertices"], [gb.Contact(tuple(p), c.force, c.width)
                                              for p, c in zip(pts, base.contacts)], s["eps"]).load_factor
-            worst = max(worst, float(relative_error([lf], [base.load_factor])[0]))
+            worst[i] = max(worst[i], float(relative_error([lf], [base.load_factor])[0]))
     return worst
 
 
@@ -151,15 +154,20 @@ def harvested_report(path, step, ref_res, resolutions, verify=None, seed=0):
         err = relative_error(lf, ref)
         flips = int(np.sum((lf <= 1) != (ref <= 1)))
         mark = " (default)" if (e, g) == (DEFAULT_ELEMENTS, DEFAULT_GRID) else ""
+        en = err[near] if near.any() else np.zeros(1)            # (a thinned harvest may hold none)
         print(f"| {e}{mark} | {g} | {100 * np.median(err):.2f} % | {np.sum(err > 0.02)} | "
-              f"{100 * np.median(err[near]):.2f} % | {100 * err[near].max():.1f} % | {np.sum(err[near] > 0.02)} | "
+              f"{100 * np.median(en):.2f} % | {100 * en.max():.1f} % | {np.sum(en > 0.02)} | "
               f"{flips} |", flush=True)
-        rows[(e, g)] = (float(err[near].max()), flips)
+        rows[(e, g)] = (float(en.max()), flips)
     close = [s for s, n in zip(sets, near) if n]
-    move = moved(close, np.random.default_rng(seed))
-    flips, worst = renumbered(close)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", gb.GranbreakWarning)
+        changes = moved(close, np.random.default_rng(seed))
+        flips, worst = renumbered(close)
+    move = float(changes.max()) if len(changes) else 0.0
     print(f"\nat the default resolution, near breakage: contacts moved by up to 0.1 % of the perimeter change "
-          f"the load factor by at most {100 * move:.2f} %; renumbering the vertices changes {flips} verdicts "
+          f"the load factor by at most {100 * move:.2f} % ({np.sum(changes > 0.02)} of {len(changes)} grains over "
+          f"2 %, median {100 * np.median(changes) if len(changes) else 0:.2f} %); renumbering the vertices changes {flips} verdicts "
           f"(load factor by at most {100 * worst:.3f} %)")
     return rows, move, flips
 

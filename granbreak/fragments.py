@@ -6,7 +6,7 @@ import shapely
 from numba import njit
 from shapely.geometry import LineString, Polygon
 
-from granbreak.geometry import Boundary, area, as_polygon, ccw_ring, equivalent_diameter, flush
+from granbreak.geometry import Boundary, area, as_polygon, ccw_ring, centroid, equivalent_diameter, flush
 from granbreak.criterion.tree import tree_path
 from granbreak.landscape import trace_ridge
 from granbreak.records import Verdict
@@ -146,6 +146,28 @@ def smallest_piece(vertices: np.ndarray, line: np.ndarray) -> float:
     if np.isfinite(a):
         return a
     return smallest_piece_by_split(v, line)
+
+
+def chord_side_share(vertices, chord) -> float:
+    """Area fraction of the polygon on the smaller side of a straight cut `chord` (2,2), extended
+    past the boundary: the pieces it cuts summed by the side of the chord they lie on. On a convex
+    outline, or wherever the chord crosses the boundary only twice, the smallest piece; where it
+    weaves out and in across a serrated, non-convex outline, a tooth it clips off stays on its side
+    — as the smallest piece alone, the share fell from 28 % to 0.08 % of a harvested fragment's area
+    when a contact moved by 0.06 % of the perimeter, and its load factor from 1.18 to 29."""
+    v = np.ascontiguousarray(vertices, dtype=float)
+    chord = np.ascontiguousarray(chord, dtype=float)
+    a = _cut_area(v, chord)
+    if np.isfinite(a):
+        return a
+    parts = split(v, [chord])
+    if len(parts) < 2:
+        return 0.0
+    (x0, y0), (x1, y1) = chord[0], chord[-1]
+    cen = np.array([centroid(q) for q in parts])
+    left = (x1 - x0) * (cen[:, 1] - y0) - (y1 - y0) * (cen[:, 0] - x0) > 0
+    areas = np.array([area(q) for q in parts])
+    return float(min(areas[left].sum(), areas[~left].sum()) / areas.sum())
 
 
 def smallest_piece_by_split(vertices, line) -> float:
@@ -312,6 +334,9 @@ def piece_weight(share: float, min_piece: float) -> float:
     return min(1.0, (share - min_piece) / min_piece)
 
 
+SOFT_SIDE = 1.5   # a side's next nearest contact shares its chip test until it is this many times as far
+
+
 class Cutter:
     """Fragmenting line of a join (Section 2.3), or None when its cut would only chip a sliver.
 
@@ -343,9 +368,14 @@ class Cutter:
         """(line, weight) of a join — the fragmenting line (traced along the ridge when `trace`; None:
         the weight alone, no line) and the weight of its level, `piece_weight` of the piece its chord
         cuts off — or None for a chip."""
-        ka, kb = self._side_contact(join, join.side_a), self._side_contact(join, join.side_b)
-        ea, eb = self.toward(ka, kb), self.toward(kb, ka)
-        weight = piece_weight(self.share(ea, eb), self.min_piece)
+        pairs = sorted(((ta * tb, a, b) for ta, a in self._side_contacts(join, join.side_a)
+                        for tb, b in self._side_contacts(join, join.side_b)), key=lambda p: -p[0])
+        tested = []                              # (weight, a, b, chord ends), nearest pair first
+        for t, a, b in pairs:
+            ends = self.toward(a, b), self.toward(b, a)
+            tested.append((piece_weight(self.share(*ends), self.min_piece), a, b, ends))
+        weight = sum(t * w for (t, _, _), (w, *_) in zip(pairs, tested))
+        _, ka, kb, (ea, eb) = next((x for x in tested if x[0] > 0), tested[0])  # nearest that cuts
         if weight == 0.0:
             return None
         if trace is None:
@@ -394,7 +424,7 @@ class Cutter:
         if self._convex is not None:             # the chord stays inside: the arc it closes
             s = self._convex.project_many(np.array([ea, eb]))[0]
             return self._convex.chord_share(s[0], s[1])
-        return smallest_piece(self.v, self.chord(ea, eb))
+        return chord_side_share(self.v, self.chord(ea, eb))
 
     def chord(self, ea, eb) -> np.ndarray:
         """The straight cut between boundary points ea and eb, extended past the boundary."""
@@ -404,12 +434,22 @@ class Cutter:
         """Whether an (extended) line's cut leaves no piece below min_fragment."""
         return smallest_piece(self.v, line) >= self.min_piece
 
-    def _side_contact(self, join, side) -> int:
-        """Of a side's contacts, the one whose load interval is nearest to the connection point (the
-        first the spanning tree reached changed with the grid and, with it, whether the join chipped)."""
+    def _side_contacts(self, join, side) -> list[tuple[float, int]]:
+        """(share, contact) of a side's contacts in the join's chip test: the one whose load interval
+        is nearest to the connection point (the first the spanning tree reached changed with the grid
+        and, with it, whether the join chipped), blended with those almost as near: each weighs
+        1 − (d/d_nearest − 1)/(SOFT_SIDE − 1) (none from SOFT_SIDE × the nearest distance on), the
+        shares normalised — continuous in every distance. A hard switch made the load factor jump where it swapped a contact whose chord
+        cut the grain for one whose chord ran along the outline (0.76 to 6.7 on a harvested grain, a
+        contact moved by 0.1 % of the perimeter)."""
         if len(side) == 1:
-            return side[0]
-        return side[int(np.argmin([np.hypot(*(self.foot(k, join.point) - join.point)) for k in side]))]
+            return [(1.0, side[0])]
+        d = np.array([np.hypot(*(self.foot(k, join.point) - join.point)) for k in side])
+        near = d.min()
+        if near <= 0:
+            return [(1.0, side[int(np.argmin(d))])]
+        t = np.clip(1.0 - (d / near - 1.0) / (SOFT_SIDE - 1.0), 0.0, 1.0)
+        return [(float(x) / t.sum(), k) for x, k in zip(t, side) if x > 0]
 
     def _path(self, join, k: int) -> np.ndarray:
         """The spanning-tree path (points) from the connection point to contact k's zone."""

@@ -332,6 +332,46 @@ def test_load_factor_is_continuous_in_the_contact_positions():
             assert vd.load_factor == pytest.approx(base.load_factor, rel=0.02)
 
 
+def test_chip_test_has_no_switch_between_a_sides_contacts():
+    """Two harvested grains whose load factor jumped under a 0.1 % move of one contact: 1.20 -> 70
+    (a sliver's chord clipped a tooth of its serrated outline, and the tooth alone counted as the
+    piece cut off) and 0.76 -> 6.7 (the side's contact nearest the connection point switched to one
+    whose chord ran along the outline). Swept over ±0.1 % of the perimeter in 21 steps, the load
+    factor now changes by at most 6 % from step to step, and stays finite."""
+    case = json.loads((Path(__file__).parent / "data" / "chip_switch.json").read_text())
+    model = gb.BreakageModel(gb.Material(**case["material"]), on_residual="ignore", plausibility=False)
+    for r in case["sets"]:
+        v = np.array(r["vertices"])
+        cs = [gb.Contact(tuple(p), tuple(f), w) for p, f, w in r["contacts"]]
+        base = model.check(v, cs, r["eps"])
+        b = gb.geometry.Boundary(gb.geometry.as_polygon(v))
+        s, _ = b.project_many(np.array([c.point for c in base.contacts]))
+        lf = []
+        for shift in np.linspace(-1e-3, 1e-3, 21) * b.perimeter:
+            moved = s.copy()
+            moved[r["moved_contact"]] += shift
+            lf.append(model.check(v, [gb.Contact(tuple(p), c.force, c.width)
+                                      for p, c in zip(b.point(moved), base.contacts)], r["eps"]).load_factor)
+        assert np.all(np.isfinite(lf)) and np.abs(np.diff(np.log(lf))).max() < 0.06
+
+
+def test_chord_side_share_keeps_a_clipped_tooth_on_its_side():
+    """A comb: the chord across its teeth cuts the base off at a quarter of the area, whether it
+    clips the teeth's tips or not; as the smallest piece alone, a clipped tip was 'the piece'."""
+    from granbreak.fragments import chord_side_share, smallest_piece
+    comb = np.array([[0, 0], [4, 0], [4, 2], [3.5, 2], [3, 1], [2.5, 2], [2, 1], [1.5, 2], [1, 1],
+                     [0.5, 2], [0, 1]], dtype=float)
+    total = gb.geometry.area(comb)
+    below = lambda y: 4 * y / total                                   # the base up to y < 1
+    for y in (0.5, 0.9):
+        chord = np.array([[-1, y], [5, y]])
+        assert chord_side_share(comb, chord) == pytest.approx(min(below(y), 1 - below(y)), rel=1e-9)
+    clip = np.array([[-1, 1.9], [5, 1.9]])        # the tips alone: three triangles of 0.005 and
+    assert total == pytest.approx(6.25)           # the flat-topped tooth's 0.1 × (0.55 + 0.5)/2
+    assert smallest_piece(comb, clip) == pytest.approx(0.005 / total, rel=1e-6)
+    assert chord_side_share(comb, clip) == pytest.approx((3 * 0.005 + 0.0525) / total, rel=1e-6)
+
+
 def test_corner_and_face_loads_converge_and_ignore_the_numbering():
     """A custom pymunk loop's grain: one contact at a vertex (no width), one whole-face contact (1.43
     d_eq). It once gave 1.13 / 0.97 / 0.72 / 0.64 at 128 / 256 / 512 / 1024 elements, and rolling its

@@ -6,7 +6,8 @@ import shapely
 from numba import njit
 from shapely.geometry import LineString, Polygon
 
-from granbreak.geometry import Boundary, area, as_polygon, ccw_ring, centroid, equivalent_diameter, flush
+from granbreak.geometry import (TOUCH, Boundary, _closest_approach, area, as_polygon, ccw_ring, centroid,
+                                equivalent_diameter, flush, signed_area)
 from granbreak.criterion.tree import tree_path
 from granbreak.landscape import trace_ridge
 from granbreak.records import Verdict
@@ -90,10 +91,34 @@ def split(vertices: np.ndarray, lines, min_area: float = 0.0) -> list[np.ndarray
     out = []
     for part in shapely.get_parts(faces):
         if part.geom_type == "Polygon" and part.area > 1e-12 * poly.area:
-            ring = ccw_ring(shapely.get_coordinates(part.exterior))
-            if len(ring) >= 3:                            # (a needle whose short side is a repeat: no area)
-                out.append(ring)
+            for ring in unpinched(ccw_ring(shapely.get_coordinates(part.exterior))):
+                if len(ring) >= 3:                        # (a needle whose short side is a repeat: no area)
+                    out.append(ring)
     return out
+
+
+def unpinched(ring: np.ndarray, most: int = 8) -> list[np.ndarray]:
+    """A cut face's ring as simple rings: where a vertex k lies on a non-adjacent edge j (within
+    TOUCH × the extent: a lobe GEOS left pinched to the rest at one point, refused as a fragment —
+    "vertex 5 lies 1.1e-20 from edge 7", one breakage in about a thousand of a crushing run), the
+    ring is cut there into the lobe v[k..j] and the rest v[k], v[j+1..k-1], which share the vertex
+    and tile the ring's area exactly."""
+    rings, done = [ring], []
+    while rings:
+        v = rings.pop()
+        touch = _closest_approach(v, TOUCH * np.ptp(v, axis=0).max()) if len(v) > 3 and most > 0 else None
+        if touch is None:
+            done.append(v)
+            continue
+        most -= 1
+        k, j, _ = touch
+        v = np.roll(v, -k, axis=0)                        # vertex k first; edge j is v[j'] -> v[j'+1]
+        j = (j - k) % len(v)
+        for part in (v[: j + 1], np.vstack([v[:1], v[j + 1:]])):
+            part = ccw_ring(part) if len(part) >= 3 else part
+            if len(part) >= 3 and abs(signed_area(part)) > 0:
+                rings.append(part)
+    return done
 
 
 def _fill_holes(faces):

@@ -157,3 +157,30 @@ def test_crushing_run_fragment_with_a_needle_tip():
     for f in verdict.fragments:
         gb.geometry.as_polygon(f, "fragment")
     assert sum(gb.geometry.area(f) for f in verdict.fragments) == pytest.approx(gb.geometry.area(v), rel=1e-9)
+
+
+def test_a_lobe_pinched_to_its_fragment_at_one_point_is_its_own_fragment():
+    """GEOS left a cut face whose lobe touches the rest at one point ("vertex 5 lies 1.1e-20 from
+    edge 7"): the DEM refused the breakage. unpinched cuts such a ring into simple rings sharing
+    the vertex; the replayed check's fragments are simple polygons that tile the grain."""
+    import json
+    from pathlib import Path
+    import granbreak as gb
+    from granbreak.dem import scenario
+    from granbreak.dem.protocol.oedometer import make_material
+    ring = np.array([[0, 0], [1, 0], [1, 1], [0.5, 1], [0.6, 1.3], [0.4, 1.3], [0.5, 1 + 1e-21], [0, 1]])
+    with pytest.raises(ValueError, match="simple polygon"):
+        gb.geometry.as_polygon(ring)
+    parts = fragments.unpinched(gb.geometry.ccw_ring(ring))
+    assert sorted(round(gb.geometry.area(p), 12) for p in parts) == [0.03, 1.0]
+    for p in parts:
+        gb.geometry.as_polygon(p)
+    case = json.loads((Path(__file__).parent / "data" / "pinched_lobe.json").read_text())[0]
+    sc = scenario.load("oedometer")
+    v = np.array(case["vertices"])
+    verdict = gb.BreakageModel(make_material(sc), elements=sc.model.elements, grid=sc.model.grid).check(
+        v, [gb.Contact(tuple(p), tuple(f), w) for p, f, w in case["contacts"]], case["eps"])
+    assert verdict.broken and len(verdict.fragments) >= 2
+    for f in verdict.fragments:
+        gb.geometry.as_polygon(f, "fragment")
+    assert sum(gb.geometry.area(f) for f in verdict.fragments) == pytest.approx(gb.geometry.area(v), rel=1e-9)

@@ -2,7 +2,8 @@
 
 Output names are a contract (OUTPUT_NAMES, OUTPUT_PATTERNS): ncl.csv, psd.csv, events.csv,
 run.json, ncl.png, psd.png, packing_stageNN.png, cases.json, checkpoint.npz, fault.npz,
-fault.png, grains.pvd, contacts.pvd, vtk/, compression.mp4 (.gif); the control run's files go to
+fault.png, grains.pvd, contacts.pvd, vtk/, compression.mp4 (.gif), diagnostics.md (.png, of
+`granbreak diagnose`); the control run's files go to
 DIR/control/.
 
 A run holds an exclusive lock on DIR/.granbreak.lock (fcntl.flock: released when the run ends, and
@@ -27,7 +28,8 @@ LOCK_NAME = ".granbreak.lock"
 # the files a run writes into its directory (and DIR/control/); vtk/ holds VTK_PATTERNS
 OUTPUT_NAMES = ("ncl.csv", "psd.csv", "events.csv", "run.json", "ncl.png", "psd.png", "cases.json",
                 checkpoint.NAME, checkpoint.FAULT_NAME, *checkpoint.UNSAFE_NAMES, "fault.png",
-                "grains.pvd", "contacts.pvd", "compression.mp4", "compression.gif", "sweep.json")
+                "grains.pvd", "contacts.pvd", "compression.mp4", "compression.gif", "sweep.json",
+                "diagnostics.md", "diagnostics.png")
 OUTPUT_PATTERNS = (re.compile(r"packing_stage\d+\.png"),)
 VTK_PATTERNS = (re.compile(r"(grains|contacts)_\d+\.vtu"),)
 # what a write that was stopped half-way leaves: atomic_write's temporary files, the .pvd's, the

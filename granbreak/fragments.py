@@ -359,7 +359,7 @@ def piece_weight(share: float, min_piece: float) -> float:
     return min(1.0, (share - min_piece) / min_piece)
 
 
-SOFT_SIDE = 1.5   # a side's next nearest contact shares its chip test until it is this many times as far
+SOFT_SIDE = 1.5   # a side's contacts share its chip test out to this many times the nearest one's distance
 
 
 class Cutter:
@@ -464,9 +464,9 @@ class Cutter:
         is nearest to the connection point (the first the spanning tree reached changed with the grid
         and, with it, whether the join chipped), blended with those almost as near: each weighs
         1 − (d/d_nearest − 1)/(SOFT_SIDE − 1) (none from SOFT_SIDE × the nearest distance on), the
-        shares normalised — continuous in every distance. A hard switch made the load factor jump where it swapped a contact whose chord
-        cut the grain for one whose chord ran along the outline (0.76 to 6.7 on a harvested grain, a
-        contact moved by 0.1 % of the perimeter)."""
+        shares normalised — continuous in every distance. A hard switch made the load factor jump
+        where it swapped a contact whose chord cut the grain for one whose chord ran along the
+        outline (0.76 to 6.7 on a harvested grain, a contact moved by 0.1 % of the perimeter)."""
         if len(side) == 1:
             return [(1.0, side[0])]
         d = np.array([np.hypot(*(self.foot(k, join.point) - join.point)) for k in side])

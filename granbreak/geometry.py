@@ -88,6 +88,7 @@ def _drop_spikes(v: np.ndarray) -> np.ndarray:
         drop = (near & flat) | fold                                           # the second of the pair
         first = near & ~drop & (tri(prev2, prev, v) <= tol)                  # else the first
         drop |= np.roll(first, -1) & ~np.roll(drop, -1) & ~drop
+        drop &= ~np.roll(drop, 1)        # never two neighbours at once: each is a sliver, both a corner
         if not drop.any() or (~drop).sum() < 3:
             return v
         v = v[~drop]

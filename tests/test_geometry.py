@@ -60,7 +60,9 @@ def test_a_needle_of_zero_area_is_cut_off_wherever_the_ring_starts(roll, off):
     clean = geometry.as_polygon(geometry.ccw_ring(ring))
     assert geometry.area(clean) == pytest.approx(1.0, rel=1e-12)
     kept = {tuple(p) for p in clean}
-    assert {(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)} <= kept and (0.7, 1 + off) not in kept
+    assert {(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)} <= kept
+    back = np.roll(clean, 1, axis=0) - clean, np.roll(clean, -1, axis=0) - clean
+    assert not np.any(np.einsum("ij,ij->i", *back) > 0)          # no vertex folds back: no needle left
     # a real spike (area 0.05 of the square's) is a shape, not noise: kept
     spiky = np.array([[0, 0], [1, 0], [1, 1], [0.55, 1], [0.5, 1.5], [0.45, 1], [0, 1.0]])
     assert len(geometry.ccw_ring(spiky)) == 7

@@ -1,7 +1,7 @@
 """Why a run's fragments stop breaking: `granbreak diagnose DIR`.
 
 From a run directory (events.csv and the last checkpoint, checkpoint.npz) it measures, by size and
-generation, what sets the grading (issue 19, docs/comminution.md "Why fragments stop breaking"):
+generation, what sets the grading (docs/comminution.md "Why fragments stop breaking"):
 
 - re-breakage P_g, the share of generation g's fragments that broke again, pooled, and the D that
   hierarchical fragmentation gives for it (D = 2 + log2 P);

@@ -395,12 +395,12 @@ class Cutter:
         cuts off — or None for a chip."""
         pairs = sorted(((ta * tb, a, b) for ta, a in self._side_contacts(join, join.side_a)
                         for tb, b in self._side_contacts(join, join.side_b)), key=lambda p: -p[0])
-        tested = []                              # (weight, a, b, chord ends), nearest pair first
+        tested = []                              # (share, weight, a, b, chord ends), nearest pair first
         for t, a, b in pairs:
             ends = self.toward(a, b), self.toward(b, a)
-            tested.append((piece_weight(self.share(*ends), self.min_piece), a, b, ends))
-        weight = sum(t * w for (t, _, _), (w, *_) in zip(pairs, tested))
-        _, ka, kb, (ea, eb) = next((x for x in tested if x[0] > 0), tested[0])  # nearest that cuts
+            tested.append((t, piece_weight(self.share(*ends), self.min_piece), a, b, ends))
+        weight = sum(t * w for t, w, *_ in tested)
+        _, _, ka, kb, (ea, eb) = next((x for x in tested if x[1] > 0), tested[0])  # nearest that cuts
         if weight == 0.0:
             return None
         if trace is None:

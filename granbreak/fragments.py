@@ -6,7 +6,7 @@ import shapely
 from numba import njit
 from shapely.geometry import LineString, Polygon
 
-from granbreak.geometry import (TOUCH, Boundary, _closest_approach, area, as_polygon, ccw_ring, centroid,
+from granbreak.geometry import (TOUCH, Boundary, closest_approach, area, as_polygon, ccw_ring, centroid,
                                 equivalent_diameter, flush, signed_area)
 from granbreak.criterion.tree import tree_path
 from granbreak.landscape import trace_ridge
@@ -106,7 +106,7 @@ def unpinched(ring: np.ndarray, most: int = 8) -> list[np.ndarray]:
     rings, done = [ring], []
     while rings:
         v = rings.pop()
-        touch = _closest_approach(v, TOUCH * np.ptp(v, axis=0).max()) if len(v) > 3 and most > 0 else None
+        touch = closest_approach(v, TOUCH * np.ptp(v, axis=0).max()) if len(v) > 3 and most > 0 else None
         if touch is None:
             done.append(v)
             continue
@@ -165,12 +165,7 @@ def smallest_piece(vertices: np.ndarray, line: np.ndarray) -> float:
     A line that crosses the boundary exactly twice, once in and once out, is sized by one signed-area
     walk (`_cut_area`); any other line (touching a vertex, weaving in and out, looping) by a full split.
     """
-    v = np.ascontiguousarray(vertices, dtype=float)
-    line = np.ascontiguousarray(line, dtype=float)
-    a = _cut_area(v, line)
-    if np.isfinite(a):
-        return a
-    return smallest_piece_by_split(v, line)
+    return _cut_share(vertices, line, lambda parts, areas, line: areas.min() / areas.sum())
 
 
 def chord_side_share(vertices, chord) -> float:
@@ -180,28 +175,33 @@ def chord_side_share(vertices, chord) -> float:
     weaves out and in across a serrated, non-convex outline, a tooth it clips off stays on its side
     — as the smallest piece alone, the share fell from 28 % to 0.08 % of a harvested fragment's area
     when a contact moved by 0.06 % of the perimeter, and its load factor from 1.18 to 29."""
-    v = np.ascontiguousarray(vertices, dtype=float)
-    chord = np.ascontiguousarray(chord, dtype=float)
-    a = _cut_area(v, chord)
-    if np.isfinite(a):
-        return a
-    parts = split(v, [chord])
-    if len(parts) < 2:
-        return 0.0
-    (x0, y0), (x1, y1) = chord[0], chord[-1]
-    cen = np.array([centroid(q) for q in parts])
-    left = (x1 - x0) * (cen[:, 1] - y0) - (y1 - y0) * (cen[:, 0] - x0) > 0
-    areas = np.array([area(q) for q in parts])
-    return float(min(areas[left].sum(), areas[~left].sum()) / areas.sum())
+    def smaller_side(parts, areas, chord):
+        (x0, y0), (x1, y1) = chord[0], chord[-1]
+        cen = np.array([centroid(q) for q in parts])
+        left = (x1 - x0) * (cen[:, 1] - y0) - (y1 - y0) * (cen[:, 0] - x0) > 0
+        return min(areas[left].sum(), areas[~left].sum()) / areas.sum()
+    return _cut_share(vertices, chord, smaller_side)
 
 
 def smallest_piece_by_split(vertices, line) -> float:
     """`smallest_piece` by cutting with Shapely (any line; the tests' reference for the walk)."""
-    parts = split(vertices, [line])
+    return _cut_share(vertices, line, lambda parts, areas, line: areas.min() / areas.sum(), walk=False)
+
+
+def _cut_share(vertices, line, of_parts, walk: bool = True) -> float:
+    """A share of the area a line cuts: the signed-area walk's smallest piece where the line crosses
+    the boundary twice (walk), else of_parts(pieces, their areas, line) of Shapely's split (0 when it
+    leaves fewer than two pieces)."""
+    v = np.ascontiguousarray(vertices, dtype=float)
+    line = np.ascontiguousarray(line, dtype=float)
+    if walk:
+        a = _cut_area(v, line)
+        if np.isfinite(a):
+            return a
+    parts = split(v, [line])
     if len(parts) < 2:
         return 0.0
-    a = np.array([area(p) for p in parts])
-    return float(a.min() / a.sum())
+    return float(of_parts(parts, np.array([area(q) for q in parts]), line))
 
 
 @njit(cache=True)

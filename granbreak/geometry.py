@@ -29,7 +29,7 @@ def as_polygon(vertices, name: str = "vertices") -> np.ndarray:
     a = signed_area(v)
     if abs(a) <= 1e-12 * np.ptp(v, axis=0).max() ** 2:
         raise ValueError(f"{name} encloses zero area.")
-    touch = _closest_approach(v, TOUCH * np.ptp(v, axis=0).max())
+    touch = closest_approach(v, TOUCH * np.ptp(v, axis=0).max())
     if touch is not None:
         k, j, gap = touch
         raise ValueError(f"{name} is not a simple polygon: vertex {k} lies {gap:.3g} from edge {j} "
@@ -40,7 +40,7 @@ def as_polygon(vertices, name: str = "vertices") -> np.ndarray:
 TOUCH = 1e-9     # a vertex closer than this × the extent to a non-adjacent edge: the outline touches itself
 
 
-def _closest_approach(v: np.ndarray, tol: float):
+def closest_approach(v: np.ndarray, tol: float):
     """(vertex k, edge j, distance) of a vertex within tol of an edge not incident to it, or None."""
     n = len(v)
     if n < 4:

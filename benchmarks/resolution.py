@@ -102,12 +102,16 @@ def harvested_factors(sets, elements, grid, **kw):
         return np.array([model.check(s["vertices"], s["contacts"], s["eps"]).load_factor for s in sets])
 
 
-def moved(sets, rng, share: float = 1e-3, repeats: int = 3):
-    """Per grain, the largest relative change of the default load factor when each contact moves along
-    the outline by up to `share` of the perimeter (repeats random moves per grain)."""
-    model = gb.BreakageModel(gb.Material(**HARVEST_MATERIAL), on_residual="ignore", plausibility=False)
+def moved(sets, seed: int = 0, share: float = 1e-3, repeats: int = 3, elements=None, grid=None, ids=None):
+    """Per grain, the largest relative change of the load factor (at elements/grid, default: the
+    package's) when each contact moves along the outline by up to `share` of the perimeter (repeats
+    random moves per grain, drawn from (seed, its id; ids default 0, 1, ...): the same moves at every
+    resolution)."""
+    kw = {k: x for k, x in (("elements", elements), ("grid", grid)) if x is not None}
+    model = gb.BreakageModel(gb.Material(**HARVEST_MATERIAL), on_residual="ignore", plausibility=False, **kw)
     worst = np.zeros(len(sets))
     for i, s in enumerate(sets):
+        rng = np.random.default_rng((seed, i if ids is None else int(ids[i])))
         base = model.check(s["vertices"], s["contacts"], s["eps"])
         b = gb.geometry.Boundary(gb.geometry.as_polygon(s["vertices"]))
         arc, _ = b.project_many(np.array([c.point for c in base.contacts]))
@@ -162,13 +166,19 @@ def harvested_report(path, step, ref_res, resolutions, verify=None, seed=0):
     close = [s for s, n in zip(sets, near) if n]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", gb.GranbreakWarning)
-        changes = moved(close, np.random.default_rng(seed))
+        changes = moved(close, seed)
+        over = np.flatnonzero(changes > 0.02)
+        converged = moved([close[i] for i in over], seed, elements=ref_res[0], grid=ref_res[1], ids=over) if len(over) else []
         flips, worst = renumbered(close)
     move = float(changes.max()) if len(changes) else 0.0
     print(f"\nat the default resolution, near breakage: contacts moved by up to 0.1 % of the perimeter change "
-          f"the load factor by at most {100 * move:.2f} % ({np.sum(changes > 0.02)} of {len(changes)} grains over "
+          f"the load factor by at most {100 * move:.2f} % ({len(over)} of {len(changes)} grains over "
           f"2 %, median {100 * np.median(changes) if len(changes) else 0:.2f} %); renumbering the vertices changes {flips} verdicts "
           f"(load factor by at most {100 * worst:.3f} %)")
+    if len(over):       # the continuum's own sensitivity (converged) against the discretisation's
+        print(f"the same moves at the reference {ref_res[0]}/{ref_res[1]} on those {len(over)}: "
+              + ", ".join(f"{100 * a:.1f} % ({100 * b:.1f} %)" for a, b in sorted(zip(converged, changes[over]), key=lambda x: -x[1]))
+              + f" [reference (default)]; {np.sum(np.asarray(converged) > 0.02)} over 2 % at the reference as well")
     return rows, move, flips
 
 

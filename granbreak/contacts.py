@@ -7,7 +7,7 @@ one's. `prepare` is the one clean-up of all of them, used by `BreakageModel.chec
 by the pymunk adapter; the prepared contacts come back on the Verdict.
 
 Contacts are never merged into a point load: each keeps its force, and a contact whose load interval
-would overlap its neighbour's gives up the overlap, shared in proportion to the two widths (a large
+would overlap its neighbour's gives up the overlap, shared by width over force (a large
 grain bedded in fines keeps its tens of contacts, a distributed load). Single-linkage merging of
 contacts closer than 2 % of the perimeter turned 15 supports over 29 % of a disc into one point load
 (load factor 0.77 at 2.05 % spacing, 0.47 at 1.95 %) and 51 radial forces into one contact.
@@ -74,8 +74,9 @@ def prepare(vertices, contacts, tolerance: float = TOLERANCE, default_width: flo
     (deeper than `deep` × d_eq it warns, ContactDepthWarning), a point outside up to `tolerance` × d_eq
     (farther: an error naming the contact and its distance — a point in another frame). A contact
     without a width gets `default_width` × d_eq (Material.contact_width). Where two neighbours' load
-    intervals would overlap along the outline, the boundary between them divides their gap in
-    proportion to their widths (each gives up the same share of its half-width); contacts closer than
+    intervals would overlap along the outline, each gives up a part of the overlap in proportion to
+    its width over its force (a fixed support's counted as the largest force; equal forces: the same
+    share of each half-width); contacts closer than
     bem.MIN_WIDTH × d_eq act as one (forces summed, the widest interval). A contact's point is the
     middle of its interval. Fixed supports take part like loaded contacts (a fixed support and a loaded
     contact at one point is an error); zero-force contacts keep their own interval (they load nothing).
@@ -129,11 +130,23 @@ def prepared(boundary: Boundary, d_eq: float, contacts: list[Contact], tolerance
             for (x, y), (fa, fb), ww, xx in zip(points, f[order], w[order], fx[order])]
 
 
+def _carried(force, fixed):
+    """The force magnitude each contact carries (J,), a fixed support's taken as the largest one's."""
+    mag = np.hypot(force[:, 0], force[:, 1])
+    return np.where(fixed, mag.max(initial=0.0), mag)
+
+
 def _shared(s, width, force, fixed, P, near):
     """Acting contacts at arc lengths s (K,) as (middle arc length, force (J,2), width, fixed) of their
     load intervals: those closer than `near` along the outline as one (forces summed, the widest
-    width), then each pair of overlapping neighbours' intervals split where their gap divides in
-    proportion to their widths."""
+    width), then each pair of overlapping neighbours gives up their overlap, each a part in
+    proportion to its width over its force (equal forces: the same share of each half-width; a
+    contact without force gives up all of it), each keeping at least half of `near` (a contact
+    shrunk to nothing got a fitted mesh that ran out of memory). Intervals that do not overlap are
+    left as they are, so prepared contacts prepare to themselves. (By width alone, a contact that
+    carried nothing kept half of an overlap, and its loaded neighbour's traction rose as if it
+    pressed: three forces on a disc with an empty contact between two of them, the load factor
+    0.3 % off the one without it; now 0.06 %.)"""
     order = np.argsort(s, kind="stable")
     s, w, f, fx = s[order], width[order], force[order], fixed[order]
     n = len(s)
@@ -159,10 +172,16 @@ def _shared(s, width, force, fixed, P, near):
     half = 0.5 * w
     if n > 1:
         gap = (s[nxt] - s) % P
-        share = w / (w + w[nxt])                               # of the gap to the next, this one's
-        right = np.minimum(half, gap * share)
+        c = _carried(f, fx)
+        yields = w * c[nxt]                                    # this one's part of the overlap it gives up,
+        both = yields + w[nxt] * c                             # against the next one's
+        give = np.where(both > 0, yields / np.where(both > 0, both, 1.0), w / (w + w[nxt]))
+        over = np.maximum(half + half[nxt] - gap, 0.0)
+        floor = np.minimum(0.5 * near, 0.5 * gap)              # each keeps this much (a fitted mesh resolves it)
+        split = np.where(over > 0, np.clip(half - over * give, floor, gap - floor), half)   # where the gap divides
+        right = np.minimum(half, split)
         prev = (np.arange(n) - 1) % n
-        left = np.minimum(half, (gap * (1.0 - share))[prev])
+        left = np.minimum(half, (gap - split)[prev])
     else:
         right = left = half
     return (s + 0.5 * (right - left)) % P, f, left + right, fx

@@ -360,6 +360,7 @@ def piece_weight(share: float, min_piece: float) -> float:
 
 
 SOFT_SIDE = 1.5   # a side's contacts share its chip test out to this many times the nearest one's distance
+SIDE_FORCE = 0.02  # a join weighs in full when each side's contacts carry this share of the grain's largest force
 
 
 class Cutter:
@@ -376,13 +377,17 @@ class Cutter:
 
     tree: the spanning forest of the merge tree (`criterion.tree.forest`), mask: the contact zones
     (`criterion.tree.contact_zones`); intervals (K,2): the contacts' load intervals in arc length;
-    reach (K,): the zones' depths [m], where a traced line ends.
+    reach (K,): the zones' depths [m], where a traced line ends; forces (K,): the contacts' force
+    magnitudes (None: equal), by which a side's contacts share its chip test and which a side must
+    carry for its join to weigh in full (`side_force`).
     """
 
-    def __init__(self, v, grid, values, tree, mask, intervals, reach, min_fragment, boundary=None, d_eq=None):
+    def __init__(self, v, grid, values, tree, mask, intervals, reach, min_fragment, boundary=None, d_eq=None,
+                 forces=None):
         self.v, self.grid, self.values, self.tree, self.mask = v, grid, values, tree, mask
         self.intervals = np.asarray(intervals, dtype=float).reshape(-1, 2)
         self.reach_k = np.asarray(reach, dtype=float)
+        self.forces = np.ones(len(self.intervals)) if forces is None else np.asarray(forces, dtype=float)
         self.min_piece = max(min_fragment, 1e-6)
         self.reach = 0.05 * (equivalent_diameter(v) if d_eq is None else d_eq)   # lines reach this past the boundary
         self._slopes = None
@@ -399,7 +404,7 @@ class Cutter:
         for t, a, b in pairs:
             ends = self.toward(a, b), self.toward(b, a)
             tested.append((t, piece_weight(self.share(*ends), self.min_piece), a, b, ends))
-        weight = sum(t * w for t, w, *_ in tested)
+        weight = sum(t * w for t, w, *_ in tested) * min(self.side_force(join.side_a), self.side_force(join.side_b))
         _, _, ka, kb, (ea, eb) = next((x for x in tested if x[1] > 0), tested[0])  # nearest that cuts
         if weight == 0.0:
             return None
@@ -459,6 +464,15 @@ class Cutter:
         """Whether an (extended) line's cut leaves no piece below min_fragment."""
         return smallest_piece(self.v, line) >= self.min_piece
 
+    def side_force(self, side) -> float:
+        """The weight a join gets from one side's load: the force its contacts carry, as a share of
+        the grain's largest contact force over SIDE_FORCE, at most 1. A contact's damaged domain
+        needs a load behind it: on a harvested grain (tests/data/weak_neighbour.json) a contact
+        carrying 0.3 % of the largest force held a join that set the load factor to 0.52 down to
+        1e-6 of its force, and 0.30 once it was too small to count; now the load factor goes to the
+        one without it as its force goes to zero."""
+        return min(1.0, float(self.forces[list(side)].sum()) / (SIDE_FORCE * self.forces.max()))
+
     def _side_contacts(self, join, side) -> list[tuple[float, int]]:
         """(share, contact) of a side's contacts in the join's chip test: the one whose load interval
         is nearest to the connection point (the first the spanning tree reached changed with the grid
@@ -466,10 +480,12 @@ class Cutter:
         1 − (d/d_nearest − 1)/(SOFT_SIDE − 1) (none from SOFT_SIDE × the nearest distance on), the
         shares normalised — continuous in every distance. A hard switch made the load factor jump
         where it swapped a contact whose chord cut the grain for one whose chord ran along the
-        outline (0.76 to 6.7 on a harvested grain, a contact moved by 0.1 % of the perimeter)."""
+        outline (0.76 to 6.7 on a harvested grain, a contact moved by 0.1 % of the perimeter). A
+        contact carrying less than SIDE_FORCE of the largest force counts as farther, d over its
+        `side_force`, so that one whose force goes to zero leaves the blend continuously."""
         if len(side) == 1:
             return [(1.0, side[0])]
-        d = np.array([np.hypot(*(self.foot(k, join.point) - join.point)) for k in side])
+        d = np.array([np.hypot(*(self.foot(k, join.point) - join.point)) / self.side_force([k]) for k in side])
         near = d.min()
         if near <= 0:
             return [(1.0, side[int(np.argmin(d))])]

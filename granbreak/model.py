@@ -173,7 +173,8 @@ class BreakageModel:
         if not np.all(np.isfinite(values)):
             raise FloatingPointError("the energy landscape is not finite; check the contact forces.")
         forces = np.linalg.norm(a.forces, axis=1)
-        intervals = a.intervals[forces > 1e-9 * forces.max()]
+        acting = forces > 1e-9 * forces.max()
+        intervals, forces = a.intervals[acting], forces[acting]
         pts, h = grid.points, grid.h
         depth = 0.5 * m.contact_width * a.op.d_eq            # the contact zone: a regularisation length
         arcs = tree.arc_segments(a.op.boundary, intervals)
@@ -186,7 +187,7 @@ class BreakageModel:
                 return verdict
         reach = np.maximum(depth, tree.SEED_SPACINGS * h) * np.ones(len(intervals))
         cutter = fragments.Cutter(v, grid, values, tree.forest(edges, len(pts)), mask, intervals, reach,
-                                  m.min_fragment, *a.op.outline_of(v))
+                                  m.min_fragment, *a.op.outline_of(v), forces=forces)
         verdict = select.decide(joins, eps, m.lam, cutter, a.residual, trace_all=self.keep_landscape,
                                 crush=(crush, lambda: averaged.principal_split(v, averaged.averaged_stress(
                                     v, a.op.boundary.point(a.intervals.mean(axis=1)), a.forces, m.thickness)),

@@ -164,7 +164,8 @@ def test_unbalanced_loads_are_projected_and_reported():
     bal = bem.solve(DISC, brazilian(), pts, 0.25, elements=200)
     unbal = bem.solve(DISC, [gb.Contact((0, R), (0, -1.1), width=0.01), gb.Contact((0, -R), (0, 0.9), width=0.01)],
                       pts, 0.25, elements=200)
-    np.testing.assert_allclose(unbal.stress, bal.stress, rtol=1e-9, atol=1e-12)
+    # the imbalance of 0.2 is taken up in proportion to the forces (1.1 : 0.9): 0.99 on both
+    np.testing.assert_allclose(unbal.stress, 0.99 * bal.stress, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(unbal.residual, 0.2 / 2.0, rtol=1e-6)
 
 
@@ -308,19 +309,28 @@ def test_piece_loads_with_contact_edges_a_rounding_error_from_nodes():
     np.testing.assert_allclose(out[1], out[0], rtol=1e-9, atol=1e-9 * np.abs(out[0]).max())
 
 
-def test_equilibrated_forces_are_the_least_squares_projection():
-    """The 3 x 3 elimination of the load projection equals the least-squares formula, leaves no
-    resultant, and a single contact (singular C Cᵀ) falls back to least squares."""
+def test_equilibrated_forces_are_the_force_weighted_least_squares_projection():
+    """The 3 x 3 elimination of the load projection equals the least-squares formula weighted by the
+    forces' magnitudes (W = diag |F|), leaves no resultant, leaves a contact without force without
+    force, and a single contact (singular C W Cᵀ) falls back to least squares."""
     rng = np.random.default_rng(11)
     op = bem.Operator(L_SHAPE, 0.25, "stress", 24)
     for K in range(1, 7):
         forces = rng.normal(size=(K, 2))
+        if K > 3:
+            forces[0] = 0.0                                  # a contact that carries nothing
         points = op.vertices[rng.choice(len(op.vertices), K, replace=False)]
         got, residual = bem.operator._equilibrate_at(op, forces, points)
         ell = op.boundary.perimeter / (2 * np.pi)
         C = bem.resultant_matrix((points - op.vertices.mean(axis=0)) / ell)
         f = forces.reshape(-1)
-        want = f - C.T @ np.linalg.lstsq(C @ C.T, C @ f, rcond=None)[0]
+        if K > 1:
+            W = np.diag(np.repeat(np.hypot(*forces.T), 2))
+            want = f - W @ C.T @ np.linalg.solve(C @ W @ C.T, C @ f)
+        else:
+            want = f - C.T @ np.linalg.lstsq(C @ C.T, C @ f, rcond=None)[0]
+        if K > 3:
+            assert np.all(got[0] == 0.0)
         np.testing.assert_allclose(got.reshape(-1), want, rtol=0, atol=1e-12 * np.abs(f).max())
         assert residual == pytest.approx(np.linalg.norm(C @ f) / np.hypot(*forces.T).sum(), rel=1e-12)
         if K > 1:

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from granbreak import replacement as rp
-from granbreak.geometry import rotation, signed_area
+from granbreak.geometry import equivalent_diameter, rotation, signed_area
 from granbreak.dem import scenario
 from granbreak.dem import Oedometer, run_scenario
 from granbreak.dem.engine import World
@@ -262,9 +262,10 @@ def test_sanitize_contacts_on_boundary_shared_and_clear():
     q, s = project_to_boundary(sq, np.array([[0.0, -1.1], [1.05, 0.3], [0.9, 0.0]]))
     np.testing.assert_allclose(q, [[0.0, -1.0], [1.0, 0.3], [1.0, 0.0]], atol=1e-15)
     np.testing.assert_allclose(s, [1.0, 3.3, 3.0], atol=1e-15)
-    # two contacts 0.05 apart on the bottom face keep their forces (no merged point load) and share
-    # the overlap of their default intervals at its middle; a wide contact on the right face gives up
-    # its overlap with the one at the corner in proportion to their widths
+    # two contacts 0.05 apart on the bottom face keep their forces (no merged point load); of the
+    # overlap of their default intervals the one carrying 1 gives up three times the share the one
+    # carrying 3 does, but never past its own point (less MIN_WIDTH/2 x d_eq, which it keeps); a wide
+    # contact on the right face and the one at the corner just touch, and keep their intervals
     pts = np.array([[0.0, -1.0], [0.05, -1.0], [1.0, 0.2], [0.95, 1.0]])
     f = np.array([[0.0, 3.0], [0.0, 1.0], [-2.0, 0.0], [0.0, -1.0]])
     w = np.array([0.0, 0.0, 1.6, 0.1])
@@ -272,9 +273,13 @@ def test_sanitize_contacts_on_boundary_shared_and_clear():
     assert len(f2) == 4 and np.all(w2 > 0)
     np.testing.assert_allclose(f2, f, atol=1e-15)
     _, s2 = project_to_boundary(sq, p2)
-    np.testing.assert_allclose(s2[0] + 0.5 * w2[0], 1.025, rtol=1e-12)          # the gap's middle
-    cut = 3.2 + 0.85 * 1.6 / 1.7
-    np.testing.assert_allclose(s2[2] + 0.5 * w2[2], cut, rtol=1e-12)
+    d = equivalent_diameter(sq)
+    half, over, keep = 0.05 * d, 0.1 * d - 0.05, 0.5e-3 * d
+    split = min(max(half - 0.25 * over, keep), 0.05 - keep)
+    np.testing.assert_allclose(s2[0] + 0.5 * w2[0], 1.0 + split, rtol=1e-12)
+    np.testing.assert_allclose(s2[1] - 0.5 * w2[1], 1.0 + split, rtol=1e-12)
+    cut = 4.0
+    np.testing.assert_allclose(s2[2] + 0.5 * w2[2], 4.0, rtol=1e-12)
     np.testing.assert_allclose(s2[3] - 0.5 * w2[3], cut, rtol=1e-12)
     order = np.argsort(s2)
     gaps = np.mod(np.roll(s2[order], -1) - s2[order], 8.0)

@@ -190,18 +190,16 @@ def test_spike_clean_up_never_drops_two_neighbouring_vertices():
     """A crushing run's refused breakage ("the fragments' areas sum to 0.99736 of the parent's"):
     a cut face's vertex 0 was a micro-spike of vertex 13 and vertex 13 a needle tip, each a
     triangle of 1e-10 of the area, and dropping both at once cut off the corner between them
-    (0.26 %). Replayed: the fragments tile the grain."""
+    (0.26 %). Replayed with the lines the hook drew for it (recorded with the case, so that a
+    change of the criterion does not change what this tests): the fragments tile the grain."""
     import json
     from pathlib import Path
     import granbreak as gb
-    from granbreak.dem import scenario
-    from granbreak.dem.protocol.oedometer import make_material
     case = json.loads((Path(__file__).parent / "data" / "neighbour_drops.json").read_text())[0]
-    sc = scenario.load("oedometer")
     v = np.array(case["vertices"])
-    verdict = gb.BreakageModel(make_material(sc), elements=sc.model.elements, grid=sc.model.grid).check(
-        v, [gb.Contact(tuple(p), tuple(f), w) for p, f, w in case["contacts"]], case["eps"])
-    assert verdict.broken and len(verdict.fragments) == 3
-    for f in verdict.fragments:
+    lines = [np.array(line) for line in case["lines"]]
+    fragments = gb.fragments.split(v, lines, min_area=max(case["min_fragment"], 1e-3) * gb.geometry.area(v))
+    assert len(fragments) == 3
+    for f in fragments:
         gb.geometry.as_polygon(f, "fragment")
-    assert sum(gb.geometry.area(f) for f in verdict.fragments) == pytest.approx(gb.geometry.area(v), rel=1e-9)
+    assert sum(gb.geometry.area(f) for f in fragments) == pytest.approx(gb.geometry.area(v), rel=1e-9)

@@ -70,17 +70,25 @@ def test_prepare_shares_the_boundary_between_overlapping_contacts_and_never_merg
     s, _ = gb.geometry.Boundary(sq).project_many(np.array([c.point for c in ready]))
     w = np.array([c.width for c in ready])
     assert all(c.width is not None for c in ready)
-    # the pair at s = 1 (default width 0.1 d) and the contact 0.1 further share their overlap in
-    # proportion to their widths (equal: the gap's middle), the far sides keep their half-widths
+    # the pair at s = 1 (default width 0.1 d) and the contact 0.1 further, carrying 4 each, give up
+    # equal shares of their overlap (the gap's middle), the far sides keep their half-widths
     np.testing.assert_allclose(ready[0].force, [0.0, 4.0])
     np.testing.assert_allclose([s[0] - 0.5 * w[0], s[0] + 0.5 * w[0]], [1.0 - 0.05 * d, 1.05], rtol=1e-12)
     np.testing.assert_allclose([s[1] - 0.5 * w[1], s[1] + 0.5 * w[1]], [1.05, 1.1 + 0.05 * d], rtol=1e-12)
-    # 1.6 wide at s = 3.2 meets 0.1 wide at s = 4.05: split at 3.2 + 0.85·1.6/1.7
-    cut = 3.2 + 0.85 * 1.6 / 1.7
-    np.testing.assert_allclose([s[2] - 0.5 * w[2], s[2] + 0.5 * w[2]], [2.4, cut], rtol=1e-12)
+    # 1.6 wide at s = 3.2 and 0.1 wide at s = 4.05 just touch: both keep their intervals
+    cut = 4.0
+    np.testing.assert_allclose([s[2] - 0.5 * w[2], s[2] + 0.5 * w[2]], [2.4, 4.0], rtol=1e-12)
     np.testing.assert_allclose([s[3] - 0.5 * w[3], s[3] + 0.5 * w[3]], [cut, 4.1], rtol=1e-12)
     gaps = np.mod(np.roll(s, -1) - s, 8.0)
     assert np.all(gaps - 0.5 * w - 0.5 * np.roll(w, -1) > -1e-12)             # load intervals apart
+    # unequal forces: 0.4 wide each, 0.3 apart, carrying 3 and 1 — the weaker gives up three
+    # quarters of their overlap of 0.1; prepared contacts prepare to themselves
+    pair = gb.contacts.prepare(sq, [gb.Contact((0.0, -1.0), (0.0, 3.0), 0.4), gb.Contact((0.3, -1.0), (0.0, 1.0), 0.4)])
+    ends = [(c.point[0] + 1.0 - 0.5 * c.width, c.point[0] + 1.0 + 0.5 * c.width) for c in pair]
+    np.testing.assert_allclose(ends, [(0.8, 1.175), (1.175, 1.5)], rtol=1e-12)
+    again = gb.contacts.prepare(sq, pair)
+    np.testing.assert_allclose([c.point for c in again], [c.point for c in pair], rtol=0, atol=1e-15)
+    np.testing.assert_allclose([c.width for c in again], [c.width for c in pair], rtol=1e-12)
     with pytest.raises(ValueError, match=r"contacts 0 and 1 sit at the same boundary point"):
         gb.bem.contact_intervals(gb.geometry.Boundary(sq), raw[:2], 0.1, 2.26)
     with pytest.raises(ValueError, match="fixed support and a loaded contact"):
@@ -89,6 +97,30 @@ def test_prepare_shares_the_boundary_between_overlapping_contacts_and_never_merg
         gb.contacts.prepare(sq, [raw[0], ((0, 1), (0, 1, 2))])
     with pytest.warns(DeprecationWarning, match="merge=, fill="):
         assert len(gb.contacts.prepare(sq, raw, merge=0.02)) == 4
+
+
+def test_a_weak_contact_between_strong_ones_keeps_a_width_the_mesh_resolves():
+    """Overlaps are shared by width times force, so a contact carrying almost nothing between two
+    strong neighbours gives up almost all of its interval — but keeps MIN_WIDTH/2 × d_eq on each
+    side: shrunk to nothing, the mesh fitted to it ran out of memory. Forces are kept, and the check
+    of the grain gives a finite load factor close to the one without the weak contact."""
+    disc = np.column_stack([np.cos(np.linspace(0, 2 * np.pi, 96, endpoint=False)),
+                            np.sin(np.linspace(0, 2 * np.pi, 96, endpoint=False))]) * 1e-3
+    d = gb.geometry.equivalent_diameter(disc)
+    at = lambda a: (1e-3 * np.cos(a), 1e-3 * np.sin(a))
+    push = lambda a, f: (-f * np.cos(a), -f * np.sin(a))
+    strong = [gb.Contact(at(-0.05), push(-0.05, 5.0)), gb.Contact(at(0.05), push(0.05, 5.0)),
+              gb.Contact(at(np.pi), push(np.pi, 10.0))]
+    weak = gb.Contact(at(0.0), push(0.0, 1e-9))
+    ready = gb.contacts.prepare(disc, strong + [weak])
+    w = {round(float(np.arctan2(c.point[1], c.point[0])), 2): c.width for c in ready}
+    assert len(ready) == 4 and min(w.values()) >= gb.records.MIN_WIDTH * d * (1 - 1e-9)
+    np.testing.assert_allclose(np.sum([c.force for c in ready], axis=0), np.sum([c.force for c in strong + [weak]], axis=0),
+                               atol=1e-12)
+    model = gb.BreakageModel(gb.Material(nu=0.2, eps=1e6), on_residual="ignore", plausibility=False)
+    with_weak = model.check(disc, strong + [weak]).load_factor
+    without = model.check(disc, strong).load_factor
+    assert np.isfinite(with_weak) and with_weak == pytest.approx(without, rel=0.03)
 
 
 def test_no_sliver_leaves_the_hook_and_areas_tile_the_parent():

@@ -355,6 +355,59 @@ def test_chip_test_has_no_switch_between_a_sides_contacts():
         assert np.all(np.isfinite(lf)) and np.abs(np.diff(np.log(lf))).max() < 0.06
 
 
+def test_a_contact_whose_force_vanishes_leaves_the_load_factor_continuously():
+    """A harvested grain: a contact carrying 0.13 N, 0.3 % of the largest force, abuts the largest
+    contact. The unweighted projection onto equilibrium gave it 1.9 N of the grain's 10 %
+    imbalance, and its join weighed in full however small its force: the load factor 0.516 down to
+    1e-10 of its force, 0.299 without it. With the imbalance shared in proportion to the forces and
+    each join weighed by the force behind its sides (`fragments.side_force`), the load factor goes
+    to the one without the contact as its force goes to zero, and any scaling of that force moves
+    it by a few per cent at most."""
+    case = json.loads((Path(__file__).parent / "data" / "weak_neighbour.json").read_text())
+    model = gb.BreakageModel(gb.Material(nu=0.2, eps=1.0, thickness=1e-3, min_fragment=0.01),
+                             on_residual="ignore", plausibility=False)
+    v = np.array(case["vertices"])
+    cs = [gb.Contact(tuple(p), tuple(f), w) for p, f, w in case["contacts"]]
+    weak = int(np.argmin([np.hypot(*c.force) for c in cs]))
+    scaled = lambda x: [c if k != weak else gb.Contact(c.point, tuple(x * np.array(c.force)), c.width)
+                        for k, c in enumerate(cs)]
+    absent = model.check(v, [c for k, c in enumerate(cs) if k != weak], case["eps"]).load_factor
+    lf = [model.check(v, scaled(x), case["eps"]).load_factor for x in (3.0, 1.0, 0.1, 1e-3, 1e-10)]
+    assert absent == pytest.approx(0.299, rel=0.02)
+    assert np.all(np.abs(np.array(lf) / absent - 1) < 0.04)
+    assert np.abs(np.diff(np.log(lf))).max() < 0.02
+
+
+def test_load_factor_is_continuous_as_a_contact_force_goes_to_zero():
+    """A DEM's contacts come and go with their forces passing through zero. Seeded grains with 3-5
+    contacts, their forces out of balance by some 10 % (as a DEM hands them), and one more contact
+    between two of them whose force shrinks to 1e-7 of the largest: the load factor goes to the one
+    without that contact (the imbalance is shared in proportion to the forces, so a contact that
+    carries nothing takes none of it; its join weighs by the force behind it)."""
+    from granbreak.testing.grains import cases
+    rng = np.random.default_rng(3)
+    model = gb.BreakageModel(gb.Material(nu=0.2, eps=1.0, thickness=1e-3, min_fragment=0.01),
+                             on_residual="ignore", plausibility=False)
+    checked = 0
+    for case in cases(8, seed=5):
+        v, cs = case.vertices, list(case.contacts)
+        cs = [gb.Contact(c.point, tuple(np.array(c.force) * rng.uniform(0.9, 1.1)), c.width) for c in cs]
+        b = gb.geometry.Boundary(gb.geometry.as_polygon(v))
+        s, _ = b.project_many(np.array([c.point for c in cs]))
+        order = np.sort(s)
+        k = int(np.argmax(np.diff(np.append(order, order[0] + b.perimeter))))      # the widest gap
+        spot = b.point(np.array([order[k] + 0.5 * (np.append(order, order[0] + b.perimeter)[k + 1] - order[k])]))[0]
+        inward = gb.geometry.centroid(v) - spot
+        fmax = max(np.hypot(*c.force) for c in cs)
+        absent = model.check(v, cs).load_factor
+        if not np.isfinite(absent):
+            continue
+        near = model.check(v, cs + [gb.Contact(tuple(spot), tuple(1e-7 * fmax * inward / np.hypot(*inward)))]).load_factor
+        assert near == pytest.approx(absent, rel=1e-3), case.name
+        checked += 1
+    assert checked >= 5
+
+
 def test_chord_side_share_keeps_a_clipped_tooth_on_its_side():
     """A comb: the chord across its teeth cuts the base off at a quarter of the area, whether it
     clips the teeth's tips or not; as the smallest piece alone, a clipped tip was 'the piece'."""

@@ -402,8 +402,12 @@ def resultant_matrix(arms) -> np.ndarray:
 
 
 def _equilibrate(op: Operator, forces, share):
-    """Nearest (least-squares) contact forces in force and moment equilibrium, and the relative
-    residual of the input: |(ΣF, ΣM/ℓ)| / Σ|F|."""
+    """Nearest contact forces in force and moment equilibrium — least squares weighted by each
+    force's magnitude, so that each contact takes up the imbalance in proportion to the force it
+    carries — and the relative residual of the input: |(ΣF, ΣM/ℓ)| / Σ|F|. (Unweighted, a harvested
+    contact of 0.13 N beside ones of 25–47 N took 1.9 N of a 10 % imbalance: a contact that
+    carried nothing became a load, and the load factor was not continuous as its force went to
+    zero; tests/test_model.py.)"""
     return _equilibrate_at(op, forces, share @ op.mesh.midpoints)
 
 
@@ -412,11 +416,13 @@ def _equilibrate_at(op: Operator, forces, points):
     K = len(forces)
     ell = op.boundary.perimeter / (2 * np.pi)
     arms = (points - op.centre) / ell
-    f_eq, r, ok = _equilibrated(np.ascontiguousarray(forces, dtype=float), np.ascontiguousarray(arms))
-    total = float(np.hypot(forces[:, 0], forces[:, 1]).sum())
+    magnitude = np.hypot(forces[:, 0], forces[:, 1])
+    total = float(magnitude.sum())
     if total == 0.0:
         return forces, 0.0
-    if not ok:                       # one contact, or all at one point: C Cᵀ is singular
+    weight = magnitude / magnitude.max()
+    f_eq, r, ok = _equilibrated(np.ascontiguousarray(forces, dtype=float), np.ascontiguousarray(arms), weight)
+    if not ok:                       # one loaded contact, or all at one point: C W Cᵀ is singular
         C = resultant_matrix(arms)
         f = forces.reshape(-1)
         f_eq = (f - C.T @ np.linalg.lstsq(C @ C.T, C @ f, rcond=None)[0]).reshape(K, 2)
@@ -424,24 +430,25 @@ def _equilibrate_at(op: Operator, forces, points):
 
 
 @njit(cache=True)
-def _equilibrated(forces, arms):
-    """Forces (K,2) minus Cᵀ (C Cᵀ)⁻¹ C f (C = resultant_matrix(arms)), the resultant r = C f (3,),
-    and whether C Cᵀ was well enough conditioned (smallest pivot above 1e-8 of the largest) for
-    this elimination; else the caller takes the least-squares solution (np.linalg.lstsq took 40 µs
-    of the 130 of a warm check's piece loads)."""
+def _equilibrated(forces, arms, weight):
+    """Forces (K,2) minus W Cᵀ (C W Cᵀ)⁻¹ C f (C = resultant_matrix(arms), W the weights (K,) on
+    both components: the least-squares projection in the metric W⁻¹), the resultant r = C f (3,),
+    and whether C W Cᵀ was well enough conditioned (smallest pivot above 1e-8 of the largest) for
+    this elimination; else the caller takes the unweighted least-squares solution
+    (np.linalg.lstsq took 40 µs of the 130 of a warm check's piece loads)."""
     K = forces.shape[0]
     r = np.zeros(3)
     A = np.zeros((3, 3))
     for k in range(K):
-        x, y = arms[k, 0], arms[k, 1]
+        x, y, w = arms[k, 0], arms[k, 1], weight[k]
         r[0] += forces[k, 0]
         r[1] += forces[k, 1]
         r[2] += x * forces[k, 1] - y * forces[k, 0]
-        A[0, 0] += 1.0
-        A[1, 1] += 1.0
-        A[0, 2] -= y
-        A[1, 2] += x
-        A[2, 2] += x * x + y * y
+        A[0, 0] += w
+        A[1, 1] += w
+        A[0, 2] -= w * y
+        A[1, 2] += w * x
+        A[2, 2] += w * (x * x + y * y)
     A[2, 0], A[2, 1] = A[0, 2], A[1, 2]
     # Cholesky of the symmetric positive semi-definite 3 x 3 C Cᵀ
     scale = max(A[0, 0], A[2, 2])
@@ -471,9 +478,9 @@ def _equilibrated(forces, arms):
         lam[i] = v / L[i, i]
     out = np.empty((K, 2))
     for k in range(K):
-        x, y = arms[k, 0], arms[k, 1]
-        out[k, 0] = forces[k, 0] - lam[0] + y * lam[2]
-        out[k, 1] = forces[k, 1] - lam[1] - x * lam[2]
+        x, y, w = arms[k, 0], arms[k, 1], weight[k]
+        out[k, 0] = forces[k, 0] - w * (lam[0] - y * lam[2])
+        out[k, 1] = forces[k, 1] - w * (lam[1] + x * lam[2])
     return out, r, True
 
 

@@ -196,6 +196,12 @@ def sample_grid(vertices: np.ndarray, n: int = 32) -> Grid:
         k[ok] = table[a[ok], b[ok]]
         nbr.append(k)
     nbr = np.column_stack(nbr)
+    ring = np.asarray(vertices, dtype=float)
+    convex = _convex(ring)                 # no edge between two inside points leaves a convex grain
+    if not convex:
+        for col in range(nbr.shape[1]):
+            k = np.flatnonzero(nbr[:, col] >= 0)
+            nbr[k[_crosses(ring, pts[k], pts[nbr[k, col]])], col] = -1
     n_grid = len(pts)
     g_indptr = np.concatenate([[0], np.cumsum((nbr >= 0).sum(axis=1))]).astype(np.int64)
     g_indices = nbr[nbr >= 0].astype(np.int64)
@@ -209,8 +215,11 @@ def sample_grid(vertices: np.ndarray, n: int = 32) -> Grid:
     dist, near = tree.query(skin, k=min(9, n_grid), distance_upper_bound=1.5 * h)   # (≤ 8 lie that near)
     dist, near = dist.reshape(len(skin), -1), near.reshape(len(skin), -1)
     hit = np.isfinite(dist)
-    a, b = np.repeat(idx, hit.sum(axis=1)), near[hit].astype(np.int64)
     step = np.hypot(*(np.roll(skin, -1, axis=0) - skin).T) <= 1.6 * h               # along the outline
+    if not convex:
+        hit[hit] = ~_crosses(ring, np.repeat(skin, hit.sum(axis=1), axis=0), pts[near[hit]])
+        step &= ~_crosses(ring, skin, np.roll(skin, -1, axis=0))
+    a, b = np.repeat(idx, hit.sum(axis=1)), near[hit].astype(np.int64)
     nxt = np.roll(idx, -1)
     # rows: a grid sample's 8 neighbours (as on the grid alone), then its row neighbours; a row sample's
     src = np.concatenate([np.repeat(np.arange(n_grid), np.diff(g_indptr)), b, a, idx[step], nxt[step]])
@@ -221,6 +230,41 @@ def sample_grid(vertices: np.ndarray, n: int = 32) -> Grid:
     host = np.concatenate([np.arange(n_grid), np.where(hit[:, 0], near[:, 0], tree.query(skin)[1])]).astype(np.int64)
     return Grid(np.vstack([pts, skin]), h, origin, ij, table, indptr, dst[order].astype(np.int64),
                 g_indptr, g_indices, host)
+
+
+def _convex(v: np.ndarray) -> bool:
+    """Whether the polygon (n,2) turns one way at every vertex."""
+    e = np.roll(v, -1, axis=0) - v
+    turn = e[:, 0] * np.roll(e, -1, axis=0)[:, 1] - e[:, 1] * np.roll(e, -1, axis=0)[:, 0]
+    tol = 1e-12 * np.ptp(v, axis=0).max() ** 2
+    return bool(np.all(turn >= -tol) or np.all(turn <= tol))
+
+
+@njit(cache=True)
+def _crosses(v, a, b):
+    """Whether each segment a[i]–b[i] (both ends inside) meets an edge of the polygon v (n,2): an edge
+    of the sample graph that leaves the grain short-circuits the landscape across a notch (a
+    harvested grain's two contacts joined at 23× the level of their real saddle through the edge
+    between the outline samples either side of a re-entrant corner, at grid 32 only: load factor
+    0.10 against 2.55 at 256/48 and 512/64)."""
+    n, m = v.shape[0], a.shape[0]
+    out = np.zeros(m, dtype=np.bool_)
+    for i in range(m):
+        ax, ay, bx, by = a[i, 0], a[i, 1], b[i, 0], b[i, 1]
+        lox, hix, loy, hiy = min(ax, bx), max(ax, bx), min(ay, by), max(ay, by)
+        for j in range(n):
+            px, py = v[j, 0], v[j, 1]
+            qx, qy = v[(j + 1) % n, 0], v[(j + 1) % n, 1]
+            if max(px, qx) < lox or min(px, qx) > hix or max(py, qy) < loy or min(py, qy) > hiy:
+                continue
+            d1 = (qx - px) * (ay - py) - (qy - py) * (ax - px)
+            d2 = (qx - px) * (by - py) - (qy - py) * (bx - px)
+            d3 = (bx - ax) * (py - ay) - (by - ay) * (px - ax)
+            d4 = (bx - ax) * (qy - ay) - (by - ay) * (qx - ax)
+            if d1 * d2 <= 0.0 and d3 * d4 <= 0.0:
+                out[i] = True
+                break
+    return out
 
 
 def _skin(v: np.ndarray, h: float, poly) -> np.ndarray:

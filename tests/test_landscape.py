@@ -124,3 +124,31 @@ def test_compiled_derivatives_equal_their_numpy_twin():
         f = rng.normal(size=len(g.points))
         for a, b in zip(g.derivatives(f), derivatives_reference(g, f)):
             np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+
+
+def test_no_edge_of_the_sample_graph_leaves_the_grain():
+    """Seeded non-convex grains and slivers at grids 16-48: every edge of the sample graph (grid
+    neighbours, outline row to grid, along the row) lies in the polygon. An edge across a notch
+    short-circuits the landscape: on a harvested grain with a re-entrant corner two contacts joined
+    through one at 23x the level of their real saddle at grid 32 (load factor 0.099 against 2.55 at
+    256/48 and 512/64); now 2.54 at the default resolution."""
+    import json
+    from pathlib import Path
+    import shapely
+    from granbreak.testing.grains import cases
+    slit = np.array([[0, 0], [1, 0], [1, 1], [0.52, 1], [0.5, 0.4], [0.48, 1], [0, 1.0]])    # a V notch
+    shapes = [("slit", slit)] + [(c.name, c.vertices) for c in cases(6, seed=2, kinds=("nonconvex", "sliver"))]
+    for name, outline in shapes:
+        v = gb.geometry.as_polygon(outline)
+        poly = shapely.Polygon(v).buffer(1e-12 * np.ptp(v, axis=0).max())
+        for n in (16, 32, 48):
+            g = landscape.sample_grid(v, n)
+            src = np.repeat(np.arange(len(g.points)), np.diff(g.indptr))
+            segs = shapely.linestrings(np.stack([g.points[src], g.points[g.indices]], axis=1))
+            assert shapely.covered_by(segs, poly).all(), (name, n)
+    case = json.loads((Path(__file__).parent / "data" / "notch_short_circuit.json").read_text())
+    model = gb.BreakageModel(gb.Material(nu=0.2, eps=1.0, thickness=1e-3, min_fragment=0.01),
+                             on_residual="ignore", plausibility=False)
+    vd = model.check(np.array(case["vertices"]), [gb.Contact(tuple(p), tuple(f), w) for p, f, w in case["contacts"]],
+                     case["eps"])
+    assert vd.load_factor == pytest.approx(2.547, rel=0.02)

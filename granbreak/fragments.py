@@ -397,7 +397,7 @@ class Cutter:
     def __call__(self, join, trace: bool | None):
         """(line, weight) of a join — the fragmenting line (traced along the ridge when `trace`; None:
         the weight alone, no line) and the weight of its level, `piece_weight` of the piece its chord
-        cuts off — or None for a chip."""
+        cuts off times the weaker side's `side_force` — or None for a chip."""
         pairs = sorted(((ta * tb, a, b) for ta, a in self._side_contacts(join, join.side_a)
                         for tb, b in self._side_contacts(join, join.side_b)), key=lambda p: -p[0])
         tested = []                              # (share, weight, a, b, chord ends), nearest pair first

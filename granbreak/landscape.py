@@ -161,7 +161,7 @@ def sample_grid(vertices: np.ndarray, n: int = 32) -> Grid:
     below d_eq/THIN (a needle is refused as too thin, not sampled by the million). The row along the outline
     (one sample per spacing of each stretch between corners, none within half a spacing of a
     corner) joins the graph with its neighbours along the outline and the grid samples within 1.5
-    spacings: where two contacts' damaged domains
+    spacings (no edge of the graph leaves the grain, `_crosses`): where two contacts' damaged domains
     meet in the surface layer between them, the join's level is ψ at the surface, which the grid
     alone reaches only as h/2 → 0 (on harvested DEM grains the load factor of such joins was 10 %
     off at grid 32 and 1-3 % at grid 128)."""

@@ -131,24 +131,29 @@ class CheckPool:
 
 @contextlib.contextmanager
 def _sigint_held():
-    """SIGINT held while workers start. The main thread blocks it, and a spawned worker inherits
-    that mask, so a Ctrl-C at the terminal (sent to the whole process group) reaches only the
-    parent, which closes the pool, instead of printing a KeyboardInterrupt from every worker
-    still importing numba. A SIGINT the parent receives meanwhile (another thread may take it)
-    is only noted, so that no worker is left half-started (it would print an EOFError), and
-    raised as KeyboardInterrupt once the workers are up."""
+    """SIGINT and SIGTERM held while workers start. The main thread blocks them, and a spawned worker
+    inherits that mask, so a Ctrl-C at the terminal (sent to the whole process group) reaches only
+    the parent, which closes the pool, instead of printing a KeyboardInterrupt from every worker
+    still importing numba. A signal the parent receives meanwhile (another thread may take it) is
+    only noted, so that no worker is left half-started (it prints an EOFError from spawn_main: a
+    SIGTERM while the workers started did, on a loaded machine), and delivered once the workers
+    are up: SIGINT as KeyboardInterrupt, SIGTERM to the handler that was in place."""
     if not hasattr(signal, "pthread_sigmask") or threading.current_thread() is not threading.main_thread():
         yield
         return
+    held = (signal.SIGINT, signal.SIGTERM)
     seen = []
-    previous_handler = signal.signal(signal.SIGINT, lambda *a: seen.append(a))
-    previous_mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    previous = {s: signal.signal(s, lambda n, f: seen.append(n)) for s in held}
+    previous_mask = signal.pthread_sigmask(signal.SIG_BLOCK, set(held))
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, previous_mask)   # a pending SIGINT lands in `seen`
-        signal.signal(signal.SIGINT, previous_handler)
-    if seen:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous_mask)   # a pending signal lands in `seen`
+        for s in held:
+            signal.signal(s, signal.SIG_DFL if previous[s] is None else previous[s])
+    if signal.SIGTERM in seen:
+        signal.raise_signal(signal.SIGTERM)
+    if signal.SIGINT in seen:
         raise KeyboardInterrupt
 
 

@@ -81,3 +81,38 @@ def test_model_and_pool_satisfy_the_hook_protocol(pool):
     assert isinstance(model, gb.BreakageHook)
     assert isinstance(pool, gb.BreakageHook)
     assert not isinstance(object(), gb.BreakageHook)
+
+
+def test_a_sigterm_while_the_workers_start_waits_for_them(tmp_path):
+    """SIGTERM (what timeout and batch schedulers send) arriving while a pool spawns its workers is
+    held until they are up and then reaches the process's own handler: no worker is left
+    half-started printing an EOFError from spawn_main (seen once on a loaded machine). Here the
+    signal is sent between the first worker's spawn and the writing of its start-up data, and the
+    handler runs once both workers are up."""
+    import subprocess
+    import sys
+    import textwrap
+    script = tmp_path / "term.py"
+    script.write_text(textwrap.dedent('''
+        import os, signal, sys
+        import granbreak as gb
+        def handler(n, f):
+            import multiprocessing
+            print("handled", len(multiprocessing.active_children()), flush=True)
+            sys.exit(143)
+        if __name__ == "__main__":
+            signal.signal(signal.SIGTERM, handler)
+            import multiprocessing.util as util
+            spawn = util.spawnv_passfds
+            def spawn_and_term(*args):             # between the child's spawn and its start-up data
+                pid = spawn(*args)
+                os.kill(os.getpid(), signal.SIGTERM)
+                return pid
+            util.spawnv_passfds = spawn_and_term
+            gb.CheckPool(gb.Material(nu=0.2, eps=1e6), workers=2, elements=32, grid=12)
+            print("not reached", flush=True)
+    '''))
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 143, r.stderr
+    assert r.stdout.split() == ["handled", "2"]               # once both workers were up
+    assert "Traceback" not in r.stderr, r.stderr

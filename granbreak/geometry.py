@@ -37,6 +37,24 @@ def as_polygon(vertices, name: str = "vertices") -> np.ndarray:
     return v if a > 0 else v[::-1].copy()
 
 
+def turns(v: np.ndarray) -> np.ndarray:
+    """Cross products of consecutive edges of a closed polygon (n,)."""
+    e = np.empty_like(v)                      # edges, without np.roll (its overhead dominated
+    e[:-1] = v[1:] - v[:-1]                   # the convex decomposition of a 20 000-grain packing)
+    e[-1] = v[0] - v[-1]
+    f = np.empty_like(e)
+    f[:-1], f[-1] = e[1:], e[0]
+    return e[:, 0] * f[:, 1] - e[:, 1] * f[:, 0]
+
+
+def is_convex(v: np.ndarray, rtol: float = 1e-9) -> bool:
+    """True when the polygon turns the same way at every vertex (collinear vertices allowed,
+    within rtol of the squared size)."""
+    v = np.asarray(v, dtype=float)
+    t = turns(v) * math.copysign(1.0, signed_area(v))
+    return bool(np.all(t >= -rtol * float(np.ptp(v, axis=0).max()) ** 2))
+
+
 TOUCH = 1e-9     # a vertex closer than this × the extent to a non-adjacent edge: the outline touches itself
 
 

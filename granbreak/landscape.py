@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from granbreak.geometry import points_inside
+from granbreak.geometry import is_convex, points_inside
 from granbreak.psi import psi
 
 MIN_SAMPLES = 8         # a grain too thin for this many samples of its grid is refused
@@ -197,7 +197,7 @@ def sample_grid(vertices: np.ndarray, n: int = 32) -> Grid:
         nbr.append(k)
     nbr = np.column_stack(nbr)
     ring = np.asarray(vertices, dtype=float)
-    convex = _convex(ring)                 # no edge between two inside points leaves a convex grain
+    convex = is_convex(ring, rtol=1e-12)   # no edge between two inside points leaves a convex grain
     if not convex:
         for col in range(nbr.shape[1]):
             k = np.flatnonzero(nbr[:, col] >= 0)
@@ -230,14 +230,6 @@ def sample_grid(vertices: np.ndarray, n: int = 32) -> Grid:
     host = np.concatenate([np.arange(n_grid), np.where(hit[:, 0], near[:, 0], tree.query(skin)[1])]).astype(np.int64)
     return Grid(np.vstack([pts, skin]), h, origin, ij, table, indptr, dst[order].astype(np.int64),
                 g_indptr, g_indices, host)
-
-
-def _convex(v: np.ndarray) -> bool:
-    """Whether the polygon (n,2) turns one way at every vertex."""
-    e = np.roll(v, -1, axis=0) - v
-    turn = e[:, 0] * np.roll(e, -1, axis=0)[:, 1] - e[:, 1] * np.roll(e, -1, axis=0)[:, 0]
-    tol = 1e-12 * np.ptp(v, axis=0).max() ** 2
-    return bool(np.all(turn >= -tol) or np.all(turn <= tol))
 
 
 @njit(cache=True)

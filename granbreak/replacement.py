@@ -19,6 +19,7 @@ import shapely
 from shapely.geometry import Polygon
 
 from granbreak import geometry
+from granbreak.geometry import is_convex, turns
 
 # names that lived here once: (where they are now, the object, why they moved)
 _MOVED = {
@@ -201,24 +202,6 @@ def kinetic_energy(bodies) -> float:
     return float(ke)
 
 
-def _turns(v: np.ndarray) -> np.ndarray:
-    """Cross products of consecutive edges of a closed polygon (n,)."""
-    e = np.empty_like(v)                      # edges, without np.roll (its overhead dominated
-    e[:-1] = v[1:] - v[:-1]                   # the convex decomposition of a 20 000-grain packing)
-    e[-1] = v[0] - v[-1]
-    f = np.empty_like(e)
-    f[:-1], f[-1] = e[1:], e[0]
-    return e[:, 0] * f[:, 1] - e[:, 1] * f[:, 0]
-
-
-def is_convex(v: np.ndarray, rtol: float = 1e-9) -> bool:
-    """True when the polygon turns the same way at every vertex (collinear vertices allowed,
-    within rtol of the squared size)."""
-    v = np.asarray(v, dtype=float)
-    t = _turns(v) * math.copysign(1.0, geometry.signed_area(v))
-    return bool(np.all(t >= -rtol * float(np.ptp(v, axis=0).max()) ** 2))
-
-
 def convex_pieces(v: np.ndarray, rtol: float = 1e-9) -> list[np.ndarray]:
     """Split a simple polygon into convex CCW pieces whose areas sum to its area.
 
@@ -260,7 +243,7 @@ def convex_pieces(v: np.ndarray, rtol: float = 1e-9) -> list[np.ndarray]:
                 i, j = P.index(b), Q.index(a)
                 cand = P[i:] + P[:i]                      # b ... a
                 cand = cand + (Q[j:] + Q[:j])[1:-1]       # then Q's vertices after a, before b
-                if np.all(_turns(v[cand]) >= -tol):
+                if np.all(turns(v[cand]) >= -tol):
                     pieces[p], alive[q] = cand, False
                     for c, d in zip(cand, cand[1:] + cand[:1]):
                         owner[(c, d)] = p

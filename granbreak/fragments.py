@@ -165,7 +165,7 @@ def smallest_piece(vertices: np.ndarray, line: np.ndarray) -> float:
     A line that crosses the boundary exactly twice, once in and once out, is sized by one signed-area
     walk (`_cut_area`); any other line (touching a vertex, weaving in and out, looping) by a full split.
     """
-    return _cut_share(vertices, line, lambda parts, areas, line: areas.min() / areas.sum())
+    return _cut_share(vertices, line, _smallest)
 
 
 def chord_side_share(vertices, chord) -> float:
@@ -185,7 +185,12 @@ def chord_side_share(vertices, chord) -> float:
 
 def smallest_piece_by_split(vertices, line) -> float:
     """`smallest_piece` by cutting with Shapely (any line; the tests' reference for the walk)."""
-    return _cut_share(vertices, line, lambda parts, areas, line: areas.min() / areas.sum(), walk=False)
+    return _cut_share(vertices, line, _smallest, walk=False)
+
+
+def _smallest(parts, areas, line) -> float:
+    """The smallest piece's share of the area (for `_cut_share`)."""
+    return areas.min() / areas.sum()
 
 
 def _cut_share(vertices, line, of_parts, walk: bool = True) -> float:

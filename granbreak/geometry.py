@@ -254,12 +254,9 @@ class Boundary:
 
     @cached_property
     def convex(self) -> bool:
-        """Whether the (CCW) polygon is convex: no vertex turns right by more than 1e-12 of the
-        largest turn."""
-        v = self.vertices
-        e_in, e_out = v - np.roll(v, 1, axis=0), np.roll(v, -1, axis=0) - v
-        turn = e_in[:, 0] * e_out[:, 1] - e_in[:, 1] * e_out[:, 0]
-        return bool(np.all(turn >= -1e-12 * np.abs(turn).max()))
+        """Whether the polygon is convex (`is_convex` within 1e-12 of its squared size: the rule
+        the sample graph's notch check uses too)."""
+        return is_convex(self.vertices, rtol=1e-12)
 
     def turning(self) -> np.ndarray:
         """(n,) angle [rad] by which the tangent turns at each vertex (either way)."""

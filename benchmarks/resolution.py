@@ -136,6 +136,19 @@ def renumbered(sets):
     return flips, worst
 
 
+def attribution(sets, ref, ref_res) -> str:
+    """Of harvested grains off at the default resolution: how many come within 2 % of the reference
+    with its elements and the default grid, how many with the default elements and its grid — what
+    to raise for them (BreakageModel's elements, grid)."""
+    lf_e = harvested_factors(sets, ref_res[0], DEFAULT_GRID)
+    lf_g = harvested_factors(sets, DEFAULT_ELEMENTS, ref_res[1])
+    by_e, by_g = relative_error(lf_e, ref) <= 0.02, relative_error(lf_g, ref) <= 0.02
+    return (f"the {len(sets)} near breakage over 2 % at the default: {np.sum(by_e & ~by_g)} within 2 % with "
+            f"{ref_res[0]} elements alone (grid {DEFAULT_GRID}), {np.sum(by_g & ~by_e)} with grid {ref_res[1]} "
+            f"alone ({DEFAULT_ELEMENTS} elements), {np.sum(by_e & by_g)} with either, {np.sum(~by_e & ~by_g)} "
+            f"need both")
+
+
 def harvested_report(path, step, ref_res, resolutions, verify=None, seed=0):
     sets = harvested(path, step)
     source = np.array([s["source"] for s in sets])
@@ -152,7 +165,7 @@ def harvested_report(path, step, ref_res, resolutions, verify=None, seed=0):
     print(f"\n| elements | grid | all: median | all: over 2 % | near breakage ({near.sum()}): median | max | over 2 % "
           f"| verdict flips |")
     print("|---|---|---|---|---|---|---|---|")
-    rows = {}
+    rows, off = {}, []
     for e, g in resolutions:
         lf = harvested_factors(sets, e, g)
         err = relative_error(lf, ref)
@@ -163,6 +176,10 @@ def harvested_report(path, step, ref_res, resolutions, verify=None, seed=0):
               f"{100 * np.median(en):.2f} % | {100 * en.max():.1f} % | {np.sum(en > 0.02)} | "
               f"{flips} |", flush=True)
         rows[(e, g)] = (float(en.max()), flips)
+        if (e, g) == (DEFAULT_ELEMENTS, DEFAULT_GRID):
+            off = np.flatnonzero(near & (err > 0.02))
+    if len(off):                  # which of the two resolutions each grain off at the default needs
+        print("\n" + attribution([sets[i] for i in off], ref[off], ref_res))
     close = [s for s, n in zip(sets, near) if n]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", gb.GranbreakWarning)

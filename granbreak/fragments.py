@@ -396,6 +396,8 @@ class Cutter:
         self.min_piece = max(min_fragment, 1e-6)
         self.reach = 0.05 * (equivalent_diameter(v) if d_eq is None else d_eq)   # lines reach this past the boundary
         self._slopes = None
+        self._pairs = {}                         # (a, b) -> `_pair`
+        self._full = SIDE_FORCE * self.forces.max()     # a side carrying this weighs in full
         self.bd = Boundary(v) if boundary is None else boundary     # (a cached shape's, with v its vertices)
         self._convex = self.bd if self.bd.convex else None
 
@@ -405,12 +407,9 @@ class Cutter:
         cuts off times the weaker side's `side_force` — or None for a chip."""
         pairs = sorted(((ta * tb, a, b) for ta, a in self._side_contacts(join, join.side_a)
                         for tb, b in self._side_contacts(join, join.side_b)), key=lambda p: -p[0])
-        tested = []                              # (share, weight, a, b, chord ends), nearest pair first
-        for t, a, b in pairs:
-            ends = self.toward(a, b), self.toward(b, a)
-            tested.append((t, piece_weight(self.share(*ends), self.min_piece), a, b, ends))
+        tested = [(t, *self._pair(a, b), a, b) for t, a, b in pairs]   # (share, weight, ends, a, b), nearest first
         weight = sum(t * w for t, w, *_ in tested) * min(self.side_force(join.side_a), self.side_force(join.side_b))
-        _, _, ka, kb, (ea, eb) = next((x for x in tested if x[1] > 0), tested[0])  # nearest that cuts
+        _, _, (ea, eb), ka, kb = next((x for x in tested if x[1] > 0), tested[0])  # nearest that cuts
         if weight == 0.0:
             return None
         if trace is None:
@@ -426,6 +425,16 @@ class Cutter:
         if self._whole(traced):
             return traced, weight
         return (rough if self._whole(rough) else self.chord(ea, eb)), weight
+
+    def _pair(self, a: int, b: int):
+        """(piece_weight, chord ends) of the chord between contacts a and b (`toward` each other):
+        it depends on the two contacts alone, so each pair is sized once per grain, whichever joins
+        test it."""
+        got = self._pairs.get((a, b))
+        if got is None:
+            ends = self.toward(a, b), self.toward(b, a)
+            got = self._pairs[(a, b)] = (piece_weight(self.share(*ends), self.min_piece), ends)
+        return got
 
     def foot(self, k: int, x) -> np.ndarray:
         """The point (2,) of contact k's load interval nearest along the outline to x's own nearest
@@ -476,7 +485,7 @@ class Cutter:
         carrying 0.3 % of the largest force held a join that set the load factor to 0.52 down to
         1e-6 of its force, and 0.30 once it was too small to count; now the load factor goes to the
         one without it as its force goes to zero."""
-        return min(1.0, float(self.forces[list(side)].sum()) / (SIDE_FORCE * self.forces.max()))
+        return min(1.0, float(self.forces[list(side)].sum()) / self._full)
 
     def _side_contacts(self, join, side) -> list[tuple[float, int]]:
         """(share, contact) of a side's contacts in the join's chip test: the one whose load interval
@@ -490,7 +499,9 @@ class Cutter:
         `side_force`, so that one whose force goes to zero leaves the blend continuously."""
         if len(side) == 1:
             return [(1.0, side[0])]
-        d = np.array([np.hypot(*(self.foot(k, join.point) - join.point)) / self.side_force([k]) for k in side])
+        s = self.bd.project(np.asarray(join.point, dtype=float))[0]    # the feet: `foot` of the join's point
+        feet = np.array([self._clamp(k, s) for k in side]) - join.point
+        d = np.hypot(feet[:, 0], feet[:, 1]) / np.minimum(1.0, self.forces[list(side)] / self._full)
         near = d.min()
         if near <= 0:
             return [(1.0, side[int(np.argmin(d))])]

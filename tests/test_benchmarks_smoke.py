@@ -212,6 +212,18 @@ def test_resolution_tiny_rows(capsys):
     assert "| 176 (default) | 32 |" in capsys.readouterr().out
 
 
+def test_resolution_attribution_splits_the_grains_off_by_what_they_need():
+    """The split of harvested grains off at the default by the resolution that brings them within
+    2 %: its counts add up to the grains, and against the default itself every grain needs
+    neither more elements nor a finer grid alone (both bring it back: 'with either')."""
+    resolution = _module("resolution")
+    sets = resolution.harvested(step=120)
+    ref = resolution.harvested_factors(sets, 176, 32)
+    line = resolution.attribution(sets, ref, (176, 32))
+    counts = [int(x) for x in re.findall(r"(\d+) (?:within|with|need)", line)]
+    assert len(counts) == 4 and sum(counts) == len(sets) and counts[2] == len(sets), line
+
+
 def test_hook_frames_prints_its_table(capsys):
     """benchmarks/hook_frames.py (docs/integration.md: cost of a check by check number and frame)."""
     _module("hook_frames").main()

@@ -18,7 +18,8 @@ custom pymunk loop's raw arbiter contacts (corner contacts at vertices, whole-fa
 grains with many contacts, fragments of fragments), each with its own threshold. Against the
 reference resolution: median / max error and the count over 2 %, over all grains and over those
 near breakage (reference load factor 0.5-2), and the verdict flips (broken at one resolution, not
-at the other). At the default resolution, on the grains near breakage: the largest change of the
+at the other); of the grains near breakage over 2 % at the default, how many the reference's
+elements alone, its grid alone, either or only both bring within 2 % (what to raise for them). At the default resolution, on the grains near breakage: the largest change of the
 load factor when every contact moves along the outline by up to 0.1 % of the perimeter (3 random
 moves each), and the verdicts that change when the vertices are renumbered (each start vertex).
 

@@ -436,10 +436,11 @@ class Cutter:
             got = self._pairs[(a, b)] = (piece_weight(self.share(*ends), self.min_piece), ends)
         return got
 
-    def foot(self, k: int, x) -> np.ndarray:
-        """The point (2,) of contact k's load interval nearest along the outline to x's own nearest
-        outline point (`_clamp`)."""
-        return self._clamp(k, self.bd.project(np.asarray(x, dtype=float))[0])
+    def feet(self, ks, x) -> np.ndarray:
+        """The points (len(ks), 2) of contacts ks' load intervals nearest along the outline to x's own
+        nearest outline point (`_clamp`; x projected once for all of them)."""
+        s = self.bd.project(np.asarray(x, dtype=float))[0]
+        return np.array([self._clamp(k, s) for k in ks])
 
     def toward(self, k: int, j: int) -> np.ndarray:
         """Where a cut from contact j enters contact k: the point of k's load interval nearest along
@@ -499,9 +500,8 @@ class Cutter:
         `side_force`, so that one whose force goes to zero leaves the blend continuously."""
         if len(side) == 1:
             return [(1.0, side[0])]
-        s = self.bd.project(np.asarray(join.point, dtype=float))[0]    # the feet: `foot` of the join's point
-        feet = np.array([self._clamp(k, s) for k in side]) - join.point
-        d = np.hypot(feet[:, 0], feet[:, 1]) / np.minimum(1.0, self.forces[list(side)] / self._full)
+        gap = self.feet(side, join.point) - join.point
+        d = np.hypot(gap[:, 0], gap[:, 1]) / np.array([self.side_force([k]) for k in side])
         near = d.min()
         if near <= 0:
             return [(1.0, side[int(np.argmin(d))])]

@@ -555,3 +555,98 @@ def test_survival_of_the_largest_grains():
     assert an.survival_by_size([1.1e-3, 1.5e-3], d, alive).total.tolist() == [2]
     with pytest.raises(ValueError, match="equal-length"):
         an.survival_by_size([1e-3, 2e-3], d, alive[:3])
+
+
+def censored_run(hazard, n_fragments, n_stages, n_initial, rng):
+    """Events of a run in which every breakable grain breaks in each stage with probability hazard
+    (the initial grains too) into n_fragments pieces, which may break again from the next stage on
+    (ids: initial 0..n_initial − 1, then each event's fragments in turn); the run ends after
+    n_stages with its grains still breaking. Returns events (parent, stage, generation, n)."""
+    alive = [(i, 0) for i in range(n_initial)]
+    next_id, events = n_initial, []
+    for s in range(n_stages):
+        keep, made = [], []
+        for gid, gen in alive:
+            if rng.random() < hazard:
+                events.append((gid, s, gen, n_fragments))
+                made += [(next_id + j, gen + 1) for j in range(n_fragments)]
+                next_id += n_fragments
+            else:
+                keep.append((gid, gen))
+        alive = keep + made
+    return [np.array(c) for c in zip(*events)]
+
+
+def test_rebreakage_by_age_of_a_censored_run():
+    """Fragments that break with a constant chance h per stage: the share broken again within a
+    stages of the one that made them is 1 − (1 − h)^a (none in their own stage), by every birth
+    stage old enough; the pool by generation, weighed toward the censored young, is not h-like."""
+    rng = np.random.default_rng(3)
+    h, n, S = 0.5, 2, 8
+    par, st, gen, nf = censored_run(h, n, S, 200, rng)
+    a = an.rebreakage_by_age(par, st, gen, nf, 200, S)
+    assert a.made.sum() == nf.sum() and a.made[0] == n * np.sum(st == 0)
+    for age in range(1, 5):
+        expect = 1 - (1 - h) ** age
+        spread = np.sqrt(expect * (1 - expect) / a.made[:S - age].sum())
+        assert a.within(age) == pytest.approx(expect, abs=4 * spread)
+    assert a.within(0) == 0 and np.all(np.isnan(a.broke[S - 1, 1:]))
+    # by hand: of stage s's fragments, those that broke by stage s + age, over those made in s
+    made_in = {}
+    k = 200
+    for s_, n_ in zip(st, nf):
+        for j in range(n_):
+            made_in[k + j] = s_
+        k += n_
+    s0 = 2
+    born = np.array([made_in.get(p, -1) for p in par])
+    for age in range(S - s0):
+        assert a.broke[s0, age] == pytest.approx(np.sum((born == s0) & (st <= s0 + age)) / a.made[s0])
+    pooled = an.rebreakage(gen, nf).pooled
+    assert pooled < 0.8 * a.within(3)                 # the generation pool lags the aged share
+    assert pooled == pytest.approx(1 / n, abs=0.05)   # near 1/n̄, as in the lever runs
+
+
+def test_rebreakage_by_age_refuses_another_numbering():
+    par, st, gen, nf = censored_run(0.5, 2, 4, 20, np.random.default_rng(0))
+    with pytest.raises(ValueError, match="ids do not follow"):
+        an.rebreakage_by_age(par, st, gen, nf, 19, 4)          # the wrong initial count
+    with pytest.raises(ValueError, match="below the stages"):
+        an.rebreakage_by_age(par, st, gen, nf, 20, 2)
+    with pytest.raises(ValueError, match="equal-length"):
+        an.rebreakage_by_age(par, st[:-1], gen, nf, 20)
+    a = an.rebreakage_by_age([], [], [], [], 5, 3)
+    assert a.made.tolist() == [0, 0, 0] and np.isnan(a.within(1))
+    with pytest.raises(ValueError, match="age must be"):
+        a.within(3)
+
+
+def test_largest_piece_of_splits_and_chips():
+    """Grains that lose a chip of 10 % (largest piece 0.9) or split in three (0.5, 0.3, 0.2): the
+    largest piece of every event, from its pieces' own events or the final grains; an escaped
+    piece leaves its event nan."""
+    rng = np.random.default_rng(5)
+    n0, alive, next_id = 6, {i: 1e-3 for i in range(6)}, 6
+    par, gen_of, gens, nf, d, expect = [], {i: 0 for i in range(6)}, [], [], [], []
+    for _ in range(40):
+        gid = int(rng.choice(list(alive)))
+        shares = [0.9, 0.1] if rng.random() < 0.5 else [0.5, 0.3, 0.2]
+        dd = alive.pop(gid)
+        par.append(gid), gens.append(gen_of[gid]), nf.append(len(shares)), d.append(dd), expect.append(max(shares))
+        for w in shares:
+            alive[next_id], gen_of[next_id] = dd * np.sqrt(w), gen_of[gid] + 1
+            next_id += 1
+    fid, fd = np.array(list(alive)), np.array(list(alive.values()))
+    lp = an.largest_piece(par, gens, nf, d, n0, fid, fd)
+    np.testing.assert_allclose(lp, expect, rtol=1e-12)
+    lost = fid >= n0
+    gone = fid[lost][0]
+    keep = fid != gone
+    lp = an.largest_piece(par, gens, nf, d, n0, fid[keep], fd[keep])
+    maker = np.searchsorted(n0 + np.cumsum(nf) - np.array(nf), gone, side="right") - 1
+    assert np.isnan(lp[maker]) and np.isfinite(np.delete(lp, maker)).all()
+    with pytest.raises(ValueError, match="not one the events made"):
+        an.largest_piece(par, gens, nf, d, n0, np.append(fid, next_id), np.append(fd, 1e-4))
+    with pytest.raises(ValueError, match="ids do not follow"):
+        an.largest_piece(par, gens, nf, d, n0 + 1, fid, fd)
+    assert an.largest_piece([], [], [], [], 3, [], []).shape == (0,)

@@ -60,10 +60,23 @@ def test_diagnose_counts_every_grain_and_event_once(tmp_path):
     assert dg.survival.total.sum() - dg.survival.count.sum() == sum(int(e["generation"]) == 0 for e in events)
     assert dg.rebreakage.events.sum() + sum(int(e["generation"]) == 0 for e in events) == len(events)
     assert len(dg.d) == len(dg.load_factor) == len(dg.cushion) == len(dg.n_contacts)
+    # by age: every fragment made is counted in the stage of its event, and every re-breakage once
+    ba = dg.by_age
+    assert ba.made.sum() == sum(int(e["n_fragments"]) for e in events)
+    for s in range(len(ba.stage)):
+        assert ba.made[s] == sum(int(e["n_fragments"]) for e in events if int(e["stage"]) == s)
+    last = len(ba.stage) - 1
+    rebroken = np.nansum([ba.made[s] * ba.broke[s, last - s] for s in range(last + 1)])
+    assert rebroken == pytest.approx(sum(int(e["generation"]) > 0 for e in events))
+    lp = dg.largest_piece                  # the tiny run keeps every piece in the box
+    assert lp.shape == (len(events),) and np.all(np.isfinite(lp))
+    assert np.all(lp <= 1 + 1e-9) and np.all(lp * np.array([int(e["n_fragments"]) for e in events]) >= 1 - 1e-9)
     checked = np.isfinite(dg.load_factor)
     assert checked.any() and np.all(dg.load_factor[checked] > 0)
     text = dx.write_diagnostics(run)
     assert text.startswith("# Diagnostics at ") and f": {len(dg.d)} grains" in text
+    assert "Re-breakage by age" in text and "| made in stage | fragments | +0 |" in text
+    assert "Pieces of a breakage" in text
     assert (run / "diagnostics.md").read_text() == text and (run / "diagnostics.png").stat().st_size > 10_000
 
 

@@ -11,8 +11,8 @@ The yardsticks (docs/comminution.md, "Yardsticks"): Einav's relative breakage wi
 grading cut at d_min (`relative_breakage_of`) and how far a grading passes the ultimate
 (`ultimate_overshoot`); D over the self-similar range only (`self_similar_fit`) beside the area
 share of the modal half-decade (`hump`); yield against the unbreakable control (`yield_stage`);
-re-breakage by generation and size (`rebreakage`, `rebreakage_by_size`,
-`dimension_from_rebreakage`) and the survival of the initial grains (`survival_by_size`).
+re-breakage by generation, by the fragments' age and by size (`rebreakage`, `rebreakage_by_age`,
+`rebreakage_by_size`, `dimension_from_rebreakage`) and the survival of the initial grains (`survival_by_size`).
 """
 from __future__ import annotations
 
@@ -407,8 +407,9 @@ class Rebreakage:
     generation: (G,) g = 1..G, G one above the highest generation that broke; events: (G,)
     breakages of grains of generation g; fragments: (G,) fragments of generation g made (by the
     events of generation g − 1); share: (G,) P_g = events / fragments (nan where none were made);
-    pooled: Σ events / Σ fragments over g = 1..max(G − 1, 1); mean_fragments: fragments per
-    breakage, over all events."""
+    pooled: Σ events / Σ fragments over g = 1..max(G − 1, 1) — in a run that ends while grains still
+    break, weighed toward young fragments that had no stages left to break in (`rebreakage_by_age`
+    counts by age instead); mean_fragments: fragments per breakage, over all events."""
 
     generation: np.ndarray
     events: np.ndarray
@@ -449,6 +450,114 @@ def rebreakage(generation, n_fragments) -> Rebreakage:
     return Rebreakage(np.arange(1, top + 1), events.astype(int), made.astype(int), share,
                       float(events[pool].sum() / total) if total > 0 else float("nan"),
                       float(nf.mean()) if len(nf) else float("nan"))
+
+
+@dataclass(frozen=True)
+class RebreakageByAge:
+    """Re-breakage of fragments by the stage they were made in, from a run's events.
+
+    stage: (S,) the stages 0..S − 1 of the run; made: (S,) fragments made in stage s; broke: (S, S)
+    broke[s, a], the share of stage s's fragments that had broken again by the end of stage s + a
+    (nan where s + a lies past the run's last stage, or nothing was made in s)."""
+
+    stage: np.ndarray
+    made: np.ndarray
+    broke: np.ndarray
+
+    def within(self, age: int) -> float:
+        """The share of fragments broken again by the end of the age-th stage after the one that
+        made them (0: in the same stage), pooled over the stages old enough to tell; nan if none."""
+        if not (isinstance(age, (int, np.integer)) and 0 <= age < len(self.stage)):
+            raise ValueError(f"age must be a whole number of stages in [0, {len(self.stage) - 1}], "
+                             f"got {age!r}.")
+        s = np.arange(len(self.stage) - age)
+        made = self.made[s]
+        total = made.sum()
+        return float(np.nansum(made * self.broke[s, age]) / total) if total > 0 else float("nan")
+
+
+def _makers(parent, generation, n_fragments, n_initial: int):
+    """(frag, maker): which events broke a fragment (parent ≥ n_initial) and, for those, the event
+    that made it — the ids of the initial grains are 0..n_initial − 1 and each event's fragments
+    are numbered in turn after them (a granbreak World's order). ValueError if they are not."""
+    par, gen, nf = (np.asarray(a).astype(int) for a in (parent, generation, n_fragments))
+    start = n_initial + np.cumsum(nf) - nf                 # the id of event k's first fragment
+    frag = par >= n_initial
+    maker = np.searchsorted(start, par[frag], side="right") - 1
+    if np.any(maker < 0) or np.any(maker >= np.flatnonzero(frag)) \
+            or np.any(par[frag] >= start[maker] + nf[maker]) or np.any(gen[maker] + 1 != gen[frag]):
+        raise ValueError("the events' grain ids do not follow the order their fragments were made "
+                         "in (initial grains 0..n_initial − 1, then each event's fragments in turn).")
+    return frag, maker
+
+
+def largest_piece(parent, generation, n_fragments, d, n_initial: int, final_id, final_d) -> np.ndarray:
+    """Per breakage event, the largest of its pieces' areas over the broken grain's: near 1/n for a
+    split into n similar pieces, near 1 for a chip off a grain that stays almost whole.
+
+    parent, generation, n_fragments, d: (n,) per event (events.csv, d the broken grain's
+    area-equivalent diameter); n_initial: as in `rebreakage_by_age` (the ids' order); final_id,
+    final_d: the grains at the end (ids and d). A piece's area is that of its own event if it broke
+    again, else that of the final grain; nan for an event with a piece in neither (it escaped).
+    Returns (n,)."""
+    par = np.asarray(parent).astype(int)
+    nf = np.asarray(n_fragments).astype(int)
+    d = np.asarray(d, dtype=float)
+    fid, fd = np.asarray(final_id).astype(int), np.asarray(final_d, dtype=float)
+    if not (par.shape == nf.shape == d.shape) or fid.shape != fd.shape:
+        raise ValueError("largest_piece needs equal-length event arrays and equal-length final ids and d.")
+    if len(par) == 0:
+        return np.zeros(0)
+    if np.any(nf < 1):
+        raise ValueError("largest_piece needs events with at least one fragment each.")
+    frag, _ = _makers(par, generation, nf, n_initial)
+    if len(fid) and (fid.max() >= n_initial + nf.sum() or fid.min() < 0):
+        raise ValueError("largest_piece: a final grain's id is not one the events made.")
+    area = np.full(int(nf.sum()), np.nan)                  # of the fragments, by id − n_initial
+    late = fid >= n_initial
+    area[fid[late] - n_initial] = fd[late] ** 2
+    area[par[frag] - n_initial] = d[frag] ** 2
+    start = np.cumsum(nf) - nf
+    return np.maximum.reduceat(area, start) / d ** 2
+
+
+def rebreakage_by_age(parent, stage, generation, n_fragments, n_initial: int,
+                      n_stages: int | None = None) -> RebreakageByAge:
+    """The share of fragments that break again within a number of stages of being made.
+
+    A run's P_g and its pool (`rebreakage`) mix old generations, which had the stress rise of many
+    stages to break again, with young ones made in the last stages, which had none; since a growing
+    tree is mostly young, the pool of a run that ends while grains still break is weighed toward the
+    censored ones (in the lever runs of docs/comminution.md it lies within 0.02 of 1/n̄, n̄ the
+    fragments a breakage). Counted by age instead, each share compares fragments that had the same
+    stages to break in.
+
+    parent, stage, generation, n_fragments: (n,) per breakage event in the order of events.csv
+    (the broken grain's id, the stage, its generation, the fragments it made); n_initial: the initial
+    grains, ids 0..n_initial − 1, the fragments then numbered in the order they were made (as a
+    granbreak World does); n_stages: the stages the run completed (None: up to the last event's).
+    Raises ValueError if the ids do not follow that order (events from another numbering)."""
+    par, st, gen, nf = (np.asarray(a) for a in (parent, stage, generation, n_fragments))
+    if not (par.shape == st.shape == gen.shape == nf.shape) or par.ndim != 1:
+        raise ValueError("rebreakage_by_age needs four equal-length 1D arrays parent, stage, "
+                         "generation and n_fragments.")
+    if len(st) and (np.any(st < 0) or np.any(nf < 0) or np.any(par < 0)):
+        raise ValueError("rebreakage_by_age needs ids, stages and fragment counts >= 0.")
+    last = int(st.max()) + 1 if len(st) else 0
+    S = last if n_stages is None else int(n_stages)
+    if S < last:
+        raise ValueError(f"n_stages = {n_stages} is below the stages the events reach ({last}).")
+    st, nf = st.astype(int), nf.astype(int)
+    frag, maker = _makers(par, gen, nf, n_initial)
+    made = np.bincount(st, weights=nf, minlength=S)[:S]
+    born = st[maker]
+    hits = np.zeros((S, S))
+    np.add.at(hits, (born, st[frag] - born), 1.0)
+    broke = np.full((S, S), np.nan)
+    for s in range(S):
+        if made[s] > 0:
+            broke[s, :S - s] = np.cumsum(hits[s, :S - s]) / made[s]
+    return RebreakageByAge(np.arange(S), made.astype(int), broke)
 
 
 @dataclass(frozen=True)

@@ -51,6 +51,7 @@ from granbreak.dem.protocol import scenario as scn
 SUMMARY_TAIL = ("status", "final_void_ratio", "ncl_slope_past_yield", "fractal_dimension",
                 "events", "final_grains", "yield_stress", "ncl_slope_predicted", "fractal_decades",
                 "hump_share", "relative_breakage", "ultimate_overshoot", "rebreakage_pooled",
+                "rebreakage_next_stage",
                 "wall_time_s", "error")
 _TOP_KEYS = ("scenario", "set", "vary", "cases")
 
@@ -221,15 +222,19 @@ def run_one(raw: dict, out: str, values: dict, digest: str) -> dict:
         sc = scn.validate(raw, f"<sweep run {out_path.name}>")
         res, sm, _, _ = run_scenario(sc, out_path, progress=False, overwrite=True)
         last = sm.rows[-1]
-        rb = analysis.rebreakage(np.array([e["generation"] for e in res.events], dtype=int),
-                                 np.array([e["n_fragments"] for e in res.events], dtype=int))
+        ev = {k: np.array([e[k] for e in res.events], dtype=int)
+              for k in ("parent", "stage", "generation", "n_fragments")}
+        rb = analysis.rebreakage(ev["generation"], ev["n_fragments"])
+        by_age = analysis.rebreakage_by_age(ev["parent"], ev["stage"], ev["generation"], ev["n_fragments"],
+                                            res.n_initial, len(res.stages))
         row.update(status="complete", final_void_ratio=sm.final_void_ratio,
                    ncl_slope_past_yield=sm.ncl_slope_past_yield,
                    fractal_dimension=sm.fractal_dimension, events=res.n_parents,
                    final_grains=res.stages[-1].n_grains, yield_stress=sm.ncl_fit.yield_stress,
                    ncl_slope_predicted=sm.ncl_fit.predicted, fractal_decades=sm.fractal_fit.decades,
                    hump_share=last.hump_share, relative_breakage=last.relative_breakage,
-                   ultimate_overshoot=last.ultimate_overshoot, rebreakage_pooled=rb.pooled, error="")
+                   ultimate_overshoot=last.ultimate_overshoot, rebreakage_pooled=rb.pooled,
+                   rebreakage_next_stage=by_age.within(1) if len(res.stages) > 1 else float("nan"), error="")
     except Exception as err:                     # noqa: BLE001 — a failed run is a row
         row.update(status="failed", error=f"{type(err).__name__}: {err}".replace("\n", " "))
     row["wall_time_s"] = time.perf_counter() - t0

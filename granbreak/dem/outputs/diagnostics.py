@@ -4,12 +4,16 @@ From a run directory (events.csv and the last checkpoint, checkpoint.npz) it mea
 generation, what sets the grading (docs/comminution.md "Why fragments stop breaking"):
 
 - re-breakage P_g, the share of generation g's fragments that broke again, pooled, and the D that
-  hierarchical fragmentation gives for it (D = 2 + log2 P);
+  hierarchical fragmentation gives for it (D = 2 + log2 P); and by age, the share of the fragments
+  made in a stage that broke again within one, two, ... stages (the pool by generation leans toward
+  the young fragments a run ends with, which had no stages left to break in);
 - the survival of the initial grains and the re-breakage of fragments, per size class;
 - the load factor of each grain's last check against its coordination, and the mean stress it
   would carry at breakage over its tensile strength, p_b / σ_t (1 for a disc between two
   diametral loads: the Brazilian test; cushioning, a grain whose load is spread over many
   neighbours, shows as p_b / σ_t well above 1);
+- the pieces of a breakage: the largest piece's share of the broken grain's area (near 1/n for a
+  split into n similar pieces, near 1 for a chip off a grain that stays almost whole);
 - chips: final fragments smaller than CHIP of their parent's area, and their share of the fines.
 
 Writes DIR/diagnostics.md (the tables) and DIR/diagnostics.png (four panels), returns the text.
@@ -31,6 +35,8 @@ FINES = 0.25                     # fines: grains below this × d_small
 SIZE_EDGES = (0.0, 0.05, 0.1, 0.2, 0.4, 0.7, 1.0, 1.25, 1.5, 1.75, 2.01)   # × d_small
 CONTACT_EDGES = (2, 3, 4, 5, 6, 8, 11, 16, 10 ** 6)                         # coordination classes
 P_FRACTAL = 0.71                 # D = 1.5 needs P = 2^-0.5
+AGES = 4                         # re-breakage within 0..3 stages of being made
+CHIPPED, SPLIT = 0.8, 0.6        # a breakage whose largest piece holds more / less of the area
 
 
 @dataclass(frozen=True)
@@ -39,6 +45,8 @@ class Diagnostics:
 
     sigma_v: float                   # Pa, the state's stress
     rebreakage: analysis.Rebreakage
+    by_age: analysis.RebreakageByAge  # re-breakage by the stages a fragment had to break again in
+    largest_piece: np.ndarray        # per event: its largest piece's share of the broken grain's area
     survival: analysis.SizeClasses   # initial grains unbroken, per class of d
     fragments: analysis.SizeClasses  # fragments that broke again, per class of d
     d: np.ndarray                    # the final grains: d / d_small,
@@ -54,7 +62,7 @@ class Diagnostics:
 def _events(path: Path) -> dict:
     with open(path, newline="") as f:
         rows = list(csv.DictReader(f))
-    cols = ("parent", "generation", "d", "n_fragments", "load_factor")
+    cols = ("parent", "stage", "generation", "d", "n_fragments", "load_factor")
     return {c: np.array([float(r[c]) for r in rows]) for c in cols}
 
 
@@ -86,6 +94,11 @@ def diagnose(run_dir) -> Diagnostics:
     return Diagnostics(
         sigma_v=float(state["sigma_prev"]),
         rebreakage=analysis.rebreakage(ev["generation"].astype(int), ev["n_fragments"].astype(int)),
+        by_age=analysis.rebreakage_by_age(ev["parent"], ev["stage"], ev["generation"], ev["n_fragments"],
+                                          oed.result.n_initial, len(oed.result.stages)),
+        largest_piece=analysis.largest_piece(ev["parent"], ev["generation"], ev["n_fragments"], ev["d"],
+                                             oed.result.n_initial, [g.gid for g in grains],
+                                             d * d_small),
         survival=analysis.survival_by_size(SIZE_EDGES, initial, alive),
         fragments=analysis.rebreakage_by_size(SIZE_EDGES, ev["d"] / d_small, ev["generation"], d, gen),
         d=d, generation=gen, n_contacts=np.array([len(contacts.get(g.gid, ())) for g in grains]),
@@ -121,6 +134,33 @@ def _mean_stress(contacts, volume: float) -> float:
     return -sum(c.point[0] * c.force[0] + c.point[1] * c.force[1] for c in contacts) / (2.0 * volume)
 
 
+def _by_age(ba: analysis.RebreakageByAge, ages: int = AGES) -> list:
+    """Rows of the share of each stage's fragments broken again within 0..ages − 1 stages."""
+    n = min(ages, len(ba.stage))
+    pooled = ", ".join(f"{ba.within(a):.2f}" for a in range(n))
+    out = ["", f"Re-breakage by age: the share of the fragments made in a stage that broke again in "
+           f"that stage, within 1, 2, ... stages; pooled over the stages old enough: {pooled}.", "",
+           "| made in stage | fragments | " + " | ".join(f"+{a}" for a in range(n)) + " |",
+           "|---|---|" + "---|" * n]
+    for s in np.flatnonzero(ba.made):
+        cells = ["—" if np.isnan(x) else f"{x:.2f}" for x in ba.broke[s, :n]]
+        out.append(f"| {s} | {ba.made[s]} | " + " | ".join(cells) + " |")
+    return out
+
+
+def _pieces(largest) -> list:
+    """The line on the pieces of a breakage: the largest piece's share, split against chip."""
+    x = largest[np.isfinite(largest)]
+    if not len(x):
+        return []
+    q1, q2, q3 = np.percentile(x, [25, 50, 75])
+    return ["", f"Pieces of a breakage ({len(x)} events whose pieces are all known): the largest "
+            f"piece holds a median {q2:.2f} of the broken grain's area (quartiles {q1:.2f}–{q3:.2f}); "
+            f"{100 * np.mean(x > CHIPPED):.0f} % of the breakages leave a piece above {CHIPPED:g} "
+            f"(a chip off a grain that stays almost whole), {100 * np.mean(x < SPLIT):.0f} % none "
+            f"above {SPLIT:g} (a split)."]
+
+
 def _median(x) -> str:
     x = x[np.isfinite(x)]
     return f"{np.median(x):.2f}" if len(x) else "—"
@@ -144,12 +184,16 @@ def tables(dg: Diagnostics) -> str:
     """The markdown tables of a Diagnostics."""
     rb = dg.rebreakage
     out = [f"# Diagnostics at {dg.sigma_v / 1e6:.3g} MPa: {len(dg.d)} grains", "",
-           f"Re-breakage pooled P = {rb.pooled:.3f} ({rb.mean_fragments:.2f} fragments a breakage): "
-           f"hierarchical fragmentation gives D = 2 + log2 P = {rb.dimension():.2f} "
-           f"(D = 1.5 needs P = {P_FRACTAL}).", "",
+           f"Re-breakage by generation, pooled: P = {rb.pooled:.3f} with {rb.mean_fragments:.2f} fragments "
+           f"a breakage. A run that ends while grains still break pools near 1/n̄ = "
+           f"{1 / rb.mean_fragments:.3f}: its young generations had no stages left to break in, so the "
+           f"shares by age below compare like with like (hierarchical fragmentation, D = 2 + log2 P, "
+           f"needs P = {P_FRACTAL} for D = 1.5).", "",
            "| generation | fragments made | broke again | P_g |", "|---|---|---|---|"]
     out += [f"| {g} | {m} | {e} | {s:.3f} |" for g, m, e, s in
             zip(rb.generation, rb.fragments, rb.events, rb.share)]
+    out += _by_age(dg.by_age)
+    out += _pieces(dg.largest_piece)
     out += ["", "| d / d_small | initial grains | unbroken | fragments seen | broke again |",
             "|---|---|---|---|---|"]
     sv, fr = dg.survival, dg.fragments
@@ -190,9 +234,15 @@ def figure(dg: Diagnostics, path) -> None:
     a = ax[0, 0]
     a.bar(rb.generation, rb.share, color="C0")
     a.axhline(P_FRACTAL, color="k", ls="--", lw=1, label=f"P = {P_FRACTAL} (D = 1.5)")
-    a.axhline(rb.pooled, color="C3", lw=1, label=f"pooled P = {rb.pooled:.2f} (D = {rb.dimension():.2f})")
+    a.axhline(rb.pooled, color="C3", lw=1, label=f"pooled P = {rb.pooled:.2f} (1/n̄ = {1 / rb.mean_fragments:.2f})")
+    ba = dg.by_age
+    ages = [a_ for a_ in range(min(AGES, len(ba.stage))) if np.isfinite(ba.within(a_))]
+    for a_ in ages:
+        a.axhline(ba.within(a_), color=f"C{a_ + 1}", ls=":", lw=1.2,
+                  label=f"broke again within {a_} stage{'' if a_ == 1 else 's'} of being made: "
+                        f"{ba.within(a_):.2f}")
     a.set(xlabel="generation g", ylabel="P_g: share of its fragments that broke again", ylim=(0, 1),
-          title="Re-breakage by generation")
+          title="Re-breakage by generation and by age")
     a.legend(fontsize=8)
     a = ax[0, 1]
     mid = np.sqrt(np.maximum(np.array(SIZE_EDGES[:-1]), 0.02) * np.array(SIZE_EDGES[1:]))

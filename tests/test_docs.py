@@ -94,3 +94,26 @@ def test_comminution_fines_table_counts_every_grain_once():
     assert sum(int(r[1]) for r in rows) == total > 0
     assert abs(sum(float(r[2]) for r in rows) - 100.0) < 0.1 * len(rows)
     assert all(0 <= float(r[3]) <= 100 and 0 <= float(r[4]) <= 100 for r in rows)
+
+
+def test_comminution_pieces_of_a_brazilian_disc():
+    """docs/comminution_pieces.py on a disc between two diametral forces, just past its load factor:
+    one line through the centre (0.5 d_eq from the outline), two halves, and at the connection
+    point the Brazilian stress state σ₁/|σ₂| = 1/3 (σ₁ = F/(π R t) in tension)."""
+    import numpy as np
+    import granbreak as gb
+    spec = importlib.util.spec_from_file_location("pieces", ROOT / "docs" / "comminution_pieces.py")
+    pieces = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(pieces)
+    R, f = 0.5e-3, 2.0
+    disc = gb.disc_polygon(R, 256)
+    contacts = [gb.Contact((0.0, R), (0.0, -f)), gb.Contact((0.0, -R), (0.0, f))]
+    mat = gb.Material(**pieces.resolution.HARVEST_MATERIAL)
+    level = mat.eps / gb.BreakageModel(mat).check(disc, contacts).load_factor   # ψ at the join
+    rows = pieces.pieces_of_harvested([dict(vertices=disc, contacts=contacts, eps=level)])
+    assert rows.shape == (1, 7)
+    n, lines, count, big, dist, s1, s2 = rows[0]
+    assert (n, lines, count) == (2, 1, 2)
+    assert big == pytest.approx(0.5, abs=0.01) and dist == pytest.approx(0.5, abs=0.03)
+    assert s1 / abs(s2) == pytest.approx(1 / 3, abs=0.03)
+    assert s1 == pytest.approx(f / (np.pi * R * mat.thickness), rel=0.05)

@@ -239,8 +239,8 @@ def figure(dg: Diagnostics, path) -> None:
     ages = [a_ for a_ in range(min(AGES, len(ba.stage))) if np.isfinite(ba.within(a_))]
     for a_ in ages:
         a.axhline(ba.within(a_), color=f"C{a_ + 1}", ls=":", lw=1.2,
-                  label=f"broke again within {a_} stage{'' if a_ == 1 else 's'} of being made: "
-                        f"{ba.within(a_):.2f}")
+                  label=("broke again in the stage that made it" if a_ == 0 else
+                         f"broke again within {a_} stage{'' if a_ == 1 else 's'} after it") + f": {ba.within(a_):.2f}")
     a.set(xlabel="generation g", ylabel="P_g: share of its fragments that broke again", ylim=(0, 1),
           title="Re-breakage by generation and by age")
     a.legend(fontsize=8)

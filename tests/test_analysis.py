@@ -611,6 +611,10 @@ def test_rebreakage_by_age_refuses_another_numbering():
     par, st, gen, nf = censored_run(0.5, 2, 4, 20, np.random.default_rng(0))
     with pytest.raises(ValueError, match="ids do not follow"):
         an.rebreakage_by_age(par, st, gen, nf, 19, 4)          # the wrong initial count
+    early = st.copy()
+    early[-1] = 0                                             # a fragment broken before it was made
+    with pytest.raises(ValueError, match="order they happened"):
+        an.rebreakage_by_age(par, early, gen, nf, 20, 4)
     with pytest.raises(ValueError, match="below the stages"):
         an.rebreakage_by_age(par, st, gen, nf, 20, 2)
     with pytest.raises(ValueError, match="equal-length"):

@@ -551,6 +551,9 @@ def rebreakage_by_age(parent, stage, generation, n_fragments, n_initial: int,
     frag, maker = _makers(par, gen, nf, n_initial)
     made = np.bincount(st, weights=nf, minlength=S)[:S]
     born = st[maker]
+    if np.any(st[frag] < born):
+        raise ValueError("rebreakage_by_age needs the events in the order they happened (a fragment "
+                         "broke in a stage before the one that made it).")
     hits = np.zeros((S, S))
     np.add.at(hits, (born, st[frag] - born), 1.0)
     broke = np.full((S, S), np.nan)

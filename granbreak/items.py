@@ -24,6 +24,21 @@ def as_item(item, k: int):
     return item
 
 
+def raise_interrupt(err: BaseException) -> None:
+    """Raise the Ctrl-C or SIGTERM (a KeyboardInterrupt) that err carries as its cause or context,
+    if any. A signal handler that raises while a compiled (numba) function's dispatcher runs Python
+    code comes out as SystemError("... returned a result with an exception set") with the interrupt
+    as its __cause__: an `except Exception` around a check would count it as a failed check and go on
+    (a SIGTERM to a crushing run, which then ran on)."""
+    seen = set()
+    e = err
+    while e is not None and id(e) not in seen:
+        if isinstance(e, KeyboardInterrupt):
+            raise e
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+
+
 def with_index(e: Exception, k: int) -> Exception:
     """The error e with its message starting "item k: " (same type when it can be rebuilt from a message)."""
     msg = f"item {k}: {e}"
@@ -44,6 +59,7 @@ def check_each(check, items, on_error: str):
         try:
             out.append(check(*as_item(item, k)))
         except Exception as e:                       # noqa: BLE001 — named, then raised or kept
+            raise_interrupt(e)
             err = with_index(e, k)
             if on_error == "raise":
                 raise err from e

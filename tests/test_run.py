@@ -407,6 +407,42 @@ def test_checks_failing_for_want_of_memory_fail_the_run(tmp_path, monkeypatch, c
     assert read_csv(tmp_path / "o" / "ncl.csv") == []
 
 
+def test_an_interrupt_inside_a_compiled_check_stops_the_run(tmp_path, monkeypatch, capsys):
+    """SIGTERM landing while a numba kernel's dispatcher runs Python code surfaces as SystemError
+    ("... returned a result with an exception set") with the interrupt as its cause: the run stops
+    "interrupted", exit 143, instead of counting a failed check and running on (as a crushing run
+    once did for minutes); the same in check_many's own loop."""
+    from granbreak.dem.run import Terminated
+    from granbreak.items import check_each
+
+    def wrapped_interrupt(*_):
+        try:
+            raise Terminated("SIGTERM")
+        except Terminated as t:
+            raise SystemError("CPUDispatcher(<function k>) returned a result with an exception set") from t
+
+    def factory(material, criterion, **resolution):
+        from fake_model import FakeBreakageModel
+
+        class Interrupted(FakeBreakageModel):
+            def check(self, vertices, contacts, eps=None, pose=None):
+                self.calls += 1
+                if self.calls == 3:
+                    wrapped_interrupt()
+                self.calls -= 1
+                return super().check(vertices, contacts, eps, pose)
+        return Interrupted(material, criterion)
+    sys.path.insert(0, str(TESTS))
+    code = cli_in_process(monkeypatch, tmp_path, tiny(), factory)
+    err = capsys.readouterr().err
+    assert code == 143 and one_granbreak_line(err) and "interrupted" in err.splitlines()[-1], err
+    info = json.loads((tmp_path / "o" / "run.json").read_text())
+    assert info["status"] == "interrupted" and info["check_errors"] == 0
+    for on_error in ("raise", "skip"):
+        with pytest.raises(Terminated):
+            check_each(wrapped_interrupt, [(None, [])], on_error)
+
+
 def test_checks_failing_past_the_share_fail_the_run(tmp_path, monkeypatch, capsys):
     """One check in three failing (ValueError): past faults.CHECK_ERROR_SHARE_MAX (1 %) at the first
     stage end, so the run is "failed", exit 1; the rule itself at its bound."""

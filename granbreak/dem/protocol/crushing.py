@@ -16,6 +16,7 @@ import numpy as np
 from granbreak import replacement
 from granbreak.geometry import area_diameter, signed_area
 from granbreak.geometry import as_polygon
+from granbreak.items import raise_interrupt
 from granbreak.records import Contact, Material
 from granbreak.dem.protocol.scenario import BreakageSpec
 from granbreak.dem.engine import Units, fragment_states, sanitize
@@ -96,7 +97,8 @@ class Crusher:
         t0 = time.perf_counter()
         try:
             verdicts = self.model.check_many(items)
-        except Exception:                        # find the grain(s) the model fails on
+        except Exception as err:                 # find the grain(s) the model fails on
+            raise_interrupt(err)
             verdicts = [self._check_one(g, item) for (g, _, _), item in zip(cand, items)]
         self.result.model_time += time.perf_counter() - t0
         for (g, _, load), v in zip(cand, verdicts):
@@ -149,6 +151,7 @@ class Crusher:
         try:
             return self.model.check(*item)
         except Exception as err:                 # noqa: BLE001 — reported, not hidden
+            raise_interrupt(err)
             res = self.result
             res.check_errors += 1
             self._keep_case("check_error", g, item[1], f"{type(err).__name__}: {err}")

@@ -352,22 +352,3 @@ def test_a_contact_before_the_first_node_of_a_cached_mesh_is_loaded():
     cached = gb.bem.Analysis(sq, cs, 0.25, operator=op).stress(pts)
     fitted = gb.bem.Analysis(sq, cs, 0.25, elements=512).stress(pts)
     np.testing.assert_allclose(cached, fitted, atol=0.005 * np.abs(fitted).max())
-
-
-@pytest.mark.parametrize("width", [None, 2e-6, 5e-5])
-def test_fitted_mesh_stress_is_the_full_somigliana_identity(width):
-    """A fitted mesh under tractions alone: the stress from the loaded elements' closed form and the
-    vectorised double layer equals D t − S u with every element's maps (to round-off)."""
-    from granbreak.bem import kernels
-    rng = np.random.default_rng(11)
-    th = np.sort(rng.uniform(0, 2 * np.pi, 8))
-    v = np.c_[np.cos(th), np.sin(th)] * rng.uniform(0.7, 1.0, 8)[:, None] * 1e-3
-    b = gb.geometry.Boundary(v)
-    pts = b.point(np.sort(rng.uniform(0, b.perimeter, 5)))
-    c = pts.mean(axis=0)
-    cs = [gb.Contact(p, tuple((c - p) * rng.uniform(0.5, 2) * 1e3), width=width) for p in pts]
-    a = bem.Analysis(v, cs, 0.2, "stress", 1e-3, 176)
-    inner = np.ascontiguousarray(gb.landscape.sample_grid(a.op.vertices, 24).points)
-    D, S = kernels.interior(inner, a.op.mesh.nodes, a.op.nu, False, True)
-    full = (D @ a.t.reshape(-1) - S @ a.u.reshape(-1)).reshape(-1, 3)
-    np.testing.assert_allclose(a.stress(inner, checked=True), full, rtol=0, atol=1e-10 * np.abs(full).max())

@@ -477,9 +477,10 @@ class RebreakageByAge:
 
 
 def _makers(parent, generation, n_fragments, n_initial: int):
-    """(frag, maker): which events broke a fragment (parent ≥ n_initial) and, for those, the event
-    that made it — the ids of the initial grains are 0..n_initial − 1 and each event's fragments
-    are numbered in turn after them (a granbreak World's order). ValueError if they are not."""
+    """(frag, maker, start): which events broke a fragment (parent ≥ n_initial), for those the event
+    that made it, and each event's first fragment id — the ids of the initial grains are
+    0..n_initial − 1 and each event's fragments are numbered in turn after them (a granbreak World's
+    order). ValueError if they are not."""
     par, gen, nf = (np.asarray(a).astype(int) for a in (parent, generation, n_fragments))
     start = n_initial + np.cumsum(nf) - nf                 # the id of event k's first fragment
     frag = par >= n_initial
@@ -488,7 +489,7 @@ def _makers(parent, generation, n_fragments, n_initial: int):
             or np.any(par[frag] >= start[maker] + nf[maker]) or np.any(gen[maker] + 1 != gen[frag]):
         raise ValueError("the events' grain ids do not follow the order their fragments were made "
                          "in (initial grains 0..n_initial − 1, then each event's fragments in turn).")
-    return frag, maker
+    return frag, maker, start
 
 
 def largest_piece(parent, generation, n_fragments, d, n_initial: int, final_id, final_d) -> np.ndarray:
@@ -510,15 +511,14 @@ def largest_piece(parent, generation, n_fragments, d, n_initial: int, final_id, 
         return np.zeros(0)
     if np.any(nf < 1):
         raise ValueError("largest_piece needs events with at least one fragment each.")
-    frag, _ = _makers(par, generation, nf, n_initial)
+    frag, _, start = _makers(par, generation, nf, n_initial)
     if len(fid) and (fid.max() >= n_initial + nf.sum() or fid.min() < 0):
         raise ValueError("largest_piece: a final grain's id is not one the events made.")
     area = np.full(int(nf.sum()), np.nan)                  # of the fragments, by id − n_initial
     late = fid >= n_initial
     area[fid[late] - n_initial] = fd[late] ** 2
     area[par[frag] - n_initial] = d[frag] ** 2
-    start = np.cumsum(nf) - nf
-    return np.maximum.reduceat(area, start) / d ** 2
+    return np.maximum.reduceat(area, start - n_initial) / d ** 2
 
 
 def rebreakage_by_age(parent, stage, generation, n_fragments, n_initial: int,
@@ -548,7 +548,7 @@ def rebreakage_by_age(parent, stage, generation, n_fragments, n_initial: int,
     if S < last:
         raise ValueError(f"n_stages = {n_stages} is below the stages the events reach ({last}).")
     st, nf = st.astype(int), nf.astype(int)
-    frag, maker = _makers(par, gen, nf, n_initial)
+    frag, maker, _ = _makers(par, gen, nf, n_initial)
     made = np.bincount(st, weights=nf, minlength=S)[:S]
     born = st[maker]
     if np.any(st[frag] < born):

@@ -321,7 +321,10 @@ def psi_field(analysis, v: np.ndarray, nu: float, plane: str):
         if predict:
             out[inside] = 0.0
         elif inside.any():
-            out[inside] = psi(analysis.stress(np.ascontiguousarray(x[inside]), checked=True), nu, plane)
+            # a point on the outline (a refinement stencil of a join at the surface) is taken at
+            # NEAR_BOUNDARY inside, as every stress evaluation is: on it the kernels divide by zero
+            pts = analysis.op.clear_of_outline(np.ascontiguousarray(x[inside]))
+            out[inside] = psi(analysis.stress(pts, checked=True), nu, plane)
         return out
     return field
 

@@ -352,3 +352,23 @@ def test_a_contact_before_the_first_node_of_a_cached_mesh_is_loaded():
     cached = gb.bem.Analysis(sq, cs, 0.25, operator=op).stress(pts)
     fitted = gb.bem.Analysis(sq, cs, 0.25, elements=512).stress(pts)
     np.testing.assert_allclose(cached, fitted, atol=0.005 * np.abs(fitted).max())
+
+
+def test_a_point_on_the_outline_to_round_off_is_taken_inside():
+    """A point on an edge to within round-off (its projection is the point itself) moves inward
+    along the edge's normal by NEAR_BOUNDARY × d_eq, as nearer points do; before, it stayed on the
+    outline and the kernels divided by zero (a refinement stencil of a join at the surface, found
+    by the property test on a triangle)."""
+    v = np.array([[-0.5000000000000004, -0.5773502691896256], [-0.4999999999999998, 0.5773502691896258], [1.0, 0.0]])
+    cs = [gb.Contact((-0.5000000000000004, -0.5773502691896256), (-2.81143145887827e-16, -0.49999999999999956)),
+          gb.Contact((-0.5, 0.22481686841212345), (3.867951734345115e-16, 0.5000000000000004))]
+    a = bem.Analysis(v, cs, 0.2, "stress", 1.0, 32)
+    on = np.array([[-0.5000000000000001, -0.07216878364870316]])
+    moved = a.op.clear_of_outline(on)
+    assert moved[0, 0] - on[0, 0] == pytest.approx(bem.operator.NEAR_BOUNDARY * a.op.d_eq, rel=1e-6)
+    assert moved[0, 1] == pytest.approx(on[0, 1], abs=1e-15)
+    assert np.all(np.isfinite(a.stress(on)))
+    for plane in ("stress", "strain"):
+        model = gb.BreakageModel(gb.Material(nu=0.2, eps=1.0, plane=plane), elements=32, grid=16)
+        vd = model.check(v, cs, eps=0.5372849659117714)
+        assert vd.reason in gb.records.REASONS and vd.load_factor > 0

@@ -174,6 +174,11 @@ class Operator:
             bad = pts[~inside][0]
             raise ValueError(f"{np.count_nonzero(~inside)} points are not strictly inside the particle "
                              f"(first: {bad.tolist()}); the stress is evaluated in the interior only.")
+        return self.clear_of_outline(pts)
+
+    def clear_of_outline(self, pts: np.ndarray) -> np.ndarray:
+        """Points (M,2) inside, those within NEAR_BOUNDARY × d_eq of the outline moved inward to that
+        distance (the rest as they are; see check_points)."""
         delta = NEAR_BOUNDARY * self.d_eq
         # only the points an edge passes within delta of are projected (a dense projection of 1000
         # points onto a 4096-vertex outline took 0.23 s, more than the whole solve)
@@ -184,8 +189,15 @@ class Operator:
             cand, s, dist = cand[near], s[near], dist[near]
         if len(cand):
             q = self.boundary.point(s)
+            step = (pts[cand] - q) * (delta / np.maximum(dist, 1e-300))[:, None]
+            on = dist < 1e-6 * delta      # on the outline to round-off: inward along the edge's normal
+            if np.any(on):
+                v, sv = self.boundary.vertices, self.boundary.s_vertex
+                i = np.clip(np.searchsorted(sv, s[on], side="right") - 1, 0, len(v) - 1)
+                t = v[(i + 1) % len(v)] - v[i]
+                step[on] = delta * np.column_stack([-t[:, 1], t[:, 0]]) / np.hypot(t[:, 0], t[:, 1])[:, None]
             pts = pts.copy()
-            pts[cand] = q + (pts[cand] - q) * (delta / dist)[:, None]
+            pts[cand] = q + step
         return pts
 
     @cached_property

@@ -1,6 +1,8 @@
 """The fragmenting lines of a verdict (§2.3) and the cut: lines → polygon fragments (Shapely)."""
 from __future__ import annotations
 
+import heapq
+
 import numpy as np
 import shapely
 from numba import njit
@@ -85,7 +87,7 @@ def split(vertices: np.ndarray, lines, min_area: float = 0.0) -> list[np.ndarray
                        & shapely.contains(poly, shapely.point_on_surface(faces))])
     if any(len(f.interiors) for f in faces):
         faces = _fill_holes(faces)
-    faces = shapely.simplify(np.array(_merge_small(faces, min_area), dtype=object), 0.0)
+    faces = shapely.simplify(np.array(_merge_small(faces, min_area, poly.area), dtype=object), 0.0)
     bad = ~shapely.is_valid(faces)
     faces[bad] = shapely.make_valid(faces[bad])          # a ring touching itself: its simple parts
     out = []
@@ -123,40 +125,57 @@ def unpinched(ring: np.ndarray, most: int = 8) -> list[np.ndarray]:
 
 def _fill_holes(faces):
     """A closed loop of lines inside a piece leaves it a hole: the loop's inside rejoins the piece."""
-    out = []
-    filled = [Polygon(f.exterior) for f in faces]
-    for k, f in enumerate(faces):
-        inside_other = any(j != k and len(faces[j].interiors) and filled[j].contains(f.representative_point())
-                           for j in range(len(faces)))
-        if not inside_other:
-            out.append(filled[k])
-    return out
+    faces = np.array(faces, dtype=object)
+    filled = shapely.polygons(shapely.get_exterior_ring(faces))
+    points, inside = shapely.point_on_surface(faces), np.zeros(len(faces), bool)
+    for j in np.flatnonzero(shapely.get_num_interior_rings(faces) > 0):   # only a holed piece holds one
+        hit = shapely.contains(filled[j], points)
+        hit[j] = False
+        inside |= hit
+    return list(filled[~inside])
 
 
-def _merge_small(faces, min_area):
+def _merge_small(faces, min_area, whole_area):
     """Pieces below min_area merged, smallest first, into the neighbour they share the longest edge
-    with (the next longest if that union is not one polygon: a merge never drops area)."""
-    faces = list(faces)
-    stuck = set()                                       # ids of slivers no neighbour can take
-    while len(faces) > 1:
-        small_ids = [k for k, f in enumerate(faces) if f.area < min_area and id(f) not in stuck]
-        if not small_ids:
-            break
-        k = min(small_ids, key=lambda i: faces[i].area)
-        small = faces[k]
-        others = [f for i, f in enumerate(faces) if i != k]
-        shared = np.array([small.intersection(f).length for f in others])
-        merged = False
-        for j in np.argsort(-shared, kind="stable"):
-            if shared[j] <= 0:
+    with (the next longest if that union is not one polygon: a merge never drops more than 1e-12 of
+    the whole's area). Neighbours are found once and followed through the merges: a cut of a needle
+    into 22 000 faces took tens of minutes when every piece was intersected with every other."""
+    geom = list(faces)
+    if len(geom) < 2:
+        return geom
+    arr = np.array(geom, dtype=object)
+    near = [set() for _ in geom]
+    for a, b in zip(*(ix.tolist() for ix in shapely.STRtree(arr).query(arr, predicate="intersects"))):
+        if a != b:
+            near[a].add(b)
+    size = shapely.area(arr).tolist()
+    alive, stuck, count = [True] * len(geom), [False] * len(geom), len(geom)
+    small = [(a, k) for k, a in enumerate(size) if a < min_area]     # smallest first, ties in list order
+    heapq.heapify(small)
+    while count > 1 and small:
+        a, k = heapq.heappop(small)
+        if not alive[k] or stuck[k] or a != size[k]:
+            continue                                  # merged, stuck, or grown since it was queued
+        order = sorted(near[k])
+        shared = shapely.length(shapely.intersection(geom[k], np.array([geom[j] for j in order], dtype=object)))
+        stuck[k] = True
+        for i in np.argsort(-shared, kind="stable"):
+            if shared[i] <= 0:
                 break
-            union = shapely.union(others[j], small)
-            if union.geom_type == "Polygon" and abs(union.area - others[j].area - small.area) <= 1e-12 * union.area:
-                others[j], faces, merged = union, others, True
+            j = order[i]
+            union = shapely.union(geom[j], geom[k])
+            if union.geom_type == "Polygon" and abs(union.area - size[j] - size[k]) <= 1e-12 * whole_area:
+                geom[j], size[j], stuck[j], alive[k] = union, union.area, False, False
+                count -= 1
+                for m in near[k] - {j}:
+                    near[m].discard(k)
+                    near[m].add(j)
+                near[j] |= near[k] - {j}
+                near[j].discard(k)
+                if size[j] < min_area:
+                    heapq.heappush(small, (size[j], j))
                 break
-        if not merged:
-            stuck.add(id(small))
-    return faces
+    return [g for g, keep in zip(geom, alive) if keep]
 
 
 def smallest_piece(vertices: np.ndarray, line: np.ndarray) -> float:

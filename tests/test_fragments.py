@@ -203,3 +203,47 @@ def test_spike_clean_up_never_drops_two_neighbouring_vertices():
     for f in fragments:
         gb.geometry.as_polygon(f, "fragment")
     assert sum(gb.geometry.area(f) for f in fragments) == pytest.approx(gb.geometry.area(v), rel=1e-9)
+
+
+@pytest.mark.slow
+def test_a_cut_into_thousands_of_faces_merges_them_in_bounded_time_and_leaves_no_sliver():
+    """A DEM run's needle (870 µm × 4 µm, d_eq 65 µm, narrower than the sample spacing): the 12 lines
+    the hook drew along it cross each other into 22 000 faces, of which two hold 0.1 % or more of
+    the area. Merged pairwise (every small face intersected with every other) the cut took tens of
+    minutes and the run stood still; and slivers whose merge moved the area by 1e-12 of their own
+    (tiny) union were refused and came out as fragments of 1e-9 of the grain. Replayed with the
+    recorded lines: two fragments, none below min_fragment, that tile the needle — to 1e-8 here, as
+    the vertices GEOS left within 1e-9 × the extent of each other move area of a needle this thin
+    (the DEM's 1e-9 check rejects the breakage and keeps the grain whole; nothing is lost)."""
+    import json
+    from pathlib import Path
+    import granbreak as gb
+    case = json.loads((Path(__file__).parent / "data" / "needle_many_faces.json").read_text())[0]
+    v = np.array(case["vertices"])
+    lines = [np.array(line) for line in case["lines"]]
+    whole = gb.geometry.area(v)
+    fragments = gb.fragments.split(v, lines, min_area=case["min_fragment"] * whole)
+    shares = sorted(gb.geometry.area(f) / whole for f in fragments)
+    assert shares == pytest.approx([0.1093, 0.8907], abs=2e-4)
+    for f in fragments:
+        gb.geometry.as_polygon(f, "fragment")
+    assert sum(shares) == pytest.approx(1.0, abs=1e-8)
+
+
+def test_slivers_between_close_lines_all_merge_whatever_their_size():
+    """Six wavy lines 1e-9 × the size apart across an octagon away from the origin leave slivers of
+    1e-11 of its area side by side; a merge of two of them moves the area by round-off of the
+    coordinates, 1e-12 of the whole but far more than 1e-12 of their own union. Judged against that
+    union they were refused and came out as nine fragments of 1e-11; judged against the whole,
+    every sliver joins a piece."""
+    import granbreak as gb
+    x0, s = 3e-4, 1e-3
+    turn = np.linspace(0, 2 * np.pi, 9)[:-1]
+    v = x0 + s * np.c_[np.cos(turn), np.sin(turn)]
+    y = np.linspace(-1.5 * s, 1.5 * s, 40)
+    lines = [x0 + np.c_[s * (0.1 + k * 1e-9 + 1e-3 * np.sin(7 * y / s + 0.3)), y] @ np.array([[0.8, 0.6], [-0.6, 0.8]])
+             for k in range(6)]
+    fragments = gb.fragments.split(v, lines, min_area=0.01 * gb.geometry.area(v))
+    assert len(fragments) == 2
+    assert min(gb.geometry.area(f) for f in fragments) > 0.4 * gb.geometry.area(v)
+    assert sum(gb.geometry.area(f) for f in fragments) == pytest.approx(gb.geometry.area(v), rel=1e-9)

@@ -372,3 +372,22 @@ def test_a_point_on_the_outline_to_round_off_is_taken_inside():
         model = gb.BreakageModel(gb.Material(nu=0.2, eps=1.0, plane=plane), elements=32, grid=16)
         vd = model.check(v, cs, eps=0.5372849659117714)
         assert vd.reason in gb.records.REASONS and vd.load_factor > 0
+
+
+@pytest.mark.parametrize("width", [None, 2e-6, 5e-5])
+def test_fitted_mesh_stress_is_the_full_somigliana_identity(width):
+    """A fitted mesh under tractions alone: the stress from the loaded elements' closed form and the
+    vectorised double layer equals D t − S u with every element's maps (to round-off)."""
+    from granbreak.bem import kernels
+    rng = np.random.default_rng(11)
+    th = np.sort(rng.uniform(0, 2 * np.pi, 8))
+    v = np.c_[np.cos(th), np.sin(th)] * rng.uniform(0.7, 1.0, 8)[:, None] * 1e-3
+    b = gb.geometry.Boundary(v)
+    pts = b.point(np.sort(rng.uniform(0, b.perimeter, 5)))
+    c = pts.mean(axis=0)
+    cs = [gb.Contact(p, tuple((c - p) * rng.uniform(0.5, 2) * 1e3), width=width) for p in pts]
+    a = bem.Analysis(v, cs, 0.2, "stress", 1e-3, 176)
+    inner = np.ascontiguousarray(gb.landscape.sample_grid(a.op.vertices, 24).points)
+    D, S = kernels.interior(inner, a.op.mesh.nodes, a.op.nu, False, True)
+    full = (D @ a.t.reshape(-1) - S @ a.u.reshape(-1)).reshape(-1, 3)
+    np.testing.assert_allclose(a.stress(inner, checked=True), full, rtol=0, atol=1e-10 * np.abs(full).max())

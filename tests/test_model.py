@@ -487,3 +487,49 @@ def test_harvested_dem_contacts_converge_at_the_default_resolution():
         flips += a.broken != b.broken
         assert a.reason == b.reason
     assert flips == 0 and max(err) <= 0.02, sorted(err)[-3:]
+
+
+def test_joins_take_their_sides_in_the_refined_levels_order():
+    """A harvested DEM grain whose two highest saddles swap when refined: by the samples contact 3
+    joined 0 first, then {0, 3} joined 1, but the refined saddle of 0 and 1 lies higher. With the
+    samples' sides the chip test saw the pair (3, 0), which chips, and the grain held at 1.105
+    where 512 elements / grid 64 break it at 0.669 (a 0.1 % move of the contacts swapped the order
+    and broke it at 0.655). Joins are taken in their refined levels' order, each side the contacts
+    joined above it: within 2 % of converged at the default resolution, and under moves."""
+    case = json.loads((Path(__file__).parent / "data" / "swapped_saddles.json").read_text())
+    material = gb.Material(nu=0.2, eps=1.0, thickness=1e-3, min_fragment=0.01)
+    v = np.array(case["vertices"])
+    cs = [gb.Contact(tuple(p), tuple(f), w) for p, f, w in case["contacts"]]
+    model = gb.BreakageModel(material, on_residual="ignore", plausibility=False)
+    fine = gb.BreakageModel(material, elements=512, grid=64, on_residual="ignore", plausibility=False)
+    converged = fine.check(v, cs, case["eps"]).load_factor
+    assert converged == pytest.approx(0.669, rel=0.01)
+    verdict = model.check(v, cs, case["eps"])
+    assert verdict.broken and verdict.load_factor == pytest.approx(converged, rel=0.02)
+    b = gb.geometry.Boundary(gb.geometry.as_polygon(v))
+    arc, _ = b.project_many(np.array([c.point for c in verdict.contacts]))
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        pts = b.point(arc + rng.uniform(-1e-3, 1e-3, len(arc)) * b.perimeter)
+        moved = model.check(v, [gb.Contact(tuple(p), c.force, c.width) for p, c in zip(pts, verdict.contacts)], case["eps"])
+        assert moved.load_factor == pytest.approx(verdict.load_factor, rel=0.02)
+
+
+def test_joins_in_level_order_are_kruskal_over_the_contacts():
+    """Three contacts in a row, the saddle of 0 and 1 and that of 1 and 2 given in the samples' order
+    but with the second refined higher: the joins come out in decreasing level, 1 | 2 first and then
+    0 | {1, 2}; in the samples' order the sides stay as they were; a second meeting of the same two
+    contacts (a zone in two parts) stays as it was."""
+    from granbreak.criterion.tree import Join, in_level_order
+    points = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [1.5, 0.5]])
+    mask = np.array([1, 2, 4, 4], dtype=np.int64)                      # sample k in contact k's zone
+    first = Join(0, np.array([0.5, 0.0]), 1.0, [0], [1])
+    second = Join(1, np.array([1.5, 0.0]), 2.0, [0, 1], [2])
+    out = in_level_order([first, second], points, mask)
+    assert [(j.level, j.side_a, j.side_b) for j in out] == [(2.0, [1], [2]), (1.0, [0], [1, 2])]
+    above = Join(0, np.array([0.5, 0.0]), 3.0, [0], [1])
+    same = in_level_order([above, second], points, mask)
+    assert [(j.side_a, j.side_b) for j in same] == [([0], [1]), ([0, 1], [2])]
+    again = Join(3, np.array([1.5, 0.4]), 0.5, [1], [2])            # 1's zone meets 2 a second time
+    kept = in_level_order([above, second, again], points, mask)
+    assert [(j.level, j.side_a, j.side_b) for j in kept] == [(3.0, [0], [1]), (2.0, [0, 1], [2]), (0.5, [1], [2])]

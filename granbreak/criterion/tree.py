@@ -195,8 +195,58 @@ def joins(points, psi, indptr, indices, mask, h, field=None):
     found = points[raw[:, 0]], psi[raw[:, 0]]
     if field is not None and len(raw):
         found = refine_saddles(points, psi, raw[:, 0], h, field)
-    return [Join(int(v), p, float(level), bits(ma), bits(mb))
-            for (v, ma, mb), p, level in zip(raw, *found)], edges
+    joined = [Join(int(v), p, float(level), bits(ma), bits(mb)) for (v, ma, mb), p, level in zip(raw, *found)]
+    return (in_level_order(joined, points, mask) if field is not None else joined), edges
+
+
+def in_level_order(found, points, mask):
+    """Joins in decreasing refined level, each side the contacts joined above that level.
+
+    The merge tree orders joins by their samples' ψ; refining a saddle moves its level by a fraction
+    of a spacing's change of ψ, and two saddles of nearly equal level can swap. The tree's sides then
+    belong to the samples' order: a harvested DEM grain joined contact 3 with 0 and then {0, 3}
+    with 1 by the samples, where the refined saddle of 0 and 1 lies higher — the chip test saw the
+    pair (3, 0), which chips, not (3, 1), which cuts, and held at load factor 1.105 where the
+    converged one is 0.669 breaking (a 0.1 % move of the contacts swapped the order and broke it at
+    0.655). Each join is the edge between the contacts of its two sides whose zones come nearest to
+    its connection point; taken in the refined levels' order (Kruskal over the contacts), each join's
+    sides are the groups its level sees. A join of two groups already joined above it (a contact's
+    zone in two parts, which meet the other contact twice) stays as the tree gave it. Where the two
+    orders agree the joins are as the tree gave them."""
+    if len(found) < 2:
+        return found
+    K = int(max(max(j.side_a + j.side_b) for j in found)) + 1
+    owner, sample = np.nonzero(((mask[None, :] >> np.arange(K)[:, None]) & 1).astype(bool))
+    at = np.array([j.point for j in found])
+    d = np.full((len(found), K), np.inf)
+    if len(sample):
+        gap = np.hypot(points[sample, 0][None, :] - at[:, :1], points[sample, 1][None, :] - at[:, 1:2])
+        np.minimum.at(d.T, owner, gap.T)              # (K, J): each zone's nearest sample to each join
+
+    def nearest(i, side):
+        return side[int(np.argmin(d[i, side]))]
+
+    edges = [(nearest(i, j.side_a), nearest(i, j.side_b)) for i, j in enumerate(found)]
+    group = {k: [k] for k in range(K)}
+    root = list(range(K))
+
+    def find(a):
+        while root[a] != a:
+            root[a] = root[root[a]]
+            a = root[a]
+        return a
+
+    ordered = []
+    for i in sorted(range(len(found)), key=lambda i: -found[i].level):
+        a, b = find(edges[i][0]), find(edges[i][1])
+        j = found[i]
+        if a == b:              # two parts of the same contacts' zones meet again: as the tree gave it
+            ordered.append(j)
+            continue
+        ordered.append(Join(j.sample, j.point, j.level, sorted(group[a]), sorted(group[b])))
+        root[a] = b
+        group[b] = group[b] + group.pop(a)
+    return ordered
 
 
 STENCIL = np.array([[0, 0], [1, 0], [-1, 0], [0, 1], [0, -1], [1, 1]], dtype=float)   # (spacings)

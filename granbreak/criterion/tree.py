@@ -210,9 +210,11 @@ def in_level_order(found, points, mask):
     converged one is 0.669 breaking (a 0.1 % move of the contacts swapped the order and broke it at
     0.655). Each join is the edge between the contacts of its two sides whose zones come nearest to
     its connection point; taken in the refined levels' order (Kruskal over the contacts), each join's
-    sides are the groups its level sees. A join of two groups already joined above it (a contact's
-    zone in two parts, which meet the other contact twice) stays as the tree gave it. Where the two
-    orders agree the joins are as the tree gave them."""
+    sides are the groups of contacts its level sees. A join of two groups already joined above it (a
+    contact's zone in two parts, which meet the other contact twice) stays as the tree gave it.
+    Where the two orders agree and every zone is in one part, the joins are as the tree gave them
+    (a zone in two parts counts as its contact: a later part's join gets the contact's whole group;
+    4 of 659 harvested load factors changed in all)."""
     if len(found) < 2:
         return found
     K = int(max(max(j.side_a + j.side_b) for j in found)) + 1

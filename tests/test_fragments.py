@@ -208,7 +208,7 @@ def test_spike_clean_up_never_drops_two_neighbouring_vertices():
 @pytest.mark.slow
 def test_a_cut_into_thousands_of_faces_merges_them_in_bounded_time_and_leaves_no_sliver():
     """A DEM run's needle (870 µm × 4 µm, d_eq 65 µm, narrower than the sample spacing): the 12 lines
-    the hook drew along it cross each other into 22 000 faces, of which two hold 0.1 % or more of
+    the hook drew along it cross each other into 22 000 faces, of which two hold 1 % or more of
     the area. Merged pairwise (every small face intersected with every other) the cut took tens of
     minutes and the run stood still; and slivers whose merge moved the area by 1e-12 of their own
     (tiny) union were refused and came out as fragments of 1e-9 of the grain. Replayed with the

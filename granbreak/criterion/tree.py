@@ -226,7 +226,7 @@ def in_level_order(found, points, mask):
         np.minimum.at(d.T, owner, gap.T)              # (K, J): each zone's nearest sample to each join
 
     def nearest(i, side):
-        return side[int(np.argmin(d[i, side]))]
+        return side[0] if len(side) == 1 else side[int(d[i, side].argmin())]
 
     edges = [(nearest(i, j.side_a), nearest(i, j.side_b)) for i, j in enumerate(found)]
     group = {k: [k] for k in range(K)}

@@ -480,7 +480,7 @@ class Cutter:
         if off > b - a:                                  # outside: the nearer end round the outline
             s = b if off - (b - a) < P - off else a
         s %= P
-        i = min(int(np.searchsorted(self.bd.s_vertex, s, side="right")) - 1, len(self.bd.vertices) - 1)
+        i = int(self.bd.edge(s))
         return np.array(self.bd._at(s, i))
 
     def share(self, ea, eb) -> float:

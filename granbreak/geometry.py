@@ -212,6 +212,11 @@ class Boundary:
         pts = np.ascontiguousarray(points, dtype=float).reshape(-1, 2)
         return _project(pts, self._closed, self.s_vertex)
 
+    def edge(self, s):
+        """The edge (index i: vertex i to i + 1) that arc length s in [0, perimeter) lies on, for a
+        scalar or an array of s."""
+        return np.minimum(np.searchsorted(self.s_vertex, s, side="right") - 1, len(self.vertices) - 1)
+
     def chord_share(self, sa: float, sb: float) -> float:
         """Area share of the smaller of the two parts the chord between boundary points sa and sb
         (arc lengths) cuts a convex polygon into: the boundary from sa to sb closed by the chord
@@ -221,8 +226,7 @@ class Boundary:
         if sb < sa:
             sa, sb = sb, sa                      # the share is symmetric: walk from the smaller
         v, cum = self._closed, self._cross_sums
-        ia = min(int(np.searchsorted(self.s_vertex, sa, side="right")) - 1, n - 1)
-        ib = min(int(np.searchsorted(self.s_vertex, sb, side="right")) - 1, n - 1)
+        ia, ib = int(self.edge(sa)), int(self.edge(sb))
         pa, pb = self._at(sa, ia), self._at(sb, ib)
         cross = lambda p, q: p[0] * q[1] - p[1] * q[0]
         if ia == ib:

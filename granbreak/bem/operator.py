@@ -192,8 +192,7 @@ class Operator:
             step = (pts[cand] - q) * (delta / np.maximum(dist, 1e-300))[:, None]
             on = dist < 1e-6 * delta      # on the outline to round-off: inward along the edge's normal
             if np.any(on):
-                v, sv = self.boundary.vertices, self.boundary.s_vertex
-                i = np.clip(np.searchsorted(sv, s[on], side="right") - 1, 0, len(v) - 1)
+                v, i = self.boundary.vertices, self.boundary.edge(s[on])
                 t = v[(i + 1) % len(v)] - v[i]
                 step[on] = delta * np.column_stack([-t[:, 1], t[:, 0]]) / np.hypot(t[:, 0], t[:, 1])[:, None]
             pts = pts.copy()

@@ -230,17 +230,10 @@ def in_level_order(found, points, mask):
 
     edges = [(nearest(i, j.side_a), nearest(i, j.side_b)) for i, j in enumerate(found)]
     group = {k: [k] for k in range(K)}
-    root = list(range(K))
-
-    def find(a):
-        while root[a] != a:
-            root[a] = root[root[a]]
-            a = root[a]
-        return a
-
+    root = np.arange(K)                               # union-find over the contacts (merge_tree's `_find`)
     ordered = []
     for i in sorted(range(len(found)), key=lambda i: -found[i].level):
-        a, b = find(edges[i][0]), find(edges[i][1])
+        a, b = int(_find(root, edges[i][0])), int(_find(root, edges[i][1]))
         j = found[i]
         if a == b:              # two parts of the same contacts' zones meet again: as the tree gave it
             ordered.append(j)

@@ -94,8 +94,7 @@ def _drop_spikes(v: np.ndarray) -> np.ndarray:
     neighbours lie on the same side of it, within the same area tolerance — three breakages of a
     crushing run were refused for a vertex 1e-20 from the edge after next), until none is left."""
     def tri(p, q, r):
-        a, b = q - p, r - p
-        return 0.5 * np.abs(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])
+        return np.abs(_triangles(p, q, r))
 
     while len(v) > 3:
         prev, nxt, prev2 = np.roll(v, 1, axis=0), np.roll(v, -1, axis=0), np.roll(v, 2, axis=0)
@@ -119,12 +118,31 @@ SNAP = 10        # a cut face's micro-spike: a vertex within SNAP × TOUCH × th
 def _drop_repeats(v: np.ndarray) -> np.ndarray:
     """Vertices without repeated consecutive ones (nor a closing repeat): a vertex within TOUCH × the
     extent of the one before it is the same vertex (two 7e-15 m apart on a 1 mm fragment made
-    the next edge pass within a rounding error of the first, which the self-touch test refuses)."""
+    the next edge pass within a rounding error of the first, which the self-touch test refuses).
+    Of such a pair the second is dropped, unless that moves more than 1e-10 of the area and dropping
+    the first moves less: in a needle 200 times longer than wide a vertex 3.5e-11 × the extent from
+    the one before carried 3.4e-9 of the area as the second and 1e-12 as the first (a cut fragment
+    that did not tile its parent to 1e-9, which the DEM refuses)."""
     if len(v) < 3:
         return v
-    step = np.hypot(*(v - np.concatenate([v[-1:], v[:-1]])).T)
-    keep = step > TOUCH * max(np.ptp(v, axis=0).max(), 1e-300)
-    return v[keep] if keep.any() else v[:1]
+    prev = np.concatenate([v[-1:], v[:-1]])
+    near = np.hypot(*(v - prev).T) <= TOUCH * max(np.ptp(v, axis=0).max(), 1e-300)
+    if near.all():
+        return v[:1]
+    drop = near.copy()
+    if near.any():
+        nxt, prev2 = np.roll(v, -1, axis=0), np.roll(v, 2, axis=0)
+        second, first = np.abs(_triangles(prev, v, nxt)), np.abs(_triangles(prev2, prev, v))
+        swap = near & (second > np.maximum(1e-10 * abs(signed_area(v)), first))
+        drop[swap] = False
+        drop[(np.nonzero(swap)[0] - 1) % len(v)] = True
+    return v[~drop]
+
+
+def _triangles(p: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Signed areas of the triangles (p, q, r), row by row."""
+    a, b = q - p, r - p
+    return 0.5 * (a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])
 
 
 def flush(a, scale: float) -> np.ndarray:

@@ -212,9 +212,10 @@ def test_a_cut_into_thousands_of_faces_merges_them_in_bounded_time_and_leaves_no
     the area. Merged pairwise (every small face intersected with every other) the cut took tens of
     minutes and the run stood still; and slivers whose merge moved the area by 1e-12 of their own
     (tiny) union were refused and came out as fragments of 1e-9 of the grain. Replayed with the
-    recorded lines: two fragments, none below min_fragment, that tile the needle — to 1e-8 here, as
-    the vertices GEOS left within 1e-9 × the extent of each other move area of a needle this thin
-    (the DEM's 1e-9 check rejects the breakage and keeps the grain whole; nothing is lost)."""
+    recorded lines: two fragments, none below min_fragment, that tile the needle to the DEM's 1e-9
+    (of two vertices GEOS left within 1e-9 × the extent of each other, the one whose drop moves
+    less area goes: dropping the second of one pair moved 3.4e-9 of a needle this thin, and the
+    DEM refused the breakage)."""
     import json
     from pathlib import Path
     import granbreak as gb
@@ -227,7 +228,7 @@ def test_a_cut_into_thousands_of_faces_merges_them_in_bounded_time_and_leaves_no
     assert shares == pytest.approx([0.1093, 0.8907], abs=2e-4)
     for f in fragments:
         gb.geometry.as_polygon(f, "fragment")
-    assert sum(shares) == pytest.approx(1.0, abs=1e-8)
+    assert sum(shares) == pytest.approx(1.0, abs=1e-10)
 
 
 def test_slivers_between_close_lines_all_merge_whatever_their_size():

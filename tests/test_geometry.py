@@ -46,6 +46,19 @@ def test_cut_face_with_a_micro_spike_is_cleaned_not_refused():
     assert geometry.area(clean) == pytest.approx(geometry.area(ring), rel=1e-10)
 
 
+@pytest.mark.parametrize("roll", range(5))
+def test_of_two_vertices_a_rounding_error_apart_the_one_that_carries_no_area_goes(roll):
+    """A needle 100 times longer than wide with two vertices 1.4e-11 apart at one end of its long
+    edge: dropping the second moves 1e-9 of its area (the fragment would no longer tile its parent
+    to the DEM's 1e-9), dropping the first 5e-12. The first goes, wherever the ring starts."""
+    w, d = 0.01, 1e-11
+    ring = np.roll(np.array([[0, 0], [0, w], [d, w + d], [1, w], [1, 0]]), roll, axis=0)
+    clean = geometry.as_polygon(ring)
+    assert len(clean) == 4
+    assert geometry.area(clean) == pytest.approx(abs(geometry.signed_area(ring)), rel=1e-11)
+    assert geometry.area(geometry.ccw_ring(ring)) == pytest.approx(abs(geometry.signed_area(ring)), rel=1e-11)
+
+
 @pytest.mark.parametrize("roll", range(7))
 @pytest.mark.parametrize("off", [0.0, 1e-20, -1e-20])
 def test_a_needle_of_zero_area_is_cut_off_wherever_the_ring_starts(roll, off):

@@ -119,24 +119,49 @@ def _drop_repeats(v: np.ndarray) -> np.ndarray:
     """Vertices without repeated consecutive ones (nor a closing repeat): a vertex within TOUCH × the
     extent of the one before it is the same vertex (two 7e-15 m apart on a 1 mm fragment made
     the next edge pass within a rounding error of the first, which the self-touch test refuses).
-    Of such a pair the second is dropped, unless that moves more than 1e-10 of the area and dropping
-    the first moves less: in a needle 200 times longer than wide a vertex 3.5e-11 × the extent from
-    the one before carried 3.4e-9 of the area as the second and 1e-12 as the first (a cut fragment
-    that did not tile its parent to 1e-9, which the DEM refuses)."""
+    Of such a pair the second is dropped — unless that moves more than 1e-10 of the area: then the
+    pair becomes the one point near it that keeps the area (`_merged`). In an elongated grain the
+    edges beside a pair are long against its width: in the DEM's needle (870 × 4 µm) dropping the
+    second of a pair 3.5e-11 × the extent apart moved 3.4e-9 of the area, in a grain of aspect 8 a
+    pair 7e-13 m apart moved 1.4e-9 whichever went — cut fragments that did not tile their parent
+    to 1e-9, which the DEM refuses."""
+    if len(v) < 3:
+        return v
+    step = np.hypot(*(v - np.concatenate([v[-1:], v[:-1]])).T)
+    if not np.any(step > 0):
+        return v[:1]
+    v = v[step > 0]                                 # exact repeats first (a ring's closing vertex)
     if len(v) < 3:
         return v
     prev = np.concatenate([v[-1:], v[:-1]])
-    near = np.hypot(*(v - prev).T) <= TOUCH * max(np.ptp(v, axis=0).max(), 1e-300)
+    extent = max(np.ptp(v, axis=0).max(), 1e-300)
+    near = np.hypot(*(v - prev).T) <= TOUCH * extent
     if near.all():
         return v[:1]
-    drop = near.copy()
-    if near.any():
-        nxt, prev2 = np.roll(v, -1, axis=0), np.roll(v, 2, axis=0)
-        second, first = np.abs(_triangles(prev, v, nxt)), np.abs(_triangles(prev2, prev, v))
-        swap = near & (second > np.maximum(1e-10 * abs(signed_area(v)), first))
-        drop[swap] = False
-        drop[(np.nonzero(swap)[0] - 1) % len(v)] = True
+    if not near.any():
+        return v
+    moves = np.abs(_triangles(prev, v, np.roll(v, -1, axis=0))) > 1e-10 * abs(signed_area(v))
+    lone = near & ~np.roll(near, 1) & ~np.roll(near, -1)          # neither neighbour's pair is near
+    drop, v, n = near.copy(), v.copy(), len(v)
+    for k in np.flatnonzero(near & moves & lone):
+        x = _merged(v[k - 2], v[k - 1], v[k], v[(k + 1) % n], SNAP * TOUCH * extent)
+        if x is not None:
+            v[k - 1] = x
     return v[~drop]
+
+
+def _merged(a, p, q, b, reach: float):
+    """The point x within reach of the middle of p and q for which a, x, b encloses the area
+    a, p, q, b does (on the line parallel to a→b that keeps it), or None when it lies farther."""
+    m = 0.5 * (p + q)
+    a, p, q, b = a - m, p - m, q - m, b - m                     # about the pair: no cancellation
+    cross = lambda u, w: u[0] * w[1] - u[1] * w[0]
+    d = b - a
+    length = math.hypot(d[0], d[1])
+    if length == 0.0:
+        return None
+    x = (cross(a, p) + cross(p, q) + cross(q, b)) / length * np.array([d[1], -d[0]]) / length
+    return m + x if math.hypot(x[0], x[1]) <= reach else None
 
 
 def _triangles(p: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:

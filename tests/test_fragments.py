@@ -108,7 +108,7 @@ def test_crushing_run_fragment_with_a_needle_piece():
     verdict = gb.BreakageModel(mat, elements=128, grid=24).check(v, contacts, 1e-3 * case["eps"])
     if verdict.broken:
         total = sum(gb.geometry.area(f) for f in verdict.fragments)
-        assert len(verdict.fragments) >= 2 and total == pytest.approx(gb.geometry.area(v), rel=1e-9)
+        assert len(verdict.fragments) >= 2 and total == pytest.approx(gb.geometry.area(v), rel=1e-9, abs=0)
 
 
 def test_default_run_fragment_with_a_spike_on_a_clockwise_fold():
@@ -128,7 +128,7 @@ def test_default_run_fragment_with_a_spike_on_a_clockwise_fold():
     assert verdict.broken and len(verdict.fragments) == 2
     for f in verdict.fragments:
         gb.geometry.as_polygon(f, "fragment")
-    assert sum(gb.geometry.area(f) for f in verdict.fragments) == pytest.approx(gb.geometry.area(v), rel=1e-9)
+    assert sum(gb.geometry.area(f) for f in verdict.fragments) == pytest.approx(gb.geometry.area(v), rel=1e-9, abs=0)
 
 
 def test_crushing_run_fragment_with_a_needle_tip():
@@ -156,7 +156,7 @@ def test_crushing_run_fragment_with_a_needle_tip():
     assert verdict.broken and len(verdict.fragments) >= 2
     for f in verdict.fragments:
         gb.geometry.as_polygon(f, "fragment")
-    assert sum(gb.geometry.area(f) for f in verdict.fragments) == pytest.approx(gb.geometry.area(v), rel=1e-9)
+    assert sum(gb.geometry.area(f) for f in verdict.fragments) == pytest.approx(gb.geometry.area(v), rel=1e-9, abs=0)
 
 
 def test_a_lobe_pinched_to_its_fragment_at_one_point_is_its_own_fragment():
@@ -183,7 +183,7 @@ def test_a_lobe_pinched_to_its_fragment_at_one_point_is_its_own_fragment():
     assert verdict.broken and len(verdict.fragments) >= 2
     for f in verdict.fragments:
         gb.geometry.as_polygon(f, "fragment")
-    assert sum(gb.geometry.area(f) for f in verdict.fragments) == pytest.approx(gb.geometry.area(v), rel=1e-9)
+    assert sum(gb.geometry.area(f) for f in verdict.fragments) == pytest.approx(gb.geometry.area(v), rel=1e-9, abs=0)
 
 
 def test_spike_clean_up_never_drops_two_neighbouring_vertices():
@@ -202,7 +202,7 @@ def test_spike_clean_up_never_drops_two_neighbouring_vertices():
     assert len(fragments) == 3
     for f in fragments:
         gb.geometry.as_polygon(f, "fragment")
-    assert sum(gb.geometry.area(f) for f in fragments) == pytest.approx(gb.geometry.area(v), rel=1e-9)
+    assert sum(gb.geometry.area(f) for f in fragments) == pytest.approx(gb.geometry.area(v), rel=1e-9, abs=0)
 
 
 @pytest.mark.slow
@@ -247,4 +247,4 @@ def test_slivers_between_close_lines_all_merge_whatever_their_size():
     fragments = gb.fragments.split(v, lines, min_area=0.01 * gb.geometry.area(v))
     assert len(fragments) == 2
     assert min(gb.geometry.area(f) for f in fragments) > 0.4 * gb.geometry.area(v)
-    assert sum(gb.geometry.area(f) for f in fragments) == pytest.approx(gb.geometry.area(v), rel=1e-9)
+    assert sum(gb.geometry.area(f) for f in fragments) == pytest.approx(gb.geometry.area(v), rel=1e-9, abs=0)

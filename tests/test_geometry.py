@@ -43,20 +43,39 @@ def test_cut_face_with_a_micro_spike_is_cleaned_not_refused():
         geometry.as_polygon(ring)
     clean = geometry.as_polygon(geometry.ccw_ring(ring))
     assert len(clean) == len(ring) - 1
-    assert geometry.area(clean) == pytest.approx(geometry.area(ring), rel=1e-10)
+    assert geometry.area(clean) == pytest.approx(geometry.area(ring), rel=1e-10, abs=0)
 
 
 @pytest.mark.parametrize("roll", range(5))
-def test_of_two_vertices_a_rounding_error_apart_the_one_that_carries_no_area_goes(roll):
+def test_two_vertices_a_rounding_error_apart_become_one_that_keeps_the_area(roll):
     """A needle 100 times longer than wide with two vertices 1.4e-11 apart at one end of its long
     edge: dropping the second moves 1e-9 of its area (the fragment would no longer tile its parent
-    to the DEM's 1e-9), dropping the first 5e-12. The first goes, wherever the ring starts."""
+    to the DEM's 1e-9). The pair becomes one point within 1e-8 × the extent of it that keeps the
+    area to round-off, wherever the ring starts; the polygon stays simple."""
     w, d = 0.01, 1e-11
     ring = np.roll(np.array([[0, 0], [0, w], [d, w + d], [1, w], [1, 0]]), roll, axis=0)
+    exact = abs(geometry.signed_area(ring))
     clean = geometry.as_polygon(ring)
     assert len(clean) == 4
-    assert geometry.area(clean) == pytest.approx(abs(geometry.signed_area(ring)), rel=1e-11)
-    assert geometry.area(geometry.ccw_ring(ring)) == pytest.approx(abs(geometry.signed_area(ring)), rel=1e-11)
+    assert geometry.area(clean) / exact == pytest.approx(1.0, abs=1e-13)
+    assert np.hypot(*(clean - [0, w]).T).min() < 1e-8
+    assert geometry.area(geometry.ccw_ring(ring)) / exact == pytest.approx(1.0, abs=1e-13)
+
+
+def test_an_elongated_grains_cut_tiles_it_to_round_off():
+    """A DEM grain of aspect 8 and the line the hook cut it along (tests/data/near_pair_elongated.json):
+    GEOS left the line's end 7e-13 m from an outline vertex, and dropping either moved 1.1-1.4e-9 of
+    the area — the DEM refused the breakage. Now its two fragments tile it to 1e-12 and are simple."""
+    import json
+    from pathlib import Path
+    from granbreak import fragments
+    case = json.loads((Path(__file__).parent / "data" / "near_pair_elongated.json").read_text())
+    v, lines = np.array(case["vertices"]), [np.array(line) for line in case["lines"]]
+    pieces = fragments.split(v, lines, min_area=case["min_fragment"] * geometry.area(v))
+    assert len(pieces) == 2
+    assert sum(geometry.area(p) for p in pieces) / geometry.area(v) == pytest.approx(1.0, abs=1e-12)
+    for p in pieces:
+        geometry.as_polygon(p, "fragment")
 
 
 @pytest.mark.parametrize("roll", range(7))

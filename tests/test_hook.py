@@ -192,7 +192,7 @@ def test_pose_body_frame_shape_cache_and_world_frame_results():
         vd = model.check(v, world, eps=0.2, pose=(position, angle))
         assert vd.load_factor == pytest.approx(ref.load_factor, rel=1e-9)
         parent = shapely.Polygon(v @ R.T + position)
-        assert sum(shapely.Polygon(f).area for f in vd.fragments) == pytest.approx(parent.area, rel=1e-9)
+        assert sum(shapely.Polygon(f).area for f in vd.fragments) == pytest.approx(parent.area, rel=1e-9, abs=0)
         assert all(shapely.Polygon(f).difference(parent).area < 1e-9 * parent.area for f in vd.fragments)
         np.testing.assert_allclose(vd.connection_points, ref.connection_points @ R.T + position, atol=1e-9)
         np.testing.assert_allclose(sorted(c.force for c in vd.contacts), sorted(c.force for c in world), atol=1e-12)
@@ -255,9 +255,9 @@ def test_degenerate_and_far_away_grains():
         # to its spacing (1.5e-8 at 1e8, 1.2e-4 at 1e12): the area to that precision
         tol = 4 * np.spacing(offset) * 2 * np.pi / gb.geometry.area(d)
         assert vd.load_factor == pytest.approx(ref.load_factor, rel=max(10 * tol, 1e-9))
-        assert sum(gb.geometry.area(f) for f in vd.fragments) == pytest.approx(gb.geometry.area(d + offset), rel=tol)
+        assert sum(gb.geometry.area(f) for f in vd.fragments) == pytest.approx(gb.geometry.area(d + offset), rel=tol, abs=0)
     g = gb.disc_polygon(0.5e-3, 10)
-    assert gb.geometry.area(g + 10.0) == pytest.approx(gb.geometry.area(g), rel=1e-11)   # was 3.7e-8 off
+    assert gb.geometry.area(g + 10.0) == pytest.approx(gb.geometry.area(g), rel=1e-11, abs=0)   # was 3.7e-8 off
     for bad, name in ((dict(elements=3), "elements"), (dict(elements=0), "elements"),
                       (dict(elements=2.5), "elements"), (dict(grid=4), "grid"), (dict(on_residual="x"), "on_residual")):
         with pytest.raises((ValueError, TypeError), match=name):

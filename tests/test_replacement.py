@@ -30,7 +30,7 @@ def test_triangle_closed_form_and_clockwise():
         area, c, j = rp.polygon_mass_properties(poly)
         assert area == pytest.approx(6.0, rel=1e-14)
         np.testing.assert_allclose(c, v.mean(axis=0), rtol=1e-14)
-        assert j == pytest.approx(area * sum(sides) / 36, rel=1e-13)   # m(a²+b²+c²)/36
+        assert j == pytest.approx(area * sum(sides) / 36, rel=1e-13, abs=0)   # m(a²+b²+c²)/36
 
 
 def test_bad_polygon_raises():
@@ -138,7 +138,7 @@ def test_convex_pieces_of_random_star_polygons(n, seed):
     v = np.column_stack([r * np.cos(th), r * np.sin(th)])[::-1]      # clockwise input
     pieces = rp.convex_pieces(v)
     area = Polygon(v).area
-    assert sum(signed_area(p) for p in pieces) == pytest.approx(area, rel=1e-12)
+    assert sum(signed_area(p) for p in pieces) == pytest.approx(area, rel=1e-12, abs=0)
     assert all(signed_area(p) > 0 and rp.is_convex(p) for p in pieces)
     union = shapely.union_all([Polygon(p) for p in pieces])
     assert union.symmetric_difference(Polygon(v)).area < 1e-12 * area
@@ -151,7 +151,7 @@ def test_convex_hull_matches_shapely_ccw():
     pts = rng.normal(size=(200, 2))
     h = rp.convex_hull(np.vstack([pts, [[0.0, 0.0]] * 3]))          # repeated interior points
     ref = shapely.convex_hull(shapely.MultiPoint(pts))
-    assert signed_area(h) == pytest.approx(ref.area, rel=1e-14)
+    assert signed_area(h) == pytest.approx(ref.area, rel=1e-14, abs=0)
     assert rp.is_convex(h) and signed_area(h) > 0
     assert len(h) == len(ref.exterior.coords) - 1
     # collinear points on the hull are dropped

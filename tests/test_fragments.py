@@ -248,3 +248,22 @@ def test_slivers_between_close_lines_all_merge_whatever_their_size():
     assert len(fragments) == 2
     assert min(gb.geometry.area(f) for f in fragments) > 0.4 * gb.geometry.area(v)
     assert sum(gb.geometry.area(f) for f in fragments) == pytest.approx(gb.geometry.area(v), rel=1e-9, abs=0)
+
+
+def test_a_piece_enclosed_by_merged_slivers_rejoins_the_piece_round_it():
+    """A DEM grain's cut (tests/data/ring_of_slivers.json): slivers merged into the largest piece
+    came to enclose a piece of 1.3 % of the area, and the largest piece kept its outline alone —
+    three fragments that summed to 1.0126 of the parent. The enclosed piece rejoins the piece
+    round it: two fragments, no overlap, tiling the grain to round-off."""
+    import json
+    from pathlib import Path
+    import shapely
+    import granbreak as gb
+    case = json.loads((Path(__file__).parent / "data" / "ring_of_slivers.json").read_text())
+    v, lines = np.array(case["vertices"]), [np.array(line) for line in case["lines"]]
+    whole = gb.geometry.area(v)
+    pieces = gb.fragments.split(v, lines, min_area=case["min_fragment"] * whole)
+    assert len(pieces) == 2
+    assert sum(gb.geometry.area(p) for p in pieces) / whole == pytest.approx(1.0, abs=1e-12)
+    assert shapely.Polygon(pieces[0]).intersection(shapely.Polygon(pieces[1])).area <= 1e-12 * whole
+    assert sorted(gb.geometry.area(p) / whole for p in pieces) == pytest.approx([0.0173, 0.9827], abs=1e-4)

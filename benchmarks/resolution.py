@@ -1,7 +1,7 @@
 """Load factor against resolution: error and cost of BreakageModel at elements x grid, on synthetic
 grains and on contact sets harvested from DEM runs.
 
-    python benchmarks/resolution.py [--scale 0.5] [--reference 512/64] [--verify 1024/96]
+    python benchmarks/resolution.py [--scale 0.5] [--reference 1024/96] [--verify 1536/128]
                                     [--harvested FILE] [--harvest-step 1] [--json FILE]
 
 Synthetic: the seeded grains of `granbreak.testing.suite` (packing grains with 2-6 equilibrated
@@ -11,6 +11,10 @@ against the reference resolution (median and max over the grains), and the cost 
 grain that holds (eps = 2 psi*): *cold* = a new model's first check (operator, samples and the
 displacement-to-stress map built), *warm* = a repeated check of the cached shape (5 per grain),
 medians over the grains of the CPU time of this process (and the wall-clock time beside it).
+Each resolution row is that resolution alone (BreakageModel(refine=None)); the package's default,
+176/32 checked again at 384/48 when its load factor lies in the refinement band (BreakageModel's
+refine, refine_band), is the row marked "(default)", its costs at eps = 2 psi* (inside the band:
+refined) and at eps = 5 psi* (outside it: 176/32 alone).
 
 Harvested (`--harvested`, default benchmarks/data/harvested_oedometer.json from
 `benchmarks/harvest.py`): what real loops hand the hook — the oedometer adapter's contacts and a
@@ -24,8 +28,8 @@ load factor when every contact moves along the outline by up to 0.1 % of the per
 moves each), and the verdicts that change when the vertices are renumbered (each start vertex).
 
 `--json FILE` writes rows {name, measured, target, unit, met}: the max errors at the default
-resolution (synthetic; harvested near breakage), the harvested flips, the move and renumbering
-checks, the warm and cold costs.
+(synthetic; harvested near breakage), the harvested flips, the move and renumbering checks, the
+warm and cold costs outside the refinement band and inside it.
 """
 from __future__ import annotations
 
@@ -40,7 +44,7 @@ from pathlib import Path
 import numpy as np
 
 import granbreak as gb
-from granbreak.model import DEFAULT_ELEMENTS, DEFAULT_GRID
+from granbreak.model import DEFAULT_ELEMENTS, DEFAULT_GRID, REFINE
 from granbreak.testing import suite
 
 HERE = Path(__file__).parent
@@ -53,8 +57,25 @@ NEAR = (0.5, 2.0)                 # reference load factors of grains "near break
 HARVEST_MATERIAL = dict(nu=0.2, eps=1.0, thickness=1e-3, min_fragment=0.01)
 
 
-def load_factors(cases, elements, grid, material):
-    model = gb.BreakageModel(material, elements=elements, grid=grid, plausibility=False)
+DEFAULT = "default"               # a resolution key: the package's default model (176/32, refined near breakage)
+
+
+def _model(material, resolution, **kw):
+    """BreakageModel at (elements, grid) alone, or the package's default for DEFAULT."""
+    if resolution == DEFAULT:
+        return gb.BreakageModel(material, **kw)
+    return gb.BreakageModel(material, elements=resolution[0], grid=resolution[1], refine=None, **kw)
+
+
+def _label(resolution) -> tuple[str, str]:
+    """(elements, grid) columns of a table row."""
+    if resolution == DEFAULT:
+        return f"{DEFAULT_ELEMENTS}, near breakage {REFINE[0]} (default)", f"{DEFAULT_GRID}, {REFINE[1]}"
+    return str(resolution[0]), str(resolution[1])
+
+
+def load_factors(cases, resolution, material):
+    model = _model(material, resolution, plausibility=False)
     return np.array([model.check(c.vertices, c.contacts).load_factor for c in cases])
 
 
@@ -69,13 +90,13 @@ def relative_error(lf, ref):
     return err
 
 
-def costs(cases, elements, grid, material, lf_ref):
-    """Median cold and warm check times [ms] of grains that hold (eps = 2 ψ*): CPU time of this
+def costs(cases, resolution, material, lf_ref, factor: float = 2.0):
+    """Median cold and warm check times [ms] of grains that hold (eps = factor × ψ*): CPU time of this
     process (time.process_time; the checks are single-threaded) and wall-clock time."""
     cold, warm = [], []
     for c, lf in zip(cases, lf_ref):
-        eps = 2.0 * material.eps / lf if np.isfinite(lf) else material.eps
-        model = gb.BreakageModel(material, elements=elements, grid=grid, plausibility=False)
+        eps = factor * material.eps / lf if np.isfinite(lf) else material.eps
+        model = _model(material, resolution, plausibility=False)
         cold.append(_timed(lambda: model.check(c.vertices, c.contacts, eps)))
         warm += [_timed(lambda: model.check(c.vertices, c.contacts, eps)) for _ in range(5)]
     return [1e3 * statistics.median(t) for t in (*zip(*cold), *zip(*warm))]     # cold cpu, wall, warm cpu, wall
@@ -95,21 +116,20 @@ def harvested(path=HARVESTED, step: int = 1) -> list[dict]:
                  contacts=[gb.Contact(tuple(p), tuple(f), w) for p, f, w in r["contacts"]]) for r in rows]
 
 
-def harvested_factors(sets, elements, grid, **kw):
-    model = gb.BreakageModel(gb.Material(**HARVEST_MATERIAL), elements=elements, grid=grid, on_residual="ignore",
-                             plausibility=False, **kw)
+def harvested_factors(sets, resolution, **kw):
+    """Load factors of harvested sets at a resolution ((elements, grid) alone, or DEFAULT)."""
+    model = _model(gb.Material(**HARVEST_MATERIAL), resolution, on_residual="ignore", plausibility=False, **kw)
     with warnings.catch_warnings():          # a harvest holds lone and pulling contacts: what DEMs hand
         warnings.simplefilter("ignore", gb.GranbreakWarning)
         return np.array([model.check(s["vertices"], s["contacts"], s["eps"]).load_factor for s in sets])
 
 
-def moved(sets, seed: int = 0, share: float = 1e-3, repeats: int = 3, elements=None, grid=None, ids=None):
-    """Per grain, the largest relative change of the load factor (at elements/grid, default: the
-    package's) when each contact moves along the outline by up to `share` of the perimeter (repeats
-    random moves per grain, drawn from (seed, its id; ids default 0, 1, ...): the same moves at every
-    resolution)."""
-    kw = {k: x for k, x in (("elements", elements), ("grid", grid)) if x is not None}
-    model = gb.BreakageModel(gb.Material(**HARVEST_MATERIAL), on_residual="ignore", plausibility=False, **kw)
+def moved(sets, seed: int = 0, share: float = 1e-3, repeats: int = 3, resolution=DEFAULT, ids=None):
+    """Per grain, the largest relative change of the load factor (at a resolution, default: the
+    package's default model) when each contact moves along the outline by up to `share` of the
+    perimeter (repeats random moves per grain, drawn from (seed, its id; ids default 0, 1, ...): the
+    same moves at every resolution)."""
+    model = _model(gb.Material(**HARVEST_MATERIAL), resolution, on_residual="ignore", plausibility=False)
     worst = np.zeros(len(sets))
     for i, s in enumerate(sets):
         rng = np.random.default_rng((seed, i if ids is None else int(ids[i])))
@@ -125,8 +145,9 @@ def moved(sets, seed: int = 0, share: float = 1e-3, repeats: int = 3, elements=N
 
 
 def renumbered(sets):
-    """(verdicts that change, largest relative load-factor change) over every start vertex."""
-    model = gb.BreakageModel(gb.Material(**HARVEST_MATERIAL), on_residual="ignore", plausibility=False)
+    """(verdicts that change, largest relative load-factor change) over every start vertex, with the
+    package's default model."""
+    model = _model(gb.Material(**HARVEST_MATERIAL), DEFAULT, on_residual="ignore", plausibility=False)
     flips, worst = 0, 0.0
     for s in sets:
         base = model.check(s["vertices"], s["contacts"], s["eps"])
@@ -138,13 +159,13 @@ def renumbered(sets):
 
 
 def attribution(sets, ref, ref_res) -> str:
-    """Of harvested grains off at the default resolution: how many come within 2 % of the reference
-    with its elements and the default grid, how many with the default elements and its grid — what
-    to raise for them (BreakageModel's elements, grid)."""
-    lf_e = harvested_factors(sets, ref_res[0], DEFAULT_GRID)
-    lf_g = harvested_factors(sets, DEFAULT_ELEMENTS, ref_res[1])
+    """Of harvested grains off at the default resolution alone: how many come within 2 % of the
+    reference with its elements and the default grid, how many with the default elements and its
+    grid — what to raise for them (BreakageModel's elements, grid)."""
+    lf_e = harvested_factors(sets, (ref_res[0], DEFAULT_GRID))
+    lf_g = harvested_factors(sets, (DEFAULT_ELEMENTS, ref_res[1]))
     by_e, by_g = relative_error(lf_e, ref) <= 0.02, relative_error(lf_g, ref) <= 0.02
-    return (f"the {len(sets)} near breakage over 2 % at the default: {np.sum(by_e & ~by_g)} within 2 % with "
+    return (f"the {len(sets)} near breakage over 2 % at {DEFAULT_ELEMENTS}/{DEFAULT_GRID} alone: {np.sum(by_e & ~by_g)} within 2 % with "
             f"{ref_res[0]} elements alone (grid {DEFAULT_GRID}), {np.sum(by_g & ~by_e)} with grid {ref_res[1]} "
             f"alone ({DEFAULT_ELEMENTS} elements), {np.sum(by_e & by_g)} with either, {np.sum(~by_e & ~by_g)} "
             f"need both")
@@ -154,30 +175,29 @@ def harvested_report(path, step, ref_res, resolutions, verify=None, seed=0):
     sets = harvested(path, step)
     source = np.array([s["source"] for s in sets])
     t = time.perf_counter()
-    ref = harvested_factors(sets, *ref_res)
+    ref = harvested_factors(sets, ref_res)
     print(f"\n{len(sets)} harvested contact sets from {Path(path).name} ({np.sum(source == 'adapter')} "
           f"oedometer adapter, {np.sum(source == 'arbiter')} raw pymunk arbiters), reference "
           f"{ref_res[0]}/{ref_res[1]} ({time.perf_counter() - t:.0f} s)")
     near = (ref >= NEAR[0]) & (ref <= NEAR[1])
     if verify:
-        d = relative_error(harvested_factors([s for s, n in zip(sets, near) if n], *verify), ref[near])
+        d = relative_error(harvested_factors([s for s, n in zip(sets, near) if n], verify), ref[near])
         print(f"reference vs {verify[0]}/{verify[1]} near breakage: median {100 * np.median(d):.2f} %, "
               f"max {100 * d.max():.2f} %, over 2 %: {np.sum(d > 0.02)}")
     print(f"\n| elements | grid | all: median | all: over 2 % | near breakage ({near.sum()}): median | max | over 2 % "
           f"| verdict flips |")
     print("|---|---|---|---|---|---|---|---|")
     rows, off = {}, []
-    for e, g in resolutions:
-        lf = harvested_factors(sets, e, g)
+    for res in resolutions:
+        lf = harvested_factors(sets, res)
         err = relative_error(lf, ref)
         flips = int(np.sum((lf <= 1) != (ref <= 1)))
-        mark = " (default)" if (e, g) == (DEFAULT_ELEMENTS, DEFAULT_GRID) else ""
         en = err[near] if near.any() else np.zeros(1)            # (a thinned harvest may hold none)
-        print(f"| {e}{mark} | {g} | {100 * np.median(err):.2f} % | {np.sum(err > 0.02)} | "
+        print(f"| {' | '.join(_label(res))} | {100 * np.median(err):.2f} % | {np.sum(err > 0.02)} | "
               f"{100 * np.median(en):.2f} % | {100 * en.max():.1f} % | {np.sum(en > 0.02)} | "
               f"{flips} |", flush=True)
-        rows[(e, g)] = (float(en.max()), flips)
-        if (e, g) == (DEFAULT_ELEMENTS, DEFAULT_GRID):
+        rows[res] = (float(en.max()), flips)
+        if res == (DEFAULT_ELEMENTS, DEFAULT_GRID):
             off = np.flatnonzero(near & (err > 0.02))
     if len(off):                  # which of the two resolutions each grain off at the default needs
         print("\n" + attribution([sets[i] for i in off], ref[off], ref_res))
@@ -186,10 +206,10 @@ def harvested_report(path, step, ref_res, resolutions, verify=None, seed=0):
         warnings.simplefilter("ignore", gb.GranbreakWarning)
         changes = moved(close, seed)
         over = np.flatnonzero(changes > 0.02)
-        converged = moved([close[i] for i in over], seed, elements=ref_res[0], grid=ref_res[1], ids=over) if len(over) else []
+        converged = moved([close[i] for i in over], seed, resolution=ref_res, ids=over) if len(over) else []
         flips, worst = renumbered(close)
     move = float(changes.max()) if len(changes) else 0.0
-    print(f"\nat the default resolution, near breakage: contacts moved by up to 0.1 % of the perimeter change "
+    print(f"\nwith the default model, near breakage: contacts moved by up to 0.1 % of the perimeter change "
           f"the load factor by at most {100 * move:.2f} % ({len(over)} of {len(changes)} grains over "
           f"2 %, median {100 * np.median(changes) if len(changes) else 0:.2f} %); renumbering the vertices changes {flips} verdicts "
           f"(load factor by at most {100 * worst:.3f} %)")
@@ -204,7 +224,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scale", type=float, default=1.0, help="share of each group of the synthetic suite")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--reference", default="512/64", help="converged resolution, elements/grid")
+    ap.add_argument("--reference", default="1024/96", help="converged resolution, elements/grid")
     ap.add_argument("--verify", default=None, help="a finer resolution to check the reference against")
     ap.add_argument("--resolutions", default=None, help="elements/grid,... instead of the table's")
     ap.add_argument("--harvested", default=str(HARVESTED), help="harvested contact sets (JSON); 'none' to skip")
@@ -213,43 +233,48 @@ def main(argv=None):
     args = ap.parse_args(argv)
     material = gb.Material(nu=0.25, eps=1.0)
     cases = suite(args.seed, args.scale)
-    load_factors(cases[:1], 32, 16, material)                    # numba compile / load
+    load_factors(cases[:1], (32, 16), material)                    # numba compile / load
     parse = lambda r: tuple(map(int, r.split("/")))
     ref_res = parse(args.reference)
-    ref = load_factors(cases, *ref_res, material)
+    ref = load_factors(cases, ref_res, material)
     print(f"{len(cases)} synthetic grains, reference {ref_res[0]} elements / grid {ref_res[1]}; load average "
           f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores\n")
     if args.verify:
-        d = relative_error(load_factors(cases, *parse(args.verify), material), ref)
+        d = relative_error(load_factors(cases, parse(args.verify), material), ref)
         print(f"reference vs {args.verify}: median {100 * np.median(d):.3f} %, max {100 * d.max():.3f} %\n")
     resolutions = [parse(r) for r in args.resolutions.split(",")] if args.resolutions else list(RESOLUTIONS)
-    if (DEFAULT_ELEMENTS, DEFAULT_GRID) not in resolutions:
-        resolutions.append((DEFAULT_ELEMENTS, DEFAULT_GRID))
+    resolutions.append(DEFAULT)
     print("| elements | grid | error median | error max | worst grain | cold [ms CPU] | warm [ms CPU] | "
           "cold [ms wall] | warm [ms wall] |")
     print("|---|---|---|---|---|---|---|---|---|")
     rows = {}
-    for e, g in resolutions:
-        err = relative_error(load_factors(cases, e, g, material), ref)
-        cold, cold_wall, warm, warm_wall = costs(cases, e, g, material, ref)
+    for res in resolutions:
+        err = relative_error(load_factors(cases, res, material), ref)
+        cold, cold_wall, warm, warm_wall = costs(cases, res, material, ref)
         worst = cases[int(np.argmax(err))].name
-        mark = " (default)" if (e, g) == (DEFAULT_ELEMENTS, DEFAULT_GRID) else ""
-        print(f"| {e}{mark} | {g} | {100 * np.median(err):.2f} % | {100 * err.max():.2f} % | {worst} | "
+        print(f"| {' | '.join(_label(res))} | {100 * np.median(err):.2f} % | {100 * err.max():.2f} % | {worst} | "
               f"{cold:.1f} | {warm:.2f} | {cold_wall:.1f} | {warm_wall:.2f} |", flush=True)
-        rows[(e, g)] = (float(err.max()), cold, warm)
-    default = (DEFAULT_ELEMENTS, DEFAULT_GRID)
-    err, cold, warm = rows[default]
-    out = [dict(name=f"max load-factor error at the default resolution {default[0]}/{default[1]}, synthetic grains",
+        rows[res] = (float(err.max()), cold, warm)
+    err, cold_in, warm_in = rows[DEFAULT]
+    cold, _, warm, _ = costs(cases, DEFAULT, material, ref, factor=5.0)
+    print(f"\nthe default model on grains that hold at eps = 5 psi* (outside the refinement band: "
+          f"{DEFAULT_ELEMENTS}/{DEFAULT_GRID} alone): cold {cold:.1f} ms, warm {warm:.2f} ms CPU; at eps = 2 psi* "
+          f"(inside it: checked again at {REFINE[0]}/{REFINE[1]}) cold {cold_in:.1f} ms, warm {warm_in:.2f} ms")
+    out = [dict(name="max load-factor error of the default model, synthetic grains",
                 measured=err, target=TARGETS["error"], unit="relative"),
-           dict(name="warm check (cached shape, holds), median CPU time", measured=warm, target=TARGETS["warm"],
-                unit="ms"),
-           dict(name="cold check (new shape, holds), median CPU time", measured=cold, target=TARGETS["cold"],
-                unit="ms")]
+           dict(name="warm check (cached shape, holds outside the refinement band), median CPU time",
+                measured=warm, target=TARGETS["warm"], unit="ms"),
+           dict(name="cold check (new shape, holds outside the refinement band), median CPU time",
+                measured=cold, target=TARGETS["cold"], unit="ms"),
+           dict(name="warm check (cached shape, holds near breakage: refined), median CPU time",
+                measured=warm_in, target=TARGETS["warm"], unit="ms"),
+           dict(name="cold check (new shape, holds near breakage: refined), median CPU time",
+                measured=cold_in, target=TARGETS["cold"], unit="ms")]
     if args.harvested != "none":
         hrows, move, renum = harvested_report(args.harvested, args.harvest_step, ref_res, resolutions,
                                               parse(args.verify) if args.verify else None, args.seed)
-        herr, hflips = hrows[default]
-        out += [dict(name=f"max load-factor error at the default resolution, harvested DEM grains near breakage",
+        herr, hflips = hrows[DEFAULT]
+        out += [dict(name=f"max load-factor error of the default model, harvested DEM grains near breakage",
                      measured=herr, target=TARGETS["error"], unit="relative"),
                 dict(name="verdict flips default vs reference, harvested DEM grains", measured=hflips,
                      target=TARGETS["flips"], unit="grains"),

@@ -27,6 +27,10 @@ from granbreak.shapes import CacheInfo, ShapeCache, shape_key
 DEFAULT_ELEMENTS = 176   # 176 and 32: the load factor within 2 % of the converged one on 141 of 146 grains
 DEFAULT_GRID = 32        # near breakage harvested from DEM runs, 1 verdict flipped (128/24: 137, 1 flip;
                          # benchmarks/resolution.py; docs/method.md has the table)
+REFINE = (384, 48)       # a grain whose load factor lies in REFINE_BAND is checked again here: on 659
+REFINE_BAND = (0.25, 2.5)  # harvested DEM grains, those near breakage (157) off 1024/96 by more than 2 %:
+                          # 14 at 176/32 alone and 3 refined (max 11.9 %), verdict flips 6 and 1
+                          # (benchmarks/resolution.py --verify; docs/method.md "Resolution")
 
 
 class BreakageModel:
@@ -48,12 +52,16 @@ class BreakageModel:
     depth; granbreak.contacts.prepare), the default of every check; plausibility: warn of inputs that
     pass every check and still mislead (granbreak.plausibility: pulling contacts, the default 1 m
     thickness on a millimetre grain, forces off by orders of magnitude). See docs/integration.md.
+    refine: (elements, grid) at which a landscape check whose load factor lies within refine_band
+    (the grains near breakage, where the verdict is decided) is made again, and whose verdict it
+    returns (`Verdict.refined`); None: never. A resolution finer than refine is kept as it is.
     """
 
     def __init__(self, material: Material, criterion: str = "landscape", elements: int = DEFAULT_ELEMENTS,
                  grid: int = DEFAULT_GRID, keep_landscape: bool = False, screen: bool = False,
                  cache_bytes: int = 2 << 30, cache_size: int = 100_000, on_residual: str = "warn",
-                 tolerance: float = TOLERANCE, plausibility: bool = True):
+                 tolerance: float = TOLERANCE, plausibility: bool = True,
+                 refine: tuple[int, int] | None = REFINE, refine_band: tuple[float, float] = REFINE_BAND):
         if not isinstance(material, Material):
             raise TypeError("material must be a granbreak.Material.")
         if criterion not in CRITERIA:
@@ -73,6 +81,11 @@ class BreakageModel:
         self.keep_landscape = keep_landscape
         self.screen = screen
         self.shapes = ShapeCache(material.nu, material.plane, self.elements, self.grid, cache_size, cache_bytes)
+        self.refine, self.refine_band = _refinement(refine, refine_band, self.elements, self.grid)
+        self._fine = None
+        self._fine_kw = dict(criterion=criterion, keep_landscape=keep_landscape, screen=screen,
+                             cache_bytes=cache_bytes // 2, cache_size=cache_size, on_residual=on_residual,
+                             tolerance=tolerance, plausibility=False, refine=None)
 
     # -- public ---------------------------------------------------------------------------
     def check(self, vertices: ArrayLike, contacts: Iterable[Contact], eps: float | None = None,
@@ -146,7 +159,14 @@ class BreakageModel:
             return averaged.averaged_verdict(v, active, eps, self.criterion, self.material, self.elements,
                                              fragments.cut)
         with bem.one_blas_thread():
-            return self._landscape(key, v, origin, active, eps)
+            verdict = self._landscape(key, v, origin, active, eps)
+            if self.refine is not None and self.refine_band[0] <= verdict.load_factor <= self.refine_band[1]:
+                if self._fine is None:
+                    self._fine = BreakageModel(self.material, elements=self.refine[0], grid=self.refine[1],
+                                               **self._fine_kw)
+                verdict = self._fine._landscape(key, v, origin, active, eps)
+                verdict.refined = True
+            return verdict
 
     def _stress(self, key, v, origin, contacts):
         """BEM analysis, sample grid and stress (M,3) at the samples of a loaded particle: on the cached
@@ -198,3 +218,21 @@ class BreakageModel:
             verdict.landscape = Landscape(pts, values, eps, h)
         return verdict
 
+
+def _refinement(refine, band, elements: int, grid: int):
+    """(refine resolution or None, band) of BreakageModel: each at least the model's own resolution;
+    None when that is already as fine."""
+    if refine is None:
+        return None, band
+    try:
+        e, g = refine
+    except (TypeError, ValueError):
+        raise TypeError(f"refine must be (elements, grid) or None, got {refine!r}.") from None
+    e, g = max(bem.check_elements(e), elements), max(check_grid(g), grid)
+    try:
+        lo, hi = map(float, band)
+    except (TypeError, ValueError):
+        raise TypeError(f"refine_band must be (low, high) load factors, got {band!r}.") from None
+    if not 0.0 <= lo <= hi:
+        raise ValueError(f"refine_band must be 0 <= low <= high, got {band!r}.")
+    return (None if (e, g) == (elements, grid) else (e, g)), (lo, hi)

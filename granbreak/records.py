@@ -264,7 +264,8 @@ class Verdict:
     exists above the present loads), "only_chips" (every join only chips: load_factor inf),
     "too_few_contacts" (fewer than two loaded contacts: inf), "unbreakable" (ε = inf: inf);
     contacts: the prepared contacts the check used (on the boundary, merged, widths capped; in the
-    frame of the returned fragments).
+    frame of the returned fragments); refined: the verdict is that of the model's finer resolution
+    (BreakageModel's refine: the load factor was near breakage at its own).
     """
 
     broken: bool
@@ -278,6 +279,7 @@ class Verdict:
     screened: bool = False
     reason: str = "holds"
     contacts: list = field(default_factory=list)
+    refined: bool = False
 
 
 @runtime_checkable

@@ -207,9 +207,10 @@ def test_resolution_tiny_rows(capsys):
     resolution = _module("resolution")
     rows = resolution.main(["--scale", "0.03", "--reference", "48/16", "--resolutions", "32/12",
                             "--harvest-step", "60"])
-    assert [r["unit"] for r in rows] == ["relative", "ms", "ms", "relative", "grains", "relative", "grains"]
+    assert [r["unit"] for r in rows] == ["relative", "ms", "ms", "ms", "ms", "relative", "grains", "relative", "grains"]
     assert all(math.isfinite(r["measured"]) and r["measured"] >= 0 for r in rows)
-    assert "| 176 (default) | 32 |" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "| 176, near breakage 384 (default) | 32, 48 |" in out and "| 32 | 12 |" in out
 
 
 def test_resolution_attribution_splits_the_grains_off_by_what_they_need():
@@ -218,7 +219,7 @@ def test_resolution_attribution_splits_the_grains_off_by_what_they_need():
     neither more elements nor a finer grid alone (both bring it back: 'with either')."""
     resolution = _module("resolution")
     sets = resolution.harvested(step=120)
-    ref = resolution.harvested_factors(sets, 176, 32)
+    ref = resolution.harvested_factors(sets, (176, 32))
     line = resolution.attribution(sets, ref, (176, 32))
     counts = [int(x) for x in re.findall(r"(\d+) (?:within|with|need)", line)]
     assert len(counts) == 4 and sum(counts) == len(sets) and counts[2] == len(sets), line

@@ -138,9 +138,10 @@ def test_replacement_in_world_conserves_mass_momentum_energy():
 # --- the small scenario, end to end --------------------------------------------------------------
 @pytest.fixture(scope="module")
 def small_run(tmp_path_factory):
-    """The shipped oedometer_small with its control (40 grains): final e 0.398 with breakage against
-    0.408 for the control, 43 grains broken, all in the last two stages (with the moment-balanced
-    contacts, contact zones and weighted chips; 137 and 0.296 before them). The control's figures
+    """The shipped oedometer_small with its control (40 grains): final e 0.396 with breakage against
+    0.408 for the control, 53 grains broken, all in the last two stages, no straight stretch of the
+    grading (0.398 and 43 before grains near breakage were checked again at 384/48; 137 and 0.296
+    before the moment-balanced contacts, contact zones and weighted chips). The control's figures
     are not drawn (no test reads them), the run's are."""
     from granbreak.dem.outputs import figures
     sc = scenario.load("oedometer_small")
@@ -194,7 +195,7 @@ def test_small_breakage_compresses_more_than_control(small_run):
     e_break = small_run["sm"].final_void_ratio
     e_ctrl = small_run["csm"].final_void_ratio
     assert small_run["ctrl"].n_parents == 0
-    assert e_break < e_ctrl - 0.005          # (0.398 against 0.408: the runs differ only by breakage)
+    assert e_break < e_ctrl - 0.005          # (0.396 against 0.408: the runs differ only by breakage)
     # both runs started from the same packing
     assert small_run["res"].stages[0].void_ratio == pytest.approx(small_run["ctrl"].stages[0].void_ratio, abs=0.01)
 
@@ -224,9 +225,14 @@ def test_small_outputs_contract(small_run):
                                                   "fractal_decades", "hump_share", "ultimate_overshoot"]
     rows = read_csv(out / "ncl.csv")
     last = rows[-1]
-    # the last stage's fit is the one run.json reports; its range lies below d_small, R² in [0, 1]
-    assert float(last["fractal_d_hi"]) <= small_run["sc"].packing.d_small * (1 + 1e-12)
-    assert float(last["fractal_d_lo"]) < float(last["fractal_d_hi"]) and 0 <= float(last["fractal_r2"]) <= 1
+    # the last stage's fit is the one run.json reports; its range lies below d_small, R² in [0, 1] —
+    # or, where no stretch of the grading is straight (analysis.self_similar_fit), all four are nan
+    fit = [float(last[k]) for k in ("fractal_dimension", "fractal_d_lo", "fractal_d_hi", "fractal_r2")]
+    if np.isnan(fit[0]):
+        assert np.all(np.isnan(fit)) and float(last["fractal_decades"]) == 0.0
+    else:
+        assert fit[2] <= small_run["sc"].packing.d_small * (1 + 1e-12)
+        assert fit[1] < fit[2] and 0 <= fit[3] <= 1
     assert list(read_csv(out / "psd.csv")[0]) == ["stage", "sigma_v", "d", "percent_finer"]
     with open(out / "events.csv") as fh:
         assert fh.readline().strip() == "step,stage,parent,generation,d,load_factor,n_fragments"
@@ -234,7 +240,7 @@ def test_small_outputs_contract(small_run):
     assert set(info["conservation"]) >= {"area_rel_error", "momentum_rel_change", "max_ke_increase"}
     assert info["seed"] == small_run["sc"].packing.seed and info["versions"]["pymunk"]
     assert info["scenario"]["name"] == "oedometer_small" and info["status"] == "complete"
-    assert info["fractal_dimension_final"] == pytest.approx(float(last["fractal_dimension"]))
+    assert float(info["fractal_dimension_final"]) == pytest.approx(float(last["fractal_dimension"]), nan_ok=True)
     assert info["yield_rule"] == "control" and info["yield_stage"] <= len(rows)
     assert (out / "control" / "ncl.csv").exists()
     assert list(out.glob("packing_stage*.png"))
@@ -327,7 +333,7 @@ def test_collision_shapes_simplified_within_tolerance_mass_exact():
     v = v - rp.polygon_mass_properties(v)[1]
     g = w.add_grain(v, (5.0, 2.0))
     area, _, j = rp.polygon_mass_properties(v)
-    assert g.body.mass == pytest.approx(area, rel=1e-14)             # exact polygon
+    assert g.body.mass == pytest.approx(area, rel=1e-14, abs=0)             # exact polygon
     assert g.body.moment == pytest.approx(j, rel=1e-14)
     assert g.vertices is v or np.array_equal(g.vertices, v)
     coll = [np.array(s.get_vertices()) for s in g.shapes]
@@ -394,8 +400,8 @@ def test_collision_cover_of_fragment_within_hull_tolerance_mass_exact():
         w = World(width=10.0, wall_height=5.0, slop=0.01, hull_tolerance=tol)
         g = w.add_grain(ell, (5.0, 2.0))
         assert len(g.shapes) == n_shapes and w.n_shapes == n_shapes
-        assert sum(s.area for s in g.shapes) == pytest.approx(collision_area, rel=1e-12)
-        assert g.body.mass == pytest.approx(area, rel=1e-14) and g.area == g.body.mass
+        assert sum(s.area for s in g.shapes) == pytest.approx(collision_area, rel=1e-12, abs=0)
+        assert g.body.mass == pytest.approx(area, rel=1e-14, abs=0) and g.area == g.body.mass
         assert g.body.moment == pytest.approx(j, rel=1e-14)
         w.remove_grain(g)
         assert w.n_shapes == 0
@@ -450,10 +456,10 @@ def test_density_scaling_fine_fragments_momentum_kept_energy_not_raised():
     oed.crusher.replace(oed.world, g, Verdict(broken=True, load_factor=0.5, fragments=frags), stage=0)
     new = [x for x in w.grains.values() if x.parent == g.gid]
     assert len(new) == 4 and sum(x.d < d_small for x in new) >= 2
-    assert w.solid_area() == pytest.approx(area0, rel=1e-14)              # areas exact
+    assert w.solid_area() == pytest.approx(area0, rel=1e-14, abs=0)              # areas exact
     for x in new:                                                          # ρ = (d_small / d)²
         rho = (d_small / x.d) ** 2 if x.d < d_small else 1.0
-        assert x.body.mass == pytest.approx(x.area * rho, rel=1e-12)
+        assert x.body.mass == pytest.approx(x.area * rho, rel=1e-12, abs=0)
         j = rp.polygon_mass_properties(x.vertices)[2]
         assert x.body.moment == pytest.approx(j * rho, rel=1e-9)
     p1 = sum(x.body.mass * np.array(x.body.velocity) for x in new)

@@ -533,3 +533,50 @@ def test_joins_in_level_order_are_kruskal_over_the_contacts():
     again = Join(3, np.array([1.5, 0.4]), 0.5, [1], [2])            # 1's zone meets 2 a second time
     kept = in_level_order([above, second, again], points, mask)
     assert [(j.level, j.side_a, j.side_b) for j in kept] == [(3.0, [0], [1]), (2.0, [0, 1], [2]), (0.5, [1], [2])]
+
+
+def _refined_sets():
+    case = json.loads((Path(__file__).parent / "data" / "refined_near_breakage.json").read_text())
+    return gb.Material(**case["material"]), [(np.array(r["vertices"]), [gb.Contact(tuple(p), tuple(f), w)
+                                             for p, f, w in r["contacts"]], r["eps"]) for r in case["sets"]]
+
+
+def test_a_grain_near_breakage_is_decided_at_the_finer_resolution():
+    """Two harvested DEM grains near breakage whose load factor at 176 elements / grid 32 alone is
+    off by 65 % (breaks, where 1024/96 holds it at 1.725) and 20 %: the default model checks them
+    again at 384/48, returns that verdict (marked refined), and comes within 2 % of 1024/96."""
+    material, sets = _refined_sets()
+    model = gb.BreakageModel(material, on_residual="ignore", plausibility=False)
+    coarse = gb.BreakageModel(material, on_residual="ignore", plausibility=False, refine=None)
+    fine = gb.BreakageModel(material, elements=384, grid=48, on_residual="ignore", plausibility=False)
+    converged = gb.BreakageModel(material, elements=1024, grid=96, on_residual="ignore", plausibility=False)
+    assert fine.refine is None and converged.refine is None          # nothing finer to refine to
+    for (v, cs, eps), off in zip(sets, (0.5, 0.1)):
+        ref = converged.check(v, cs, eps).load_factor
+        alone = coarse.check(v, cs, eps)
+        assert not alone.refined and abs(alone.load_factor / ref - 1) > off
+        verdict = model.check(v, cs, eps)
+        assert verdict.refined and verdict.load_factor == fine.check(v, cs, eps).load_factor
+        assert verdict.load_factor == pytest.approx(ref, rel=0.02) and verdict.broken == (ref <= 1)
+
+
+def test_a_grain_far_from_breakage_is_not_refined():
+    """Outside the refinement band (load factor 5 at 176/32) the default model's verdict is that of
+    176/32 alone, to the bit; inside it, that of 384/48; refine=None never refines."""
+    material, sets = _refined_sets()
+    v, cs, eps = sets[1]
+    coarse = gb.BreakageModel(material, on_residual="ignore", plausibility=False, refine=None)
+    lf = coarse.check(v, cs, eps).load_factor
+    model = gb.BreakageModel(material, on_residual="ignore", plausibility=False)
+    far = model.check(v, cs, 5.0 * eps / lf)
+    assert not far.refined and far.load_factor == pytest.approx(5.0, rel=1e-12)
+    assert model.check(v, cs, 2.4 * eps / lf).refined and not model.check(v, cs, 2.6 * eps / lf).refined
+    assert not coarse.check(v, cs, eps).refined
+
+
+@pytest.mark.parametrize("kw, error", [(dict(refine=(352,)), TypeError), (dict(refine=(352, 4)), ValueError),
+                                       (dict(refine_band=(2.0, 0.5)), ValueError), (dict(refine_band=3), TypeError),
+                                       (dict(refine=(2.5, 48)), TypeError)])
+def test_bad_refinement_is_refused_when_the_model_is_made(kw, error):
+    with pytest.raises(error, match="refine|grid|elements"):
+        gb.BreakageModel(MAT_MM, **kw)

@@ -83,9 +83,9 @@ class BreakageModel:
         self.shapes = ShapeCache(material.nu, material.plane, self.elements, self.grid, cache_size, cache_bytes)
         self.refine, self.refine_band = _refinement(refine, refine_band, self.elements, self.grid)
         self._fine = None
-        self._fine_kw = dict(criterion=criterion, keep_landscape=keep_landscape, screen=screen,
-                             cache_bytes=cache_bytes // 2, cache_size=cache_size, on_residual=on_residual,
-                             tolerance=tolerance, plausibility=False, refine=None)
+        self._fine_kw = dict(criterion=criterion, keep_landscape=keep_landscape, screen=screen,   # the
+                             cache_bytes=cache_bytes // 2, cache_size=cache_size, on_residual="ignore",
+                             tolerance=tolerance, plausibility=False, refine=None)   # residual: said once
 
     # -- public ---------------------------------------------------------------------------
     def check(self, vertices: ArrayLike, contacts: Iterable[Contact], eps: float | None = None,

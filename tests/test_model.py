@@ -580,3 +580,15 @@ def test_a_grain_far_from_breakage_is_not_refined():
 def test_bad_refinement_is_refused_when_the_model_is_made(kw, error):
     with pytest.raises(error, match="refine|grid|elements"):
         gb.BreakageModel(MAT_MM, **kw)
+
+
+def test_a_refined_check_warns_of_the_residual_once():
+    """A grain near breakage with loads out of equilibrium: one ResidualWarning for the check, not
+    one for each resolution it is checked at."""
+    material, sets = _refined_sets()
+    v, cs, eps = sets[0]
+    cs = [gb.Contact(c.point, tuple(1.3 * np.asarray(c.force)) if k == 0 else c.force, c.width) for k, c in enumerate(cs)]
+    model = gb.BreakageModel(material, plausibility=False)
+    with pytest.warns(gb.ResidualWarning) as caught:
+        verdict = model.check(v, cs, eps)
+    assert verdict.refined and sum(issubclass(w.category, gb.ResidualWarning) for w in caught) == 1

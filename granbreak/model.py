@@ -24,13 +24,11 @@ from granbreak.psi import psi
 from granbreak.records import Contact, Landscape, Material, Verdict
 from granbreak.shapes import CacheInfo, ShapeCache, shape_key
 
-DEFAULT_ELEMENTS = 176   # 176 and 32: the load factor within 2 % of the converged one on 141 of 146 grains
-DEFAULT_GRID = 32        # near breakage harvested from DEM runs, 1 verdict flipped (128/24: 137, 1 flip;
-                         # benchmarks/resolution.py; docs/method.md has the table)
-REFINE = (384, 48)       # a grain whose load factor lies in REFINE_BAND is checked again here: on 659
-REFINE_BAND = (0.25, 2.5)  # harvested DEM grains, those near breakage (157) off 1024/96 by more than 2 %:
-                          # 14 at 176/32 alone and 3 refined (max 11.9 %), verdict flips 6 and 1
-                          # (benchmarks/resolution.py --verify; docs/method.md "Resolution")
+DEFAULT_ELEMENTS = 176   # every grain is checked at 176 elements / grid 32 (synthetic grains within 1.24 %
+DEFAULT_GRID = 32        # of 1024/96), and one whose load factor lies in REFINE_BAND again at REFINE:
+REFINE = (384, 48)       # of 659 harvested DEM grains, those near breakage (157) off 1024/96 by more
+REFINE_BAND = (0.25, 2.5)  # than 2 %: 14 at 176/32 alone, 3 refined (max 11.9 %); verdict flips 6 and 1
+                           # (benchmarks/resolution.py; docs/method.md "Resolution")
 
 
 class BreakageModel:
@@ -83,9 +81,9 @@ class BreakageModel:
         self.shapes = ShapeCache(material.nu, material.plane, self.elements, self.grid, cache_size, cache_bytes)
         self.refine, self.refine_band = _refinement(refine, refine_band, self.elements, self.grid)
         self._fine = None
-        self._fine_kw = dict(criterion=criterion, keep_landscape=keep_landscape, screen=screen,   # the
-                             cache_bytes=cache_bytes // 2, cache_size=cache_size, on_residual="ignore",
-                             tolerance=tolerance, plausibility=False, refine=None)   # residual: said once
+        self._fine_kw = dict(criterion=criterion, keep_landscape=keep_landscape, screen=screen,
+                             cache_bytes=cache_bytes // 2, cache_size=cache_size, tolerance=tolerance,
+                             on_residual="ignore", plausibility=False, refine=None)  # said once, coarse
 
     # -- public ---------------------------------------------------------------------------
     def check(self, vertices: ArrayLike, contacts: Iterable[Contact], eps: float | None = None,
@@ -220,19 +218,19 @@ class BreakageModel:
 
 
 def _refinement(refine, band, elements: int, grid: int):
-    """(refine resolution or None, band) of BreakageModel: each at least the model's own resolution;
-    None when that is already as fine."""
-    if refine is None:
-        return None, band
-    try:
-        e, g = refine
-    except (TypeError, ValueError):
-        raise TypeError(f"refine must be (elements, grid) or None, got {refine!r}.") from None
-    e, g = max(bem.check_elements(e), elements), max(check_grid(g), grid)
+    """(refine resolution or None, band) of BreakageModel: the resolution at least the model's own
+    (None when that is already as fine), the band 0 <= low <= high."""
     try:
         lo, hi = map(float, band)
     except (TypeError, ValueError):
         raise TypeError(f"refine_band must be (low, high) load factors, got {band!r}.") from None
     if not 0.0 <= lo <= hi:
         raise ValueError(f"refine_band must be 0 <= low <= high, got {band!r}.")
+    if refine is None:
+        return None, (lo, hi)
+    try:
+        e, g = refine
+    except (TypeError, ValueError):
+        raise TypeError(f"refine must be (elements, grid) or None, got {refine!r}.") from None
+    e, g = max(bem.check_elements(e), elements), max(check_grid(g), grid)
     return (None if (e, g) == (elements, grid) else (e, g)), (lo, hi)

@@ -85,12 +85,8 @@ def split(vertices: np.ndarray, lines, min_area: float = 0.0) -> list[np.ndarray
     shapely.prepare(poly)
     faces = list(faces[(shapely.area(faces) > 1e-12 * poly.area)
                        & shapely.contains(poly, shapely.point_on_surface(faces))])
-    if any(len(f.interiors) for f in faces):
-        faces = _fill_holes(faces)
-    faces = _merge_small(faces, min_area, poly.area)
-    if any(len(f.interiors) for f in faces):              # small pieces merged into a ring round another
-        faces = _fill_holes(faces)
-    faces = shapely.simplify(np.array(faces, dtype=object), 0.0)
+    faces = _merge_small(_fill_holes(faces), min_area, poly.area)
+    faces = shapely.simplify(np.array(_fill_holes(faces), dtype=object), 0.0)   # merged pieces may ring another
     bad = ~shapely.is_valid(faces)
     faces[bad] = shapely.make_valid(faces[bad])          # a ring touching itself: its simple parts
     out = []
@@ -130,7 +126,9 @@ def _fill_holes(faces):
     """A closed loop of lines inside a piece leaves it a hole: the loop's inside rejoins the piece.
     So does a piece that small pieces merged into it came to enclose (a DEM grain's cut: a piece of
     1.3 % of the area inside a ring of slivers merged into the largest, whose outline alone was kept
-    — fragments summing to 1.0126 of the parent, which the DEM refused)."""
+    — fragments summing to 1.0126 of the parent, which the DEM refused). Faces without a hole: as given."""
+    if not any(len(f.interiors) for f in faces):
+        return faces
     faces = np.array(faces, dtype=object)
     filled = shapely.polygons(shapely.get_exterior_ring(faces))
     points, inside = shapely.point_on_surface(faces), np.zeros(len(faces), bool)

@@ -142,12 +142,12 @@ def _drop_repeats(v: np.ndarray) -> np.ndarray:
         return v
     moves = np.abs(_triangles(prev, v, np.roll(v, -1, axis=0))) > 1e-10 * abs(signed_area(v))
     lone = near & ~np.roll(near, 1) & ~np.roll(near, -1)          # neither neighbour's pair is near
-    drop, v, n = near.copy(), v.copy(), len(v)
+    v, n = v.copy(), len(v)
     for k in np.flatnonzero(near & moves & lone):
         x = _merged(v[k - 2], v[k - 1], v[k], v[(k + 1) % n], SNAP * TOUCH * extent)
         if x is not None:
             v[k - 1] = x
-    return v[~drop]
+    return v[~near]
 
 
 def _merged(a, p, q, b, reach: float):

@@ -232,5 +232,11 @@ def _refinement(refine, band, elements: int, grid: int):
         e, g = refine
     except (TypeError, ValueError):
         raise TypeError(f"refine must be (elements, grid) or None, got {refine!r}.") from None
-    e, g = max(bem.check_elements(e), elements), max(check_grid(g), grid)
-    return (None if (e, g) == (elements, grid) else (e, g)), (lo, hi)
+    return refined_resolution(elements, grid, (bem.check_elements(e), check_grid(g))), (lo, hi)
+
+
+def refined_resolution(elements: int, grid: int, refine: tuple[int, int] = REFINE) -> tuple[int, int] | None:
+    """The resolution a model at (elements, grid) checks grains near breakage at: refine, each at
+    least the model's own; None when that is the model's own (nothing finer to refine to)."""
+    fine = max(refine[0], elements), max(refine[1], grid)
+    return None if fine == (elements, grid) else fine

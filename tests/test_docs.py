@@ -94,6 +94,7 @@ def test_comminution_fines_table_counts_every_grain_once():
     assert sum(int(r[1]) for r in rows) == total > 0
     assert abs(sum(float(r[2]) for r in rows) - 100.0) < 0.1 * len(rows)
     assert all(0 <= float(r[3]) <= 100 and 0 <= float(r[4]) <= 100 for r in rows)
+    assert all(float(r[7]) >= 1 and 0 <= float(r[8]) <= 100 for r in rows)      # elongation: 1 for a disc
 
 
 def test_comminution_pieces_of_a_brazilian_disc():

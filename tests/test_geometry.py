@@ -125,3 +125,19 @@ def test_convex_flag_of_a_square_and_a_notched_square():
     sq = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]])
     notched = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [1.0, 1.0], [0.0, 2.0]])
     assert Boundary(sq).convex and not Boundary(notched).convex
+
+
+@pytest.mark.parametrize("aspect", [1.0, 2.5, 10.0, 80.0])
+def test_elongation_of_rectangles_and_ellipses_is_their_aspect(aspect):
+    """An a × 1 rectangle and an ellipse of axes a, 1 (2048 vertices): elongation a, whatever the
+    rotation, position, orientation and starting vertex; a regular polygon: 1."""
+    rect = np.array([[0, 0], [aspect, 0], [aspect, 1], [0, 1]], float)
+    t = np.linspace(0, 2 * np.pi, 2048, endpoint=False)
+    ellipse = np.c_[aspect * np.cos(t), np.sin(t)]
+    c, s = np.cos(0.7), np.sin(0.7)
+    for v in (rect, ellipse):
+        moved = np.roll(v @ np.array([[c, s], [-s, c]]) + [3e-3, -2.0], 1, axis=0)
+        assert geometry.elongation(v) == pytest.approx(aspect, rel=1e-9)
+        assert geometry.elongation(moved) == pytest.approx(aspect, rel=1e-9)
+        assert geometry.elongation(moved[::-1]) == pytest.approx(aspect, rel=1e-9)
+    assert geometry.elongation(geometry.disc_polygon(1e-3, 7)) == pytest.approx(1.0, rel=1e-9)

@@ -209,16 +209,17 @@ def elongation(v) -> float:
     """Elongation of the polygon v (n,2): sqrt(I_max / I_min) of its area's principal second moments
     about the centroid — the aspect a of the a × 1 rectangle (and the axis ratio of the ellipse) of
     the same moments; 1 for a disc or a square. It does not depend on the outline's detail, as a
-    perimeter does: a jagged cut line leaves it where the piece's extent puts it."""
-    v = np.asarray(v, dtype=float)
+    perimeter does: a jagged cut line leaves it where the piece's extent puts it. A vertex list that
+    is not a simple polygon of nonzero area is an error (`as_polygon`)."""
+    v = as_polygon(v)
     x, y = (v - centroid(v)).T
     xn, yn = np.roll(x, -1), np.roll(y, -1)
     cross = x * yn - xn * y
     ixx = ((y * y + y * yn + yn * yn) * cross).sum() / 12.0
     iyy = ((x * x + x * xn + xn * xn) * cross).sum() / 12.0
     ixy = ((x * yn + 2.0 * x * y + 2.0 * xn * yn + xn * y) * cross).sum() / 24.0
-    lo, hi = np.linalg.eigvalsh(np.sign(cross.sum()) * np.array([[ixx, ixy], [ixy, iyy]]))
-    return float(np.sqrt(hi / lo)) if lo > 0 else np.inf
+    lo, hi = np.linalg.eigvalsh(np.array([[ixx, ixy], [ixy, iyy]]))
+    return float(np.sqrt(hi / lo))
 
 
 def area_diameter(a):

@@ -141,3 +141,5 @@ def test_elongation_of_rectangles_and_ellipses_is_their_aspect(aspect):
         assert geometry.elongation(moved) == pytest.approx(aspect, rel=1e-9)
         assert geometry.elongation(moved[::-1]) == pytest.approx(aspect, rel=1e-9)
     assert geometry.elongation(geometry.disc_polygon(1e-3, 7)) == pytest.approx(1.0, rel=1e-9)
+    with pytest.raises(ValueError, match="not a simple polygon|zero area"):
+        geometry.elongation([[0, 0], [1, 0], [2, 0]])

@@ -9,7 +9,7 @@ from numba import njit
 from shapely.geometry import LineString, Polygon
 
 from granbreak.geometry import (TOUCH, Boundary, closest_approach, area, as_polygon, ccw_ring, centroid,
-                                equivalent_diameter, flush, signed_area)
+                                equivalent_diameter, flush, necks, signed_area)
 from granbreak.criterion.tree import tree_path
 from granbreak.landscape import trace_ridge
 from granbreak.records import Verdict
@@ -70,11 +70,12 @@ def _douglas_peucker(line, tol):
     return keep
 
 
-def split(vertices: np.ndarray, lines, min_area: float = 0.0) -> list[np.ndarray]:
+def split(vertices: np.ndarray, lines, min_area: float = 0.0, neck: float = 0.0) -> list[np.ndarray]:
     """Cut a polygon along polylines; returns CCW (k,2) fragments whose areas sum to the parent's.
 
     Lines that do not reach the boundary on both sides cut nothing. Pieces smaller than
-    `min_area` are merged into their largest neighbour so no sliver is produced.
+    `min_area` are merged into their largest neighbour so no sliver is produced. neck > 0: a piece
+    is cut through its ligaments narrower than neck × its d_eq (`unnecked`).
     """
     scale = np.abs(vertices).max()
     poly = Polygon(flush(vertices, scale))
@@ -94,7 +95,7 @@ def split(vertices: np.ndarray, lines, min_area: float = 0.0) -> list[np.ndarray
         if part.geom_type == "Polygon" and part.area > 1e-12 * poly.area:
             for ring in unpinched(ccw_ring(shapely.get_coordinates(part.exterior))):
                 if len(ring) >= 3:                        # (a needle whose short side is a repeat: no area)
-                    out.append(ring)
+                    out += unnecked(ring, neck, min_area) if neck > 0 else [ring]
     return out
 
 
@@ -112,14 +113,52 @@ def unpinched(ring: np.ndarray, most: int = 8) -> list[np.ndarray]:
             done.append(v)
             continue
         most -= 1
-        k, j, _ = touch
-        v = np.roll(v, -k, axis=0)                        # vertex k first; edge j is v[j'] -> v[j'+1]
-        j = (j - k) % len(v)
-        for part in (v[: j + 1], np.vstack([v[:1], v[j + 1:]])):
-            part = ccw_ring(part) if len(part) >= 3 else part
-            if len(part) >= 3 and abs(signed_area(part)) > 0:
-                rings.append(part)
+        rings += _ring_parts(v, *touch[:2])
     return done
+
+
+NECK = 3e-3   # a ligament narrower than this × the piece's d_eq is cut through (docs/method.md, "Necks")
+
+
+def unnecked(ring: np.ndarray, neck: float = NECK, min_area: float = 0.0, most: int = 8) -> list[np.ndarray]:
+    """A fragment cut through its necks (`geometry.necks` narrower than neck × its d_eq), narrowest
+    first, where both parts keep at least min_area: a ligament that thin is a crack all but through
+    — the load factor there converges only at elements and samples finer than the ligament (a grain
+    of the default run held by one 2.6e-3 d_eq wide: 2.55 up to 512 elements, 0.094 from 768 on).
+    The parts share the chord and tile the ring's area exactly."""
+    rings, done = [ring], []
+    while rings:
+        v = rings.pop()
+        parts = None
+        for _, k, j, q in necks(v, neck * equivalent_diameter(v)) if most > 0 else ():
+            parts = _ring_parts(v, k, j, q)
+            if len(parts) == 2 and all(area(p) >= min_area and shapely.Polygon(p).is_valid for p in parts):
+                break
+            parts = None
+        if parts is None:
+            done.append(v)
+        else:
+            most -= 1
+            rings += parts
+    return done
+
+
+def _ring_parts(v, k, j, q=None) -> list[np.ndarray]:
+    """The two rings of v cut from vertex k to edge j (v[j] → v[j+1]): at the vertex itself (q None,
+    the outline touches itself there) or along the chord to the point q of edge j; the parts that
+    keep an area, counter-clockwise."""
+    v = np.roll(v, -k, axis=0)                            # vertex k first; edge j is v[j'] -> v[j'+1]
+    j = (j - k) % len(v)
+    if q is None:
+        parts = (v[: j + 1], np.vstack([v[:1], v[j + 1:]]))
+    else:
+        parts = (np.vstack([v[: j + 1], q]), np.vstack([q, v[j + 1:], v[:1]]))
+    out = []
+    for part in parts:
+        part = ccw_ring(part) if len(part) >= 3 else part
+        if len(part) >= 3 and abs(signed_area(part)) > 0:
+            out.append(part)
+    return out
 
 
 def _fill_holes(faces):
@@ -550,6 +589,6 @@ def cut(verdict: Verdict, v, lines, min_fragment: float):
     """The fragments of a broken verdict: none below min_fragment (at least 1e-3) × the parent's area —
     such slivers merge into the neighbour they share the longest edge with; a cut that leaves fewer
     than two pieces only chips."""
-    verdict.fragments = split(v, lines, min_area=max(min_fragment, 1e-3) * area(v))
+    verdict.fragments = split(v, lines, min_area=max(min_fragment, 1e-3) * area(v), neck=NECK)
     if len(verdict.fragments) < 2:
         verdict.broken, verdict.reason, verdict.load_factor, verdict.fragments = False, "only_chips", np.inf, []

@@ -72,6 +72,41 @@ def closest_approach(v: np.ndarray, tol: float):
     return k, j, float(shapely.distance(shapely.points(v[k]), edges[j]))
 
 
+NECK_ARC = 0.1   # a neck's two sides lie at least this share of the perimeter apart along the outline
+
+
+def necks(v: np.ndarray, width: float, arc_share: float = NECK_ARC) -> list[tuple[float, int, int, np.ndarray]]:
+    """The necks of a simple polygon narrower than width, narrowest first: (gap, vertex k, edge j,
+    point q on edge j nearest to v[k]) where the chord v[k]–q runs through the polygon's inside (a
+    ligament of material, not a slot open to the outside) and q lies at least arc_share of the
+    perimeter from v[k] along the outline both ways (a short edge or the tip of a wedge is no neck)."""
+    n = len(v)
+    if n < 4 or width <= 0:
+        return []
+    a, d = v, np.roll(v, -1, axis=0) - v
+    length = np.hypot(d[:, 0], d[:, 1])
+    s = np.concatenate([[0.0], np.cumsum(length)])
+    edges = shapely.linestrings(np.stack([a, a + d], axis=1))
+    k, j = shapely.STRtree(edges).query(shapely.points(v), predicate="dwithin", distance=width)
+    other = (j != k) & (j != (k - 1) % n)
+    k, j = k[other], j[other]
+    t = np.clip(np.einsum("ij,ij->i", v[k] - a[j], d[j]) / np.maximum(length[j] ** 2, 1e-300), 0.0, 1.0)
+    q = a[j] + t[:, None] * d[j]
+    gap = np.hypot(*(v[k] - q).T)
+    arc = np.abs(s[j] + t * length[j] - s[k])
+    far = (np.minimum(arc, s[-1] - arc) >= arc_share * s[-1]) & (gap <= width)
+    if not np.any(far):
+        return []
+    poly = shapely.Polygon(v)
+    shapely.prepare(poly)
+    out = []
+    for i in np.flatnonzero(far)[np.argsort(gap[far], kind="stable")]:
+        chord = shapely.LineString([v[k[i]] + 1e-6 * (q[i] - v[k[i]]), q[i] - 1e-6 * (q[i] - v[k[i]])])
+        if gap[i] > 0 and poly.contains(chord):
+            out.append((float(gap[i]), int(k[i]), int(j[i]), q[i].copy()))
+    return out
+
+
 def ccw_ring(ring) -> np.ndarray:
     """The exterior ring (k,2) of a polygon GEOS has made (a cut's face), as `as_polygon` returns it
     (small coordinates flushed, repeated vertices dropped, counter-clockwise) without validating it

@@ -267,3 +267,62 @@ def test_a_piece_enclosed_by_merged_slivers_rejoins_the_piece_round_it():
     assert sum(gb.geometry.area(p) for p in pieces) / whole == pytest.approx(1.0, abs=1e-12)
     assert shapely.Polygon(pieces[0]).intersection(shapely.Polygon(pieces[1])).area <= 1e-12 * whole
     assert sorted(gb.geometry.area(p) / whole for p in pieces) == pytest.approx([0.0173, 0.9827], abs=1e-4)
+
+
+def test_a_fragment_is_cut_through_a_neck_into_parts_that_tile_it():
+    """Two squares joined by a strip 6e-5 d_eq wide: cut at the strip's root along the chord of the
+    neck; the parts are simple polygons whose areas sum to the ring's exactly."""
+    from tests.test_geometry import dumbbell
+    v = gb.geometry.as_polygon(dumbbell(1e-4))
+    parts = fragments.unnecked(v, fragments.NECK, 0.01 * gb.geometry.area(v))
+    assert sorted(round(gb.geometry.area(p), 12) for p in parts) == [1.0, 1.0001]
+    for p in parts:
+        gb.geometry.as_polygon(p, "part")
+    assert sum(gb.geometry.area(p) for p in parts) == pytest.approx(gb.geometry.area(v), rel=1e-14, abs=0)
+    wide = gb.geometry.as_polygon(dumbbell(5e-3))       # 3.1e-3 d_eq: wider than NECK, kept whole
+    assert len(fragments.unnecked(wide, fragments.NECK, 0.0)) == 1
+
+
+def test_a_neck_that_would_leave_a_part_below_the_smallest_fragment_is_kept():
+    """A hair (a strip of 1e-4 × 0.5 on a square) is narrower than any neck, but cut off it would
+    be a fragment of 5e-5 of the area: it stays on the piece."""
+    hair = np.array([[0, 0], [1, 0], [1, 0.5], [1.5, 0.5], [1.5, 0.5001], [1, 0.5001], [1, 1], [0, 1]], float)
+    assert len(fragments.unnecked(hair, fragments.NECK, 1e-3)) == 1
+    assert len(fragments.unnecked(hair, fragments.NECK, 0.0)) == 2
+
+
+def test_the_grain_held_by_a_thread_is_cut_at_the_thread():
+    """A fragment of the default run whose slit ends 2.6e-3 d_eq from the opposite edge: its load
+    factor converged to 0.094 only from 768 elements on (2.55 at 176 to 512). Made by a cut today,
+    it is two fragments of 0.21 and 0.79 of its area, tiling it."""
+    import json
+    from pathlib import Path
+    v = np.array(json.loads((Path(__file__).parent / "data" / "thread_grain.json").read_text())[0]["vertices"])
+    whole = gb.geometry.area(v)
+    parts = fragments.split(v, [], 0.01 * whole, neck=fragments.NECK)
+    assert len(parts) == 1                                 # no line: nothing is cut, as before
+    parts = fragments.unnecked(gb.geometry.as_polygon(v), fragments.NECK, 0.01 * whole)
+    assert sorted(round(gb.geometry.area(p) / whole, 4) for p in parts) == [0.2099, 0.7901]
+    assert sum(gb.geometry.area(p) for p in parts) == pytest.approx(whole, rel=1e-12, abs=0)
+    for p in parts:
+        gb.geometry.as_polygon(p, "part")
+        assert gb.geometry.necks(p, fragments.NECK * gb.geometry.equivalent_diameter(p)) == []
+
+
+def test_no_fragment_of_a_check_keeps_a_neck_it_could_be_cut_at():
+    """Every fragment of the seeded suite's broken checks: none has a neck narrower than NECK × its
+    d_eq whose parts would both keep min_fragment of the parent; the fragments tile the parent."""
+    from granbreak.testing import suite
+    material = gb.Material(nu=0.25, eps=1.0, min_fragment=0.01)
+    model = gb.BreakageModel(material, plausibility=False)
+    broken = 0
+    for c in suite(0, 0.5):
+        verdict = model.check(c.vertices, c.contacts, 0.2)
+        if not verdict.broken:
+            continue
+        broken += 1
+        whole = gb.geometry.area(c.vertices)
+        assert sum(gb.geometry.area(f) for f in verdict.fragments) == pytest.approx(whole, rel=1e-9, abs=0)
+        for f in verdict.fragments:
+            assert len(fragments.unnecked(f, fragments.NECK, 0.01 * whole)) == 1
+    assert broken >= 10

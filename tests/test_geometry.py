@@ -143,3 +143,34 @@ def test_elongation_of_rectangles_and_ellipses_is_their_aspect(aspect):
     assert geometry.elongation(geometry.disc_polygon(1e-3, 7)) == pytest.approx(1.0, rel=1e-9)
     with pytest.raises(ValueError, match="not a simple polygon|zero area"):
         geometry.elongation([[0, 0], [1, 0], [2, 0]])
+
+
+def dumbbell(w, tail=1.0):
+    """Two unit squares joined by a strip of width w and length tail."""
+    h = 0.5 * w
+    return np.array([[0, 0], [1, 0], [1, 0.5 - h], [1 + tail, 0.5 - h], [1 + tail, 0], [2 + tail, 0], [2 + tail, 1],
+                     [1 + tail, 1], [1 + tail, 0.5 + h], [1, 0.5 + h], [1, 1], [0, 1]], float)
+
+
+@pytest.mark.parametrize("roll", [0, 3, 7])
+@pytest.mark.parametrize("angle", [0.0, 0.7])
+def test_necks_of_a_dumbbell_are_its_strip_whatever_the_pose_and_numbering(roll, angle):
+    w = 0.01
+    c, s = np.cos(angle), np.sin(angle)
+    v = np.roll(dumbbell(w) @ np.array([[c, s], [-s, c]]) + [3.0, -2.0], roll, axis=0)
+    found = geometry.necks(v, 0.05)
+    assert found and found[0][0] == pytest.approx(w, rel=1e-12)
+    gap, k, j, q = found[0]
+    e = np.roll(v, -1, axis=0) - v
+    assert abs(e[j, 0] * (q - v[j])[1] - e[j, 1] * (q - v[j])[0]) <= 1e-12 and np.hypot(*(q - v[k])) == pytest.approx(gap, rel=1e-12)
+    assert geometry.necks(v, 0.99 * w) == []
+
+
+def test_a_slot_a_thin_rectangle_and_a_wedge_have_no_necks():
+    """Narrow only across the outside (a slot), across a short side, or at a sharp tip: none is a
+    ligament of material with its two sides far apart along the outline."""
+    slot = np.array([[0, 0], [2, 0], [2, 2], [1.001, 2], [1.001, 0.3], [0.999, 0.3], [0.999, 2], [0, 2]], float)
+    thin = np.array([[0, 0], [1, 0], [1, 1e-3], [0, 1e-3]], float)
+    wedge = np.array([[0, 0], [1, 0], [1, 0.01], [0.05, 0.0005]], float)    # vertex 3 near the tip
+    for v in (slot, thin, wedge):
+        assert geometry.necks(v, 0.1) == []

@@ -211,6 +211,16 @@ def test_resolution_tiny_rows(capsys):
     assert all(math.isfinite(r["measured"]) and r["measured"] >= 0 for r in rows)
     out = capsys.readouterr().out
     assert "| 176, near breakage 384 (default) | 32, 48 |" in out and "| 32 | 12 |" in out
+    assert re.search(r"on the \d+ harvested grains held by a thread narrower than 0.003 d_eq", out)
+
+
+def test_the_harvested_grains_held_by_a_thread_are_the_one_grain_in_its_two_forms():
+    """Of the 659 harvested sets, the grain whose slit ends 2.6e-3 d_eq from the opposite edge (with
+    the adapter's and the arbiters' contacts) is the only one the cut would now go through."""
+    resolution = _module("resolution")
+    sets = resolution.harvested()
+    assert len(sets) == 659
+    assert [i for i, s in enumerate(sets) if resolution.threaded(s["vertices"])] == [554, 555]
 
 
 def test_resolution_attribution_splits_the_grains_off_by_what_they_need():

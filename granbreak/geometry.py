@@ -80,6 +80,9 @@ def necks(v: np.ndarray, width: float, arc_share: float = NECK_ARC) -> list[tupl
     point q on edge j nearest to v[k]) where the chord v[k]–q runs through the polygon's inside (a
     ligament of material, not a slot open to the outside) and q lies at least arc_share of the
     perimeter from v[k] along the outline both ways (a short edge or the tip of a wedge is no neck)."""
+    v = np.asarray(v, dtype=float)
+    if v.ndim != 2 or v.shape[1] != 2:
+        raise ValueError(f"vertices must be an (n, 2) array of polygon vertices, got shape {v.shape}.")
     n = len(v)
     if n < 4 or width <= 0:
         return []

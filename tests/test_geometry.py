@@ -174,3 +174,10 @@ def test_a_slot_a_thin_rectangle_and_a_wedge_have_no_necks():
     wedge = np.array([[0, 0], [1, 0], [1, 0.01], [0.05, 0.0005]], float)    # vertex 3 near the tip
     for v in (slot, thin, wedge):
         assert geometry.necks(v, 0.1) == []
+
+
+def test_necks_of_a_list_are_those_of_its_array_and_a_flat_list_is_an_error():
+    hair = [[0, 0], [1, 0], [1, 0.5], [1.5, 0.5], [1.5, 0.5001], [1, 0.5001], [1, 1], [0, 1]]
+    assert geometry.necks(hair, 0.01)[0][0] == pytest.approx(1e-4, rel=1e-9)
+    with pytest.raises(ValueError, match=r"\(n, 2\) array"):
+        geometry.necks([1.0, 2.0, 3.0], 0.1)

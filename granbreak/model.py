@@ -29,6 +29,7 @@ DEFAULT_GRID = 32        # of 1024/96), and one whose load factor lies in REFINE
 REFINE = (384, 48)       # of 659 harvested DEM grains, those near breakage (157) off 1024/96 by more
 REFINE_BAND = (0.25, 2.5)  # than 2 %: 14 at 176/32 alone, 3 refined (max 11.9 %); verdict flips 6 and 1
                            # (benchmarks/resolution.py; docs/method.md "Resolution")
+CACHE_BYTES = 2 << 30      # a model's shape-cache budget; its refined shapes get half as much again
 
 
 class BreakageModel:
@@ -57,7 +58,7 @@ class BreakageModel:
 
     def __init__(self, material: Material, criterion: str = "landscape", elements: int = DEFAULT_ELEMENTS,
                  grid: int = DEFAULT_GRID, keep_landscape: bool = False, screen: bool = False,
-                 cache_bytes: int = 2 << 30, cache_size: int = 100_000, on_residual: str = "warn",
+                 cache_bytes: int = CACHE_BYTES, cache_size: int = 100_000, on_residual: str = "warn",
                  tolerance: float = TOLERANCE, plausibility: bool = True,
                  refine: tuple[int, int] | None = REFINE, refine_band: tuple[float, float] = REFINE_BAND):
         if not isinstance(material, Material):

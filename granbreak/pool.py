@@ -22,7 +22,7 @@ from numpy.typing import ArrayLike
 
 from granbreak.contacts import check_tolerance
 from granbreak.items import as_item, check_on_error, with_index
-from granbreak.model import BreakageModel
+from granbreak.model import CACHE_BYTES, BreakageModel
 from granbreak.records import Contact, Material, Verdict
 from granbreak.shapes import shape_key
 
@@ -34,11 +34,29 @@ def default_workers() -> int:
     return max(1, min(8, os.cpu_count() or 1))
 
 
+def physical_memory() -> int | None:
+    """Bytes of memory of this machine, None where the system does not say."""
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def worker_cache_bytes(workers: int, memory: int | None) -> int:
+    """Each worker's shape-cache budget when none is asked for: the model's default (CACHE_BYTES), at
+    most the worker's share of half the memory. A model holds up to 1.5 times its budget (its shapes
+    and the refined ones), so 8 workers on 16 GiB get 683 MiB each, and their caches 8 GiB in all."""
+    if not memory:
+        return CACHE_BYTES
+    return max(64 << 20, min(CACHE_BYTES, int(memory / (3 * workers))))
+
+
 class CheckPool:
     """BreakageModel.check / check_many run by `workers` processes, each holding its own model.
 
-    material and model_kwargs are those of gb.BreakageModel. Use as a context manager or call
-    close(); the workers also end with the interpreter. Workers are spawned, so a script that
+    material and model_kwargs are those of gb.BreakageModel; without cache_bytes each worker's model
+    gets `worker_cache_bytes` (all of them together hold at most half the memory; `self.cache_bytes`).
+    Use as a context manager or call close(); the workers also end with the interpreter. Workers are spawned, so a script that
     makes a pool needs the usual `if __name__ == "__main__":` guard around its work.
     """
 
@@ -47,6 +65,9 @@ class CheckPool:
         self.workers = default_workers() if workers is None else int(workers)
         if self.workers < 1:
             raise ValueError(f"workers must be at least 1, got {workers!r}.")
+        if "cache_bytes" not in model_kwargs:
+            model_kwargs = {**model_kwargs, "cache_bytes": worker_cache_bytes(self.workers, physical_memory())}
+        self.cache_bytes = int(model_kwargs["cache_bytes"])
         ctx = multiprocessing.get_context("spawn")           # safe with threads (BLAS, numba) in the parent
         self._conns, procs = [], []
         with _sigint_held():                                 # inherited: Ctrl-C is the parent's

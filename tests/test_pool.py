@@ -116,3 +116,20 @@ def test_a_sigterm_while_the_workers_start_waits_for_them(tmp_path):
     assert r.returncode == 143, r.stderr
     assert r.stdout.split() == ["handled", "2"]               # once both workers were up
     assert "Traceback" not in r.stderr, r.stderr
+
+
+def test_the_workers_caches_hold_at_most_half_the_memory(pool):
+    from granbreak.model import CACHE_BYTES
+    from granbreak.pool import physical_memory, worker_cache_bytes
+    gib = 1 << 30
+    assert worker_cache_bytes(8, 16 * gib) == 16 * gib // 24                 # 683 MiB: 8 GiB held in all
+    assert 8 * 1.5 * worker_cache_bytes(8, 16 * gib) <= 8 * gib
+    assert worker_cache_bytes(2, 24 * gib) == CACHE_BYTES == 2 * gib         # a large machine: the model's own
+    assert worker_cache_bytes(4, None) == CACHE_BYTES                        # the system does not say
+    assert worker_cache_bytes(64, 1 * gib) == 64 << 20                       # a floor: a few shapes each
+    assert pool.cache_bytes == worker_cache_bytes(2, physical_memory())
+    with gb.CheckPool(MAT, workers=1, elements=32, grid=16, cache_bytes=5 << 20) as p:
+        assert p.cache_bytes == 5 << 20                                      # asked for: kept
+        v, contacts, eps = grains(1)[0]
+        assert p.check(v, contacts, eps).load_factor == gb.BreakageModel(
+            MAT, elements=32, grid=16).check(v, contacts, eps).load_factor

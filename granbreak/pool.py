@@ -56,8 +56,9 @@ class CheckPool:
 
     material and model_kwargs are those of gb.BreakageModel; without cache_bytes each worker's model
     gets `worker_cache_bytes` (all of them together hold at most half the memory; `self.cache_bytes`).
-    Use as a context manager or call close(); the workers also end with the interpreter. Workers are spawned, so a script that
-    makes a pool needs the usual `if __name__ == "__main__":` guard around its work.
+    Use as a context manager or call close(); the workers also end with the interpreter. Workers are
+    spawned, so a script that makes a pool needs the usual `if __name__ == "__main__":` guard around
+    its work.
     """
 
     def __init__(self, material: Material, workers: int | None = None, **model_kwargs):

@@ -171,7 +171,7 @@ def attribution(sets, ref, ref_res) -> str:
             f"need both")
 
 
-def threaded(vertices) -> bool:
+def necked(vertices) -> bool:
     """Whether a grain has a neck the cut would go through (parts of at least 1 % of its area)."""
     v = gb.geometry.as_polygon(vertices)
     return len(gb.fragments.unnecked(v, gb.fragments.NECK, 0.01 * gb.geometry.area(v))) > 1
@@ -206,10 +206,14 @@ def harvested_report(path, step, ref_res, resolutions, verify=None, seed=0):
         if res == (DEFAULT_ELEMENTS, DEFAULT_GRID):
             off = np.flatnonzero(near & (err > 0.02))
         if res == DEFAULT:
-            held = np.array([threaded(s["vertices"]) for s in sets])
-            print(f"\n(of the default's {flips} flips, {np.sum(held & ((lf <= 1) != (ref <= 1)))} on the {held.sum()} "
-                  f"harvested grains held by a thread narrower than {gb.fragments.NECK:g} d_eq, which the cut "
-                  f"no longer makes: docs/method.md, Necks)\n")
+            held = np.array([necked(s["vertices"]) for s in sets])
+            rest = near & ~held
+            er = err[rest] if rest.any() else np.zeros(1)
+            print(f"\n(of the default's {flips} flips, {np.sum(held & ((lf <= 1) != (ref <= 1)))} fall on the "
+                  f"{held.sum()} harvested grains with a neck narrower than {gb.fragments.NECK:g} d_eq, which the "
+                  f"cut no longer makes: docs/method.md, Necks; without them, near breakage ({rest.sum()}): max "
+                  f"{100 * er.max():.1f} %, {np.sum(er > 0.02)} over 2 %, "
+                  f"{np.sum(rest & ((lf <= 1) != (ref <= 1)))} flips)\n")
     if len(off):                  # which of the two resolutions each grain off at the default needs
         print("\n" + attribution([sets[i] for i in off], ref[off], ref_res))
     close = [s for s, n in zip(sets, near) if n]

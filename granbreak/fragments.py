@@ -117,7 +117,8 @@ def unpinched(ring: np.ndarray, most: int = 8) -> list[np.ndarray]:
     return done
 
 
-NECK = 3e-3   # a ligament narrower than this × the piece's d_eq is cut through (docs/method.md, "Necks")
+NECK = 2e-2   # a ligament narrower than this × the piece's d_eq — about the sample spacing of a check near
+              # breakage (grid 48) — is cut through (docs/method.md, "Necks")
 
 
 def unnecked(ring: np.ndarray, neck: float = NECK, min_area: float = 0.0, most: int = 8) -> list[np.ndarray]:

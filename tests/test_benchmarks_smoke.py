@@ -211,16 +211,18 @@ def test_resolution_tiny_rows(capsys):
     assert all(math.isfinite(r["measured"]) and r["measured"] >= 0 for r in rows)
     out = capsys.readouterr().out
     assert "| 176, near breakage 384 (default) | 32, 48 |" in out and "| 32 | 12 |" in out
-    assert re.search(r"on the \d+ harvested grains held by a thread narrower than 0.003 d_eq", out)
+    assert re.search(r"fall on the \d+ harvested grains with a neck narrower than 0.02 d_eq.*without them, near "
+                     r"breakage \(\d+\): max [\d.]+ %, \d+ over 2 %, \d+ flips\)", out)
 
 
-def test_the_harvested_grains_held_by_a_thread_are_the_one_grain_in_its_two_forms():
-    """Of the 659 harvested sets, the grain whose slit ends 2.6e-3 d_eq from the opposite edge (with
-    the adapter's and the arbiters' contacts) is the only one the cut would now go through."""
+def test_the_harvested_grains_with_a_neck_are_three_grains_in_their_two_forms():
+    """Of the 659 harvested sets, three grains (each with the adapter's and the arbiters' contacts)
+    have a neck the cut would now go through: the slit that ends 2.6e-3 d_eq from the opposite edge,
+    and necks of 5.9e-3 and 9.0e-3 d_eq."""
     resolution = _module("resolution")
     sets = resolution.harvested()
     assert len(sets) == 659
-    assert [i for i, s in enumerate(sets) if resolution.threaded(s["vertices"])] == [554, 555]
+    assert [i for i, s in enumerate(sets) if resolution.necked(s["vertices"])] == [554, 555, 580, 581, 657, 658]
 
 
 def test_resolution_attribution_splits_the_grains_off_by_what_they_need():

@@ -279,7 +279,7 @@ def test_a_fragment_is_cut_through_a_neck_into_parts_that_tile_it():
     for p in parts:
         gb.geometry.as_polygon(p, "part")
     assert sum(gb.geometry.area(p) for p in parts) == pytest.approx(gb.geometry.area(v), rel=1e-14, abs=0)
-    wide = gb.geometry.as_polygon(dumbbell(5e-3))       # 3.1e-3 d_eq: wider than NECK, kept whole
+    wide = gb.geometry.as_polygon(dumbbell(4e-2))       # 2.5e-2 d_eq: wider than NECK, kept whole
     assert len(fragments.unnecked(wide, fragments.NECK, 0.0)) == 1
 
 

@@ -117,6 +117,7 @@ def unpinched(ring: np.ndarray, most: int = 8) -> list[np.ndarray]:
     return done
 
 
+CHORD_TOL = 1e-9   # a chord shorter than this × d_eq has no length: its ends are one point to round-off
 NECK = 2e-2   # a ligament narrower than this × the piece's d_eq — about the sample spacing of a check near
               # breakage (grid 48) — is cut through (docs/method.md, "Necks")
 
@@ -457,7 +458,8 @@ class Cutter:
         self.reach_k = np.asarray(reach, dtype=float)
         self.forces = np.ones(len(self.intervals)) if forces is None else np.asarray(forces, dtype=float)
         self.min_piece = max(min_fragment, 1e-6)
-        self.reach = 0.05 * (equivalent_diameter(v) if d_eq is None else d_eq)   # lines reach this past the boundary
+        self.d_eq = equivalent_diameter(v) if d_eq is None else d_eq
+        self.reach = 0.05 * self.d_eq            # lines reach this past the boundary
         self._slopes = None
         self._pairs = {}                         # (a, b) -> `_pair`
         self._full = SIDE_FORCE * self.forces.max()     # a side carrying this weighs in full
@@ -528,7 +530,13 @@ class Cutter:
         return np.array(self.bd._at(s, i))
 
     def share(self, ea, eb) -> float:
-        """Area share of the smaller piece the chord between boundary points ea and eb (2,) cuts off."""
+        """Area share of the smaller piece the chord between boundary points ea and eb (2,) cuts off.
+        A chord of no length — two contacts whose load intervals touch, so that each enters the other
+        at their common end — cuts off nothing: extended past the boundary along the round-off between
+        its ends, it cut a chip of 5.4 % off a harvested sliver at one start vertex of 21 and nothing
+        at the others (tests/data/touching_intervals.json)."""
+        if np.hypot(*np.subtract(eb, ea)) <= CHORD_TOL * self.d_eq:
+            return 0.0
         if self._convex is not None:             # the chord stays inside: the arc it closes
             s = self._convex.project_many(np.array([ea, eb]))[0]
             return self._convex.chord_share(s[0], s[1])

@@ -592,3 +592,18 @@ def test_a_refined_check_warns_of_the_residual_once():
     with pytest.warns(gb.ResidualWarning) as caught:
         verdict = model.check(v, cs, eps)
     assert verdict.refined and sum(issubclass(w.category, gb.ResidualWarning) for w in caught) == 1
+
+
+def test_a_join_between_contacts_whose_intervals_touch_cuts_nothing_at_any_start_vertex():
+    """The harvested sliver of tests/data/touching_intervals.json: the join between two contacts
+    whose load intervals share an end has a chord of no length, which is no cut — the same verdict
+    and load factor from every start vertex (at one of 21 the chord took a direction from round-off
+    and cut a 5.4 % chip: 0.150 against 0.748)."""
+    case = json.loads((Path(__file__).parent / "data" / "touching_intervals.json").read_text())
+    model = gb.BreakageModel(gb.Material(nu=0.2, eps=1.0, thickness=1e-3, min_fragment=0.01), elements=176,
+                             grid=32, refine=None, on_residual="ignore", plausibility=False)
+    v = np.array(case["vertices"])
+    cs = [gb.Contact(tuple(p), tuple(f), w) for p, f, w in case["contacts"]]
+    lf = np.array([model.check(np.roll(v, -k, axis=0), cs, case["eps"]).load_factor for k in range(len(v))])
+    assert lf.max() / lf.min() - 1 < 1e-6
+    assert lf[15] == pytest.approx(0.748, abs=1e-3)

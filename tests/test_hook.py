@@ -1,6 +1,8 @@
 """The breakage hook's front end: raw DEM contacts in, clean verdicts out (granbreak.contacts, model.check)."""
+import json
 import math
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -321,3 +323,45 @@ def test_check_warns_of_inputs_that_pass_and_still_mislead():
         warnings.simplefilter("error")
         gb.BreakageModel(gb.Material(nu=0.25, eps=1e6), elements=48, grid=24, plausibility=False).check(v, push)
         gb.BreakageModel(mat, elements=48, grid=24).check(v, push)
+
+
+def test_narrow_contacts_widen_into_the_room_left_whatever_their_order():
+    """A contact narrower than the floor MIN_WIDTH x d_eq is widened into the room its neighbours
+    leave. That room came from the neighbours of other contacts unless the list was in arc order (a
+    harvested grain rolled to start at a contact's vertex: "contact 6 overlaps contact 7", raised from
+    inside a check), and two narrow neighbours each took all the room between them. Three narrow
+    contacts a quarter of the floor apart between two wide ones, four times round a disc: each gets
+    a quarter of the floor, in any order, and no two overlap."""
+    disc = gb.disc_polygon(1.0, 256)
+    bd = gb.geometry.Boundary(disc)
+    d_eq = gb.geometry.equivalent_diameter(disc)
+    floor = gb.bem.operator.MIN_WIDTH * d_eq
+    gap, wide = 0.25 * floor, 0.3
+    cs = []
+    for g in range(4):
+        s0 = g * bd.perimeter / 4 + 0.1          # the first wide contact's interval wraps round arc 0
+        for s, w in ((s0 - 2 * gap - wide / 2, wide), (s0 - gap, 1e-9), (s0, 1e-9), (s0 + gap, 1e-9),
+                     (s0 + 2 * gap + wide / 2, wide)):
+            p = bd.point(np.array([s % bd.perimeter]))[0]
+            cs.append(gb.Contact(tuple(p), tuple(-p), w))
+    ref = gb.bem.contact_intervals(bd, cs, 0.1, d_eq)
+    width = ref[:, 1] - ref[:, 0]
+    np.testing.assert_allclose(width[np.arange(20) % 5 % 4 != 0], gap, rtol=1e-6)
+    np.testing.assert_allclose(width[np.arange(20) % 5 % 4 == 0], wide, rtol=1e-9)
+    for seed in range(10):
+        perm = np.random.default_rng(seed).permutation(len(cs))
+        got = gb.bem.contact_intervals(bd, [cs[k] for k in perm], 0.1, d_eq)
+        np.testing.assert_allclose(got, ref[perm], rtol=0, atol=1e-12)
+
+
+def test_a_harvested_grain_starting_at_a_contact_checks_as_from_any_other_vertex():
+    """tests/data/contact_at_start_vertex.json: a harvested grain of 32 contacts, several narrower than
+    the floor and touching their neighbours, rolled so that its first vertex carries a contact. Its
+    check raised "contact 6 overlaps contact 7"; it now gives the load factor of the unrolled grain."""
+    case = json.loads((Path(__file__).parent / "data" / "contact_at_start_vertex.json").read_text())
+    model = gb.BreakageModel(gb.Material(nu=0.2, eps=1.0, thickness=1e-3, min_fragment=0.01), elements=64,
+                             grid=16, refine=None, on_residual="ignore", plausibility=False)
+    v = np.array(case["vertices"])
+    cs = [gb.Contact(tuple(p), tuple(f), w) for p, f, w in case["contacts"]]
+    lf = [model.check(np.roll(v, k, axis=0), cs, case["eps"]).load_factor for k in (0, 15, 1)]
+    assert lf[0] == pytest.approx(lf[1], rel=1e-6) and lf[0] == pytest.approx(lf[2], rel=1e-6)

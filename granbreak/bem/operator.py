@@ -331,9 +331,12 @@ def contact_intervals(boundary: Boundary, contacts, default_width: float, d_eq: 
         gap_prev[order] = gap[prev]
     w = np.array([min(default_width, 0.5 * gap[k], 0.5 * gap_prev[k]) if c.width is None else c.width
                   for k, c in enumerate(contacts)])
-    if K > 1:          # the floor, where the neighbours' intervals leave room for it
-        room = 2.0 * np.minimum(gap - 0.5 * w[nxt], gap_prev - 0.5 * w[prev])
-        w = np.maximum(w, np.minimum(MIN_WIDTH * d_eq, room))
+    if K > 1:          # the floor, where the neighbours leave room for it: up to a neighbour's interval,
+        floor = MIN_WIDTH * d_eq     # or half way to one that is widened too (nxt and prev: the neighbours
+        side = lambda g, wn: np.where(wn < floor, 0.5 * g, g - 0.5 * wn)     # of order's entries, in order)
+        room = np.empty(K)
+        room[order] = 2.0 * np.minimum(side(gap[order], w[nxt]), side(gap_prev[order], w[prev]))
+        w = np.maximum(w, np.minimum(floor, room))
     else:
         w = np.maximum(w, MIN_WIDTH * d_eq)
     if w.sum() > P * (1 + 1e-9):

@@ -272,7 +272,7 @@ def test_a_piece_enclosed_by_merged_slivers_rejoins_the_piece_round_it():
 def test_a_fragment_is_cut_through_a_neck_into_parts_that_tile_it():
     """Two squares joined by a strip 6e-5 d_eq wide: cut at the strip's root along the chord of the
     neck; the parts are simple polygons whose areas sum to the ring's exactly."""
-    from tests.test_geometry import dumbbell
+    from test_geometry import dumbbell
     v = gb.geometry.as_polygon(dumbbell(1e-4))
     parts = fragments.unnecked(v, fragments.NECK, 0.01 * gb.geometry.area(v))
     assert sorted(round(gb.geometry.area(p), 12) for p in parts) == [1.0, 1.0001]

@@ -331,10 +331,10 @@ def contact_intervals(boundary: Boundary, contacts, default_width: float, d_eq: 
         gap_prev[order] = gap[prev]
     w = np.array([min(default_width, 0.5 * gap[k], 0.5 * gap_prev[k]) if c.width is None else c.width
                   for k, c in enumerate(contacts)])
-    if K > 1:          # the floor, where the neighbours leave room for it: up to a neighbour's interval,
-        floor = MIN_WIDTH * d_eq     # or half way to one that is widened too (nxt and prev: the neighbours
-        side = lambda g, wn: np.where(wn < floor, 0.5 * g, g - 0.5 * wn)     # of order's entries, in order)
-        room = np.empty(K)
+    if K > 1:          # the floor, where the neighbours leave room for it: up to a neighbour's
+        floor = MIN_WIDTH * d_eq       # interval, or half way to a neighbour that is widened too
+        side = lambda g, wn: np.where(wn < floor, 0.5 * g, g - 0.5 * wn)
+        room = np.empty(K)             # per contact (nxt, prev: the neighbours of order's entries)
         room[order] = 2.0 * np.minimum(side(gap[order], w[nxt]), side(gap_prev[order], w[prev]))
         w = np.maximum(w, np.minimum(floor, room))
     else:

@@ -197,7 +197,8 @@ def harvested_report(path, step, ref_res, resolutions, verify=None, seed=0):
     for res in resolutions:
         lf = harvested_factors(sets, res)
         err = relative_error(lf, ref)
-        flips = int(np.sum((lf <= 1) != (ref <= 1)))
+        flipped = (lf <= 1) != (ref <= 1)
+        flips = int(flipped.sum())
         en = err[near] if near.any() else np.zeros(1)            # (a thinned harvest may hold none)
         print(f"| {' | '.join(_label(res))} | {100 * np.median(err):.2f} % | {np.sum(err > 0.02)} | "
               f"{100 * np.median(en):.2f} % | {100 * en.max():.1f} % | {np.sum(en > 0.02)} | "
@@ -209,11 +210,11 @@ def harvested_report(path, step, ref_res, resolutions, verify=None, seed=0):
             held = np.array([necked(s["vertices"]) for s in sets])
             rest = near & ~held
             er = err[rest] if rest.any() else np.zeros(1)
-            print(f"\n(of the default's {flips} flips, {np.sum(held & ((lf <= 1) != (ref <= 1)))} fall on the "
+            print(f"\n(of the default's {flips} flips, {np.sum(held & flipped)} fall on the "
                   f"{held.sum()} harvested grains with a neck narrower than {gb.fragments.NECK:g} d_eq, which the "
                   f"cut no longer makes: docs/method.md, Necks; without them, near breakage ({rest.sum()}): max "
                   f"{100 * er.max():.1f} %, {np.sum(er > 0.02)} over 2 %, "
-                  f"{np.sum(rest & ((lf <= 1) != (ref <= 1)))} flips)\n")
+                  f"{np.sum(rest & flipped)} flips)\n")
     if len(off):                  # which of the two resolutions each grain off at the default needs
         print("\n" + attribution([sets[i] for i in off], ref[off], ref_res))
     close = [s for s, n in zip(sets, near) if n]

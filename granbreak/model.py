@@ -29,7 +29,8 @@ DEFAULT_GRID = 32        # of 1024/96), and one whose load factor lies in REFINE
 REFINE = (384, 48)       # of 659 harvested DEM grains, those near breakage (157) off 1024/96 by more
 REFINE_BAND = (0.25, 2.5)  # than 2 %: 14 at 176/32 alone, 3 refined (max 11.9 %); verdict flips 6 and 1
                            # (benchmarks/resolution.py; docs/method.md "Resolution")
-CACHE_BYTES = 2 << 30      # a model's shape-cache budget; its refined shapes get half as much again
+CACHE_BYTES = 2 << 30      # a model's shape-cache budget by default
+REFINED_CACHE = 0.5        # its refined shapes' budget, as a share of its own
 
 
 class BreakageModel:
@@ -83,7 +84,7 @@ class BreakageModel:
         self.refine, self.refine_band = _refinement(refine, refine_band, self.elements, self.grid)
         self._fine = None
         self._fine_kw = dict(criterion=criterion, keep_landscape=keep_landscape, screen=screen,
-                             cache_bytes=cache_bytes // 2, cache_size=cache_size, tolerance=tolerance,
+                             cache_bytes=int(cache_bytes * REFINED_CACHE), cache_size=cache_size, tolerance=tolerance,
                              on_residual="ignore", plausibility=False, refine=None)  # said once, coarse
 
     # -- public ---------------------------------------------------------------------------

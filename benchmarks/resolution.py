@@ -42,6 +42,7 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+import shapely
 
 import granbreak as gb
 from granbreak.model import DEFAULT_ELEMENTS, DEFAULT_GRID, REFINE
@@ -171,6 +172,36 @@ def attribution(sets, ref, ref_res) -> str:
             f"need both")
 
 
+def diagnosis(sets, ref_res) -> str:
+    """Of harvested grains off at the default model: whether the join that sets the load factor is the
+    reference's (connection points within 5 % of d_eq), and then which part of its weighted level errs
+    more — ψ at the connection point (the BEM and the grid) or its weight (the piece its cut leaves,
+    the contacts its sides hold; `Verdict.join_weights`) — or another join sets it; and how deep the
+    reference's connection points lie below the outline."""
+    material = gb.Material(**HARVEST_MATERIAL)
+    models = [_model(material, r, on_residual="ignore", plausibility=False) for r in (DEFAULT, ref_res)]
+    kinds, depth = [], []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", gb.GranbreakWarning)
+        for s in sets:
+            a, b = (m.check(s["vertices"], s["contacts"], s["eps"]) for m in models)
+            v = gb.geometry.as_polygon(s["vertices"])
+            d_eq = gb.geometry.equivalent_diameter(v)
+            if not (len(a.connection_points) and len(b.connection_points)) or \
+                    np.hypot(*(a.connection_points[0] - b.connection_points[0])) > 0.05 * d_eq:
+                kinds.append("another join")
+                continue
+            psi_err = (a.join_levels[0] / a.join_weights[0]) / (b.join_levels[0] / b.join_weights[0]) - 1
+            kinds.append("psi" if abs(psi_err) >= abs(a.join_weights[0] / b.join_weights[0] - 1) else "weight")
+            depth.append(shapely.Polygon(v).exterior.distance(shapely.Point(b.connection_points[0])) / d_eq)
+    count = lambda k: sum(x == k for x in kinds)
+    shallow = int(np.sum(np.array(depth) < 0.02))
+    return (f"the {len(sets)} near breakage over 2 % with the default model: the reference's join sets the load "
+            f"factor on {len(depth)} ({count('psi')} with ψ at its connection point off more than its weight, "
+            f"{count('weight')} its weight), another join on {count('another join')}; of those {len(depth)} "
+            f"connection points {shallow} lie within 0.02 d_eq of the outline")
+
+
 def necked(vertices) -> bool:
     """Whether a grain has a neck the cut would go through (parts of at least 1 % of its area)."""
     v = gb.geometry.as_polygon(vertices)
@@ -193,7 +224,7 @@ def harvested_report(path, step, ref_res, resolutions, verify=None, seed=0):
     print(f"\n| elements | grid | all: median | all: over 2 % | near breakage ({near.sum()}): median | max | over 2 % "
           f"| verdict flips |")
     print("|---|---|---|---|---|---|---|---|")
-    rows, off = {}, []
+    rows, off, off_default = {}, [], []
     for res in resolutions:
         lf = harvested_factors(sets, res)
         err = relative_error(lf, ref)
@@ -207,6 +238,7 @@ def harvested_report(path, step, ref_res, resolutions, verify=None, seed=0):
         if res == (DEFAULT_ELEMENTS, DEFAULT_GRID):
             off = np.flatnonzero(near & (err > 0.02))
         if res == DEFAULT:
+            off_default = np.flatnonzero(near & (err > 0.02))
             held = np.array([necked(s["vertices"]) for s in sets])
             rest = near & ~held
             er = err[rest] if rest.any() else np.zeros(1)
@@ -217,6 +249,8 @@ def harvested_report(path, step, ref_res, resolutions, verify=None, seed=0):
                   f"{np.sum(rest & flipped)} flips)\n")
     if len(off):                  # which of the two resolutions each grain off at the default needs
         print("\n" + attribution([sets[i] for i in off], ref[off], ref_res))
+    if len(off_default):          # and which part of the load factor errs at the default model
+        print("\n" + diagnosis([sets[i] for i in off_default], ref_res))
     close = [s for s, n in zip(sets, near) if n]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", gb.GranbreakWarning)

@@ -256,7 +256,9 @@ class Verdict:
 
     broken: True when the present loads break the particle (load_factor <= 1);
     load_factor: factor by which the loads must be scaled for breakage (inf: never);
-    connection_points (K,2) and join_levels (K,) of the joins that cut (primary first);
+    connection_points (K,2) and join_levels (K,) of the joins that cut (primary first), the levels
+    weighted by join_weights (K,) — the piece each cut leaves and the load behind its sides
+    (`fragments.Cutter`): ψ at a connection point is join_levels / join_weights;
     lines: fragmenting polylines (list of (k,2)); fragments: CCW polygons (list of (k,2)), empty if
     not broken; residual: relative equilibrium residual of the input loads; landscape: the Landscape
     (samples and ψ) when the model keeps it, for plotting; screened: the check stopped at the cheap bound
@@ -280,6 +282,7 @@ class Verdict:
     reason: str = "holds"
     contacts: list = field(default_factory=list)
     refined: bool = False
+    join_weights: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 @runtime_checkable

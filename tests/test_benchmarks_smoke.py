@@ -237,6 +237,19 @@ def test_resolution_attribution_splits_the_grains_off_by_what_they_need():
     assert len(counts) == 4 and sum(counts) == len(sets) and counts[2] == len(sets), line
 
 
+def test_resolution_diagnosis_splits_the_grains_off_by_the_part_that_errs():
+    """The split of harvested grains off at the default by what errs — ψ at the reference's
+    connection point, its weight, or another join: against the default itself every grain's join is
+    the reference's, and its counts add up to the grains."""
+    resolution = _module("resolution")
+    sets = [s for s in resolution.harvested(step=60)
+            if math.isfinite(resolution.harvested_factors([s], resolution.DEFAULT)[0])][:4]
+    line = resolution.diagnosis(sets, resolution.DEFAULT)
+    joined, psi, weight, other = (int(x) for x in re.search(
+        r"sets the load factor on (\d+) \((\d+) with ψ.*?(\d+) its weight\), another join on (\d+)", line).groups())
+    assert len(sets) == 4 and joined == psi + weight == len(sets) and other == 0, line
+
+
 def test_hook_frames_prints_its_table(capsys):
     """benchmarks/hook_frames.py (docs/integration.md: cost of a check by check number and frame)."""
     _module("hook_frames").main()

@@ -72,6 +72,18 @@ def test_lambda_adds_lines_never_removes():
     assert counts == sorted(counts) and counts[0] >= 1 and counts[-1] > counts[0]
 
 
+def test_join_weights_undo_the_weighting_of_the_join_levels():
+    """join_levels are ψ at the connection points weighted by join_weights: divided by them, ψ there
+    as the BEM gives it (to the saddle refinement's last quadratic step); each weight in (0, 1]."""
+    cs = gb.lab.disc.configuration("5-90-60")
+    mat = gb.Material(nu=0.25, eps=1.0, lam=0.5)
+    vd = gb.BreakageModel(mat, elements=200, grid=36).check(DISC, cs)
+    assert len(vd.join_weights) == len(vd.join_levels) >= 2
+    assert np.all((vd.join_weights > 0) & (vd.join_weights <= 1))
+    stress = gb.bem.Analysis(DISC, vd.contacts, mat.nu, elements=200).stress(vd.connection_points)
+    np.testing.assert_allclose(vd.join_levels / vd.join_weights, gb.psi(stress, mat.nu, mat.plane), rtol=5e-3)
+
+
 def test_critical_force_grows_with_coordination_number():
     mat = gb.Material.from_brazilian(0.25, radius=R, force=1.0)
     f = {n: gb.lab.disc.critical_force(n, mat, elements=200, grid=36) for n in ("2", "3-120", "4-90", "5-90-60", "6-60")}

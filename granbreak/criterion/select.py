@@ -65,6 +65,7 @@ def decide(joins, eps: float, lam: float, line_of, residual: float = 0.0, trace_
     verdict.reason = "broken" if verdict.broken else "holds"
     verdict.connection_points = np.array([j.point for _, j in chosen])
     verdict.join_levels = np.array([w for w, _ in chosen])
+    verdict.join_weights = np.array([w / j.level for w, j in chosen])
     lines = []
     for _, j in chosen:
         line = crush[1]() if j.sample < 0 else line_of(j, trace=trace_all or verdict.broken)[0]

@@ -34,6 +34,31 @@ def _extend(line, length):
     return out
 
 
+def smooth(line: np.ndarray, width: float) -> np.ndarray:
+    """Polyline with its wiggles shorter than about `width` smoothed out, its ends kept.
+
+    Resampled every width/4 along its length and filtered with a Gaussian of σ = width/2, the
+    polyline continued past each end by its point reflection there (so the ends stay where they
+    are and a straight line stays straight). A line shorter than 2 × width is returned as it is.
+    """
+    line = np.ascontiguousarray(line, dtype=float)
+    if len(line) < 3 or not width > 0:
+        return line
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(line, axis=0).T))])
+    if s[-1] < 2.0 * width:
+        return line
+    n = int(np.ceil(4.0 * s[-1] / width))
+    t = np.linspace(0.0, s[-1], n + 1)
+    pts = np.column_stack([np.interp(t, s, line[:, 0]), np.interp(t, s, line[:, 1])])
+    kernel = np.exp(-0.5 * (np.arange(-6, 7) / 2.0) ** 2)          # σ = 2 samples = width/2
+    kernel /= kernel.sum()
+    pad = min(6, n)
+    ext = np.vstack([2.0 * pts[0] - pts[pad:0:-1], pts, 2.0 * pts[-1] - pts[-2:-pad - 2:-1]])
+    out = np.column_stack([np.convolve(ext[:, k], kernel, mode="same") for k in range(2)])[pad:pad + n + 1]
+    out[0], out[-1] = line[0], line[-1]
+    return out
+
+
 def simplify(line: np.ndarray, tolerance: float) -> np.ndarray:
     """Polyline (k,2) within `tolerance` of `line` (m,2), its ends kept (Douglas–Peucker)."""
     line = np.ascontiguousarray(line, dtype=float)
@@ -429,6 +454,7 @@ def piece_weight(share: float, min_piece: float) -> float:
 
 
 SOFT_SIDE = 1.5   # a side's contacts share its chip test out to this many times the nearest one's distance
+SMOOTH = 2.0       # a fragmenting line's wiggles shorter than this many sample spacings are smoothed out
 SIDE_FORCE = 0.02  # a join weighs in full when each side's contacts carry this share of the grain's largest force
 
 
@@ -480,13 +506,14 @@ class Cutter:
         if trace is None:
             return None, weight
         pa, pb = self._path(join, ka), self._path(join, kb)
-        rough = extend(simplify(np.vstack([ea, pa[::-1], join.point, pb, eb]), 0.75 * self.grid.h), self.reach)
+        h = self.grid.h
+        rough = extend(simplify(smooth(np.vstack([ea, pa[::-1], join.point, pb, eb]), SMOOTH * h), 0.5 * h), self.reach)
         if not trace:
             return rough, weight
         # follow the ridge of ψ (Eq. 8), to within h/2 (finer than the samples); a traced ridge that
         # cuts a sliver (it left the ridge) falls back to the tree path, and that to the chord, which
         # the chip test passed: the line that cuts never leaves a piece below min_fragment
-        traced = extend(simplify(self._trace(join, ((ka, pa, ea), (kb, pb, eb))), 0.5 * self.grid.h), self.reach)
+        traced = extend(simplify(smooth(self._trace(join, ((ka, pa, ea), (kb, pb, eb))), SMOOTH * h), 0.5 * h), self.reach)
         if self._whole(traced):
             return traced, weight
         return (rough if self._whole(rough) else self.chord(ea, eb)), weight

@@ -88,6 +88,31 @@ def test_douglas_peucker_equals_geos():
         np.testing.assert_array_equal(fragments.simplify(line, tol), ref)
 
 
+def test_smooth_keeps_ends_and_straight_lines_and_damps_wiggles_below_its_width():
+    """`fragments.smooth`: the ends stay, a straight polyline stays on its line, a wiggle of wavelength
+    `width` keeps under 2 % of its amplitude (a Gaussian of σ = width/2: exp(-π²/2) = 0.7 %, sampled
+    every width/4), one of
+    ten widths over 80 %, and a circular arc of radius R moves by about σ²/(2R)."""
+    rng = np.random.default_rng(4)
+    straight = np.array([0.0, 0.0]) + np.sort(rng.uniform(0, 3, 12))[:, None] * np.array([0.6, 0.8])
+    out = fragments.smooth(straight, 0.1)
+    np.testing.assert_allclose(out[[0, -1]], straight[[0, -1]])
+    np.testing.assert_allclose(out[:, 0] * 0.8 - out[:, 1] * 0.6, 0.0, atol=1e-12)
+    x = np.linspace(0.0, 4.0, 801)
+    for wavelength, lo, hi in ((0.1, 0.0, 0.02), (1.0, 0.8, 1.0)):
+        line = np.column_stack([x, 0.01 * np.sin(2 * np.pi * x / wavelength)])
+        out = fragments.smooth(line, 0.1)
+        inner = (out[:, 0] > 1.0) & (out[:, 0] < 3.0)
+        assert lo <= np.abs(out[inner, 1]).max() / 0.01 <= hi
+        np.testing.assert_allclose(out[[0, -1]], line[[0, -1]])
+    R, width = 1.0, 0.05
+    arc = R * np.column_stack([np.cos(np.linspace(0, 2, 400)), np.sin(np.linspace(0, 2, 400))])
+    r = np.hypot(*fragments.smooth(arc, width).T)[50:-50]
+    assert np.allclose(R - r, (width / 2) ** 2 / (2 * R), rtol=0.05)
+    short = np.array([[0.0, 0.0], [0.05, 0.02], [0.1, 0.0]])
+    np.testing.assert_array_equal(fragments.smooth(short, 0.1), short)
+
+
 def test_crushing_run_fragment_with_a_needle_piece():
     """A fragment from a crushing run whose chip test once cut off a needle (its short side a repeated
     vertex; then broken at load factor 0.62 along the damaged layer of its loaded face, which now only

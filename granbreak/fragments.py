@@ -50,11 +50,10 @@ def smooth(line: np.ndarray, width: float) -> np.ndarray:
     n = int(np.ceil(4.0 * s[-1] / width))
     t = np.linspace(0.0, s[-1], n + 1)
     pts = np.column_stack([np.interp(t, s, line[:, 0]), np.interp(t, s, line[:, 1])])
-    kernel = np.exp(-0.5 * (np.arange(-6, 7) / 2.0) ** 2)          # σ = 2 samples = width/2
+    kernel = np.exp(-0.5 * (np.arange(-6, 7) / 2.0) ** 2)          # σ = 2 samples = width/2, to 3σ
     kernel /= kernel.sum()
-    pad = min(6, n)
-    ext = np.vstack([2.0 * pts[0] - pts[pad:0:-1], pts, 2.0 * pts[-1] - pts[-2:-pad - 2:-1]])
-    out = np.column_stack([np.convolve(ext[:, k], kernel, mode="same") for k in range(2)])[pad:pad + n + 1]
+    ext = np.vstack([2.0 * pts[0] - pts[6:0:-1], pts, 2.0 * pts[-1] - pts[-2:-8:-1]])   # n ≥ 8 samples
+    out = np.column_stack([np.convolve(ext[:, k], kernel, mode="valid") for k in range(2)])
     out[0], out[-1] = line[0], line[-1]
     return out
 

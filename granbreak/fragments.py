@@ -505,17 +505,19 @@ class Cutter:
         if trace is None:
             return None, weight
         pa, pb = self._path(join, ka), self._path(join, kb)
+        tree_line = np.vstack([ea, pa[::-1], join.point, pb, eb])
         h = self.grid.h
-        rough = extend(simplify(smooth(np.vstack([ea, pa[::-1], join.point, pb, eb]), SMOOTH * h), 0.5 * h), self.reach)
         if not trace:
-            return rough, weight
-        # follow the ridge of ψ (Eq. 8), to within h/2 (finer than the samples); a traced ridge that
-        # cuts a sliver (it left the ridge) falls back to the tree path, and that to the chord, which
-        # the chip test passed: the line that cuts never leaves a piece below min_fragment
-        traced = extend(simplify(smooth(self._trace(join, ((ka, pa, ea), (kb, pb, eb))), SMOOTH * h), 0.5 * h), self.reach)
-        if self._whole(traced):
-            return traced, weight
-        return (rough if self._whole(rough) else self.chord(ea, eb)), weight
+            return extend(simplify(tree_line, 0.75 * h), self.reach), weight
+        # follow the ridge of ψ (Eq. 8), to within h/2 (finer than the samples), smoothed at SMOOTH
+        # spacings (`smooth`); a traced ridge that cuts a sliver (it left the ridge) falls back to
+        # the tree path, and that to the chord, which the chip test passed: the line that cuts never
+        # leaves a piece below min_fragment
+        for line in (self._trace(join, ((ka, pa, ea), (kb, pb, eb))), tree_line):
+            cutting = extend(simplify(smooth(line, SMOOTH * h), 0.5 * h), self.reach)
+            if self._whole(cutting):
+                return cutting, weight
+        return self.chord(ea, eb), weight
 
     def _pair(self, a: int, b: int):
         """(piece_weight, chord ends) of the chord between contacts a and b (`toward` each other):

@@ -91,8 +91,7 @@ def test_douglas_peucker_equals_geos():
 def test_smooth_keeps_ends_and_straight_lines_and_damps_wiggles_below_its_width():
     """`fragments.smooth`: the ends stay, a straight polyline stays on its line, a wiggle of wavelength
     `width` keeps under 2 % of its amplitude (a Gaussian of σ = width/2: exp(-π²/2) = 0.7 %, sampled
-    every width/4), one of
-    ten widths over 80 %, and a circular arc of radius R moves by about σ²/(2R)."""
+    every width/4), one of ten widths over 80 %, and a circular arc of radius R moves by about σ²/(2R)."""
     rng = np.random.default_rng(4)
     straight = np.array([0.0, 0.0]) + np.sort(rng.uniform(0, 3, 12))[:, None] * np.array([0.6, 0.8])
     out = fragments.smooth(straight, 0.1)

@@ -13,8 +13,9 @@ displacement-to-stress map built), *warm* = a repeated check of the cached shape
 medians over the grains of the CPU time of this process (and the wall-clock time beside it).
 Each resolution row is that resolution alone (BreakageModel(refine=None)); the package's default,
 176/32 checked again at 384/48 when its load factor lies in the refinement band (BreakageModel's
-refine, refine_band), is the row marked "(default)", its costs at eps = 2 psi* (inside the band:
-refined) and at eps = 5 psi* (outside it: 176/32 alone).
+refine, refine_band), and a third time at 768/64 when those two differ by more than 2 %
+(BreakageModel's confirm, agree), is the row marked "(default)", its costs at eps = 2 psi* (inside
+the band: refined) and at eps = 5 psi* (outside it: 176/32 alone).
 
 Harvested (`--harvested`, default benchmarks/data/harvested_oedometer.json from
 `benchmarks/harvest.py`): what real loops hand the hook — the oedometer adapter's contacts and a
@@ -45,7 +46,7 @@ import numpy as np
 import shapely
 
 import granbreak as gb
-from granbreak.model import DEFAULT_ELEMENTS, DEFAULT_GRID, REFINE
+from granbreak.model import CONFIRM, DEFAULT_ELEMENTS, DEFAULT_GRID, REFINE
 from granbreak.testing import suite
 
 HERE = Path(__file__).parent
@@ -71,7 +72,8 @@ def _model(material, resolution, **kw):
 def _label(resolution) -> tuple[str, str]:
     """(elements, grid) columns of a table row."""
     if resolution == DEFAULT:
-        return f"{DEFAULT_ELEMENTS}, near breakage {REFINE[0]} (default)", f"{DEFAULT_GRID}, {REFINE[1]}"
+        return (f"{DEFAULT_ELEMENTS}, near breakage {REFINE[0]}, unconverged {CONFIRM[0]} (default)",
+                f"{DEFAULT_GRID}, {REFINE[1]}, {CONFIRM[1]}")
     return str(resolution[0]), str(resolution[1])
 
 

@@ -29,6 +29,9 @@ DEFAULT_GRID = 32        # of 1024/96), and one whose load factor lies in REFINE
 REFINE = (384, 48)       # of 659 harvested DEM grains, those near breakage (157) off 1024/96 by more
 REFINE_BAND = (0.25, 2.5)  # than 2 %: 14 at 176/32 alone, 3 refined (max 11.9 %); verdict flips 6 and 1
                            # (benchmarks/resolution.py; docs/method.md "Resolution")
+CONFIRM = (768, 64)        # a refined load factor in CONFIRM_BAND more than AGREE from the coarse one is
+AGREE = 0.02               # checked a third time at CONFIRM: on two re-harvested packings, of 326 grains
+CONFIRM_BAND = (0.5, 2.0)  # near breakage 33 -> 19 over 2 % of 1024/96 (docs/method.md "Resolution")
 CACHE_BYTES = 2 << 30      # a model's shape-cache budget by default
 REFINED_CACHE = 0.5        # its refined shapes' budget, as a share of its own
 
@@ -55,13 +58,19 @@ class BreakageModel:
     refine: (elements, grid) at which a landscape check whose load factor lies within refine_band
     (the grains near breakage, where the verdict is decided) is made again, and whose verdict it
     returns (`Verdict.refined`); None: never. A resolution finer than refine is kept as it is.
+    confirm: (elements, grid) at which a refined check whose load factor lies within confirm_band is
+    made a third time when that load factor differs from the first one's by more than `agree`
+    (relative) — the two resolutions disagree, so neither is converged — and whose verdict it then
+    returns; None: never.
     """
 
     def __init__(self, material: Material, criterion: str = "landscape", elements: int = DEFAULT_ELEMENTS,
                  grid: int = DEFAULT_GRID, keep_landscape: bool = False, screen: bool = False,
                  cache_bytes: int = CACHE_BYTES, cache_size: int = 100_000, on_residual: str = "warn",
                  tolerance: float = TOLERANCE, plausibility: bool = True,
-                 refine: tuple[int, int] | None = REFINE, refine_band: tuple[float, float] = REFINE_BAND):
+                 refine: tuple[int, int] | None = REFINE, refine_band: tuple[float, float] = REFINE_BAND,
+                 confirm: tuple[int, int] | None = CONFIRM, agree: float = AGREE,
+                 confirm_band: tuple[float, float] = CONFIRM_BAND):
         if not isinstance(material, Material):
             raise TypeError("material must be a granbreak.Material.")
         if criterion not in CRITERIA:
@@ -82,7 +91,11 @@ class BreakageModel:
         self.screen = screen
         self.shapes = ShapeCache(material.nu, material.plane, self.elements, self.grid, cache_size, cache_bytes)
         self.refine, self.refine_band = _refinement(refine, refine_band, self.elements, self.grid)
-        self._fine = None
+        confirmed, self.confirm_band = _refinement(confirm, confirm_band, *(self.refine or (self.elements, self.grid)),
+                                                   "confirm")
+        self.confirm = None if self.refine is None else confirmed
+        self.agree = _agreement(agree)
+        self._fine = self._confirm = None
         self._fine_kw = dict(criterion=criterion, keep_landscape=keep_landscape, screen=screen,
                              cache_bytes=int(cache_bytes * REFINED_CACHE), cache_size=cache_size, tolerance=tolerance,
                              on_residual="ignore", plausibility=False, refine=None)  # said once, coarse
@@ -161,10 +174,18 @@ class BreakageModel:
         with bem.one_blas_thread():
             verdict = self._landscape(key, v, origin, active, eps)
             if self.refine is not None and self.refine_band[0] <= verdict.load_factor <= self.refine_band[1]:
+                coarse = verdict.load_factor
                 if self._fine is None:
                     self._fine = BreakageModel(self.material, elements=self.refine[0], grid=self.refine[1],
                                                **self._fine_kw)
                 verdict = self._fine._landscape(key, v, origin, active, eps)
+                lo, hi = self.confirm_band
+                if self.confirm is not None and lo <= verdict.load_factor <= hi and not abs(
+                        verdict.load_factor / coarse - 1.0) <= self.agree:
+                    if self._confirm is None:
+                        self._confirm = BreakageModel(self.material, elements=self.confirm[0],
+                                                      grid=self.confirm[1], **self._fine_kw)
+                    verdict = self._confirm._landscape(key, v, origin, active, eps)
                 verdict.refined = True
             return verdict
 
@@ -219,22 +240,34 @@ class BreakageModel:
         return verdict
 
 
-def _refinement(refine, band, elements: int, grid: int):
+def _refinement(refine, band, elements: int, grid: int, name: str = "refine"):
     """(refine resolution or None, band) of BreakageModel: the resolution at least the model's own
-    (None when that is already as fine), the band 0 <= low <= high."""
+    (None when that is already as fine), the band 0 <= low <= high. (Its confirm, at least the
+    refine resolution, likewise.)"""
     try:
         lo, hi = map(float, band)
     except (TypeError, ValueError):
-        raise TypeError(f"refine_band must be (low, high) load factors, got {band!r}.") from None
+        raise TypeError(f"{name}_band must be (low, high) load factors, got {band!r}.") from None
     if not 0.0 <= lo <= hi:
-        raise ValueError(f"refine_band must be 0 <= low <= high, got {band!r}.")
+        raise ValueError(f"{name}_band must be 0 <= low <= high, got {band!r}.")
     if refine is None:
         return None, (lo, hi)
     try:
         e, g = refine
     except (TypeError, ValueError):
-        raise TypeError(f"refine must be (elements, grid) or None, got {refine!r}.") from None
+        raise TypeError(f"{name} must be (elements, grid) or None, got {refine!r}.") from None
     return refined_resolution(elements, grid, (bem.check_elements(e), check_grid(g))), (lo, hi)
+
+
+def _agreement(agree) -> float:
+    """BreakageModel's agree: a relative difference, at least 0."""
+    try:
+        agree = float(agree)
+    except (TypeError, ValueError):
+        raise TypeError(f"agree must be a relative difference of load factors, got {agree!r}.") from None
+    if not agree >= 0.0:
+        raise ValueError(f"agree must be at least 0, got {agree!r}.")
+    return agree
 
 
 def refined_resolution(elements: int, grid: int, refine: tuple[int, int] = REFINE) -> tuple[int, int] | None:

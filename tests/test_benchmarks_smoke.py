@@ -210,7 +210,7 @@ def test_resolution_tiny_rows(capsys):
     assert [r["unit"] for r in rows] == ["relative", "ms", "ms", "ms", "ms", "relative", "grains", "relative", "grains"]
     assert all(math.isfinite(r["measured"]) and r["measured"] >= 0 for r in rows)
     out = capsys.readouterr().out
-    assert "| 176, near breakage 384 (default) | 32, 48 |" in out and "| 32 | 12 |" in out
+    assert "| 176, near breakage 384, unconverged 768 (default) | 32, 48, 64 |" in out and "| 32 | 12 |" in out
     assert re.search(r"fall on the \d+ harvested grains with a neck narrower than 0.02 d_eq.*without them, near "
                      r"breakage \(\d+\): max [\d.]+ %, \d+ over 2 %, \d+ flips\)", out)
 

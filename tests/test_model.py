@@ -563,13 +563,46 @@ def test_a_grain_near_breakage_is_decided_at_the_finer_resolution():
     fine = gb.BreakageModel(material, elements=384, grid=48, on_residual="ignore", plausibility=False)
     converged = gb.BreakageModel(material, elements=1024, grid=96, on_residual="ignore", plausibility=False)
     assert fine.refine is None and converged.refine is None          # nothing finer to refine to
+    confirm = gb.BreakageModel(material, elements=768, grid=64, on_residual="ignore", plausibility=False)
     for (v, cs, eps), off in zip(sets, (0.5, 0.1)):
         ref = converged.check(v, cs, eps).load_factor
         alone = coarse.check(v, cs, eps)
         assert not alone.refined and abs(alone.load_factor / ref - 1) > off
         verdict = model.check(v, cs, eps)
-        assert verdict.refined and verdict.load_factor == fine.check(v, cs, eps).load_factor
+        refined = fine.check(v, cs, eps).load_factor            # 384/48, or 768/64 where it disagrees
+        third = 0.5 <= refined <= 2.0 and abs(refined / alone.load_factor - 1) > model.agree
+        assert verdict.refined and verdict.load_factor == (confirm.check(v, cs, eps).load_factor if third else refined)
         assert verdict.load_factor == pytest.approx(ref, rel=0.02) and verdict.broken == (ref <= 1)
+
+
+def _confirmed_case():
+    case = json.loads((Path(__file__).parent / "data" / "confirmed_near_breakage.json").read_text())
+    contacts = [gb.Contact(tuple(p), tuple(f), w) for p, f, w in case["contacts"]]
+    return gb.Material(**case["material"]), np.array(case["vertices"]), contacts, case["eps"], case["converged"]
+
+
+def test_a_grain_whose_two_resolutions_disagree_is_checked_a_third_time():
+    """A harvested grain near breakage at 0.96 by 176/32 and 1.01 by 384/48 (4.7 % apart), 1.48 from
+    768/64 to 1536/96: the default model sees the first two disagree by more than `agree` and returns
+    the verdict of `confirm` (768/64), within 2 % of converged; agree=inf, confirm=None or a
+    confirm_band without the refined load factor keep 384/48's."""
+    material, v, cs, eps, converged = _confirmed_case()
+    kw = dict(on_residual="ignore", plausibility=False)
+    model = gb.BreakageModel(material, **kw)
+    assert model.refine == (384, 48) and model.confirm == (768, 64) and model.agree == 0.02
+    assert model.confirm_band == (0.5, 2.0)
+    coarse = gb.BreakageModel(material, refine=None, **kw).check(v, cs, eps).load_factor
+    fine = gb.BreakageModel(material, elements=384, grid=48, **kw).check(v, cs, eps).load_factor
+    assert abs(fine / coarse - 1) > 0.02 and abs(fine / converged["1024/96"] - 1) > 0.2
+    verdict = model.check(v, cs, eps)
+    assert verdict.refined and not verdict.broken
+    assert verdict.load_factor == gb.BreakageModel(material, elements=768, grid=64, **kw).check(v, cs, eps).load_factor
+    for ref in converged.values():
+        assert verdict.load_factor == pytest.approx(ref, rel=0.02)
+    for other in (dict(agree=np.inf), dict(confirm=None), dict(confirm_band=(1.1, 2.0))):
+        assert gb.BreakageModel(material, **other, **kw).check(v, cs, eps).load_factor == fine
+    assert gb.BreakageModel(material, refine=None, **kw).confirm is None       # no refinement, no third check
+    assert gb.BreakageModel(material, confirm=(256, 32), **kw).confirm is None  # not finer than refine
 
 
 def test_a_grain_far_from_breakage_is_not_refined():
@@ -588,9 +621,11 @@ def test_a_grain_far_from_breakage_is_not_refined():
 
 @pytest.mark.parametrize("kw, error", [(dict(refine=(352,)), TypeError), (dict(refine=(352, 4)), ValueError),
                                        (dict(refine_band=(2.0, 0.5)), ValueError), (dict(refine_band=3), TypeError),
-                                       (dict(refine=(2.5, 48)), TypeError)])
+                                       (dict(refine=(2.5, 48)), TypeError), (dict(confirm=768), TypeError),
+                                       (dict(agree=-0.1), ValueError), (dict(agree=np.nan), ValueError),
+                                       (dict(agree="tight"), TypeError), (dict(confirm_band=(2, 1)), ValueError)])
 def test_bad_refinement_is_refused_when_the_model_is_made(kw, error):
-    with pytest.raises(error, match="refine|grid|elements"):
+    with pytest.raises(error, match="refine|grid|elements|confirm|agree"):
         gb.BreakageModel(MAT_MM, **kw)
 
 

@@ -142,23 +142,23 @@ def test_bounds_admit_what_runs():
 
 def test_memory_estimate_against_the_machine(monkeypatch):
     """The estimate: 20 kB per grain and, per check process, 60 MB + 100 elements² +
-    25 grid² elements bytes, and as much again at the refine resolution (384/48: the checks of
-    grains near breakage) where it is finer; a scenario needing more than the machine's memory is
-    refused."""
+    25 grid² elements bytes, and as much again at the refine and confirm resolutions (384/48 and
+    768/64: the checks of grains near breakage) where they are finer; a scenario needing more than
+    the machine's memory is refused."""
     part = lambda e, g: 100 * e ** 2 + 25 * g ** 2 * e
     est = scenario.memory_estimate(1000, 128, 24, 1)
     assert est["processes"] == 1 and est["grains"] == 2e7
-    assert est["model"] == 60e6 + part(128, 24) + part(384, 48)
+    assert est["model"] == 60e6 + part(128, 24) + part(384, 48) + part(768, 64)
     assert scenario.memory_estimate(1000, 512, 64, 1)["model"] == 60e6 + part(512, 64)   # nothing finer
     assert scenario.memory_estimate(1000, 128, 24, 1, breakage=False)["model"] == 0
     assert scenario.memory_estimate(10, 128, 24, 10 ** 5)["processes"] == scenario.cores()
     sc = scenario.load("oedometer_small")
-    monkeypatch.setattr(scenario, "machine_memory", lambda: 2 * 10 ** 8)    # a 200 MB machine
-    assert sc.replace(model={"elements": 512}).model.elements == 512           # 145 MB
-    with pytest.raises(ValueError, match=r"needs at least 0\.336 GB .*elements = 1024, grid = 16 on 1 "
-                                         r"check process\(es\): 0\.335 GB\), more than this machine's 0\.2 GB"):
-        sc.replace(model={"elements": 1024})                                     # 335 MB
-    assert scenario.machine_memory() == 2 * 10 ** 8
+    monkeypatch.setattr(scenario, "machine_memory", lambda: 3 * 10 ** 8)    # a 300 MB machine
+    assert sc.replace(model={"elements": 512}).model.elements == 512           # 284 MB
+    with pytest.raises(ValueError, match=r"needs at least 0\.546 GB .*elements = 1024, grid = 16 on 1 "
+                                         r"check process\(es\): 0\.545 GB\), more than this machine's 0\.3 GB"):
+        sc.replace(model={"elements": 1024})                                     # 546 MB
+    assert scenario.machine_memory() == 3 * 10 ** 8
 
 
 def test_workers_beyond_the_cores_are_capped(monkeypatch):

@@ -22,7 +22,7 @@ from importlib import resources
 from pathlib import Path
 
 from granbreak.criterion import CRITERIA
-from granbreak.model import DEFAULT_ELEMENTS, DEFAULT_GRID, refined_resolution
+from granbreak.model import CONFIRM, DEFAULT_ELEMENTS, DEFAULT_GRID, refined_resolution
 
 RELAX_CRITERIA = ("kinetic", "unbalanced")
 
@@ -318,10 +318,12 @@ PROCESS_BYTES = 60e6
 
 def check_bytes(elements: int, grid: int) -> float:
     """Memory of one check process [bytes] at this [model] resolution (measured; see above), with
-    the checks of grains near breakage at BreakageModel's refine resolution beside it."""
+    the checks of grains near breakage at BreakageModel's refine resolution and its confirm
+    resolution beside it."""
     fine = refined_resolution(elements, grid)
+    third = refined_resolution(*fine, CONFIRM) if fine else None
     model = lambda e, g: 100.0 * e ** 2 + 25.0 * g ** 2 * e
-    return PROCESS_BYTES + model(elements, grid) + (model(*fine) if fine else 0.0)
+    return PROCESS_BYTES + model(elements, grid) + sum(model(*r) for r in (fine, third) if r)
 
 
 def cores() -> int:

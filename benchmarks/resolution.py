@@ -119,12 +119,21 @@ def harvested(path=HARVESTED, step: int = 1) -> list[dict]:
                  contacts=[gb.Contact(tuple(p), tuple(f), w) for p, f, w in r["contacts"]]) for r in rows]
 
 
-def harvested_factors(sets, resolution, **kw):
-    """Load factors of harvested sets at a resolution ((elements, grid) alone, or DEFAULT)."""
+def harvested_verdicts(sets, resolution, **kw) -> list:
+    """Verdicts of harvested sets at a resolution ((elements, grid) alone, or DEFAULT)."""
     model = _model(gb.Material(**HARVEST_MATERIAL), resolution, on_residual="ignore", plausibility=False, **kw)
     with warnings.catch_warnings():          # a harvest holds lone and pulling contacts: what DEMs hand
         warnings.simplefilter("ignore", gb.GranbreakWarning)
-        return np.array([model.check(s["vertices"], s["contacts"], s["eps"]).load_factor for s in sets])
+        return [model.check(s["vertices"], s["contacts"], s["eps"]) for s in sets]
+
+
+def harvested_factors(sets, resolution, **kw):
+    """Load factors of harvested sets at a resolution ((elements, grid) alone, or DEFAULT)."""
+    return _factors(harvested_verdicts(sets, resolution, **kw))
+
+
+def _factors(verdicts) -> np.ndarray:
+    return np.array([v.load_factor for v in verdicts])
 
 
 def moved(sets, seed: int = 0, share: float = 1e-3, repeats: int = 3, resolution=DEFAULT, ids=None):
@@ -174,28 +183,24 @@ def attribution(sets, ref, ref_res) -> str:
             f"need both")
 
 
-def diagnosis(sets, ref_res) -> str:
-    """Of harvested grains off at the default model: whether the join that sets the load factor is the
-    reference's (connection points within 5 % of d_eq), and then which part of its weighted level errs
-    more — ψ at the connection point (the BEM and the grid) or its weight (the piece its cut leaves,
-    the contacts its sides hold; `Verdict.join_weights`) — or another join sets it; and how deep the
-    reference's connection points lie below the outline."""
-    material = gb.Material(**HARVEST_MATERIAL)
-    models = [_model(material, r, on_residual="ignore", plausibility=False) for r in (DEFAULT, ref_res)]
+def diagnosis(sets, verdicts, references) -> str:
+    """Of harvested grains off at the default model (their verdicts there and at the reference):
+    whether the join that sets the load factor is the reference's (connection points within 5 % of
+    d_eq), and then which part of its weighted level errs more — ψ at the connection point (the BEM
+    and the grid) or its weight (the piece its cut leaves, the contacts its sides hold;
+    `Verdict.join_weights`) — or another join sets it; and how deep the reference's connection points
+    lie below the outline."""
     kinds, depth = [], []
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", gb.GranbreakWarning)
-        for s in sets:
-            a, b = (m.check(s["vertices"], s["contacts"], s["eps"]) for m in models)
-            v = gb.geometry.as_polygon(s["vertices"])
-            d_eq = gb.geometry.equivalent_diameter(v)
-            if not (len(a.connection_points) and len(b.connection_points)) or \
-                    np.hypot(*(a.connection_points[0] - b.connection_points[0])) > 0.05 * d_eq:
-                kinds.append("another join")
-                continue
-            psi_err = (a.join_levels[0] / a.join_weights[0]) / (b.join_levels[0] / b.join_weights[0]) - 1
-            kinds.append("psi" if abs(psi_err) >= abs(a.join_weights[0] / b.join_weights[0] - 1) else "weight")
-            depth.append(shapely.Polygon(v).exterior.distance(shapely.Point(b.connection_points[0])) / d_eq)
+    for s, a, b in zip(sets, verdicts, references):
+        v = gb.geometry.as_polygon(s["vertices"])
+        d_eq = gb.geometry.equivalent_diameter(v)
+        if not (len(a.connection_points) and len(b.connection_points)) or \
+                np.hypot(*(a.connection_points[0] - b.connection_points[0])) > 0.05 * d_eq:
+            kinds.append("another join")
+            continue
+        psi_err = (a.join_levels[0] / a.join_weights[0]) / (b.join_levels[0] / b.join_weights[0]) - 1
+        kinds.append("psi" if abs(psi_err) >= abs(a.join_weights[0] / b.join_weights[0] - 1) else "weight")
+        depth.append(shapely.Polygon(v).exterior.distance(shapely.Point(b.connection_points[0])) / d_eq)
     count = lambda k: sum(x == k for x in kinds)
     shallow = int(np.sum(np.array(depth) < 0.02))
     return (f"the {len(sets)} near breakage over 2 % with the default model: the reference's join sets the load "
@@ -214,7 +219,8 @@ def harvested_report(path, step, ref_res, resolutions, verify=None, seed=0):
     sets = harvested(path, step)
     source = np.array([s["source"] for s in sets])
     t = time.perf_counter()
-    ref = harvested_factors(sets, ref_res)
+    ref_verdicts = harvested_verdicts(sets, ref_res)
+    ref = _factors(ref_verdicts)
     print(f"\n{len(sets)} harvested contact sets from {Path(path).name} ({np.sum(source == 'adapter')} "
           f"oedometer adapter, {np.sum(source == 'arbiter')} raw pymunk arbiters), reference "
           f"{ref_res[0]}/{ref_res[1]} ({time.perf_counter() - t:.0f} s)")
@@ -226,9 +232,10 @@ def harvested_report(path, step, ref_res, resolutions, verify=None, seed=0):
     print(f"\n| elements | grid | all: median | all: over 2 % | near breakage ({near.sum()}): median | max | over 2 % "
           f"| verdict flips |")
     print("|---|---|---|---|---|---|---|---|")
-    rows, off, off_default = {}, [], []
+    rows, off, off_default, third = {}, [], [], ""
     for res in resolutions:
-        lf = harvested_factors(sets, res)
+        verdicts = harvested_verdicts(sets, res)
+        lf = _factors(verdicts)
         err = relative_error(lf, ref)
         flipped = (lf <= 1) != (ref <= 1)
         flips = int(flipped.sum())
@@ -241,6 +248,9 @@ def harvested_report(path, step, ref_res, resolutions, verify=None, seed=0):
             off = np.flatnonzero(near & (err > 0.02))
         if res == DEFAULT:
             off_default = np.flatnonzero(near & (err > 0.02))
+            default_verdicts = verdicts
+            third = (f"the default checked {sum(v.resolution == CONFIRM for v in verdicts)} of the {len(sets)} sets a "
+                     f"third time, at {CONFIRM[0]}/{CONFIRM[1]} (its first two resolutions disagreed)")
             held = np.array([necked(s["vertices"]) for s in sets])
             rest = near & ~held
             er = err[rest] if rest.any() else np.zeros(1)
@@ -251,8 +261,11 @@ def harvested_report(path, step, ref_res, resolutions, verify=None, seed=0):
                   f"{np.sum(rest & flipped)} flips)\n")
     if len(off):                  # which of the two resolutions each grain off at the default needs
         print("\n" + attribution([sets[i] for i in off], ref[off], ref_res))
+    if third:
+        print("\n" + third)
     if len(off_default):          # and which part of the load factor errs at the default model
-        print("\n" + diagnosis([sets[i] for i in off_default], ref_res))
+        print("\n" + diagnosis([sets[i] for i in off_default], [default_verdicts[i] for i in off_default],
+                                [ref_verdicts[i] for i in off_default]))
     close = [s for s, n in zip(sets, near) if n]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", gb.GranbreakWarning)

@@ -225,6 +225,7 @@ class BreakageModel:
         if self.screen and not self.keep_landscape:
             verdict = select.screened(joins, eps, a.residual, crush)
             if verdict is not None:
+                verdict.resolution = (self.elements, self.grid)
                 return verdict
         reach = np.maximum(depth, tree.SEED_SPACINGS * h) * np.ones(len(intervals))
         cutter = fragments.Cutter(v, grid, values, tree.forest(edges, len(pts)), mask, intervals, reach,
@@ -237,6 +238,7 @@ class BreakageModel:
             fragments.cut(verdict, v, verdict.lines, m.min_fragment)        # §2.3
         if self.keep_landscape:
             verdict.landscape = Landscape(pts, values, eps, h)
+        verdict.resolution = (self.elements, self.grid)
         return verdict
 
 

@@ -267,7 +267,9 @@ class Verdict:
     "too_few_contacts" (fewer than two loaded contacts: inf), "unbreakable" (ε = inf: inf);
     contacts: the prepared contacts the check used (on the boundary, merged, widths capped; in the
     frame of the returned fragments); refined: the verdict is that of the model's finer resolution
-    (BreakageModel's refine: the load factor was near breakage at its own).
+    (BreakageModel's refine: the load factor was near breakage at its own; or its confirm, where the
+    two disagreed); resolution: (elements, grid) of the landscape check that gave the verdict (None
+    for the averaged criteria and for verdicts without a check).
     """
 
     broken: bool
@@ -283,6 +285,7 @@ class Verdict:
     contacts: list = field(default_factory=list)
     refined: bool = False
     join_weights: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    resolution: tuple[int, int] | None = None
 
 
 @runtime_checkable

@@ -211,6 +211,7 @@ def test_resolution_tiny_rows(capsys):
     assert all(math.isfinite(r["measured"]) and r["measured"] >= 0 for r in rows)
     out = capsys.readouterr().out
     assert "| 176, near breakage 384, unconverged 768 (default) | 32, 48, 64 |" in out and "| 32 | 12 |" in out
+    assert re.search(r"the default checked \d+ of the \d+ sets a third time, at 768/64", out)
     assert re.search(r"fall on the \d+ harvested grains with a neck narrower than 0.02 d_eq.*without them, near "
                      r"breakage \(\d+\): max [\d.]+ %, \d+ over 2 %, \d+ flips\)", out)
 
@@ -244,7 +245,8 @@ def test_resolution_diagnosis_splits_the_grains_off_by_the_part_that_errs():
     resolution = _module("resolution")
     sets = [s for s in resolution.harvested(step=60)
             if math.isfinite(resolution.harvested_factors([s], resolution.DEFAULT)[0])][:4]
-    line = resolution.diagnosis(sets, resolution.DEFAULT)
+    verdicts = resolution.harvested_verdicts(sets, resolution.DEFAULT)
+    line = resolution.diagnosis(sets, verdicts, verdicts)
     joined, psi, weight, other = (int(x) for x in re.search(
         r"sets the load factor on (\d+) \((\d+) with ψ.*?(\d+) its weight\), another join on (\d+)", line).groups())
     assert len(sets) == 4 and joined == psi + weight == len(sets) and other == 0, line

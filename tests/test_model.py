@@ -595,12 +595,16 @@ def test_a_grain_whose_two_resolutions_disagree_is_checked_a_third_time():
     fine = gb.BreakageModel(material, elements=384, grid=48, **kw).check(v, cs, eps).load_factor
     assert abs(fine / coarse - 1) > 0.02 and abs(fine / converged["1024/96"] - 1) > 0.2
     verdict = model.check(v, cs, eps)
-    assert verdict.refined and not verdict.broken
+    assert verdict.refined and not verdict.broken and verdict.resolution == (768, 64)
     assert verdict.load_factor == gb.BreakageModel(material, elements=768, grid=64, **kw).check(v, cs, eps).load_factor
     for ref in converged.values():
         assert verdict.load_factor == pytest.approx(ref, rel=0.02)
     for other in (dict(agree=np.inf), dict(confirm=None), dict(confirm_band=(1.1, 2.0))):
-        assert gb.BreakageModel(material, **other, **kw).check(v, cs, eps).load_factor == fine
+        kept = gb.BreakageModel(material, **other, **kw).check(v, cs, eps)
+        assert kept.load_factor == fine and kept.resolution == (384, 48)
+    far = model.check(v, cs, 10 * eps)                                          # far from breakage
+    assert not far.refined and far.resolution == (176, 32)
+    assert gb.BreakageModel(material, criterion="von_mises", **kw).check(v, cs, eps).resolution is None
     assert gb.BreakageModel(material, refine=None, **kw).confirm is None       # no refinement, no third check
     assert gb.BreakageModel(material, confirm=(256, 32), **kw).confirm is None  # not finer than refine
 

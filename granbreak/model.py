@@ -34,6 +34,7 @@ AGREE = 0.02               # checked a third time at CONFIRM: on two re-harveste
 CONFIRM_BAND = (0.5, 2.0)  # near breakage 33 -> 19 over 2 % of 1024/96 (docs/method.md "Resolution")
 CACHE_BYTES = 2 << 30      # a model's shape-cache budget by default
 REFINED_CACHE = 0.5        # its refined shapes' budget, as a share of its own
+CONFIRMED_CACHE = 0.25     # its confirmed shapes' (a tenth of the refined checks, 2.4x the bytes a shape)
 
 
 class BreakageModel:
@@ -96,8 +97,9 @@ class BreakageModel:
         self.confirm = None if self.refine is None else confirmed
         self.agree = _agreement(agree)
         self._fine = self._confirm = None
+        self._cache_bytes = cache_bytes
         self._fine_kw = dict(criterion=criterion, keep_landscape=keep_landscape, screen=screen,
-                             cache_bytes=int(cache_bytes * REFINED_CACHE), cache_size=cache_size, tolerance=tolerance,
+                             cache_size=cache_size, tolerance=tolerance,
                              on_residual="ignore", plausibility=False, refine=None)  # said once, coarse
 
     # -- public ---------------------------------------------------------------------------
@@ -175,19 +177,20 @@ class BreakageModel:
             verdict = self._landscape(key, v, origin, active, eps)
             if self.refine is not None and self.refine_band[0] <= verdict.load_factor <= self.refine_band[1]:
                 coarse = verdict.load_factor
-                if self._fine is None:
-                    self._fine = BreakageModel(self.material, elements=self.refine[0], grid=self.refine[1],
-                                               **self._fine_kw)
+                self._fine = self._fine or self._finer(self.refine, REFINED_CACHE)
                 verdict = self._fine._landscape(key, v, origin, active, eps)
                 lo, hi = self.confirm_band
                 if self.confirm is not None and lo <= verdict.load_factor <= hi and not abs(
                         verdict.load_factor / coarse - 1.0) <= self.agree:
-                    if self._confirm is None:
-                        self._confirm = BreakageModel(self.material, elements=self.confirm[0],
-                                                      grid=self.confirm[1], **self._fine_kw)
+                    self._confirm = self._confirm or self._finer(self.confirm, CONFIRMED_CACHE)
                     verdict = self._confirm._landscape(key, v, origin, active, eps)
                 verdict.refined = True
             return verdict
+
+    def _finer(self, resolution, cache_share: float) -> BreakageModel:
+        """The model at a finer resolution that checks this one's grains again (refine, confirm)."""
+        return BreakageModel(self.material, elements=resolution[0], grid=resolution[1],
+                             cache_bytes=int(self._cache_bytes * cache_share), **self._fine_kw)
 
     def _stress(self, key, v, origin, contacts):
         """BEM analysis, sample grid and stress (M,3) at the samples of a loaded particle: on the cached

@@ -22,7 +22,7 @@ from numpy.typing import ArrayLike
 
 from granbreak.contacts import check_tolerance
 from granbreak.items import as_item, check_on_error, with_index
-from granbreak.model import CACHE_BYTES, REFINED_CACHE, BreakageModel
+from granbreak.model import CACHE_BYTES, CONFIRMED_CACHE, REFINED_CACHE, BreakageModel
 from granbreak.records import Contact, Material, Verdict
 from granbreak.shapes import shape_key
 
@@ -44,12 +44,12 @@ def physical_memory() -> int | None:
 
 def worker_cache_bytes(workers: int, memory: int | None) -> int:
     """Each worker's shape-cache budget when none is asked for: the model's default (CACHE_BYTES), at
-    most the worker's share of half the memory. A model holds up to 1 + 2 REFINED_CACHE times its
-    budget (its shapes, the refined and the confirmed ones), so 8 workers on 16 GiB get 512 MiB each,
-    and their caches 8 GiB in all."""
+    most the worker's share of half the memory. A model holds up to 1 + REFINED_CACHE +
+    CONFIRMED_CACHE times its budget (its shapes, the refined and the confirmed ones), so 8 workers
+    on 16 GiB get 585 MiB each, and their caches 8 GiB in all."""
     if not memory:
         return CACHE_BYTES
-    return max(64 << 20, min(CACHE_BYTES, int(memory / (2 * (1 + 2 * REFINED_CACHE) * workers))))
+    return max(64 << 20, min(CACHE_BYTES, int(memory / (2 * (1 + REFINED_CACHE + CONFIRMED_CACHE) * workers))))
 
 
 class CheckPool:

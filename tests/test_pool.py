@@ -122,8 +122,8 @@ def test_the_workers_caches_hold_at_most_half_the_memory(pool):
     from granbreak.model import CACHE_BYTES
     from granbreak.pool import physical_memory, worker_cache_bytes
     gib = 1 << 30
-    assert worker_cache_bytes(8, 16 * gib) == 16 * gib // 32                 # 512 MiB: 8 GiB held in all
-    assert 8 * 2 * worker_cache_bytes(8, 16 * gib) <= 8 * gib                # own, refined, confirmed shapes
+    assert worker_cache_bytes(8, 16 * gib) == 16 * gib // 28                 # 585 MiB: 8 GiB held in all
+    assert 8 * 1.75 * worker_cache_bytes(8, 16 * gib) <= 8 * gib             # own, refined, confirmed shapes
     assert worker_cache_bytes(2, 24 * gib) == CACHE_BYTES == 2 * gib         # a large machine: the model's own
     assert worker_cache_bytes(4, None) == CACHE_BYTES                        # the system does not say
     assert worker_cache_bytes(64, 1 * gib) == 64 << 20                       # a floor: a few shapes each

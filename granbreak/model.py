@@ -34,7 +34,7 @@ AGREE = 0.02               # checked a third time at CONFIRM: on two re-harveste
 CONFIRM_BAND = (0.5, 2.0)  # near breakage 33 -> 19 over 2 % of 1024/96 (docs/method.md "Resolution")
 CACHE_BYTES = 2 << 30      # a model's shape-cache budget by default
 REFINED_CACHE = 0.5        # its refined shapes' budget, as a share of its own
-CONFIRMED_CACHE = 0.25     # its confirmed shapes' (a tenth of the refined checks, 2.4x the bytes a shape)
+CONFIRMED_CACHE = 0.25     # its confirmed shapes' (an eighth of the refined checks, 3.6x the bytes a shape)
 
 
 class BreakageModel:

@@ -30,8 +30,8 @@ REFINE = (384, 48)       # of 659 harvested DEM grains, those near breakage (157
 REFINE_BAND = (0.25, 2.5)  # than 2 %: 14 at 176/32 alone, 3 refined (max 11.9 %); verdict flips 6 and 1
                            # (benchmarks/resolution.py; docs/method.md "Resolution")
 CONFIRM = (768, 64)        # a refined load factor in CONFIRM_BAND more than AGREE from the coarse one is
-AGREE = 0.02               # checked a third time at CONFIRM: on two re-harvested packings, of 326 grains
-CONFIRM_BAND = (0.5, 2.0)  # near breakage 33 -> 19 over 2 % of 1024/96 (docs/method.md "Resolution")
+AGREE = 0.02               # checked a third time at CONFIRM: on two re-harvested packings, of 331 grains
+CONFIRM_BAND = (0.5, 2.0)  # near breakage 38 -> 24 over 2 % of 1024/96 (docs/method.md "Resolution")
 CACHE_BYTES = 2 << 30      # a model's shape-cache budget by default
 REFINED_CACHE = 0.5        # its refined shapes' budget, as a share of its own
 CONFIRMED_CACHE = 0.25     # its confirmed shapes' (an eighth of the refined checks, 3.6x the bytes a shape)

@@ -3,7 +3,8 @@
 Each shape always goes to the same worker (by a hash of its vertices), so that worker's
 BreakageModel keeps its operator and traction map; a worker sees the same sequence of checks of
 a shape as a single model would, so the verdicts are the same. Workers run one BLAS and one numba
-thread each: the cores are shared out by processes, not by threads.
+thread each: the cores are shared out by processes, not by threads. A worker that dies (killed, out
+of memory) is started again, with an empty cache, and given its part of the round once more.
 """
 from __future__ import annotations
 
@@ -70,19 +71,63 @@ class CheckPool:
         if "cache_bytes" not in model_kwargs:
             model_kwargs = {**model_kwargs, "cache_bytes": worker_cache_bytes(self.workers, physical_memory())}
         self.cache_bytes = int(model_kwargs["cache_bytes"])
-        ctx = multiprocessing.get_context("spawn")           # safe with threads (BLAS, numba) in the parent
-        self._conns, procs = [], []
+        self._start = (material, model_kwargs)
+        self._conns, self._procs = [None] * self.workers, [None] * self.workers
+        self._round = 0                                      # each batch's answers carry its round
         with _sigint_held():                                 # inherited: Ctrl-C is the parent's
-            for _ in range(self.workers):
-                parent, child = ctx.Pipe()
-                p = ctx.Process(target=_serve, args=(child, material, model_kwargs), daemon=True)
-                p.start()
-                child.close()
-                self._conns.append(parent)
-                procs.append(p)
-            self._finalizer = weakref.finalize(self, _shutdown, self._conns, procs)
+            for w in range(self.workers):
+                self._spawn(w)
+            self._finalizer = weakref.finalize(self, _shutdown, self._conns, self._procs)
         self.errors: list[tuple[int, Exception]] = []      # (item index, error) of the last check_many
         self._first = None
+
+    def _spawn(self, w: int):
+        """Start worker w (again: the lists the finalizer holds are updated in place)."""
+        parent, child = multiprocessing.get_context("spawn").Pipe()   # spawn: safe with BLAS / numba threads
+        p = multiprocessing.get_context("spawn").Process(target=_serve, args=(child, *self._start), daemon=True)
+        p.start()
+        child.close()
+        self._conns[w], self._procs[w] = parent, p
+
+    def _restart(self, w: int, part):
+        """Worker w died (its pipe broke): start it again and send it its part of the round once more."""
+        code = self._procs[w].exitcode
+        log.warning("granbreak check worker %d died (exit code %s%s); starting it again", w, code,
+                    ": killed, out of memory?" if code == -signal.SIGKILL else "")
+        self._conns[w].close()
+        with _sigint_held():
+            self._spawn(w)
+        self._conns[w].send((self._round, part))
+
+    def _exchange(self, parts) -> list:
+        """Each worker's part of a round sent, and its answers for this round received. A worker that
+        died is started again once for the round; answers of an earlier round (left in a pipe when a
+        round was cut short) are dropped, so that no verdict goes to another grain."""
+        self._round += 1
+        retried = set()
+        for w, part in enumerate(parts):
+            if part:
+                try:
+                    self._conns[w].send((self._round, part))
+                except (BrokenPipeError, ConnectionResetError, OSError):
+                    retried.add(w)
+                    self._restart(w, part)
+        answers = []
+        for w, part in enumerate(parts):
+            while part:
+                try:
+                    got, batch = self._conns[w].recv()
+                except (EOFError, ConnectionResetError, OSError):
+                    if w in retried:
+                        raise RuntimeError(f"granbreak check worker {w} died twice on the same grains (exit code "
+                                           f"{self._procs[w].exitcode}; out of memory?).") from None
+                    retried.add(w)
+                    self._restart(w, part)
+                    continue
+                if got == self._round:
+                    answers.extend(batch)
+                    break
+        return answers
 
     def check(self, vertices: ArrayLike, contacts: Iterable[Contact], eps: float | None = None,
               pose: tuple[ArrayLike, float] | None = None, tolerance: float | None = None) -> Verdict:
@@ -115,24 +160,14 @@ class CheckPool:
                 continue
             item = tuple(item) + (None,) * (4 - len(item)) + (tolerance,)
             parts[_worker_of(item[0], self.workers)].append((k, item))
-        for conn, part in zip(self._conns, parts):
-            if part:
-                conn.send(part)
         out, error = [None] * len(items), None
-        for conn, part in zip(self._conns, parts):
-            if not part:
-                continue
-            try:
-                answers = conn.recv()
-            except EOFError:
-                raise RuntimeError("a granbreak check worker died; see its message above.") from None
-            for k, ok, value in answers:
-                if ok:
-                    out[k] = value
-                else:
-                    self.errors.append((k, with_index(value, k)))
-                    if error is None or k < error[0]:
-                        error = (k, value)
+        for k, ok, value in self._exchange(parts):
+            if ok:
+                out[k] = value
+            else:
+                self.errors.append((k, with_index(value, k)))
+                if error is None or k < error[0]:
+                    error = (k, value)
         self.errors.sort(key=lambda e: e[0])
         if error is not None and on_error == "raise":
             self._first = error[1]
@@ -186,7 +221,8 @@ def _worker_of(vertices, workers: int) -> int:
 
 
 def _serve(conn, material, model_kwargs):
-    """Worker loop: lists of (index, (vertices, contacts, eps)) in, (index, ok, verdict or error) out."""
+    """Worker loop: (round, [(index, (vertices, contacts, eps, pose, tolerance)), ...]) in,
+    (round, [(index, ok, verdict or error), ...]) out."""
     import numba
     from threadpoolctl import threadpool_limits
 
@@ -202,13 +238,14 @@ def _serve(conn, material, model_kwargs):
             return
         if batch is None:
             return
+        round_, batch = batch
         answers = []
         for k, item in batch:
             try:
                 answers.append((k, True, model.check(*item)))
             except Exception as e:                     # noqa: BLE001 — handed back to the caller
                 answers.append((k, False, _picklable(e)))
-        conn.send(answers)
+        conn.send((round_, answers))
 
 
 def _warm_up(material, model_kwargs):

@@ -133,3 +133,27 @@ def test_the_workers_caches_hold_at_most_half_the_memory(pool):
         v, contacts, eps = grains(1)[0]
         assert p.check(v, contacts, eps).load_factor == gb.BreakageModel(
             MAT, elements=32, grid=16).check(v, contacts, eps).load_factor
+
+
+def test_a_worker_that_dies_is_started_again_and_no_verdict_goes_to_another_grain(caplog):
+    """A worker killed between two rounds (as the kernel's OOM killer did to a comminution run's) is
+    started again and given its part: every grain gets its own verdict. Answers of a round cut short
+    (left in a pipe) are dropped: before, the survivor's stale answers of one round were taken for
+    the next one's, and a run applied other grains' fragments (areas 0.74 to 67.5 of the parent)."""
+    import os
+    import signal
+    items = grains(12, seed=3)
+    model = gb.BreakageModel(MAT, elements=32, grid=16)
+    expected = [v.load_factor for v in model.check_many(items)]
+    with gb.CheckPool(MAT, workers=2, elements=32, grid=16) as p:
+        assert [v.load_factor for v in p.check_many(items)] == expected
+        victim = p._procs[0]
+        os.kill(victim.pid, signal.SIGKILL)
+        victim.join(timeout=10)
+        with caplog.at_level("WARNING", logger="granbreak"):
+            assert [v.load_factor for v in p.check_many(items)] == pytest.approx(expected, rel=1e-9)
+        assert "worker 0 died (exit code -9: killed, out of memory?)" in caplog.text
+        assert p._procs[0].pid != victim.pid and p._procs[0].is_alive()
+        p._conns[1].send((p._round, [(0, items[5] + (None, None))]))     # a round whose answer is never read
+        reversed_items = items[::-1]
+        assert [v.load_factor for v in p.check_many(reversed_items)] == pytest.approx(expected[::-1], rel=1e-9)

@@ -83,8 +83,9 @@ class CheckPool:
 
     def _spawn(self, w: int):
         """Start worker w (again: the lists the finalizer holds are updated in place)."""
-        parent, child = multiprocessing.get_context("spawn").Pipe()   # spawn: safe with BLAS / numba threads
-        p = multiprocessing.get_context("spawn").Process(target=_serve, args=(child, *self._start), daemon=True)
+        ctx = multiprocessing.get_context("spawn")           # safe with threads (BLAS, numba) in the parent
+        parent, child = ctx.Pipe()
+        p = ctx.Process(target=_serve, args=(child, *self._start), daemon=True)
         p.start()
         child.close()
         self._conns[w], self._procs[w] = parent, p

@@ -110,7 +110,7 @@ class CheckPool:
             if part:
                 try:
                     self._conns[w].send((self._round, part))
-                except (BrokenPipeError, ConnectionResetError, OSError):
+                except OSError:                      # BrokenPipeError, ConnectionResetError
                     retried.add(w)
                     self._restart(w, part)
         answers = []
@@ -118,7 +118,7 @@ class CheckPool:
             while part:
                 try:
                     got, batch = self._conns[w].recv()
-                except (EOFError, ConnectionResetError, OSError):
+                except (EOFError, OSError):
                     if w in retried:
                         raise RuntimeError(f"granbreak check worker {w} died twice on the same grains (exit code "
                                            f"{self._procs[w].exitcode}; out of memory?).") from None

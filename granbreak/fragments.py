@@ -10,7 +10,7 @@ from shapely.geometry import LineString, Polygon
 
 from granbreak.geometry import (TOUCH, Boundary, closest_approach, area, as_polygon, ccw_ring, centroid,
                                 equivalent_diameter, flush, necks, signed_area)
-from granbreak.criterion.tree import tree_path
+from granbreak.criterion.tree import arc_segments, tree_path
 from granbreak.landscape import trace_ridge
 from granbreak.records import Verdict
 
@@ -486,6 +486,7 @@ class Cutter:
         self.d_eq = equivalent_diameter(v) if d_eq is None else d_eq
         self.reach = 0.05 * self.d_eq            # lines reach this past the boundary
         self._slopes = None
+        self._arcs = None                        # `arc_segments` of the intervals, when a side needs them
         self._pairs = {}                         # (a, b) -> `_pair`
         self._full = SIDE_FORCE * self.forces.max()     # a side carrying this weighs in full
         self.bd = Boundary(v) if boundary is None else boundary     # (a cached shape's, with v its vertices)
@@ -529,11 +530,25 @@ class Cutter:
             got = self._pairs[(a, b)] = (piece_weight(self.share(*ends), self.min_piece), ends)
         return got
 
-    def feet(self, ks, x) -> np.ndarray:
-        """The points (len(ks), 2) of contacts ks' load intervals nearest along the outline to x's own
-        nearest outline point (`_clamp`; x projected once for all of them)."""
-        s = self.bd.project(np.asarray(x, dtype=float))[0]
-        return np.array([self._clamp(k, s) for k in ks])
+    def distances(self, ks, x) -> np.ndarray:
+        """The distances (len(ks),) in the plane from x to contacts ks' loaded arcs (the outline over
+        each load interval). A distance to a set is continuous in x and in the set; the point of the
+        interval nearest along the outline to x's own nearest outline point was not: where x lay
+        about as far from two faces its outline point jumped between them, and with it the contact a
+        side's chip test took as the nearest (on a harvested grain a 0.1 % move of the contacts took
+        a join's weight from 1 to 0.06, its load factor from 0.55 to 9.0:
+        tests/data/side_distance_jump.json)."""
+        if self._arcs is None:
+            self._arcs = arc_segments(self.bd, self.intervals)
+        seg, owner = self._arcs
+        a, b = seg[:, :2], seg[:, 2:]
+        ab = b - a
+        t = np.clip(np.einsum("ij,ij->i", np.asarray(x, float) - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab),
+                                                                                  1e-300), 0.0, 1.0)
+        d = np.hypot(*(a + t[:, None] * ab - x).T)
+        near = np.full(len(self.intervals), np.inf)
+        np.minimum.at(near, owner, d)
+        return near[list(ks)]
 
     def toward(self, k: int, j: int) -> np.ndarray:
         """Where a cut from contact j enters contact k: the point of k's load interval nearest along
@@ -599,8 +614,7 @@ class Cutter:
         `side_force`, so that one whose force goes to zero leaves the blend continuously."""
         if len(side) == 1:
             return [(1.0, side[0])]
-        gap = self.feet(side, join.point) - join.point
-        d = np.hypot(gap[:, 0], gap[:, 1]) / np.array([self.side_force([k]) for k in side])
+        d = self.distances(side, join.point) / np.array([self.side_force([k]) for k in side])
         near = d.min()
         if near <= 0:
             return [(1.0, side[int(np.argmin(d))])]

@@ -350,3 +350,20 @@ def test_no_fragment_of_a_check_keeps_a_neck_it_could_be_cut_at():
         for f in verdict.fragments:
             assert len(fragments.unnecked(f, fragments.NECK, 0.01 * whole)) == 1
     assert broken >= 10
+
+
+def test_a_sides_contacts_are_measured_by_their_distance_in_the_plane():
+    """`Cutter.distances`: from a point to each contact's loaded arc, the closed-form distance to the
+    nearest piece of the outline under the load interval — on a face, round a corner, at a narrow
+    contact's point — and continuous where the point's own nearest outline point jumps between faces
+    (the diagonal of a square)."""
+    v = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    # arc lengths from vertex 0: bottom face 0-1, right 1-2, top 2-3, left 3-4
+    intervals = [(0.2, 0.4), (1.5, 2.5), (3.3, 3.3)]      # bottom, round the top-right corner, a point on the left
+    cutter = fragments.Cutter(v, None, None, None, None, intervals, np.zeros(3), 0.01)
+    x = np.array([0.7, 0.3])
+    d = cutter.distances([0, 1, 2], x)
+    assert d == pytest.approx([np.hypot(0.3, 0.3), np.hypot(0.3, 0.2), np.hypot(0.7, 0.4)], abs=1e-12)
+    for eps in (1e-9, -1e-9):                                   # across the diagonal y = x
+        y = np.array([0.5 + eps, 0.5 - eps])
+        assert cutter.distances([0, 1], y) == pytest.approx([np.hypot(0.1, 0.5), 0.5], abs=1e-8)

@@ -367,6 +367,29 @@ def test_chip_test_has_no_switch_between_a_sides_contacts():
         assert np.all(np.isfinite(lf)) and np.abs(np.diff(np.log(lf))).max() < 0.06
 
 
+def test_a_sides_nearest_contact_does_not_jump_with_the_connection_points_outline_point():
+    """A harvested grain (8 contacts, one a whole face): a join's side took as its nearest contact
+    the one whose load interval lay nearest along the outline to the connection point's own nearest
+    outline point, and that point jumped between two faces as the contacts moved by 0.1 % of the
+    perimeter: at 176/32 the join's weight went from 1 to 0.06 and the load factor from 0.55 to
+    9.0, past the refinement band (so the default verdict flipped, 0.55 broken -> 9.0 holds). A
+    side now measures its contacts by their distance in the plane to the connection point, which is
+    continuous: the move changes the load factor by less than 1 %, at either resolution."""
+    case = json.loads((Path(__file__).parent / "data" / "side_distance_jump.json").read_text())
+    v = np.array(case["vertices"])
+    cs = [gb.Contact(tuple(p), tuple(f), w) for p, f, w in case["contacts"]]
+    b = gb.geometry.Boundary(gb.geometry.as_polygon(v))
+    for kw in ({}, dict(refine=None)):
+        model = gb.BreakageModel(gb.Material(**case["material"]), on_residual="ignore", plausibility=False, **kw)
+        base = model.check(v, cs, case["eps"])
+        s, _ = b.project_many(np.array([c.point for c in base.contacts]))
+        moved = b.point(s + np.array(case["move"]) * b.perimeter)
+        vd = model.check(v, [gb.Contact(tuple(p), c.force, c.width) for p, c in zip(moved, base.contacts)], case["eps"])
+        assert base.broken and vd.broken
+        assert vd.load_factor == pytest.approx(base.load_factor, rel=0.01)
+        assert base.load_factor == pytest.approx(0.549, abs=0.01)
+
+
 def test_a_contact_whose_force_vanishes_leaves_the_load_factor_continuously():
     """A harvested grain: a contact carrying 0.13 N, 0.3 % of the largest force, abuts the largest
     contact. The unweighted projection onto equilibrium gave it 1.9 N of the grain's 10 %

@@ -367,3 +367,22 @@ def test_a_sides_contacts_are_measured_by_their_distance_in_the_plane():
     for eps in (1e-9, -1e-9):                                   # across the diagonal y = x
         y = np.array([0.5 + eps, 0.5 - eps])
         assert cutter.distances([0, 1], y) == pytest.approx([np.hypot(0.1, 0.5), 0.5], abs=1e-8)
+
+
+def test_distances_to_loaded_arcs_equal_shapelys_on_random_grains():
+    """`Cutter.distances` against Shapely's distance to the arc the load interval covers
+    (`shapely.ops.substring` of the outline), on random (non-)convex grains and intervals that
+    turn corners."""
+    from shapely.geometry import LineString, Point
+    from shapely.ops import substring
+    rng = np.random.default_rng(7)
+    for trial in range(20):
+        v = star(rng, int(rng.integers(5, 12)), convex=trial % 2 == 0)
+        ring = LineString(np.vstack([v, v[:1]]))
+        P = ring.length
+        a = np.sort(rng.uniform(0, 0.8 * P, 4))
+        intervals = np.column_stack([a, np.minimum(a + rng.uniform(0, 0.3 * P, 4), 0.999 * P)])
+        cutter = fragments.Cutter(v, None, None, None, None, intervals, np.zeros(4), 0.01)
+        for x in rng.uniform(-0.5, 0.5, (5, 2)):
+            want = [substring(ring, lo, hi).distance(Point(x)) for lo, hi in intervals]
+            assert cutter.distances(range(4), x) == pytest.approx(want, abs=1e-12)

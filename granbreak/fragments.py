@@ -10,7 +10,7 @@ from shapely.geometry import LineString, Polygon
 
 from granbreak.geometry import (TOUCH, Boundary, closest_approach, area, as_polygon, ccw_ring, centroid,
                                 equivalent_diameter, flush, necks, signed_area)
-from granbreak.criterion.tree import arc_segments, tree_path
+from granbreak.criterion.tree import arc_distances, arc_segments, tree_path
 from granbreak.landscape import trace_ridge
 from granbreak.records import Verdict
 
@@ -540,15 +540,8 @@ class Cutter:
         tests/data/side_distance_jump.json)."""
         if self._arcs is None:
             self._arcs = arc_segments(self.bd, self.intervals)
-        seg, owner = self._arcs
-        a, b = seg[:, :2], seg[:, 2:]
-        ab = b - a
-        t = np.clip(np.einsum("ij,ij->i", np.asarray(x, float) - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab),
-                                                                                  1e-300), 0.0, 1.0)
-        d = np.hypot(*(a + t[:, None] * ab - x).T)
-        near = np.full(len(self.intervals), np.inf)
-        np.minimum.at(near, owner, d)
-        return near[list(ks)]
+        point = np.asarray(x, dtype=float).reshape(1, 2)
+        return arc_distances(point, *self._arcs, len(self.intervals))[0, list(ks)]
 
     def toward(self, k: int, j: int) -> np.ndarray:
         """Where a cut from contact j enters contact k: the point of k's load interval nearest along

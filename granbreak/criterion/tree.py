@@ -113,9 +113,10 @@ def contact_zones(points, h, arcs, depth) -> np.ndarray:
 
 
 @njit(cache=True)
-def _zone_masks(points, seg, owner, reach):
-    """`contact_zones` on validated arrays: segments (S,4) of contacts owner (S,), reach (K,)."""
-    M, K = points.shape[0], reach.shape[0]
+def arc_distances(points, seg, owner, K):
+    """Distances (M, K) in the plane from points (M,2) to each of K contacts' loaded arcs, given as
+    segments (S,4) of contacts owner (S,) (`arc_segments`): continuous in the points and the arcs."""
+    M = points.shape[0]
     dist = np.full((M, K), np.inf)
     for q in range(seg.shape[0]):
         k = owner[q]
@@ -128,6 +129,14 @@ def _zone_masks(points, seg, owner, reach):
             d = np.hypot(px - t * dx, py - t * dy)
             if d < dist[m, k]:
                 dist[m, k] = d
+    return dist
+
+
+@njit(cache=True)
+def _zone_masks(points, seg, owner, reach):
+    """`contact_zones` on validated arrays: segments (S,4) of contacts owner (S,), reach (K,)."""
+    M, K = points.shape[0], reach.shape[0]
+    dist = arc_distances(points, seg, owner, K)
     mask = np.zeros(M, dtype=np.int64)
     held = np.zeros(K, dtype=np.bool_)
     for m in range(M):

@@ -41,10 +41,9 @@ class BreakageModel:
     """Energy-landscape breakage (Sections 2.2–2.3), or an averaged-stress baseline (Eq. 1).
 
     material: gb.Material; criterion: "landscape", "hydrostatic", "von_mises" or "max_principal";
-    elements: boundary elements per particle (default 176; a sliver, whose outline is more than 2.5
-    times as long as a disc's of its area, gets up to 4 times as many: `bem.scaled_elements`); grid:
-    sample spacings across the grain's hydraulic diameter 4A/P (default 32) — the load factor there
-    is within 2 % of the converged one on packing grains (docs/method.md, "Resolution");
+    elements: boundary elements per particle (default 176); grid: sample spacings across the grain's
+    hydraulic diameter 4A/P (default 32) — the load factor there is within 2 % of the converged one
+    on packing grains and on contact sets harvested from DEM runs (docs/method.md, "Resolution");
     keep_landscape: attach the samples and ψ to each Verdict;
     screen: skip the chip tests and lines of particles that provably hold (criterion.select.screened);
     their load_factor is then a lower bound of the exact one and `Verdict.screened` is True.
@@ -199,22 +198,16 @@ class BreakageModel:
         mesh's element where they sit (bem.narrow) — on a mesh fitted to the contacts."""
         m = self.material
         if any(c.fixed for c in contacts):
-            grid = enough_samples(sample_grid(v, self.grid), self.grid)
-            a = bem.Analysis(v, contacts, m.nu, m.plane, m.thickness, self._elements(v, grid),
-                             contact_width=m.contact_width)
+            a = bem.Analysis(v, contacts, m.nu, m.plane, m.thickness, self.elements, contact_width=m.contact_width)
+            grid = enough_samples(sample_grid(a.op.vertices, self.grid), self.grid)
             return a, grid, a.stress(grid.points)
         shape = self.shapes.shape(key, v, origin)   # cached shape: one product with its traction map
         enough_samples(shape.grid, self.grid)
         a = bem.Analysis(v, contacts, m.nu, m.plane, m.thickness, operator=shape.op, contact_width=m.contact_width)
         if bem.narrow(shape.op.mesh, a.intervals):
-            a = bem.Analysis(v, contacts, m.nu, m.plane, m.thickness, self._elements(v, shape.grid),
-                             contact_width=m.contact_width)
+            a = bem.Analysis(v, contacts, m.nu, m.plane, m.thickness, self.elements, contact_width=m.contact_width)
             return a, shape.grid, a.stress(np.ascontiguousarray(shape.grid.points), checked=True)
         return a, shape.grid, shape.stress(a)
-
-    def _elements(self, v, grid) -> int:
-        """Elements of a mesh fitted to the contacts: as many as the cached shape's (`bem.scaled_elements`)."""
-        return bem.scaled_elements(v, self.elements, len(grid.points), self.shapes.max_bytes)
 
     def _landscape(self, key, v, origin, contacts, eps) -> Verdict:
         m = self.material

@@ -42,13 +42,11 @@ class Shape:
     loaded pieces, u from one solve with the cached LU.
     """
 
-    def __init__(self, vertices, nu, plane, elements, grid, origin=None, max_bytes=None):
-        """vertices: validated and shifted by origin (`frames.centred`); elements: the count of a rounded
-        outline, more on a sliver within max_bytes (`bem.scaled_elements`)."""
+    def __init__(self, vertices, nu, plane, elements, grid, origin=None):
+        """vertices: validated and shifted by origin (`frames.centred`)."""
         self.origin = origin
-        self.grid = sample_grid(vertices, grid)
-        elements = bem.scaled_elements(vertices, elements, len(self.grid.points), max_bytes)
         self.op = bem.Operator(vertices, nu, plane, elements, eager_G=False, validated=True)
+        self.grid = sample_grid(self.op.vertices, grid)
         self._S = None
 
     def stress(self, analysis) -> np.ndarray:
@@ -94,7 +92,7 @@ class ShapeCache:
         """The shape of `key`, built from validated vertices v (shifted by origin) when it is new."""
         s = self.shapes.get(key)
         if s is None:
-            s = Shape(v, self.nu, self.plane, self.elements, self.grid, origin, self.max_bytes)
+            s = Shape(v, self.nu, self.plane, self.elements, self.grid, origin)
             self.shapes[key] = s
             self.budget += s.nbytes
             self._count(s)

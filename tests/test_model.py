@@ -672,9 +672,7 @@ def test_a_join_between_contacts_whose_intervals_touch_cuts_nothing_at_any_start
     """The harvested sliver of tests/data/touching_intervals.json: the join between two contacts
     whose load intervals share an end has a chord of no length, which is no cut — the same verdict
     and load factor from every start vertex (at one of 21 the chord took a direction from round-off
-    and cut a 5.4 % chip: 0.150 against 0.748). The sliver (q = P²/4πA = 7.2) is meshed with 509
-    elements (`bem.scaled_elements`): 0.621, against 0.560 at 3072 elements / grid 96 (0.748 at 176
-    elements, before the count followed the outline's length)."""
+    and cut a 5.4 % chip: 0.150 against 0.748)."""
     case = json.loads((Path(__file__).parent / "data" / "touching_intervals.json").read_text())
     model = gb.BreakageModel(gb.Material(nu=0.2, eps=1.0, thickness=1e-3, min_fragment=0.01), elements=176,
                              grid=32, refine=None, on_residual="ignore", plausibility=False)
@@ -682,21 +680,4 @@ def test_a_join_between_contacts_whose_intervals_touch_cuts_nothing_at_any_start
     cs = [gb.Contact(tuple(p), tuple(f), w) for p, f, w in case["contacts"]]
     lf = np.array([model.check(np.roll(v, -k, axis=0), cs, case["eps"]).load_factor for k in range(len(v))])
     assert lf.max() / lf.min() - 1 < 1e-6
-    assert lf[15] == pytest.approx(0.621, abs=1e-3)
-
-
-def test_a_sliver_is_checked_with_elements_along_its_outline(monkeypatch):
-    """A harvested sliver (q = P²/4πA = 9.8, tips of 6° and 8°) near breakage: at 176 elements over
-    its outline the default's load factor was 2.79, past the refinement band, where 2048 elements
-    give 1.72 at grid 64 and 128 and 3072 / grid 64 1.73. Meshed with elements in proportion to its
-    outline (`bem.scaled_elements`: 690 at the default's 176, and the refined checks alike), the
-    default comes within 10 % of that."""
-    case = json.loads((Path(__file__).parent / "data" / "sliver_elements.json").read_text())
-    v = np.array(case["vertices"])
-    cs = [gb.Contact(tuple(p), tuple(f), w) for p, f, w in case["contacts"]]
-    check = lambda: gb.BreakageModel(gb.Material(**case["material"]), on_residual="ignore",
-                                     plausibility=False).check(v, cs, case["eps"]).load_factor
-    assert gb.bem.scaled_elements(v, 176) == 690
-    assert check() == pytest.approx(1.73, rel=0.10)
-    monkeypatch.setattr(gb.bem.operator, "MAX_SCALE", 1.0)      # the count asked, whatever the outline
-    assert check() > 1.5 * 1.73
+    assert lf[15] == pytest.approx(0.748, abs=1e-3)

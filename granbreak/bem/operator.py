@@ -269,32 +269,6 @@ def per_element(A: np.ndarray) -> np.ndarray:
     return (ends[:, :, 0] + ends[:, :, 1]).reshape(len(A), -1)
 
 
-ELONGATED = 2.5          # an outline longer than this × a disc's of its area gets elements in proportion,
-MAX_SCALE = 4.0          # up to this many times the count asked,
-SCALED_BYTES = 1 << 30    # while its map from nodal displacements to stress at the samples fits in this
-
-
-def scaled_elements(vertices, elements: int, samples: int = 0, max_bytes: float | None = None) -> int:
-    """The element count a model meshes a grain with: `elements` for a rounded outline, times
-    q / ELONGATED (at most MAX_SCALE) for one whose squared perimeter is q = P² / (4πA) times a
-    disc's of its area — as far as the float32 map (3·samples, 2·elements) stays within SCALED_BYTES
-    and max_bytes (a shape cache's budget), and never below `elements`.
-    The grid follows the hydraulic diameter 4A/P, so a sliver gets samples across its width, but a
-    fixed count of elements over its long outline is a few across it: on harvested DEM slivers
-    (q 6–42) near breakage 176 elements left the load factor 1.6–13 times the one at 2048 elements
-    / grid 96 (a sliver of q 14.6: 3.82 against 0.29); q ≤ 2.5 (a 6:1 rectangle) keeps its count."""
-    v = np.asarray(vertices, dtype=float)
-    edges = np.roll(v, -1, axis=0) - v
-    perimeter = float(np.hypot(edges[:, 0], edges[:, 1]).sum())
-    area = 0.5 * abs(float(np.dot(v[:, 0], np.roll(v[:, 1], -1)) - np.dot(v[:, 1], np.roll(v[:, 0], -1))))
-    q = perimeter ** 2 / (4.0 * np.pi * area)
-    n = elements * min(max(q / ELONGATED, 1.0), MAX_SCALE)
-    if samples:
-        budget = SCALED_BYTES if max_bytes is None else min(SCALED_BYTES, max_bytes)
-        n = min(n, max(elements, budget / (24.0 * samples)))
-    return int(round(n))
-
-
 def check_elements(elements) -> int:
     """The element count as an int, None → DEFAULT_ELEMENTS; anything below MIN_ELEMENTS is an error
     (3 elements silently never broke anything; 0 silently meant the default)."""

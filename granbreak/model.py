@@ -59,10 +59,13 @@ class BreakageModel:
     refine: (elements, grid) at which a landscape check whose load factor lies within refine_band
     (the grains near breakage, where the verdict is decided) is made again, and whose verdict it
     returns (`Verdict.refined`); None: never. A resolution finer than refine is kept as it is.
+    A sliver (an outline more than 2.5 times as long as a disc's of its area) is refined up to
+    `bem.sliver_scale` times the band's top — its coarse load factor is the least converged — and
+    meshed there with that many times refine's elements (`bem.scaled_elements`).
     confirm: (elements, grid) at which a refined check whose load factor lies within confirm_band is
     made a third time when that load factor differs from the first one's by more than `agree`
     (relative) — the two resolutions disagree, so neither is converged — and whose verdict it then
-    returns; None: never.
+    returns (not for a sliver refined with as many elements as confirm's); None: never.
     """
 
     def __init__(self, material: Material, criterion: str = "landscape", elements: int = DEFAULT_ELEMENTS,
@@ -175,22 +178,32 @@ class BreakageModel:
                                              fragments.cut)
         with bem.one_blas_thread():
             verdict = self._landscape(key, v, origin, active, eps)
-            if self.refine is not None and self.refine_band[0] <= verdict.load_factor <= self.refine_band[1]:
+            if self.refine is not None and self._near_breakage(verdict.load_factor, v):
                 coarse = verdict.load_factor
                 self._fine = self._fine or self._finer(self.refine, REFINED_CACHE)
                 verdict = self._fine._landscape(key, v, origin, active, eps)
                 lo, hi = self.confirm_band
                 if self.confirm is not None and lo <= verdict.load_factor <= hi and not abs(
-                        verdict.load_factor / coarse - 1.0) <= self.agree:
+                        verdict.load_factor / coarse - 1.0) <= self.agree and verdict.resolution[0] < self.confirm[0]:
                     self._confirm = self._confirm or self._finer(self.confirm, CONFIRMED_CACHE)
                     verdict = self._confirm._landscape(key, v, origin, active, eps)
                 verdict.refined = True
             return verdict
 
+    def _near_breakage(self, load_factor: float, v) -> bool:
+        """The coarse load factor lies in refine_band — for a sliver, whose coarse load factor is the
+        least converged (up to 7 times the refined one on harvested DEM slivers), in the band with its
+        top widened by `bem.sliver_scale`."""
+        lo, hi = self.refine_band
+        return lo <= load_factor and (load_factor <= hi or load_factor <= hi * bem.sliver_scale(v))
+
     def _finer(self, resolution, cache_share: float) -> BreakageModel:
-        """The model at a finer resolution that checks this one's grains again (refine, confirm)."""
-        return BreakageModel(self.material, elements=resolution[0], grid=resolution[1],
+        """The model at a finer resolution that checks this one's grains again (refine, confirm), a
+        sliver meshed with elements in proportion to its outline (`bem.scaled_elements`)."""
+        fine = BreakageModel(self.material, elements=resolution[0], grid=resolution[1],
                              cache_bytes=int(self._cache_bytes * cache_share), **self._fine_kw)
+        fine.shapes.slivers = True
+        return fine
 
     def _stress(self, key, v, origin, contacts):
         """BEM analysis, sample grid and stress (M,3) at the samples of a loaded particle: on the cached
@@ -198,16 +211,24 @@ class BreakageModel:
         mesh's element where they sit (bem.narrow) — on a mesh fitted to the contacts."""
         m = self.material
         if any(c.fixed for c in contacts):
-            a = bem.Analysis(v, contacts, m.nu, m.plane, m.thickness, self.elements, contact_width=m.contact_width)
-            grid = enough_samples(sample_grid(a.op.vertices, self.grid), self.grid)
+            grid = enough_samples(sample_grid(v, self.grid), self.grid)
+            a = bem.Analysis(v, contacts, m.nu, m.plane, m.thickness, self._elements(v, grid),
+                             contact_width=m.contact_width)
             return a, grid, a.stress(grid.points)
         shape = self.shapes.shape(key, v, origin)   # cached shape: one product with its traction map
         enough_samples(shape.grid, self.grid)
         a = bem.Analysis(v, contacts, m.nu, m.plane, m.thickness, operator=shape.op, contact_width=m.contact_width)
         if bem.narrow(shape.op.mesh, a.intervals):
-            a = bem.Analysis(v, contacts, m.nu, m.plane, m.thickness, self.elements, contact_width=m.contact_width)
+            a = bem.Analysis(v, contacts, m.nu, m.plane, m.thickness, self._elements(v, shape.grid),
+                             contact_width=m.contact_width)
             return a, shape.grid, a.stress(np.ascontiguousarray(shape.grid.points), checked=True)
         return a, shape.grid, shape.stress(a)
+
+    def _elements(self, v, grid) -> int:
+        """Elements of a mesh fitted to the contacts: as many as the cached shape's would have."""
+        sliver_bytes = self.shapes.sliver_bytes
+        return self.elements if sliver_bytes is None else bem.scaled_elements(v, self.elements, len(grid.points),
+                                                                               sliver_bytes)
 
     def _landscape(self, key, v, origin, contacts, eps) -> Verdict:
         m = self.material
@@ -228,7 +249,7 @@ class BreakageModel:
         if self.screen and not self.keep_landscape:
             verdict = select.screened(joins, eps, a.residual, crush)
             if verdict is not None:
-                verdict.resolution = (self.elements, self.grid)
+                verdict.resolution = (a.op.elements, self.grid)
                 return verdict
         reach = np.maximum(depth, tree.SEED_SPACINGS * h) * np.ones(len(intervals))
         cutter = fragments.Cutter(v, grid, values, tree.forest(edges, len(pts)), mask, intervals, reach,
@@ -241,7 +262,7 @@ class BreakageModel:
             fragments.cut(verdict, v, verdict.lines, m.min_fragment)        # §2.3
         if self.keep_landscape:
             verdict.landscape = Landscape(pts, values, eps, h)
-        verdict.resolution = (self.elements, self.grid)
+        verdict.resolution = (a.op.elements, self.grid)
         return verdict
 
 

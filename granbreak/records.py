@@ -268,8 +268,9 @@ class Verdict:
     contacts: the prepared contacts the check used (on the boundary, merged, widths capped; in the
     frame of the returned fragments); refined: the verdict is that of the model's finer resolution
     (BreakageModel's refine: the load factor was near breakage at its own; or its confirm, where the
-    two disagreed); resolution: (elements, grid) of the landscape check that gave the verdict (None
-    for the averaged criteria and for verdicts without a check).
+    two disagreed); resolution: (elements, grid) of the landscape check that gave the verdict — a
+    sliver's refined check meshes it with more elements than the model's refine (`bem.scaled_elements`)
+    — (None for the averaged criteria and for verdicts without a check).
     """
 
     broken: bool

@@ -42,11 +42,14 @@ class Shape:
     loaded pieces, u from one solve with the cached LU.
     """
 
-    def __init__(self, vertices, nu, plane, elements, grid, origin=None):
-        """vertices: validated and shifted by origin (`frames.centred`)."""
+    def __init__(self, vertices, nu, plane, elements, grid, origin=None, sliver_bytes=None):
+        """vertices: validated and shifted by origin (`frames.centred`); sliver_bytes: None meshes the
+        shape with `elements`, a budget [bytes] a sliver with more within it (`bem.scaled_elements`)."""
         self.origin = origin
+        self.grid = sample_grid(vertices, grid)
+        if sliver_bytes is not None:
+            elements = bem.scaled_elements(vertices, elements, len(self.grid.points), sliver_bytes)
         self.op = bem.Operator(vertices, nu, plane, elements, eager_G=False, validated=True)
-        self.grid = sample_grid(self.op.vertices, grid)
         self._S = None
 
     def stress(self, analysis) -> np.ndarray:
@@ -77,8 +80,10 @@ class ShapeCache:
     """Shapes by key (`shape_key` of the vertices as the caller gives them), least recently used
     dropped first: at most `size` shapes in `max_bytes` (what they will hold once warm)."""
 
-    def __init__(self, nu: float, plane: str, elements: int, grid: int, size: int, max_bytes: int):
-        self.nu, self.plane, self.elements, self.grid = nu, plane, elements, grid
+    def __init__(self, nu: float, plane: str, elements: int, grid: int, size: int, max_bytes: int,
+                 slivers: bool = False):
+        """slivers: mesh a sliver with more elements than `elements` (`bem.scaled_elements`)."""
+        self.nu, self.plane, self.elements, self.grid, self.slivers = nu, plane, elements, grid, slivers
         self.size, self.max_bytes = int(size), int(max_bytes)
         self.shapes: OrderedDict[bytes, Shape] = OrderedDict()     # least recently used first
         self.budget = 0                          # bytes the held shapes will hold (their nbytes)
@@ -92,7 +97,7 @@ class ShapeCache:
         """The shape of `key`, built from validated vertices v (shifted by origin) when it is new."""
         s = self.shapes.get(key)
         if s is None:
-            s = Shape(v, self.nu, self.plane, self.elements, self.grid, origin)
+            s = Shape(v, self.nu, self.plane, self.elements, self.grid, origin, self.sliver_bytes)
             self.shapes[key] = s
             self.budget += s.nbytes
             self._count(s)
@@ -100,6 +105,11 @@ class ShapeCache:
                 self.budget -= self.shapes.popitem(last=False)[1].nbytes
         self.shapes.move_to_end(key)
         return s
+
+    @property
+    def sliver_bytes(self) -> int | None:
+        """The budget a sliver's finer mesh must fit in (None: slivers are meshed as other grains)."""
+        return self.max_bytes if self.slivers else None
 
     @property
     def info(self) -> CacheInfo:

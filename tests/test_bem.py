@@ -391,3 +391,23 @@ def test_fitted_mesh_stress_is_the_full_somigliana_identity(width):
     D, S = kernels.interior(inner, a.op.mesh.nodes, a.op.nu, False, True)
     full = (D @ a.t.reshape(-1) - S @ a.u.reshape(-1)).reshape(-1, 3)
     np.testing.assert_allclose(a.stress(inner, checked=True), full, rtol=0, atol=1e-10 * np.abs(full).max())
+
+
+def test_a_sliver_is_meshed_with_elements_in_proportion_to_its_outline():
+    """`bem.scaled_elements`: q = P²/(4πA) is 1 for a disc. An outline with q ≤ ELONGATED keeps the
+    count asked; a slender one gets q / ELONGATED times it (at most MAX_SCALE times), no more than its
+    stress map at `samples` points holds in SCALED_BYTES, and never fewer than asked."""
+    t = np.linspace(0.0, 2 * np.pi, 256, endpoint=False)
+    disc = np.column_stack([np.cos(t), np.sin(t)])
+    assert bem.operator.outline_ratio(disc) == pytest.approx(1.0, rel=1e-3)
+    assert bem.scaled_elements(disc, 176) == 176 and bem.sliver_scale(disc) == 1.0
+    rectangle = lambda L: np.array([[0.0, 0.0], [L, 0.0], [L, 1.0], [0.0, 1.0]])
+    for L in (1.0, 5.0):                                   # q = 1.27 and 2.29
+        assert bem.scaled_elements(rectangle(L), 176) == 176
+    q = (2 * 21.0) ** 2 / (4 * np.pi * 20.0)               # 7.02
+    assert bem.operator.outline_ratio(rectangle(20.0) + 1e3) == pytest.approx(q, rel=1e-9)
+    assert bem.scaled_elements(rectangle(20.0), 176) == round(176 * q / bem.operator.ELONGATED)
+    assert bem.scaled_elements(rectangle(200.0), 176) == round(176 * bem.operator.MAX_SCALE)
+    fits = bem.operator.SCALED_BYTES / (24.0 * 200_000)    # elements whose map at 200 000 samples fits
+    assert bem.scaled_elements(rectangle(200.0), 176, samples=200_000) == round(fits)
+    assert bem.scaled_elements(rectangle(200.0), 176, samples=10**7) == 176

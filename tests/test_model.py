@@ -579,22 +579,25 @@ def _refined_sets():
 def test_a_grain_near_breakage_is_decided_at_the_finer_resolution():
     """Two harvested DEM grains near breakage whose load factor at 176 elements / grid 32 alone is
     off by 65 % (breaks, where 1024/96 holds it at 1.725) and 20 %: the default model checks them
-    again at 384/48, returns that verdict (marked refined), and comes within 2 % of 1024/96."""
+    again at 384/48 (768/64 where the two disagree; the second, a little slender at q = 2.7, with
+    `bem.sliver_scale` = 1.09 times the elements), returns that verdict (marked refined, with the
+    resolution it was made at), and comes within 2 % of 1024/96."""
     material, sets = _refined_sets()
     model = gb.BreakageModel(material, on_residual="ignore", plausibility=False)
     coarse = gb.BreakageModel(material, on_residual="ignore", plausibility=False, refine=None)
     fine = gb.BreakageModel(material, elements=384, grid=48, on_residual="ignore", plausibility=False)
     converged = gb.BreakageModel(material, elements=1024, grid=96, on_residual="ignore", plausibility=False)
     assert fine.refine is None and converged.refine is None          # nothing finer to refine to
-    confirm = gb.BreakageModel(material, elements=768, grid=64, on_residual="ignore", plausibility=False)
     for (v, cs, eps), off in zip(sets, (0.5, 0.1)):
         ref = converged.check(v, cs, eps).load_factor
         alone = coarse.check(v, cs, eps)
         assert not alone.refined and abs(alone.load_factor / ref - 1) > off
         verdict = model.check(v, cs, eps)
-        refined = fine.check(v, cs, eps).load_factor            # 384/48, or 768/64 where it disagrees
-        third = 0.5 <= refined <= 2.0 and abs(refined / alone.load_factor - 1) > model.agree
-        assert verdict.refined and verdict.load_factor == (confirm.check(v, cs, eps).load_factor if third else refined)
+        e, g = verdict.resolution           # 384/48, or 768/64 where it disagrees; a sliver's with more elements
+        scale = gb.bem.sliver_scale(v)
+        assert verdict.refined and (e, g) in ((round(384 * scale), 48), (round(768 * scale), 64))
+        same = gb.BreakageModel(material, elements=e, grid=g, on_residual="ignore", plausibility=False)
+        assert verdict.load_factor == same.check(v, cs, eps).load_factor
         assert verdict.load_factor == pytest.approx(ref, rel=0.02) and verdict.broken == (ref <= 1)
 
 
@@ -634,7 +637,8 @@ def test_a_grain_whose_two_resolutions_disagree_is_checked_a_third_time():
 
 def test_a_grain_far_from_breakage_is_not_refined():
     """Outside the refinement band (load factor 5 at 176/32) the default model's verdict is that of
-    176/32 alone, to the bit; inside it, that of 384/48; refine=None never refines."""
+    176/32 alone, to the bit; inside it (its top widened by `bem.sliver_scale` on a slender grain),
+    that of 384/48; refine=None never refines."""
     material, sets = _refined_sets()
     v, cs, eps = sets[1]
     coarse = gb.BreakageModel(material, on_residual="ignore", plausibility=False, refine=None)
@@ -642,7 +646,9 @@ def test_a_grain_far_from_breakage_is_not_refined():
     model = gb.BreakageModel(material, on_residual="ignore", plausibility=False)
     far = model.check(v, cs, 5.0 * eps / lf)
     assert not far.refined and far.load_factor == pytest.approx(5.0, rel=1e-12)
-    assert model.check(v, cs, 2.4 * eps / lf).refined and not model.check(v, cs, 2.6 * eps / lf).refined
+    top = model.refine_band[1] * gb.bem.sliver_scale(v)      # 2.71: the grain is a little slender (q 2.7)
+    assert top == pytest.approx(2.71, abs=0.01)
+    assert model.check(v, cs, 0.97 * top * eps / lf).refined and not model.check(v, cs, 1.03 * top * eps / lf).refined
     assert not coarse.check(v, cs, eps).refined
 
 
@@ -681,3 +687,24 @@ def test_a_join_between_contacts_whose_intervals_touch_cuts_nothing_at_any_start
     lf = np.array([model.check(np.roll(v, -k, axis=0), cs, case["eps"]).load_factor for k in range(len(v))])
     assert lf.max() / lf.min() - 1 < 1e-6
     assert lf[15] == pytest.approx(0.748, abs=1e-3)
+
+
+def test_a_sliver_near_breakage_is_refined_with_elements_along_its_outline(monkeypatch):
+    """A harvested sliver (q = P²/4πA = 9.8, tips of 6° and 8°) near breakage: at 176 elements over
+    its outline its load factor is 2.79, past the refinement band, where 2048 elements give 1.72 at
+    grid 64 and 128 and 3072 / grid 64 1.73. The default model refines a sliver up to `sliver_scale`
+    times the band's top and meshes its refined checks with elements in proportion to its outline
+    (`bem.scaled_elements`: 1152 at refine's 384, more than confirm's 768, so it is not checked a third
+    time): 1.67, within 4 % of 1.73 (1.71 at 1506 elements), the verdict marked with the count it used.
+    The coarse check alone, or a sliver meshed as a rounded grain, stays 1.5 times off."""
+    case = json.loads((Path(__file__).parent / "data" / "sliver_elements.json").read_text())
+    v = np.array(case["vertices"])
+    cs = [gb.Contact(tuple(p), tuple(f), w) for p, f, w in case["contacts"]]
+    material, kw = gb.Material(**case["material"]), dict(on_residual="ignore", plausibility=False)
+    assert gb.bem.scaled_elements(v, 384) == 1152 and gb.bem.sliver_scale(v) == 3.0       # q / 2.5 = 3.92, capped
+    verdict = gb.BreakageModel(material, **kw).check(v, cs, case["eps"])
+    assert verdict.refined and verdict.resolution == (1152, 48)          # no third check: as many elements as confirm
+    assert verdict.load_factor == pytest.approx(1.73, rel=0.04)
+    assert gb.BreakageModel(material, refine=None, **kw).check(v, cs, case["eps"]).load_factor > 1.5 * 1.73
+    monkeypatch.setattr(gb.bem.operator, "MAX_SCALE", 1.0)      # the count asked, whatever the outline
+    assert gb.BreakageModel(material, **kw).check(v, cs, case["eps"]).load_factor > 1.5 * 1.73

@@ -7,10 +7,11 @@ solve (`Analysis`, `solve`, `sub_particle_stress`).
 from granbreak.bem.operator import (DEFAULT_ELEMENTS, MIN_ELEMENTS, MIN_WIDTH, NARROW, ON_RESIDUAL, RESIDUAL_TOL, Analysis,
                                     Loading, Operator, PieceLoading, Solution, check_elements, check_residual,
                                     contact_intervals, default_width, kernel_nu, load, load_pieces, lu_solve,
-                                    narrow, one_blas_thread, overlap_shares, per_element, resultant_matrix, solve,
+                                    narrow, one_blas_thread, overlap_shares, per_element, resultant_matrix, scaled_elements,
+                                    sliver_scale, solve,
                                     sub_particle_stress)
 
 __all__ = ["DEFAULT_ELEMENTS", "MIN_ELEMENTS", "MIN_WIDTH", "NARROW", "ON_RESIDUAL", "RESIDUAL_TOL", "Analysis", "Loading",
            "Operator", "PieceLoading", "Solution", "check_elements", "check_residual", "contact_intervals",
            "default_width", "kernel_nu", "load", "load_pieces", "lu_solve", "narrow", "one_blas_thread", "overlap_shares",
-           "per_element", "resultant_matrix", "solve", "sub_particle_stress"]
+           "per_element", "resultant_matrix", "scaled_elements", "sliver_scale", "solve", "sub_particle_stress"]

@@ -269,6 +269,44 @@ def per_element(A: np.ndarray) -> np.ndarray:
     return (ends[:, :, 0] + ends[:, :, 1]).reshape(len(A), -1)
 
 
+ELONGATED = 2.5          # an outline longer than this × a disc's of its area gets elements in proportion,
+MAX_SCALE = 3.0          # up to this many times the count asked (4: the default run 559 s, 3: 461 s),
+SCALED_BYTES = 1 << 30   # while its map from nodal displacements to stress at the samples fits in this
+
+
+def outline_ratio(vertices) -> float:
+    """q = P² / (4πA): how many times longer the outline is than a disc's of its area (1 for a disc,
+    1.27 for a square, 2.5 for a 6:1 rectangle)."""
+    v = np.asarray(vertices, dtype=float)
+    edges = np.roll(v, -1, axis=0) - v
+    perimeter = float(np.hypot(edges[:, 0], edges[:, 1]).sum())
+    x, y = v[:, 0] - v[0, 0], v[:, 1] - v[0, 1]
+    area = 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+    return perimeter ** 2 / (4.0 * np.pi * area)
+
+
+def sliver_scale(vertices) -> float:
+    """How many times a rounded grain's element count a sliver needs: q / ELONGATED for an outline
+    ratio q (`outline_ratio`) above ELONGATED, at most MAX_SCALE; 1 for a rounded grain."""
+    return min(max(outline_ratio(vertices) / ELONGATED, 1.0), MAX_SCALE)
+
+
+def scaled_elements(vertices, elements: int, samples: int = 0, max_bytes: float | None = None) -> int:
+    """The element count a sliver is meshed with where its verdict is decided (BreakageModel's refined
+    checks): `elements` × `sliver_scale` — as far as the float32 map (3·samples, 2·elements) stays
+    within SCALED_BYTES and max_bytes (a shape cache's budget), and never below `elements`.
+    The grid follows the hydraulic diameter 4A/P, so a sliver gets samples across its width, but a
+    fixed count of elements over its long outline is a few across it: on harvested DEM slivers
+    (q 6–42) near breakage 176 elements left the load factor 1.6–13 times the one at 2048 elements
+    / grid 96 (a sliver of q 14.6: 3.82 against 0.29); q ≤ 2.5 (a 6:1 rectangle) keeps its count.
+    (Meshing every check so took the default run past its 10 minutes: docs/method.md "Slivers".)"""
+    n = elements * sliver_scale(vertices)
+    if samples:
+        budget = SCALED_BYTES if max_bytes is None else min(SCALED_BYTES, max_bytes)
+        n = min(n, max(elements, budget / (24.0 * samples)))
+    return int(round(n))
+
+
 def check_elements(elements) -> int:
     """The element count as an int, None → DEFAULT_ELEMENTS; anything below MIN_ELEMENTS is an error
     (3 elements silently never broke anything; 0 silently meant the default)."""

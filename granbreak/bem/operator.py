@@ -23,7 +23,7 @@ import warnings
 
 from granbreak.bem import kernels
 from granbreak.bem.mesh import Mesh, mesh_boundary
-from granbreak.geometry import Boundary, as_polygon, equivalent_diameter, points_inside
+from granbreak.geometry import Boundary, area, as_polygon, equivalent_diameter, points_inside
 from granbreak.psi import check_nu, check_plane
 from granbreak.records import DEFAULT_CONTACT_WIDTH, MIN_WIDTH, Contact, ResidualWarning
 
@@ -278,11 +278,7 @@ def outline_ratio(vertices) -> float:
     """q = P² / (4πA): how many times longer the outline is than a disc's of its area (1 for a disc,
     1.27 for a square, 2.5 for a 6:1 rectangle)."""
     v = np.asarray(vertices, dtype=float)
-    edges = np.roll(v, -1, axis=0) - v
-    perimeter = float(np.hypot(edges[:, 0], edges[:, 1]).sum())
-    x, y = v[:, 0] - v[0, 0], v[:, 1] - v[0, 1]
-    area = 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
-    return perimeter ** 2 / (4.0 * np.pi * area)
+    return Boundary(v).perimeter ** 2 / (4.0 * np.pi * area(v))
 
 
 def sliver_scale(vertices) -> float:

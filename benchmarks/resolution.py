@@ -249,7 +249,8 @@ def harvested_report(path, step, ref_res, resolutions, verify=None, seed=0):
         if res == DEFAULT:
             off_default = np.flatnonzero(near & (err > 0.02))
             default_verdicts = verdicts
-            third = (f"the default checked {sum(v.resolution is not None and v.resolution[1] == CONFIRM[1] for v in verdicts)} of the {len(sets)} sets a "
+            thirds = sum(v.resolution is not None and v.resolution[1] == CONFIRM[1] for v in verdicts)
+            third = (f"the default checked {thirds} of the {len(sets)} sets a "
                      f"third time, at {CONFIRM[0]}/{CONFIRM[1]} (its first two resolutions disagreed)")
             held = np.array([necked(s["vertices"]) for s in sets])
             rest = near & ~held

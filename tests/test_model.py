@@ -706,5 +706,9 @@ def test_a_sliver_near_breakage_is_refined_with_elements_along_its_outline(monke
     assert verdict.refined and verdict.resolution == (1152, 48)          # no third check: as many elements as confirm
     assert verdict.load_factor == pytest.approx(1.73, rel=0.04)
     assert gb.BreakageModel(material, refine=None, **kw).check(v, cs, case["eps"]).load_factor > 1.5 * 1.73
+    tiny = 1e-3 * gb.geometry.Boundary(v).perimeter / 1152          # narrower than an element: a fitted mesh
+    narrow = gb.BreakageModel(material, **kw).check(v, [cs[0], gb.Contact(cs[1].point, cs[1].force, tiny), *cs[2:]],
+                                                    case["eps"])
+    assert narrow.refined and narrow.resolution == (1152, 48)           # fitted with as many elements
     monkeypatch.setattr(gb.bem.operator, "MAX_SCALE", 1.0)      # the count asked, whatever the outline
     assert gb.BreakageModel(material, **kw).check(v, cs, case["eps"]).load_factor > 1.5 * 1.73

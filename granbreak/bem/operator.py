@@ -270,7 +270,7 @@ def per_element(A: np.ndarray) -> np.ndarray:
 
 
 ELONGATED = 2.5          # an outline longer than this × a disc's of its area gets elements in proportion,
-MAX_SCALE = 3.0          # up to this many times the count asked (4: the default run 559 s, 3: 461 s),
+MAX_SCALE = 3.0          # up to this many times the count asked (the default run 448 s; at 4, 559 s),
 SCALED_BYTES = 1 << 30   # while its map from nodal displacements to stress at the samples fits in this
 
 

@@ -212,23 +212,17 @@ class BreakageModel:
         m = self.material
         if any(c.fixed for c in contacts):
             grid = enough_samples(sample_grid(v, self.grid), self.grid)
-            a = bem.Analysis(v, contacts, m.nu, m.plane, m.thickness, self._elements(v, grid),
+            a = bem.Analysis(v, contacts, m.nu, m.plane, m.thickness, self.shapes.elements_of(v, len(grid.points)),
                              contact_width=m.contact_width)
             return a, grid, a.stress(grid.points)
         shape = self.shapes.shape(key, v, origin)   # cached shape: one product with its traction map
         enough_samples(shape.grid, self.grid)
         a = bem.Analysis(v, contacts, m.nu, m.plane, m.thickness, operator=shape.op, contact_width=m.contact_width)
         if bem.narrow(shape.op.mesh, a.intervals):
-            a = bem.Analysis(v, contacts, m.nu, m.plane, m.thickness, self._elements(v, shape.grid),
+            a = bem.Analysis(v, contacts, m.nu, m.plane, m.thickness, shape.op.elements,
                              contact_width=m.contact_width)
             return a, shape.grid, a.stress(np.ascontiguousarray(shape.grid.points), checked=True)
         return a, shape.grid, shape.stress(a)
-
-    def _elements(self, v, grid) -> int:
-        """Elements of a mesh fitted to the contacts: as many as the cached shape's would have."""
-        sliver_bytes = self.shapes.sliver_bytes
-        return self.elements if sliver_bytes is None else bem.scaled_elements(v, self.elements, len(grid.points),
-                                                                               sliver_bytes)
 
     def _landscape(self, key, v, origin, contacts, eps) -> Verdict:
         m = self.material

@@ -42,13 +42,10 @@ class Shape:
     loaded pieces, u from one solve with the cached LU.
     """
 
-    def __init__(self, vertices, nu, plane, elements, grid, origin=None, sliver_bytes=None):
-        """vertices: validated and shifted by origin (`frames.centred`); sliver_bytes: None meshes the
-        shape with `elements`, a budget [bytes] a sliver with more within it (`bem.scaled_elements`)."""
+    def __init__(self, vertices, nu, plane, elements, grid, origin=None):
+        """vertices: validated and shifted by origin (`frames.centred`); grid: its samples (`sample_grid`)."""
         self.origin = origin
-        self.grid = sample_grid(vertices, grid)
-        if sliver_bytes is not None:
-            elements = bem.scaled_elements(vertices, elements, len(self.grid.points), sliver_bytes)
+        self.grid = grid
         self.op = bem.Operator(vertices, nu, plane, elements, eager_G=False, validated=True)
         self._S = None
 
@@ -97,7 +94,8 @@ class ShapeCache:
         """The shape of `key`, built from validated vertices v (shifted by origin) when it is new."""
         s = self.shapes.get(key)
         if s is None:
-            s = Shape(v, self.nu, self.plane, self.elements, self.grid, origin, self.sliver_bytes)
+            grid = sample_grid(v, self.grid)
+            s = Shape(v, self.nu, self.plane, self.elements_of(v, len(grid.points)), grid, origin)
             self.shapes[key] = s
             self.budget += s.nbytes
             self._count(s)
@@ -106,10 +104,11 @@ class ShapeCache:
         self.shapes.move_to_end(key)
         return s
 
-    @property
-    def sliver_bytes(self) -> int | None:
-        """The budget a sliver's finer mesh must fit in (None: slivers are meshed as other grains)."""
-        return self.max_bytes if self.slivers else None
+    def elements_of(self, v, samples: int) -> int:
+        """The element count of a mesh of v sampled at `samples` points — the cached shape's, and a mesh
+        fitted to its contacts alike: `elements`, or with slivers a sliver's more within the cache's
+        budget (`bem.scaled_elements`)."""
+        return bem.scaled_elements(v, self.elements, samples, self.max_bytes) if self.slivers else self.elements
 
     @property
     def info(self) -> CacheInfo:

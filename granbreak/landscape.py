@@ -148,12 +148,16 @@ def _derivatives(values, ij, table, indptr, indices, h):
 
 
 SKIN = 0.25            # the outline's own samples lie this many spacings inside it (0.1: the same errors, a 50 % dearer S map)
+SKIN_GRID = 32         # a grid finer than this keeps its skin: SKIN of this grid's spacing deep
 THIN = 3.0             # the spacing follows a sliver's thickness down to 1/THIN of the disc's (aspect ~10)
 
 
 def sample_grid(vertices: np.ndarray, n: int = 32) -> Grid:
     """Samples inside a polygon: a square grid kept half a spacing clear of the boundary, and a row
-    along the outline SKIN spacings inside it.
+    along the outline SKIN spacings inside it — on a grid finer than SKIN_GRID, SKIN spacings of
+    SKIN_GRID's, the grid's samples no nearer: the skin is a length of the grain (the joins in the
+    surface layer between contacts rose with the grid as its row neared the outline: a harvested
+    grain's load factor 0.74 / 0.86 / 1.13 at grids 48 / 64 / 96, 0.74–0.75 with the skin fixed).
 
     `n` is the number of spacings across the grain's hydraulic diameter 4A/P (the disc's diameter;
     about twice the thickness of a sliver, whose damaged domains the spacing must resolve across
@@ -174,7 +178,8 @@ def sample_grid(vertices: np.ndarray, n: int = 32) -> Grid:
     if hydraulic < 2.0 * h:                           # a needle: not two spacings thick anywhere
         return Grid(np.zeros((0, 2)), h, np.zeros(2), np.zeros((0, 2), dtype=np.int64), -np.ones((1, 1), np.int64),
                     np.zeros(1, dtype=np.int64), np.zeros(0, dtype=np.int64))
-    inner = poly.buffer(-0.5 * h)
+    depth = SKIN * max(hydraulic, d_eq / THIN) / min(n, SKIN_GRID)     # the row's (SKIN h up to SKIN_GRID)
+    inner = poly.buffer(-max(0.5 * h, depth))
     if inner.is_empty:
         inner = poly.buffer(-0.1 * h)
     x0, y0, x1, y1 = poly.bounds
@@ -207,7 +212,7 @@ def sample_grid(vertices: np.ndarray, n: int = 32) -> Grid:
     g_indices = nbr[nbr >= 0].astype(np.int64)
     ij = np.column_stack([I, J]).astype(np.int64)
     origin = np.array([c[0] + ix[0] * h, c[1] + iy[0] * h])
-    skin = _skin(np.asarray(vertices, dtype=float), h, poly)
+    skin = _skin(np.asarray(vertices, dtype=float), h, poly, depth)
     if not len(skin) or not n_grid:
         return Grid(pts, h, origin, ij, table, g_indptr, g_indices)
     idx = np.arange(n_grid, n_grid + len(skin))
@@ -259,10 +264,10 @@ def _crosses(v, a, b):
     return out
 
 
-def _skin(v: np.ndarray, h: float, poly) -> np.ndarray:
+def _skin(v: np.ndarray, h: float, poly, depth: float) -> np.ndarray:
     """The outline's own samples: each stretch between corners cut into pieces of at most a spacing,
-    their middles moved SKIN spacings inward; none within half a spacing of a corner, none that do
-    not lie that far inside (a thin part). Placed on the stretches from their corners, so that the
+    their middles moved `depth` inward; none within half a spacing of a corner, none that do not lie
+    half that far inside (a thin part). Placed on the stretches from their corners, so that the
     numbering of the vertices does not move them."""
     import shapely
 
@@ -282,8 +287,8 @@ def _skin(v: np.ndarray, h: float, poly) -> np.ndarray:
     eps = 1e-6 * h
     p, q = b.point(s - eps), b.point(s + eps)
     t = (q - p) / np.maximum(np.hypot(*(q - p).T), 1e-300)[:, None]
-    x = 0.5 * (p + q) + SKIN * h * np.column_stack([-t[:, 1], t[:, 0]])    # inward: left of a CCW outline
-    ok = shapely.contains_xy(poly.buffer(-0.5 * SKIN * h), x[:, 0], x[:, 1])
+    x = 0.5 * (p + q) + depth * np.column_stack([-t[:, 1], t[:, 0]])    # inward: left of a CCW outline
+    ok = shapely.contains_xy(poly.buffer(-0.5 * depth), x[:, 0], x[:, 1])
     return x[ok]
 
 

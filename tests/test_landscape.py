@@ -46,6 +46,22 @@ def test_the_outline_row_lies_just_inside_every_stretch_whatever_the_numbering()
     assert all((b_, a_) in pairs for a_, b_ in pairs)
 
 
+def test_the_outline_row_keeps_the_default_grids_depth_on_finer_grids():
+    """The skin is a length of the grain, not of the grid: SKIN spacings of a grid of SKIN_GRID
+    across it, on every finer grid too (coarser ones: SKIN of their own spacing), and no grid sample
+    lies nearer the outline than the row does."""
+    v = np.array([[0, 0], [3.0, 0], [3.0, 1.0], [1.0, 2.0], [0, 2.0]])
+    b = gb.geometry.Boundary(v)
+    base = landscape.sample_grid(v, landscape.SKIN_GRID).h * landscape.SKIN_GRID
+    for n in (16, 32, 48, 96):
+        g = landscape.sample_grid(v, n)
+        _, row = b.project_many(g.points[g.n_grid:])
+        _, inner = b.project_many(g.points[:g.n_grid])
+        depth = landscape.SKIN * base / min(n, landscape.SKIN_GRID)
+        np.testing.assert_allclose(row, depth, rtol=1e-9)
+        assert inner.min() >= max(0.5 * g.h, depth) * (1 - 1e-9)
+
+
 def test_ridge_direction_is_the_eigenvector_of_largest_magnitude():
     rng = np.random.default_rng(0)
     for _ in range(200):

@@ -689,6 +689,38 @@ def test_a_join_between_contacts_whose_intervals_touch_cuts_nothing_at_any_start
     assert lf[15] == pytest.approx(0.748, abs=1e-3)
 
 
+def test_joins_in_the_surface_layer_converge_with_the_skin_at_a_fixed_depth():
+    """A harvested DEM grain (tests/data/surface_skin.json) whose top join lies in the surface layer
+    between two contacts: with the outline's row at SKIN spacings of each grid, finer grids sampled
+    ever nearer the outline and the load factor went 0.74 / 0.74 / 0.86 / 1.13 at 176/32, 384/48,
+    768/64 and 1024/96. With the skin a length of the grain (`landscape.SKIN_GRID`) it converges:
+    within 1.5 % of 0.745 at each of them."""
+    case = json.loads((Path(__file__).parent / "data" / "surface_skin.json").read_text())
+    v = np.array(case["vertices"])
+    cs = [gb.Contact(tuple(p), tuple(f), w) for p, f, w in case["contacts"]]
+    material, kw = gb.Material(**case["material"]), dict(refine=None, on_residual="ignore", plausibility=False)
+    lf = [gb.BreakageModel(material, elements=e, grid=g, **kw).check(v, cs, case["eps"]).load_factor
+          for e, g in [(176, 32), (384, 48), (768, 64), (1024, 96)]]
+    assert lf == pytest.approx([0.745] * 4, rel=0.015)
+
+
+def test_a_contact_split_into_touching_pieces_keeps_its_verdict():
+    """The Brazilian disc with its top contact cut into 1, 2, 3 or 5 touching pieces of the same
+    pressure (each one's force radial at its middle): the same load factor to 0.2 %."""
+    R, F, w = 1e-3, 100.0, 1e-4
+    t = np.linspace(0, 2 * np.pi, 256, endpoint=False)
+    v = np.c_[R * np.cos(t), R * np.sin(t)]
+    model = gb.BreakageModel(gb.Material(nu=0.2, eps=1.0, thickness=1e-3), refine=None, on_residual="ignore",
+                             plausibility=False)
+    lf = []
+    for n in (1, 2, 3, 5):
+        th = np.pi / 2 - w / (2 * R) + (np.arange(n) + 0.5) * w / (R * n)
+        cs = [gb.Contact((0.0, -R), (0.0, F), w)] + [
+            gb.Contact((R * np.cos(a), R * np.sin(a)), (-F / n * np.cos(a), -F / n * np.sin(a)), w / n) for a in th]
+        lf.append(model.check(v, cs, 3e6).load_factor)
+    assert max(lf) / min(lf) - 1 < 2e-3
+
+
 def test_a_sliver_near_breakage_is_refined_with_elements_along_its_outline(monkeypatch):
     """A harvested sliver (q = P²/4πA = 9.8, tips of 6° and 8°) near breakage: at 176 elements over
     its outline its load factor is 2.79, past the refinement band, where 2048 elements give 1.72 at

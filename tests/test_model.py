@@ -690,11 +690,11 @@ def test_a_join_between_contacts_whose_intervals_touch_cuts_nothing_at_any_start
 
 
 def test_joins_in_the_surface_layer_converge_with_the_skin_at_a_fixed_depth():
-    """A harvested DEM grain (tests/data/surface_skin.json) whose top join lies in the surface layer
-    between two contacts: with the outline's row at SKIN spacings of each grid, finer grids sampled
-    ever nearer the outline and the load factor went 0.74 / 0.74 / 0.86 / 1.13 at 176/32, 384/48,
-    768/64 and 1024/96. With the skin a length of the grain (`landscape.SKIN_GRID`) it converges:
-    within 1.5 % of 0.745 at each of them."""
+    """A harvested DEM grain (tests/data/surface_skin.json) two of whose contacts join in the surface
+    layer: with the outline's row at SKIN spacings of each grid, finer grids sampled ever nearer the
+    outline, that join rose with the grid (4.36e7 at grid 64, 4.80e7 at 96), the joins' order changed
+    and the load factor went 0.74 / 0.74 / 0.86 / 1.13 at 176/32, 384/48, 768/64 and 1024/96. With
+    the skin a length of the grain (`landscape.SKIN_GRID`) it converges: within 1.5 % of 0.745."""
     case = json.loads((Path(__file__).parent / "data" / "surface_skin.json").read_text())
     v = np.array(case["vertices"])
     cs = [gb.Contact(tuple(p), tuple(f), w) for p, f, w in case["contacts"]]

@@ -178,7 +178,7 @@ def sample_grid(vertices: np.ndarray, n: int = 32) -> Grid:
     if hydraulic < 2.0 * h:                           # a needle: not two spacings thick anywhere
         return Grid(np.zeros((0, 2)), h, np.zeros(2), np.zeros((0, 2), dtype=np.int64), -np.ones((1, 1), np.int64),
                     np.zeros(1, dtype=np.int64), np.zeros(0, dtype=np.int64))
-    depth = SKIN * max(hydraulic, d_eq / THIN) / min(n, SKIN_GRID)     # the row's (SKIN h up to SKIN_GRID)
+    depth = SKIN * h * max(n / SKIN_GRID, 1.0)        # the row's: SKIN h, SKIN_GRID's on finer grids
     inner = poly.buffer(-max(0.5 * h, depth))
     if inner.is_empty:
         inner = poly.buffer(-0.1 * h)

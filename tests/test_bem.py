@@ -411,3 +411,31 @@ def test_a_sliver_is_meshed_with_elements_in_proportion_to_its_outline():
     fits = bem.operator.SCALED_BYTES / (24.0 * 200_000)    # elements whose map at 200 000 samples fits
     assert bem.scaled_elements(rectangle(200.0), 176, samples=200_000) == round(fits)
     assert bem.scaled_elements(rectangle(200.0), 176, samples=10**7) == 176
+
+
+def test_large_bordered_systems_in_float32_refined_to_the_float64_solution(monkeypatch):
+    """A system of SINGLE_LU unknowns or more is factored in float32 and its solutions refined in
+    float64: the same displacements as a float64 LU to round-off, on a disc and on a 10:1 sliver (whose
+    matrix is the worse conditioned), for one right-hand side and many; where refinement fails the
+    solver falls back to a float64 LU."""
+    rng = np.random.default_rng(3)
+    sliver = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 1.0], [0.0, 1.0]])
+    for v, elements in ((geometry.disc_polygon(1.0, 64), 400), (sliver, 600)):
+        op = bem.Operator(v, 0.25, "stress", elements, eager_G=False)
+        m = 2 * op.mesh.n + 3
+        assert m >= bem.operator.SINGLE_LU and op.bordered.single
+        A = np.block([[op.H, op.rigid], [op.rigid.T, np.zeros((3, 3))]])
+        for b in (rng.standard_normal(m), rng.standard_normal((m, 5))):
+            b[-3:] = 0.0
+            exact = np.linalg.solve(A, b)
+            assert np.abs(op.bordered.solve(b) - exact).max() <= 1e-11 * np.abs(exact).max()
+    small = bem.Operator(geometry.disc_polygon(1.0, 64), 0.25, "stress", 128, eager_G=False)
+    assert not small.bordered.single and small.bordered.lu[0].dtype == np.float64
+    monkeypatch.setattr(bem.operator, "REFINEMENTS", 0)
+    op = bem.Operator(geometry.disc_polygon(1.0, 64), 0.25, "stress", 400, eager_G=False)
+    b = rng.standard_normal(2 * op.mesh.n + 3)
+    b[-3:] = 0.0
+    x = op.bordered.solve(b)
+    assert not op.bordered.single and op.bordered.lu[0].dtype == np.float64
+    A = np.block([[op.H, op.rigid], [op.rigid.T, np.zeros((3, 3))]])
+    assert np.abs(A @ x - b).max() <= 1e-11 * np.abs(b).max()

@@ -103,14 +103,9 @@ class Operator:
         return kernels.assemble(self.mesh.nodes, self.nu)[1]
 
     @cached_property
-    def _bordered_lu(self):
-        n2 = 2 * self.mesh.n
-        A = np.zeros((n2 + 3, n2 + 3))
-        A[:n2, :n2] = self.H
-        A[:n2, n2:] = self.rigid
-        A[n2:, :n2] = self.rigid.T
-        with one_blas_thread():
-            return sla.lu_factor(A, check_finite=False)
+    def bordered(self) -> Bordered:
+        """The bordered system [H R; Rᵀ 0] of the pure-traction problem, factored once."""
+        return Bordered(self.H, self.rigid)
 
     def displacement(self, traction: np.ndarray, fixed: np.ndarray | None = None):
         """Nodal displacements (N,2) [per unit μ] and the full element-end tractions (N,2,2).
@@ -126,7 +121,7 @@ class Operator:
             loaded = np.flatnonzero(tt)                     # only the loaded elements' columns
             b = np.zeros(2 * n + 3)
             b[:2 * n] = self.G[:, loaded] @ tt[loaded]
-            u = sla.lu_solve(self._bordered_lu, b, check_finite=False)[: 2 * n]
+            u = self.bordered.solve(b)[: 2 * n]
             return u.reshape(n, 2), t
         return self._mixed(t, np.asarray(fixed, dtype=bool))
 
@@ -220,7 +215,7 @@ class Operator:
         n2 = 2 * self.mesh.n
         rhs = np.vstack([self.G, np.zeros((3, self.G.shape[1]))])
         with one_blas_thread():
-            X = sla.lu_solve(self._bordered_lu, rhs, check_finite=False)[:n2]
+            X = self.bordered.solve(rhs)[:n2]
             return D - S @ X
 
     def element_traction_map(self, D_element: np.ndarray, S: np.ndarray) -> np.ndarray:
@@ -228,7 +223,7 @@ class Operator:
         interior maps `interior_maps(points, per_element=True)`: `traction_map` for such loads."""
         rhs = np.vstack([per_element(self.G), np.zeros((3, 2 * self.mesh.n))])
         with one_blas_thread():
-            X = sla.lu_solve(self._bordered_lu, rhs, check_finite=False)[:2 * self.mesh.n]
+            X = self.bordered.solve(rhs)[:2 * self.mesh.n]
             return D_element - S @ X
 
     def default_width(self, fraction: float = DEFAULT_CONTACT_WIDTH) -> float:
@@ -249,17 +244,68 @@ class Operator:
 
 
 _GETRS = sla.get_lapack_funcs("getrs", (np.zeros((1, 1), order="F"),))
+_SGETRS = sla.get_lapack_funcs("getrs", (np.zeros((1, 1), dtype=np.float32, order="F"),))
+SINGLE_LU = 600          # bordered systems of this many unknowns and more are factored in float32
+REFINEMENTS = 30         # and refined in float64 at most this often before a float64 LU (LAPACK dsgesv's)
 
 
-def lu_solve(lu_and_piv, b: np.ndarray) -> np.ndarray:
-    """x with A x = b (one float64 right-hand side) from scipy's lu_factor of A: LAPACK's getrs
-    called directly (scipy.linalg.lu_solve's checks and look-up: 36-42 µs, this 21-24 µs, for the
-    bordered 259 × 259 system of a warm check, one BLAS thread)."""
+def lu_solve(lu_and_piv, b: np.ndarray, getrs=_GETRS) -> np.ndarray:
+    """x with A x = b from scipy's lu_factor of A: LAPACK's getrs called directly (scipy.linalg.lu_solve's
+    checks and look-up: 36-42 µs, this 21-24 µs, for the bordered 259 × 259 system of a warm check,
+    one BLAS thread)."""
     lu, piv = lu_and_piv
-    x, info = _GETRS(lu, piv, b)
+    x, info = getrs(lu, piv, b)
     if info != 0:
         raise ValueError(f"LAPACK getrs failed (info {info}).")
     return x
+
+
+class Bordered:
+    """A x = b for the bordered matrix A = [H R; Rᵀ 0] (H (n,n), R (n,3)), factored once, solved for
+    each load.
+
+    A system of SINGLE_LU unknowns or more is factored in float32 and each solution refined in
+    float64 until its residual is float64's (LAPACK dsgesv's rule: ‖b − A x‖ ≤ √m ε ‖A‖ ‖x‖, m
+    unknowns), with a float64 LU where that takes more than REFINEMENTS steps: an LU in float32 takes
+    8.2 / 47 / 151 ms at 771 / 1 500 / 2 307 unknowns against 13.7 / 83 / 392 in float64 (one BLAS
+    thread), and holds half the memory — the refined checks near breakage, a sliver's at up to 3 × 384
+    elements, factor a new shape at nearly every check. Smaller systems (the default 176 elements:
+    355 unknowns, 2 ms) are factored in float64 as they are.
+    """
+
+    def __init__(self, H: np.ndarray, R: np.ndarray):
+        self.H, self.R = H, R
+        self.single = len(H) + R.shape[1] >= SINGLE_LU
+        self.lu = self._factor(np.float32 if self.single else float)
+        if self.single:                       # dsgesv's residual bound: √m ε ‖A‖∞
+            self.bound = np.sqrt(len(H) + R.shape[1]) * np.finfo(float).eps * (
+                np.abs(H).sum(axis=1).max() + np.abs(R).sum(axis=1).max())
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        """x (as b: (m,) or (m, k)) with A x = b, to float64's accuracy."""
+        if not self.single:
+            return lu_solve(self.lu, b)
+        with one_blas_thread():
+            x = lu_solve(self.lu, b.astype(np.float32), _SGETRS).astype(float)
+            for _ in range(REFINEMENTS):
+                r = b - self._apply(x)
+                if np.all(np.abs(r).max(axis=0) <= self.bound * np.abs(x).max(axis=0)):
+                    return x
+                x += lu_solve(self.lu, r.astype(np.float32), _SGETRS)
+        self.lu, self.single = self._factor(float), False
+        return lu_solve(self.lu, b)
+
+    def _apply(self, x: np.ndarray) -> np.ndarray:
+        """A x."""
+        n = len(self.H)
+        return np.concatenate([self.H @ x[:n] + self.R @ x[n:], self.R.T @ x[:n]])
+
+    def _factor(self, dtype):
+        n = len(self.H)
+        A = np.zeros((n + self.R.shape[1],) * 2, dtype=dtype)
+        A[:n, :n], A[:n, n:], A[n:, :n] = self.H, self.R, self.R.T
+        with one_blas_thread():
+            return sla.lu_factor(A, check_finite=False)
 
 
 def per_element(A: np.ndarray) -> np.ndarray:
@@ -644,7 +690,7 @@ class Analysis:
             self.pieces = load_pieces(operator, self.contacts, thickness, iv)
             rhs = np.zeros(2 * operator.mesh.n + 3)
             rhs[:-3] = kernels.load_rhs(operator.mesh.nodes, self.pieces.pieces, self.pieces.traction, operator.nu)
-            self.u = lu_solve(operator._bordered_lu, rhs)[:-3].reshape(-1, 2)
+            self.u = operator.bordered.solve(rhs)[:-3].reshape(-1, 2)
             return
         self.loading = load(operator, self.contacts, thickness, iv)
         self.u, self.t = operator.displacement(self.loading.traction, self.loading.fixed)

@@ -178,7 +178,7 @@ class BreakageModel:
                                              fragments.cut)
         with bem.one_blas_thread():
             verdict = self._landscape(key, v, origin, active, eps)
-            if self.refine is not None and self._near_breakage(verdict.load_factor, v):
+            if self.refine is not None and self._near_breakage(verdict.load_factor, key, v):
                 coarse = verdict.load_factor
                 self._fine = self._fine or self._finer(self.refine, REFINED_CACHE)
                 verdict = self._fine._landscape(key, v, origin, active, eps)
@@ -190,12 +190,17 @@ class BreakageModel:
                 verdict.refined = True
             return verdict
 
-    def _near_breakage(self, load_factor: float, v) -> bool:
+    def _near_breakage(self, load_factor: float, key, v) -> bool:
         """The coarse load factor lies in refine_band — for a sliver, whose coarse load factor is the
         least converged (up to 7 times the refined one on harvested DEM slivers), in the band with its
-        top widened by `bem.sliver_scale`."""
+        top widened by `bem.sliver_scale` (the cached shape's)."""
         lo, hi = self.refine_band
-        return lo <= load_factor and (load_factor <= hi or load_factor <= hi * bem.sliver_scale(v))
+        if load_factor < lo:
+            return False
+        if load_factor <= hi:
+            return True
+        shape = self.shapes.get(key)
+        return load_factor <= hi * (bem.sliver_scale(v) if shape is None else shape.sliver_scale)
 
     def _finer(self, resolution, cache_share: float) -> BreakageModel:
         """The model at a finer resolution that checks this one's grains again (refine, confirm), a

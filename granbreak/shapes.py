@@ -9,6 +9,7 @@ from __future__ import annotations
 import warnings
 from collections import OrderedDict
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -59,6 +60,11 @@ class Shape:
             pts = np.ascontiguousarray(self.grid.points, dtype=float)
             self._S = kernels.double_layer(pts, self.op.mesh.nodes, self.op.nu, np.float32)
         return analysis.direct(self.grid.points) - kernels.matvec32(self._S, analysis.u.reshape(-1)).reshape(-1, 3)
+
+    @cached_property
+    def sliver_scale(self) -> float:
+        """`bem.sliver_scale` of the shape: how much finer a sliver's refined check meshes it."""
+        return bem.sliver_scale(self.op.vertices)
 
     @property
     def nbytes(self) -> int:

@@ -301,6 +301,7 @@ class Bordered:
         return np.concatenate([self.H @ x[:n] + self.R @ x[n:], self.R.T @ x[:n]])
 
     def _factor(self, dtype):
+        """scipy's LU of A in dtype."""
         n = len(self.H)
         A = np.zeros((n + self.R.shape[1],) * 2, dtype=dtype)
         A[:n, :n], A[:n, n:], A[n:, :n] = self.H, self.R, self.R.T

@@ -1,3 +1,5 @@
+import warnings
+
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
@@ -413,29 +415,46 @@ def test_a_sliver_is_meshed_with_elements_in_proportion_to_its_outline():
     assert bem.scaled_elements(rectangle(200.0), 176, samples=10**7) == 176
 
 
+def _bordered(op, scale=1.0):
+    return np.block([[op.H * scale, op.rigid * scale], [op.rigid.T * scale, np.zeros((3, 3))]])
+
+
 def test_large_bordered_systems_in_float32_refined_to_the_float64_solution(monkeypatch):
     """A system of SINGLE_LU unknowns or more is factored in float32 and its solutions refined in
     float64: the same displacements as a float64 LU to round-off, on a disc and on a 10:1 sliver (whose
-    matrix is the worse conditioned), for one right-hand side and many; where refinement fails the
-    solver falls back to a float64 LU."""
+    matrix is the worse conditioned), for one right-hand side and many. Where float32 cannot hold the
+    matrix (entries past its range, pivots below it) or refinement does not converge, the solver uses a
+    float64 LU, without a warning."""
     rng = np.random.default_rng(3)
     sliver = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 1.0], [0.0, 1.0]])
     for v, elements in ((geometry.disc_polygon(1.0, 64), 400), (sliver, 600)):
         op = bem.Operator(v, 0.25, "stress", elements, eager_G=False)
         m = 2 * op.mesh.n + 3
         assert m >= bem.operator.SINGLE_LU and op.bordered.single
-        A = np.block([[op.H, op.rigid], [op.rigid.T, np.zeros((3, 3))]])
         for b in (rng.standard_normal(m), rng.standard_normal((m, 5))):
             b[-3:] = 0.0
-            exact = np.linalg.solve(A, b)
+            exact = np.linalg.solve(_bordered(op), b)
             assert np.abs(op.bordered.solve(b) - exact).max() <= 1e-11 * np.abs(exact).max()
     small = bem.Operator(geometry.disc_polygon(1.0, 64), 0.25, "stress", 128, eager_G=False)
     assert not small.bordered.single and small.bordered.lu[0].dtype == np.float64
-    monkeypatch.setattr(bem.operator, "REFINEMENTS", 0)
+
     op = bem.Operator(geometry.disc_polygon(1.0, 64), 0.25, "stress", 400, eager_G=False)
     b = rng.standard_normal(2 * op.mesh.n + 3)
     b[-3:] = 0.0
-    x = op.bordered.solve(b)
-    assert not op.bordered.single and op.bordered.lu[0].dtype == np.float64
-    A = np.block([[op.H, op.rigid], [op.rigid.T, np.zeros((3, 3))]])
-    assert np.abs(A @ x - b).max() <= 1e-11 * np.abs(b).max()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for scale in (1e40, 1e-40):
+            B = bem.operator.Bordered(op.H * scale, op.rigid * scale)
+            assert not B.single and B.lu[0].dtype == np.float64
+            exact = np.linalg.solve(_bordered(op, scale), b)
+            assert np.abs(B.solve(b) - exact).max() <= 1e-11 * np.abs(exact).max()
+        B = bem.operator.Bordered(op.H * 1e-30, op.rigid * 1e-30)     # a solution past float32's range
+        assert B.single
+        exact = np.linalg.solve(_bordered(op, 1e-30), b * 1e10)
+        assert np.abs(B.solve(b * 1e10) - exact).max() <= 1e-11 * np.abs(exact).max() and not B.single
+        monkeypatch.setattr(bem.operator, "REFINEMENTS", 0)
+        B = bem.operator.Bordered(op.H, op.rigid)
+        assert B.single
+        x = B.solve(b)
+        assert not B.single and B.lu[0].dtype == np.float64
+        assert np.abs(_bordered(op) @ x - b).max() <= 1e-11 * np.abs(b).max()

@@ -266,17 +266,24 @@ class Bordered:
 
     A system of SINGLE_LU unknowns or more is factored in float32 and each solution refined in
     float64 until its residual is float64's (LAPACK dsgesv's rule: ‖b − A x‖ ≤ √m ε ‖A‖ ‖x‖, m
-    unknowns), with a float64 LU where that takes more than REFINEMENTS steps: an LU in float32 takes
-    8.2 / 47 / 151 ms at 771 / 1 500 / 2 307 unknowns against 13.7 / 83 / 392 in float64 (one BLAS
-    thread), and holds half the memory — the refined checks near breakage, a sliver's at up to 3 × 384
-    elements, factor a new shape at nearly every check. Smaller systems (the default 176 elements:
-    355 unknowns, 2 ms) are factored in float64 as they are.
+    unknowns), with a float64 LU where a float32 pivot is zero or subnormal, or where refinement
+    stalls (its residual not halved in a step: float32 too coarse, or overflowed) or takes more than
+    REFINEMENTS steps. An LU in float32 takes 8.2 / 47 / 151 ms at 771 / 1 500 / 2 307 unknowns
+    against 13.7 / 83 / 392 in float64 (one BLAS thread), and holds half the memory — the refined
+    checks near breakage, a sliver's at up to 3 × 384 elements, factor a new shape at nearly every
+    check. Smaller systems (the default 176 elements: 355 unknowns, 2 ms) are factored in float64 as
+    they are.
     """
 
     def __init__(self, H: np.ndarray, R: np.ndarray):
         self.H, self.R = H, R
         self.single = len(H) + R.shape[1] >= SINGLE_LU
-        self.lu = self._factor(np.float32 if self.single else float)
+        if self.single:
+            lu = self._factor(np.float32)
+            d = np.abs(np.diagonal(lu[0]))
+            # a pivot float32 cannot hold (zero, subnormal, overflowed): the LU in float64 instead
+            self.single = bool(np.all(np.isfinite(d)) and d.min() >= np.finfo(np.float32).tiny)
+        self.lu = lu if self.single else self._factor(float)
         if self.single:                       # dsgesv's residual bound: √m ε ‖A‖∞
             self.bound = np.sqrt(len(H) + R.shape[1]) * np.finfo(float).eps * (
                 np.abs(H).sum(axis=1).max() + np.abs(R).sum(axis=1).max())
@@ -285,12 +292,17 @@ class Bordered:
         """x (as b: (m,) or (m, k)) with A x = b, to float64's accuracy."""
         if not self.single:
             return lu_solve(self.lu, b)
-        with one_blas_thread():
+        with one_blas_thread(), np.errstate(all="ignore"):
             x = lu_solve(self.lu, b.astype(np.float32), _SGETRS).astype(float)
+            last = np.inf
             for _ in range(REFINEMENTS):
                 r = b - self._apply(x)
                 if np.all(np.abs(r).max(axis=0) <= self.bound * np.abs(x).max(axis=0)):
                     return x
+                size = np.abs(r).max()
+                if not size < 0.5 * last:       # stalled, or float32 overflowed (NaN): no refinement
+                    break
+                last = size
                 x += lu_solve(self.lu, r.astype(np.float32), _SGETRS)
         self.lu, self.single = self._factor(float), False
         return lu_solve(self.lu, b)
@@ -301,11 +313,14 @@ class Bordered:
         return np.concatenate([self.H @ x[:n] + self.R @ x[n:], self.R.T @ x[:n]])
 
     def _factor(self, dtype):
-        """scipy's LU of A in dtype."""
+        """scipy's LU of A in dtype (float32: without its warning on a zero pivot, which __init__ sees)."""
         n = len(self.H)
         A = np.zeros((n + self.R.shape[1],) * 2, dtype=dtype)
-        A[:n, :n], A[:n, n:], A[n:, :n] = self.H, self.R, self.R.T
-        with one_blas_thread():
+        with np.errstate(all="ignore"):
+            A[:n, :n], A[:n, n:], A[n:, :n] = self.H, self.R, self.R.T
+        with one_blas_thread(), warnings.catch_warnings():
+            if dtype == np.float32:
+                warnings.simplefilter("ignore", sla.LinAlgWarning)
             return sla.lu_factor(A, check_finite=False)
 
 

@@ -451,10 +451,13 @@ def test_large_bordered_systems_in_float32_refined_to_the_float64_solution(monke
         B = bem.operator.Bordered(op.H * 1e-30, op.rigid * 1e-30)     # a solution past float32's range
         assert B.single
         exact = np.linalg.solve(_bordered(op, 1e-30), b * 1e10)
-        assert np.abs(B.solve(b * 1e10) - exact).max() <= 1e-11 * np.abs(exact).max() and not B.single
+        assert np.abs(B.solve(b * 1e10) - exact).max() <= 1e-11 * np.abs(exact).max() and B.fallbacks == 1
+        # the fallback changes nothing for the next load: the same bits as a solver that never fell back
+        fresh = bem.operator.Bordered(op.H * 1e-30, op.rigid * 1e-30)
+        assert np.array_equal(B.solve(b), fresh.solve(b)) and B.fallbacks == 1 and fresh.fallbacks == 0
         monkeypatch.setattr(bem.operator, "REFINEMENTS", 0)
         B = bem.operator.Bordered(op.H, op.rigid)
         assert B.single
         x = B.solve(b)
-        assert not B.single and B.lu[0].dtype == np.float64
+        assert B.fallbacks == 1
         assert np.abs(_bordered(op) @ x - b).max() <= 1e-11 * np.abs(b).max()

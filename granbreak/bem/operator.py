@@ -247,6 +247,7 @@ _GETRS = sla.get_lapack_funcs("getrs", (np.zeros((1, 1), order="F"),))
 _SGETRS = sla.get_lapack_funcs("getrs", (np.zeros((1, 1), dtype=np.float32, order="F"),))
 SINGLE_LU = 600          # bordered systems of this many unknowns and more are factored in float32
 REFINEMENTS = 30         # and refined in float64 at most this often before a float64 LU (LAPACK dsgesv's)
+NOISE_FLOOR = 16         # a refinement that stalls within this × dsgesv's bound has reached float64's noise
 
 
 def lu_solve(lu_and_piv, b: np.ndarray, getrs=_GETRS) -> np.ndarray:
@@ -266,9 +267,10 @@ class Bordered:
 
     A system of SINGLE_LU unknowns or more is factored in float32 and each solution refined in
     float64 until its residual is float64's (LAPACK dsgesv's rule: ‖b − A x‖ ≤ √m ε ‖A‖ ‖x‖, m
-    unknowns), with a float64 LU where a float32 pivot is zero or subnormal, or where refinement
-    stalls (its residual not halved in a step: float32 too coarse, or overflowed) or takes more than
-    REFINEMENTS steps. An LU in float32 takes 8.2 / 47 / 151 ms at 771 / 1 500 / 2 307 unknowns
+    unknowns) or until it stalls (its residual not halved in a step) within NOISE_FLOOR times that
+    bound — float64's own noise in the residual of a sliver's 2 307 unknowns lies at 1–3 times it —
+    with a float64 LU where a float32 pivot is zero or subnormal, or where refinement stalls above
+    that (float32 too coarse, or overflowed) or takes more than REFINEMENTS steps. An LU in float32 takes 8.2 / 47 / 151 ms at 771 / 1 500 / 2 307 unknowns
     against 13.7 / 83 / 392 in float64 (one BLAS thread), and holds half the memory — the refined
     checks near breakage, a sliver's at up to 3 × 384 elements, factor a new shape at nearly every
     check. Smaller systems (the default 176 elements: 355 unknowns, 2 ms) are factored in float64 as
@@ -283,29 +285,40 @@ class Bordered:
             d = np.abs(np.diagonal(lu[0]))
             # a pivot float32 cannot hold (zero, subnormal, overflowed): the LU in float64 instead
             self.single = bool(np.all(np.isfinite(d)) and d.min() >= np.finfo(np.float32).tiny)
-        self.lu = lu if self.single else self._factor(float)
+        self.lu = lu if self.single else self._double
         if self.single:                       # dsgesv's residual bound: √m ε ‖A‖∞
             self.bound = np.sqrt(len(H) + R.shape[1]) * np.finfo(float).eps * (
                 np.abs(H).sum(axis=1).max() + np.abs(R).sum(axis=1).max())
 
     def solve(self, b: np.ndarray) -> np.ndarray:
-        """x (as b: (m,) or (m, k)) with A x = b, to float64's accuracy."""
+        """x (as b: (m,) or (m, k)) with A x = b, to float64's accuracy. A function of A and b alone:
+        the float64 LU a right-hand side falls back to is kept beside the float32 one, not instead
+        of it, so a run resumed with an empty cache solves as the run did."""
         if not self.single:
             return lu_solve(self.lu, b)
         with one_blas_thread(), np.errstate(all="ignore"):
             x = lu_solve(self.lu, b.astype(np.float32), _SGETRS).astype(float)
-            last = np.inf
+            last, floor = np.inf, False
             for _ in range(REFINEMENTS):
                 r = b - self._apply(x)
-                if np.all(np.abs(r).max(axis=0) <= self.bound * np.abs(x).max(axis=0)):
+                residual, bound = np.abs(r).max(axis=0), self.bound * np.abs(x).max(axis=0)
+                if np.all(residual <= bound):
                     return x
-                size = np.abs(r).max()
-                if not size < 0.5 * last:       # stalled, or float32 overflowed (NaN): no refinement
+                if not residual.max() < 0.5 * last:      # stalled, or float32 overflowed (NaN)
                     break
-                last = size
-                x += lu_solve(self.lu, r.astype(np.float32), _SGETRS)
-        self.lu, self.single = self._factor(float), False
-        return lu_solve(self.lu, b)
+                last, floor, best = residual.max(), np.all(residual <= NOISE_FLOOR * bound), x
+                x = x + lu_solve(self.lu, r.astype(np.float32), _SGETRS)
+            if floor:                # stalled at float64's own noise, a few times dsgesv's bound
+                return best
+        self.fallbacks += 1
+        return lu_solve(self._double, b)
+
+    fallbacks = 0                               # right-hand sides solved by the float64 LU
+
+    @cached_property
+    def _double(self):
+        """The LU in float64."""
+        return self._factor(float)
 
     def _apply(self, x: np.ndarray) -> np.ndarray:
         """A x."""

@@ -270,16 +270,18 @@ class Bordered:
     unknowns) or until it stalls (its residual not halved in a step) within NOISE_FLOOR times that
     bound — float64's own noise in the residual of a sliver's 2 307 unknowns lies at 1–3 times it —
     with a float64 LU where a float32 pivot is zero or subnormal, or where refinement stalls above
-    that (float32 too coarse, or overflowed) or takes more than REFINEMENTS steps. An LU in float32 takes 8.2 / 47 / 151 ms at 771 / 1 500 / 2 307 unknowns
-    against 13.7 / 83 / 392 in float64 (one BLAS thread), and holds half the memory — the refined
-    checks near breakage, a sliver's at up to 3 × 384 elements, factor a new shape at nearly every
-    check. Smaller systems (the default 176 elements: 355 unknowns, 2 ms) are factored in float64 as
-    they are.
+    that (float32 too coarse, or overflowed) or takes more than REFINEMENTS steps. An LU in float32
+    takes 8.2 / 47 / 151 ms at 771 / 1 500 / 2 307 unknowns against 13.7 / 83 / 392 in float64 (one
+    BLAS thread), and holds half the memory — the refined checks near breakage, a sliver's at up to
+    3 × 384 elements, factor a new shape at nearly every check. Smaller systems (the default 176
+    elements: 355 unknowns, 2 ms) are factored in float64 as they are.
     """
 
     def __init__(self, H: np.ndarray, R: np.ndarray):
         self.H, self.R = H, R
-        self.single = len(H) + R.shape[1] >= SINGLE_LU
+        self.fallbacks = 0                    # right-hand sides solved by the float64 LU
+        m = len(H) + R.shape[1]
+        self.single = m >= SINGLE_LU
         if self.single:
             lu = self._factor(np.float32)
             d = np.abs(np.diagonal(lu[0]))
@@ -287,8 +289,7 @@ class Bordered:
             self.single = bool(np.all(np.isfinite(d)) and d.min() >= np.finfo(np.float32).tiny)
         self.lu = lu if self.single else self._double
         if self.single:                       # dsgesv's residual bound: √m ε ‖A‖∞
-            self.bound = np.sqrt(len(H) + R.shape[1]) * np.finfo(float).eps * (
-                np.abs(H).sum(axis=1).max() + np.abs(R).sum(axis=1).max())
+            self.bound = np.sqrt(m) * np.finfo(float).eps * (np.abs(H).sum(axis=1).max() + np.abs(R).sum(axis=1).max())
 
     def solve(self, b: np.ndarray) -> np.ndarray:
         """x (as b: (m,) or (m, k)) with A x = b, to float64's accuracy. A function of A and b alone:
@@ -312,8 +313,6 @@ class Bordered:
                 return best
         self.fallbacks += 1
         return lu_solve(self._double, b)
-
-    fallbacks = 0                               # right-hand sides solved by the float64 LU
 
     @cached_property
     def _double(self):

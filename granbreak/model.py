@@ -208,6 +208,7 @@ class BreakageModel:
         fine = BreakageModel(self.material, elements=resolution[0], grid=resolution[1],
                              cache_bytes=int(self._cache_bytes * cache_share), **self._fine_kw)
         fine.shapes.slivers = True
+        fine.shapes.maps = False        # its checks are cold on DEM contacts: S u without the map
         return fine
 
     def _stress(self, key, v, origin, contacts):

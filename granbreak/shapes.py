@@ -2,7 +2,10 @@
 
 A DEM grain is checked many times under new loads but keeps its shape (in its body frame), so its
 BEM operator (LU of H), its sample grid and the map S from nodal displacements to the stress at
-the samples are built once (a cold check) and reused (a warm one: a solve and two products).
+the samples are built once (a cold check) and reused (a warm one: a solve and two products). The
+shapes of a model's refined checks keep no S: on DEM contacts those checks are nearly all cold (their
+maps, 15-500 MB a shape, cycled through the cache before a grain came back), and S u without the map
+costs a fraction of building it (`kernels.double_layer_apply`).
 """
 from __future__ import annotations
 
@@ -36,22 +39,28 @@ class CacheInfo:
 
 class Shape:
     """What depends only on a particle's shape: BEM operator, samples and their graph, and — from
-    its first check on — the map S (3M, 2N, float32) from nodal displacements to stress at the samples.
+    its first check on, unless `keep_map` is False — the map S (3M, 2N, float32) from nodal
+    displacements to stress at the samples.
 
     A check integrates its contact loads over their exact parts of the elements (the mesh ignores
     where the contacts are): σ = ∫D t − S u, the direct term by `kernels.load_stress` over the few
     loaded pieces, u from one solve with the cached LU.
     """
 
-    def __init__(self, vertices, nu, plane, elements, grid, origin=None):
-        """vertices: validated and shifted by origin (`frames.centred`); grid: its samples (`sample_grid`)."""
+    def __init__(self, vertices, nu, plane, elements, grid, origin=None, keep_map: bool = True):
+        """vertices: validated and shifted by origin (`frames.centred`); grid: its samples (`sample_grid`);
+        keep_map: keep S for the next checks (False: each check computes S u without it)."""
         self.origin = origin
         self.grid = grid
         self.op = bem.Operator(vertices, nu, plane, elements, eager_G=False, validated=True)
+        self.keep_map = keep_map
         self._S = None
 
     def stress(self, analysis) -> np.ndarray:
         """(M,3) stress at the samples."""
+        if not self.keep_map:      # (the samples lie strictly inside: see below)
+            return analysis.direct(self.grid.points) - kernels.double_layer_apply(
+                self.grid.points, self.op.mesh.nodes, self.op.nu, analysis.u)
         if self._S is None:
             # the samples lie at least h/10 inside (`sample_grid`), far beyond bem.NEAR_BOUNDARY:
             # Operator.check_points would return them as they are (0.3-1 ms a shape for nothing).
@@ -68,15 +77,18 @@ class Shape:
 
     @property
     def nbytes(self) -> int:
-        """Most memory the shape will hold [bytes] (S after its first check), what the cache budgets
-        for it."""
-        return 4 * 3 * len(self.grid.points) * 2 * self.op.mesh.n + self.op.H.nbytes
+        """Most memory the shape will hold [bytes] (S after its first check, if it keeps it; H and the
+        LU of its bordered system), what the cache budgets for it."""
+        n = self.op.mesh.n
+        maps = 4 * 3 * len(self.grid.points) * 2 * n if self.keep_map else 0
+        return maps + self.op.H.nbytes + bem.operator.Bordered.expected_nbytes(2 * n + 3)
 
     @property
     def held_bytes(self) -> int:
         """Memory the shape holds now [bytes]."""
         arrays = [self.op.H, self.op.__dict__.get("G"), self._S]
-        return sum(a.nbytes for a in arrays if a is not None)
+        bordered = self.op.__dict__.get("bordered")
+        return sum(a.nbytes for a in arrays if a is not None) + (0 if bordered is None else bordered.nbytes)
 
 
 class ShapeCache:
@@ -84,9 +96,11 @@ class ShapeCache:
     dropped first: at most `size` shapes in `max_bytes` (what they will hold once warm)."""
 
     def __init__(self, nu: float, plane: str, elements: int, grid: int, size: int, max_bytes: int,
-                 slivers: bool = False):
-        """slivers: mesh a sliver with more elements than `elements` (`bem.scaled_elements`)."""
+                 slivers: bool = False, maps: bool = True):
+        """slivers: mesh a sliver with more elements than `elements` (`bem.scaled_elements`); maps: the
+        shapes keep their S maps (`Shape`'s keep_map)."""
         self.nu, self.plane, self.elements, self.grid, self.slivers = nu, plane, elements, grid, slivers
+        self.maps = maps
         self.size, self.max_bytes = int(size), int(max_bytes)
         self.shapes: OrderedDict[bytes, Shape] = OrderedDict()     # least recently used first
         self.budget = 0                          # bytes the held shapes will hold (their nbytes)
@@ -101,7 +115,7 @@ class ShapeCache:
         s = self.shapes.get(key)
         if s is None:
             grid = sample_grid(v, self.grid)
-            s = Shape(v, self.nu, self.plane, self.elements_of(v, len(grid.points)), grid, origin)
+            s = Shape(v, self.nu, self.plane, self.elements_of(v, len(grid.points)), grid, origin, self.maps)
             self.shapes[key] = s
             self.budget += s.nbytes
             self._count(s)

@@ -144,6 +144,30 @@ def test_double_layer_kernel_equals_the_interior_kernel():
     np.testing.assert_allclose(S32, S, rtol=2 ** -23, atol=1e-12 * np.abs(S).max())
 
 
+
+@pytest.mark.parametrize("serial", [True, False])
+def test_double_layer_applied_without_its_map_equals_the_map_times_u(serial):
+    """S u without forming S (a refined check's shape keeps no map) is the map times u: at points
+    far inside, and at points a hair inside the outline (near elements by the adaptive rule; the
+    far rule's terms there are not added, however large), in the serial and the threaded build. (It
+    sums element by element where the map sums each node's two elements first: near a node their
+    1/r parts cancel in the running sum — a millionth of the way in, to 1e-10 of the result; the
+    samples it serves lie h/10 inside or more.)"""
+    t = np.linspace(0, 2 * np.pi, 60, endpoint=False)
+    nodes = np.column_stack([np.cos(t) * (1 + 0.3 * np.cos(3 * t)), 0.6 * np.sin(t)])
+    rng = np.random.default_rng(5)
+    u = rng.normal(size=2 * len(nodes))
+    mid = 0.5 * (nodes + np.roll(nodes, -1, axis=0))
+    pts = np.vstack([rng.uniform(-0.3, 0.3, size=(50, 2)), 0.999 * mid, (1 - 1e-6) * nodes[::5]])
+    S = kernels.double_layer(pts, nodes, 0.3)
+    kernel = kernels._double_layer_apply_serial if serial else kernels._double_layer_apply_parallel
+    got = kernel(pts, nodes, 0.3, u, np.empty((len(pts), 3)))
+    ref = (S @ u).reshape(-1, 3)
+    assert np.all(np.isfinite(got))
+    np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-12 * np.abs(ref).max())
+    np.testing.assert_array_equal(kernels.double_layer_apply(pts, nodes, 0.3, u), got if serial else
+                                  kernels._double_layer_apply_serial(pts, nodes, 0.3, u, np.empty((len(pts), 3))))
+
 def test_piece_direct_term_in_closed_form_equals_quadrature_of_eq_5():
     """∫D t over straight pieces (closed form) against quad of Eq. 5, at points far from, near to,
     beside the line of, and very close to a piece; and against the kernels' adaptive quadrature."""

@@ -597,7 +597,8 @@ def test_a_grain_near_breakage_is_decided_at_the_finer_resolution():
         scale = gb.bem.sliver_scale(v)
         assert verdict.refined and (e, g) in ((round(384 * scale), 48), (round(768 * scale), 64))
         same = gb.BreakageModel(material, elements=e, grid=g, on_residual="ignore", plausibility=False)
-        assert verdict.load_factor == same.check(v, cs, eps).load_factor
+        # (the refined check's S u without a map, float64; the plain model's float32 map: to 3e-8)
+        assert verdict.load_factor == pytest.approx(same.check(v, cs, eps).load_factor, rel=1e-6)
         assert verdict.load_factor == pytest.approx(ref, rel=0.02) and verdict.broken == (ref <= 1)
 
 
@@ -622,12 +623,14 @@ def test_a_grain_whose_two_resolutions_disagree_is_checked_a_third_time():
     assert abs(fine / coarse - 1) > 0.02 and abs(fine / converged["1024/96"] - 1) > 0.2
     verdict = model.check(v, cs, eps)
     assert verdict.refined and not verdict.broken and verdict.resolution == (768, 64)
-    assert verdict.load_factor == gb.BreakageModel(material, elements=768, grid=64, **kw).check(v, cs, eps).load_factor
+    # (a refined check's S u without a map, float64; the plain model's float32 map: to 3e-8)
+    plain = gb.BreakageModel(material, elements=768, grid=64, **kw).check(v, cs, eps).load_factor
+    assert verdict.load_factor == pytest.approx(plain, rel=1e-6)
     for ref in converged.values():
         assert verdict.load_factor == pytest.approx(ref, rel=0.02)
     for other in (dict(agree=np.inf), dict(confirm=None), dict(confirm_band=(1.1, 2.0))):
         kept = gb.BreakageModel(material, **other, **kw).check(v, cs, eps)
-        assert kept.load_factor == fine and kept.resolution == (384, 48)
+        assert kept.load_factor == pytest.approx(fine, rel=1e-6) and kept.resolution == (384, 48)
     far = model.check(v, cs, 10 * eps)                                          # far from breakage
     assert not far.refined and far.resolution == (176, 32)
     assert gb.BreakageModel(material, criterion="von_mises", **kw).check(v, cs, eps).resolution is None

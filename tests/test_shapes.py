@@ -71,3 +71,27 @@ def test_checks_through_the_cache_equal_checks_without_it():
             broken.append(warm.broken)
         assert sum(broken) == 0 if eps == 1e6 else sum(broken) >= len(loads) // 2
     assert cached.cache_info.shapes == len(grains)
+
+
+def test_shapes_of_refined_checks_keep_no_map_and_the_budget_counts_every_array():
+    """A model's own shapes keep their float32 S map after the first check; its refined checks'
+    shapes keep none (they are cold on DEM contacts) and give the verdict of a model at that
+    resolution with its map, to the map's rounding. Each shape's budget counts what it will hold —
+    map, H and the LU of its bordered system — and what it holds now never exceeds it."""
+    g = cases(1, seed=3, kinds=("packing",))[0]
+    model = gb.BreakageModel(MAT, refine_band=(0.0, np.inf))          # every check refined
+    verdict = model.check(g.vertices, g.contacts)
+    assert verdict.refined and verdict.resolution == (384, 48)
+    own, fine = _held(model), _held(model._fine)
+    assert own._S is not None and own._S.dtype == np.float32 and fine._S is None and not fine.keep_map
+    plain = gb.BreakageModel(MAT, elements=384, grid=48)
+    assert verdict.load_factor == pytest.approx(plain.check(g.vertices, g.contacts).load_factor, rel=1e-7)
+    assert _held(plain)._S is not None
+    for shape in (own, fine, _held(plain)):
+        n, m = shape.op.mesh.n, 2 * shape.op.mesh.n + 3
+        lu = shape.op.bordered.lu[0]
+        assert lu.shape == (m, m) and lu.dtype == (np.float32 if m >= 600 else np.float64)
+        maps = 0 if shape._S is None else shape._S.nbytes
+        assert shape.nbytes == maps + shape.op.H.nbytes + lu.nbytes + 4 * m
+        assert shape.held_bytes <= shape.nbytes
+    assert model._fine.cache_info.budget_bytes == fine.nbytes

@@ -485,6 +485,74 @@ def _double_layer(points, nodes, nu, S):
     return S
 
 
+
+def _double_layer_apply(points, nodes, nu, u, out):
+    """S u (M,3) at interior points for nodal displacements u (2N,), without forming S: the same
+    kernel on the same quadrature points as `_double_layer`, each point's terms summed at once.
+
+    A check whose shape keeps no S map (BreakageModel's refined checks) needs S u once: at 1 890
+    samples × 384 elements 9 ms instead of 16-26 ms for the float32 map and its product, at 7 153 ×
+    1 152 (a sliver) 50 ms instead of 300-700 ms (the map's 200 MB written and read); and S u to
+    1e-15 of its largest value, where the float32 map gives 3e-8.
+    """
+    M = points.shape[0]
+    N = nodes.shape[0]
+    cs = 2.0 / (4.0 * np.pi * (1.0 - nu))
+    c12 = 1.0 - 2.0 * nu
+    c14 = 1.0 - 4.0 * nu
+    G = GAUSS4_T.size
+    geo = np.empty((N, 7))                     # ax, ay, bx, by, L, nx, ny of each element
+    gx, gy, gw = np.empty((G, N)), np.empty((G, N)), np.empty((G, N))     # far rule: points, weights
+    wx, wy = np.empty((G, N)), np.empty((G, N))                            # u at the far rule's points
+    mx, my, near2 = np.empty(N), np.empty(N), np.empty(N)                  # midpoints, (VERY_FAR L)²
+    for e in range(N):
+        geo[e, 0], geo[e, 1], geo[e, 2], geo[e, 3], geo[e, 4], geo[e, 5], geo[e, 6] = _element(nodes, e)
+        ax, ay, bx, by, L = geo[e, 0], geo[e, 1], geo[e, 2], geo[e, 3], geo[e, 4]
+        j1 = (e + 1) % N
+        for q in range(G):
+            t = GAUSS4_T[q]
+            gx[q, e] = ax + t * (bx - ax)
+            gy[q, e] = ay + t * (by - ay)
+            gw[q, e] = cs * GAUSS4_W[q] * L
+            wx[q, e] = (1.0 - t) * u[2 * e] + t * u[2 * j1]
+            wy[q, e] = (1.0 - t) * u[2 * e + 1] + t * u[2 * j1 + 1]
+        mx[e], my[e] = 0.5 * (ax + bx), 0.5 * (ay + by)
+        near2[e] = (VERY_FAR * L) ** 2
+    nx, ny = geo[:, 5].copy(), geo[:, 6].copy()
+    for p in prange(M):
+        work = _workspace()
+        px, py = points[p, 0], points[p, 1]
+        s0 = s1 = s2 = 0.0
+        for q in range(G):                     # the far elements by the 4-point rule
+            for e in range(N):
+                cx, cy = mx[e] - px, my[e] - py
+                far = 1.0 if near2[e] <= cx * cx + cy * cy else 0.0   # (points strictly inside: finite terms)
+                iq, v00, v01, v10, v11, v20, v21 = _s_terms(gx[q, e] - px, gy[q, e] - py, nx[e], ny[e], nu, c12, c14)
+                f = gw[q, e] * iq * far
+                x, y = wx[q, e] * f, wy[q, e] * f
+                s0 += v00 * x + v01 * y
+                s1 += v10 * x + v11 * y
+                s2 += v20 * x + v21 * y
+        for e in range(N):                     # the near ones by their own rule
+            cx, cy = mx[e] - px, my[e] - py
+            if near2[e] <= cx * cx + cy * cy:
+                continue
+            ax, ay, bx, by, L, a, b = geo[e, 0], geo[e, 1], geo[e, 2], geo[e, 3], geo[e, 4], geo[e, 5], geo[e, 6]
+            j1 = (e + 1) % N
+            ts, ws = _rule(px, py, ax, ay, bx, by, work)
+            for q in range(ts.size):
+                t = ts[q]
+                iq, v00, v01, v10, v11, v20, v21 = _s_terms(ax + t * (bx - ax) - px, ay + t * (by - ay) - py,
+                                                            a, b, nu, c12, c14)
+                f = cs * ws[q] * L * iq
+                x = ((1.0 - t) * u[2 * e] + t * u[2 * j1]) * f
+                y = ((1.0 - t) * u[2 * e + 1] + t * u[2 * j1 + 1]) * f
+                s0 += v00 * x + v01 * y
+                s1 += v10 * x + v11 * y
+                s2 += v20 * x + v21 * y
+        out[p, 0], out[p, 1], out[p, 2] = s0, s1, s2
+    return out
+
 # Serial and threaded builds of the same kernels: launching threads costs more than a small
 # problem (a one-point interior evaluation took 20 ms threaded on a loaded machine, 20 µs serial).
 PARALLEL_WORK = 200_000         # (rows × elements) above which the threaded build is used
@@ -508,6 +576,10 @@ _interior_parallel = njit(cache=True, parallel=True)(_twin(_interior, "_parallel
 _double_layer_serial = njit(cache=True, fastmath=FASTMATH, error_model="numpy")(_twin(_double_layer, "_serial"))
 _double_layer_parallel = njit(cache=True, parallel=True, fastmath=FASTMATH,
                               error_model="numpy")(_twin(_double_layer, "_parallel"))
+_double_layer_apply_serial = njit(cache=True, fastmath=FASTMATH,
+                                  error_model="numpy")(_twin(_double_layer_apply, "_serial"))
+_double_layer_apply_parallel = njit(cache=True, parallel=True, fastmath=FASTMATH,
+                                    error_model="numpy")(_twin(_double_layer_apply, "_parallel"))
 
 
 def assemble(nodes, nu, with_G: bool = True):
@@ -545,6 +617,15 @@ def double_layer(points, nodes, nu, dtype=np.float64):
     kernel = _double_layer_parallel if points.shape[0] * nodes.shape[0] > PARALLEL_WORK else _double_layer_serial
     kernel(points, nodes, nu, S)
     return S
+
+
+def double_layer_apply(points, nodes, nu, u) -> np.ndarray:
+    """S u (M,3) [sxx, syy, sxy] at interior points for nodal displacements u (2N,): `double_layer`'s
+    map times u, without forming the map."""
+    kernel = (_double_layer_apply_parallel if points.shape[0] * nodes.shape[0] > PARALLEL_WORK
+              else _double_layer_apply_serial)
+    return kernel(np.ascontiguousarray(points, dtype=float), np.ascontiguousarray(nodes, dtype=float), float(nu),
+                  np.ascontiguousarray(u, dtype=float).reshape(-1), np.empty((points.shape[0], 3)))
 
 
 # ---- loads on parts of elements ----------------------------------------------------------

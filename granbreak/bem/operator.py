@@ -319,6 +319,17 @@ class Bordered:
         """The LU in float64."""
         return self._factor(float)
 
+    @property
+    def nbytes(self) -> int:
+        """Memory its LUs hold [bytes] (the float64 one only once a load has fallen back to it)."""
+        held = [self.lu] + ([self.__dict__["_double"]] if "_double" in self.__dict__ and self.single else [])
+        return sum(a.nbytes for lu, piv in held for a in (lu, piv))
+
+    @staticmethod
+    def expected_nbytes(unknowns: int) -> int:
+        """Memory the LU of a system of this many unknowns holds [bytes] (float32 from SINGLE_LU on)."""
+        return (4 if unknowns >= SINGLE_LU else 8) * unknowns * unknowns + 4 * unknowns
+
     def _apply(self, x: np.ndarray) -> np.ndarray:
         """A x."""
         n = len(self.H)
@@ -363,8 +374,10 @@ def sliver_scale(vertices) -> float:
 
 def scaled_elements(vertices, elements: int, samples: int = 0, max_bytes: float | None = None) -> int:
     """The element count a sliver is meshed with where its verdict is decided (BreakageModel's refined
-    checks): `elements` × `sliver_scale` — as far as the float32 map (3·samples, 2·elements) stays
-    within SCALED_BYTES and max_bytes (a shape cache's budget), and never below `elements`.
+    checks): `elements` × `sliver_scale` — as far as the float32 map (3·samples, 2·elements) would
+    stay within SCALED_BYTES and max_bytes (a shape cache's budget), and never below `elements`. (The
+    refined checks' shapes keep no map; the bound still caps their cost, which grows as samples ×
+    elements, and keeps their element counts as they were.)
     The grid follows the hydraulic diameter 4A/P, so a sliver gets samples across its width, but a
     fixed count of elements over its long outline is a few across it: on harvested DEM slivers
     (q 6–42) near breakage 176 elements left the load factor 1.6–13 times the one at 2048 elements

@@ -10,7 +10,9 @@ Contacts are never merged into a point load: each keeps its force, and a contact
 would overlap its neighbour's gives up the overlap, shared by width over force (a large
 grain bedded in fines keeps its tens of contacts, a distributed load). Single-linkage merging of
 contacts closer than 2 % of the perimeter turned 15 supports over 29 % of a disc into one point load
-(load factor 0.77 at 2.05 % spacing, 0.47 at 1.95 %) and 51 radial forces into one contact.
+(load factor 0.77 at 2.05 % spacing, 0.47 at 1.95 %) and 51 radial forces into one contact. Past the
+62 contacts the criterion takes (`criterion.tree.MAX_CONTACTS`), neighbours become patches that carry
+their summed force over the arcs they covered (`_patched`).
 """
 from __future__ import annotations
 
@@ -18,6 +20,7 @@ import warnings
 
 import numpy as np
 
+from granbreak.criterion.tree import MAX_CONTACTS
 from granbreak.geometry import Boundary, as_polygon, equivalent_diameter, points_inside
 from granbreak.records import DEFAULT_CONTACT_WIDTH, MIN_WIDTH, Contact, ContactDepthWarning, FewContactsWarning
 
@@ -78,8 +81,11 @@ def prepare(vertices, contacts, tolerance: float = TOLERANCE, default_width: flo
     its width over its force (a fixed support's counted as the largest force; equal forces: the same
     share of each half-width); contacts closer than
     bem.MIN_WIDTH × d_eq act as one (forces summed, the widest interval). A contact's point is the
-    middle of its interval. Fixed supports take part like loaded contacts (a fixed support and a loaded
-    contact at one point is an error); zero-force contacts keep their own interval (they load nothing).
+    middle of its interval. More than MAX_CONTACTS (62) acting contacts: the neighbours whose joint span
+    is the narrowest become one patch over both intervals and the gap between them, with their summed
+    force, until 62 are left (a fixed support only with fixed ones). Fixed supports take part like
+    loaded contacts (a fixed support and a loaded contact at one point is an error); zero-force
+    contacts keep their own interval (they load nothing).
     Contacts come back in boundary order (arc length from vertex 0), every width explicit. Forces, and
     so the resultant force, are unchanged; the moment changes by the forces times the projection
     distances and the shifts to the intervals' middles (the BEM equilibrates the loads).
@@ -122,12 +128,38 @@ def prepared(boundary: Boundary, d_eq: float, contacts: list[Contact], tolerance
     fixed = np.array([c.fixed for c in contacts], dtype=bool)
     acts = fixed | np.any(force != 0.0, axis=1)
     rest = np.flatnonzero(~acts)
-    mid, f, w, fx = _shared(s[acts], width[acts], force[acts], fixed[acts], P, MIN_WIDTH * d_eq)
+    mid, f, w, fx = _patched(*_shared(s[acts], width[acts], force[acts], fixed[acts], P, MIN_WIDTH * d_eq), P)
     mid, f, w, fx = (np.concatenate([x, y[rest]]) for x, y in ((mid, s), (f, force), (w, width), (fx, fixed)))
     order = np.argsort(mid, kind="stable")
     points = boundary.point(mid[order])
     return [Contact(point=(float(x), float(y)), force=(float(fa), float(fb)), width=float(ww), fixed=bool(xx))
             for (x, y), (fa, fb), ww, xx in zip(points, f[order], w[order], fx[order])]
+
+
+def _patched(mid, force, width, fixed, P, most: int = MAX_CONTACTS):
+    """Acting contacts (middle arc length, force (J,2), width, fixed of their load intervals, as
+    `_shared` gives them) as at most `most` (the criterion's limit): while there are more, the two
+    neighbours along the outline whose joint span (both intervals and the gap between them) is the
+    narrowest become one patch over that span, carrying their summed force (a fixed support only with
+    a fixed one). A large grain bedded in fines keeps its load distributed over the arcs its contacts
+    covered; 63 contacts or more were an error of the criterion."""
+    if len(mid) <= most:
+        return mid, force, width, fixed
+    order = np.argsort(mid, kind="stable")
+    lo, hi = mid[order] - 0.5 * width[order], mid[order] + 0.5 * width[order]
+    f, fx = force[order], fixed[order]
+    while len(lo) > most:
+        span = np.append(hi[1:], hi[0] + P) - lo          # contact i with the next (the last: the first)
+        span[fx != np.roll(fx, -1)] = np.inf
+        if not np.isfinite(span).any():
+            raise ValueError(f"more than {most} contacts alternate between fixed supports and loads; "
+                             f"give at most {most}.")
+        i = int(np.argmin(span))
+        j = (i + 1) % len(lo)                       # i takes j in (the last takes the first: past s = P)
+        hi[i] = hi[j] + (P if j == 0 else 0.0)
+        f[i] = f[i] + f[j]
+        lo, hi, f, fx = (np.delete(x, j, axis=0) for x in (lo, hi, f, fx))
+    return np.mod(0.5 * (lo + hi), P), f, hi - lo, fx
 
 
 def _carried(force, fixed):

@@ -323,6 +323,54 @@ def test_many_equal_radial_forces_load_the_disc_hydrostatically():
         assert vd.load_factor == pytest.approx(MAT_MM.eps / (p * np.sqrt(2 * (1 - MAT_MM.nu))), rel=0.02)
 
 
+
+def test_more_contacts_than_the_criterion_takes_become_patches_over_their_arcs():
+    """63-400 equal radial forces (the criterion's bit masks take 62 contacts; 63 were an error):
+    neighbours are grouped into patches over the arcs their intervals covered, so the load stays the
+    uniform pressure (ε/ψ within 2 % of the closed form), the patches tile the outline and carry the
+    forces' sum; prepared patches prepare to themselves; a fixed support is never in a patch."""
+    model = gb.BreakageModel(MAT_MM)
+    P = gb.geometry.Boundary(DISC_MM).perimeter
+    for n in (63, 100, 400):
+        th = 2 * np.pi * np.arange(n) / n
+        vd = model.check(DISC_MM, [gb.Contact((R_MM * np.cos(t), R_MM * np.sin(t)), (-np.cos(t), -np.sin(t)))
+                                   for t in th])
+        p = n / (2 * np.pi * R_MM * MAT_MM.thickness)
+        assert len(vd.contacts) == gb.criterion.tree.MAX_CONTACTS
+        assert sum(c.width for c in vd.contacts) == pytest.approx(P, rel=1e-9)
+        assert vd.load_factor == pytest.approx(MAT_MM.eps / (p * np.sqrt(2 * (1 - MAT_MM.nu))), rel=0.02)
+        cs = [gb.Contact((R_MM * np.cos(t), R_MM * np.sin(t)), (0.3 - np.cos(t), np.sin(3 * t))) for t in th]
+        ready = gb.contacts.prepare(DISC_MM, cs)
+        np.testing.assert_allclose(np.sum([c.force for c in ready], axis=0), np.sum([c.force for c in cs], axis=0),
+                                   atol=1e-12 * n)
+        again = gb.contacts.prepare(DISC_MM, ready)
+        np.testing.assert_allclose([c.width for c in again], [c.width for c in ready], rtol=1e-12)
+        np.testing.assert_allclose([c.point for c in again], [c.point for c in ready], atol=1e-15)
+    top = [gb.Contact((R_MM * np.cos(t), R_MM * np.sin(t)), (0.0, -0.1)) for t in np.linspace(0.8, 2.3, 100)]
+    fixed = [gb.Contact((R_MM * np.cos(t), R_MM * np.sin(t)), (0.0, 0.0), None, True) for t in (-1.9, -1.2)]
+    ready = gb.contacts.prepare(DISC_MM, top + fixed)
+    assert len(ready) == 62 and sum(c.fixed for c in ready) == 2
+    np.testing.assert_allclose(np.sum([c.force for c in ready], axis=0), (0.0, -10.0), atol=1e-12)
+    alternating = [gb.Contact((R_MM * np.cos(t), R_MM * np.sin(t)), (-np.cos(t), -np.sin(t)), None, k % 2 == 0)
+                   for k, t in enumerate(2 * np.pi * np.arange(70) / 70)]
+    with pytest.raises(ValueError, match="alternate between fixed supports and loads"):
+        gb.contacts.prepare(DISC_MM, alternating)
+
+
+def test_a_grain_bedded_in_fines_is_loaded_continuously_past_the_contact_limit():
+    """1 N spread over k equal contacts on a top and a bottom arc of 92° (a large grain bedded in
+    fines), k from 20 to 200 a side: the load factor changes smoothly as the count crosses the 62 the
+    criterion takes (31 a side), and stays far above the two point loads' (the cushioning)."""
+    model = gb.BreakageModel(MAT_MM)
+
+    def bedded(k):
+        th = np.linspace(-0.8, 0.8, k) if k > 1 else [0.0]
+        return [gb.Contact((R_MM * s * np.sin(t), R_MM * s * np.cos(t)), (0.0, -s / k)) for s in (1, -1) for t in th]
+    lf = {k: model.check(DISC_MM, bedded(k)).load_factor for k in (20, 31, 32, 40, 100, 200)}
+    assert abs(lf[32] / lf[31] - 1) < 0.01 and abs(lf[40] / lf[31] - 1) < 0.02
+    assert abs(lf[200] / lf[100] - 1) < 0.01
+    assert min(lf.values()) > 1.5 * model.check(DISC_MM, bedded(1)).load_factor
+
 def test_load_factor_is_continuous_in_the_contact_positions():
     """Every contact moved along the outline by up to 0.1 % of the perimeter: the load factor
     changes by at most 2 % (10 random moves of the 15-support disc and of four harvested grains)."""

@@ -58,7 +58,7 @@ class Shape:
 
     def stress(self, analysis) -> np.ndarray:
         """(M,3) stress at the samples."""
-        if not self.keep_map:      # (the samples lie strictly inside: see below)
+        if not self.keep_map:      # (the samples lie h/10 inside or more, as below)
             return analysis.direct(self.grid.points) - kernels.double_layer_apply(
                 self.grid.points, self.op.mesh.nodes, self.op.nu, analysis.u)
         if self._S is None:

@@ -485,15 +485,15 @@ def _double_layer(points, nodes, nu, S):
     return S
 
 
-
 def _double_layer_apply(points, nodes, nu, u, out):
     """S u (M,3) at interior points for nodal displacements u (2N,), without forming S: the same
     kernel on the same quadrature points as `_double_layer`, each point's terms summed at once.
 
-    A check whose shape keeps no S map (BreakageModel's refined checks) needs S u once: at 1 890
-    samples × 384 elements 9 ms instead of 16-26 ms for the float32 map and its product, at 7 153 ×
-    1 152 (a sliver) 50 ms instead of 300-700 ms (the map's 200 MB written and read); and S u to
-    1e-15 of its largest value, where the float32 map gives 3e-8.
+    A check whose shape keeps no S map (BreakageModel's refined checks) needs S u once: the terms
+    summed per point instead of twelve array updates per element and quadrature point, nothing
+    written — at 1 890 samples × 384 elements 10-15 ms CPU instead of 16-26 for the float32 map and
+    its product, at 7 153 × 1 152 (a sliver) 60-70 ms instead of 160-500 (the map's 200 MB written
+    and read); and S u to 1e-15 of its largest value, where the float32 map gives 3e-8.
     """
     M = points.shape[0]
     N = nodes.shape[0]

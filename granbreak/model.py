@@ -124,15 +124,15 @@ class BreakageModel:
         if rot is not None:                              # world → body: x_b = Rᵀ (x_w − p), f_b = Rᵀ f_w
             contacts = [Contact((np.asarray(c.point) - shift) @ rot, np.asarray(c.force) @ rot, c.width, c.fixed)
                         for c in contacts]
-        if self.plausibility:
-            input_warnings(vertices, contacts, self.material, eps, stacklevel=3)
         key = shape_key(vertices)
         shape = self.shapes.get(key)                     # a cached shape was validated when it was built
         if shape is None:
-            v, origin = centred(vertices)
+            v, origin = centred(vertices)                # (validates: a clear error for a bad outline)
             boundary, d_eq = Boundary(v), equivalent_diameter(v)
         else:
             v, origin, boundary, d_eq = shape.op.vertices, shape.origin, shape.op.boundary, shape.op.d_eq
+        if self.plausibility:
+            input_warnings(vertices, contacts, self.material, eps, stacklevel=3)
         if origin is not None:
             contacts = [Contact(np.asarray(c.point) - origin, c.force, c.width, c.fixed) for c in contacts]
         tol = self.tolerance if tolerance is None else check_tolerance(tolerance)
@@ -173,6 +173,20 @@ class BreakageModel:
         active = loaded(contacts, stacklevel=3)
         if active is None:
             return Verdict(False, np.inf, reason="too_few_contacts")
+        # ψ is homogeneous of degree one in the loads: checked at forces of order one (a power of
+        # two, so every product scales exactly) and scaled back, any force from 1e-300 to 1e300 N is
+        # checked alike (1e-200 N stopped on an empty array, 1e200 N overflowed ψ²)
+        scale = _load_scale(active)
+        active = [Contact(c.point, (c.force[0] / scale, c.force[1] / scale), c.width, c.fixed) for c in active]
+        verdict = self._scaled_verdict(key, v, origin, active, eps / scale)
+        verdict.join_levels = verdict.join_levels * scale
+        if verdict.landscape is not None:
+            verdict.landscape = Landscape(verdict.landscape.points, verdict.landscape.psi * scale, eps,
+                                          verdict.landscape.spacing)
+        return verdict
+
+    def _scaled_verdict(self, key, v, origin, active, eps) -> Verdict:
+        """The verdict of active contacts under forces of order one and eps in their scale."""
         if self.criterion != "landscape":
             return averaged.averaged_verdict(v, active, eps, self.criterion, self.material, self.elements,
                                              fragments.cut)
@@ -264,6 +278,12 @@ class BreakageModel:
             verdict.landscape = Landscape(pts, values, eps, h)
         verdict.resolution = (a.op.elements, self.grid)
         return verdict
+
+
+def _load_scale(contacts) -> float:
+    """The power of two nearest the largest force of contacts (1 when none carries one)."""
+    largest = max(float(np.hypot(*c.force)) for c in contacts)
+    return 1.0 if largest == 0.0 else float(2.0 ** np.round(np.log2(largest)))
 
 
 def _refinement(refine, band, elements: int, grid: int, name: str = "refine"):

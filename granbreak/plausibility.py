@@ -61,6 +61,8 @@ def input_warnings(vertices, contacts, material: Material, eps: float | None = N
     area = signed_area(v)
     if area < 0:
         v, area = v[::-1], -area
+    if not area > 0:                                         # no outline to judge: check says why
+        return []
     v = v[np.any(v != np.roll(v, -1, axis=0), axis=1)]       # repeated vertices: no zero-length edges
     cs = [c for c in as_contacts(contacts) if not c.fixed]
     out = []

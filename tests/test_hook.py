@@ -273,6 +273,45 @@ def test_degenerate_and_far_away_grains():
     assert lf[0] == lf[1] == lf[2]
 
 
+
+def test_outlines_that_are_no_polygon_are_refused_in_words_before_any_warning():
+    """With the plausibility warnings on (the default), a degenerate outline was a ZeroDivisionError
+    of the warnings (their stress scale divides by d_eq) or an empty-sequence error: the check now
+    validates first."""
+    m = gb.BreakageModel(MAT)
+    two = [gb.Contact((0.5, 0.0), (0.0, 1.0)), gb.Contact((0.5, 1.0), (0.0, -1.0))]
+    for v, words in (([[0, 0], [1, 0], [2, 0]], "not a simple polygon"),
+                     ([[0, 0], [1, 1], [1, 0], [0, 1]], "not a simple polygon"),
+                     ([[0, 0], [1, 0]], "at least three distinct vertices"),
+                     (np.zeros((4, 3)), r"\(n, 2\) array")):
+        with pytest.raises(ValueError, match=words):
+            m.check(v, two)
+    assert gb.plausibility.input_warnings([[0, 0], [1, 0], [2, 0]], two, MAT, emit=False) == []
+
+
+def test_a_check_is_the_same_at_any_scale_of_the_forces():
+    """ψ is homogeneous of degree one in the loads, and the check runs at forces of order one: the
+    same contacts scaled by 1e-200 ... 1e200 give the load factor divided by the scale (to
+    round-off), ψ and the join levels times it, the same fragments (1e-200 N stopped on an empty
+    array, 1e200 N overflowed ψ²)."""
+    m = gb.BreakageModel(MAT, keep_landscape=True)
+    d = gb.disc_polygon(1.0, 64)
+    cs = lambda k: [gb.Contact(d[16], -k * d[16]), gb.Contact(d[48], -k * d[48]), gb.Contact(d[0], (-0.2 * k, 0.1 * k))]
+    ref = m.check(d, cs(1.0), eps=0.01)
+    assert ref.broken and len(ref.fragments) >= 2
+    for k in (1e-200, 1e-30, 3.0, 1e30, 1e200):
+        vd = m.check(d, cs(k), eps=0.01 * k)
+        assert (vd.broken, vd.reason, len(vd.fragments)) == (ref.broken, ref.reason, len(ref.fragments))
+        assert vd.load_factor == pytest.approx(ref.load_factor, rel=1e-12)
+        np.testing.assert_allclose(vd.join_levels, k * ref.join_levels, rtol=1e-12)
+        np.testing.assert_allclose(vd.landscape.psi, k * ref.landscape.psi, rtol=1e-12,
+                                   atol=1e-12 * k * ref.landscape.psi.max())
+        assert vd.landscape.eps == 0.01 * k
+        for a, b in zip(vd.fragments, ref.fragments):
+            np.testing.assert_allclose(a, b, atol=1e-12)
+        held = m.check(d, cs(k), eps=1e3 * k)
+        assert not held.broken and held.load_factor == pytest.approx(1e5 * ref.load_factor, rel=1e-12)
+
 def test_stress_points_at_the_boundary_are_evaluated_there():
     """Uniform tension 1 of a square: points 1e-9 to 1e-13 of its size from an edge gave up to 1.7e4."""
     sq = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1.0]])

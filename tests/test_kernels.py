@@ -145,11 +145,10 @@ def test_double_layer_kernel_equals_the_interior_kernel():
 
 
 
-@pytest.mark.parametrize("serial", [True, False])
-def test_double_layer_applied_without_its_map_equals_the_map_times_u(serial):
+def test_double_layer_applied_without_its_map_equals_the_map_times_u():
     """S u without forming S (a refined check's shape keeps no map) is the map times u: at points
     far inside, and at points a hair inside the outline (near elements by the adaptive rule; the
-    far rule's terms there are not added, however large), in the serial and the threaded build. (It
+    far rule's terms there are not added, however large). (It
     sums element by element where the map sums each node's two elements first: near a node their
     1/r parts cancel in the running sum — a millionth of the way in, to 1e-10 of the result; the
     samples it serves lie h/10 inside or more.)"""
@@ -160,13 +159,11 @@ def test_double_layer_applied_without_its_map_equals_the_map_times_u(serial):
     mid = 0.5 * (nodes + np.roll(nodes, -1, axis=0))
     pts = np.vstack([rng.uniform(-0.3, 0.3, size=(50, 2)), 0.999 * mid, (1 - 1e-6) * nodes[::5]])
     S = kernels.double_layer(pts, nodes, 0.3)
-    kernel = kernels._double_layer_apply_serial if serial else kernels._double_layer_apply_parallel
-    got = kernel(pts, nodes, 0.3, u, np.empty((len(pts), 3)))
+    got = kernels.double_layer_apply(pts, nodes, 0.3, u)
     ref = (S @ u).reshape(-1, 3)
     assert np.all(np.isfinite(got))
     np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-12 * np.abs(ref).max())
-    np.testing.assert_array_equal(kernels.double_layer_apply(pts, nodes, 0.3, u), got if serial else
-                                  kernels._double_layer_apply_serial(pts, nodes, 0.3, u, np.empty((len(pts), 3))))
+
 
 def test_piece_direct_term_in_closed_form_equals_quadrature_of_eq_5():
     """∫D t over straight pieces (closed form) against quad of Eq. 5, at points far from, near to,

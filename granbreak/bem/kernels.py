@@ -510,7 +510,7 @@ def _double_layer_apply(points, nodes, nu, u, out):
             wx[q, e] = (1.0 - t) * u[2 * e] + t * u[2 * j1]
             wy[q, e] = (1.0 - t) * u[2 * e + 1] + t * u[2 * j1 + 1]
     nx, ny = geo[:, 5].copy(), geo[:, 6].copy()
-    for p in prange(M):
+    for p in range(M):
         work = _workspace()
         px, py = points[p, 0], points[p, 1]
         s0 = s1 = s2 = 0.0
@@ -567,10 +567,11 @@ _interior_parallel = njit(cache=True, parallel=True)(_twin(_interior, "_parallel
 _double_layer_serial = njit(cache=True, fastmath=FASTMATH, error_model="numpy")(_twin(_double_layer, "_serial"))
 _double_layer_parallel = njit(cache=True, parallel=True, fastmath=FASTMATH,
                               error_model="numpy")(_twin(_double_layer, "_parallel"))
+# S u has no threaded build: its sums per point, threaded, came out in other last bits when the
+# kernel was compiled in the process than when numba loaded it from its cache (a run killed and
+# resumed with a cold cache then parted from the uninterrupted one: test_checkpoint.py)
 _double_layer_apply_serial = njit(cache=True, fastmath=FASTMATH,
                                   error_model="numpy")(_twin(_double_layer_apply, "_serial"))
-_double_layer_apply_parallel = njit(cache=True, parallel=True, fastmath=FASTMATH,
-                                    error_model="numpy")(_twin(_double_layer_apply, "_parallel"))
 
 
 def assemble(nodes, nu, with_G: bool = True):
@@ -613,9 +614,7 @@ def double_layer(points, nodes, nu, dtype=np.float64):
 def double_layer_apply(points, nodes, nu, u) -> np.ndarray:
     """S u (M,3) [sxx, syy, sxy] at interior points for nodal displacements u (2N,): `double_layer`'s
     map times u, without forming the map."""
-    kernel = (_double_layer_apply_parallel if points.shape[0] * nodes.shape[0] > PARALLEL_WORK
-              else _double_layer_apply_serial)
-    return kernel(np.ascontiguousarray(points, dtype=float), np.ascontiguousarray(nodes, dtype=float), float(nu),
+    return _double_layer_apply_serial(np.ascontiguousarray(points, dtype=float), np.ascontiguousarray(nodes, dtype=float), float(nu),
                   np.ascontiguousarray(u, dtype=float).reshape(-1), np.empty((points.shape[0], 3)))
 
 

@@ -115,28 +115,6 @@ def _element(nodes, e):
     return ax, ay, bx, by, L, (by - ay) / L, -(bx - ax) / L
 
 
-@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def _far_rule(nodes, cs):
-    """What `_collocation_H`, `_double_layer` and `_double_layer_apply` need of the elements: geo (N,7) — ax, ay, bx,
-    by, L, nx, ny of each —, the far rule's points gx, gy (4,N) and weights gw (4,N) (times cs), the
-    midpoints mx, my (N,) and (VERY_FAR L)² (N,), within which an element is near."""
-    N = nodes.shape[0]
-    G = GAUSS4_T.size
-    geo = np.empty((N, 7))
-    gx, gy, gw = np.empty((G, N)), np.empty((G, N)), np.empty((G, N))
-    mx, my, near2 = np.empty(N), np.empty(N), np.empty(N)
-    for e in range(N):
-        geo[e, 0], geo[e, 1], geo[e, 2], geo[e, 3], geo[e, 4], geo[e, 5], geo[e, 6] = _element(nodes, e)
-        ax, ay, bx, by, L = geo[e, 0], geo[e, 1], geo[e, 2], geo[e, 3], geo[e, 4]
-        for q in range(G):
-            gx[q, e] = ax + GAUSS4_T[q] * (bx - ax)
-            gy[q, e] = ay + GAUSS4_T[q] * (by - ay)
-            gw[q, e] = cs * GAUSS4_W[q] * L
-        mx[e], my[e] = 0.5 * (ax + bx), 0.5 * (ay + by)
-        near2[e] = (VERY_FAR * L) ** 2
-    return geo, gx, gy, gw, mx, my, near2
-
-
 @njit(cache=True)
 def _seen_from(px, py, ax, ay, bx, by, nx, ny, t):
     """Distance r from p to the point at t on segment ab, the unit vector ∂r/∂x and ∂r/∂n there."""
@@ -263,7 +241,18 @@ def _collocation_H(nodes, nu):
     ct = 1.0 / (4.0 * np.pi * (1.0 - nu))
     c12 = 1.0 - 2.0 * nu
     G = GAUSS4_T.size
-    geo, gx, gy, gw, mx, my, near2 = _far_rule(nodes, -ct)
+    geo = np.empty((N, 7))
+    gx, gy, gw = np.empty((G, N)), np.empty((G, N)), np.empty((G, N))
+    mx, my, near2 = np.empty(N), np.empty(N), np.empty(N)
+    for e in range(N):
+        geo[e, 0], geo[e, 1], geo[e, 2], geo[e, 3], geo[e, 4], geo[e, 5], geo[e, 6] = _element(nodes, e)
+        ax, ay, bx, by, L = geo[e, 0], geo[e, 1], geo[e, 2], geo[e, 3], geo[e, 4]
+        for q in range(G):
+            gx[q, e] = ax + GAUSS4_T[q] * (bx - ax)
+            gy[q, e] = ay + GAUSS4_T[q] * (by - ay)
+            gw[q, e] = -ct * GAUSS4_W[q] * L
+        mx[e], my[e] = 0.5 * (ax + bx), 0.5 * (ay + by)
+        near2[e] = (VERY_FAR * L) ** 2
     nx, ny = geo[:, 5].copy(), geo[:, 6].copy()
     for i in prange(N):
         work = _workspace()
@@ -448,7 +437,18 @@ def _double_layer(points, nodes, nu, S):
     c12 = 1.0 - 2.0 * nu
     c14 = 1.0 - 4.0 * nu
     G = GAUSS4_T.size
-    geo, gx, gy, gw, mx, my, near2 = _far_rule(nodes, cs)
+    geo = np.empty((N, 7))                     # ax, ay, bx, by, L, nx, ny of each element
+    gx, gy, gw = np.empty((G, N)), np.empty((G, N)), np.empty((G, N))     # far rule: points, weights
+    mx, my, near2 = np.empty(N), np.empty(N), np.empty(N)                  # midpoints, (VERY_FAR L)²
+    for e in range(N):
+        geo[e, 0], geo[e, 1], geo[e, 2], geo[e, 3], geo[e, 4], geo[e, 5], geo[e, 6] = _element(nodes, e)
+        ax, ay, bx, by, L = geo[e, 0], geo[e, 1], geo[e, 2], geo[e, 3], geo[e, 4]
+        for q in range(G):
+            gx[q, e] = ax + GAUSS4_T[q] * (bx - ax)
+            gy[q, e] = ay + GAUSS4_T[q] * (by - ay)
+            gw[q, e] = cs * GAUSS4_W[q] * L
+        mx[e], my[e] = 0.5 * (ax + bx), 0.5 * (ay + by)
+        near2[e] = (VERY_FAR * L) ** 2
     nx, ny = geo[:, 5].copy(), geo[:, 6].copy()
     for p in prange(M):
         work = _workspace()
@@ -501,14 +501,23 @@ def _double_layer_apply(points, nodes, nu, u, out):
     c12 = 1.0 - 2.0 * nu
     c14 = 1.0 - 4.0 * nu
     G = GAUSS4_T.size
-    geo, gx, gy, gw, mx, my, near2 = _far_rule(nodes, cs)
+    geo = np.empty((N, 7))                     # ax, ay, bx, by, L, nx, ny of each element
+    gx, gy, gw = np.empty((G, N)), np.empty((G, N)), np.empty((G, N))     # far rule: points, weights
     wx, wy = np.empty((G, N)), np.empty((G, N))                            # u at the far rule's points
+    mx, my, near2 = np.empty(N), np.empty(N), np.empty(N)                  # midpoints, (VERY_FAR L)²
     for e in range(N):
+        geo[e, 0], geo[e, 1], geo[e, 2], geo[e, 3], geo[e, 4], geo[e, 5], geo[e, 6] = _element(nodes, e)
+        ax, ay, bx, by, L = geo[e, 0], geo[e, 1], geo[e, 2], geo[e, 3], geo[e, 4]
         j1 = (e + 1) % N
         for q in range(G):
             t = GAUSS4_T[q]
+            gx[q, e] = ax + t * (bx - ax)
+            gy[q, e] = ay + t * (by - ay)
+            gw[q, e] = cs * GAUSS4_W[q] * L
             wx[q, e] = (1.0 - t) * u[2 * e] + t * u[2 * j1]
             wy[q, e] = (1.0 - t) * u[2 * e + 1] + t * u[2 * j1 + 1]
+        mx[e], my[e] = 0.5 * (ax + bx), 0.5 * (ay + by)
+        near2[e] = (VERY_FAR * L) ** 2
     nx, ny = geo[:, 5].copy(), geo[:, 6].copy()
     for p in range(M):
         work = _workspace()

@@ -623,8 +623,9 @@ def double_layer(points, nodes, nu, dtype=np.float64):
 def double_layer_apply(points, nodes, nu, u) -> np.ndarray:
     """S u (M,3) [sxx, syy, sxy] at interior points for nodal displacements u (2N,): `double_layer`'s
     map times u, without forming the map."""
-    return _double_layer_apply_serial(np.ascontiguousarray(points, dtype=float), np.ascontiguousarray(nodes, dtype=float), float(nu),
-                  np.ascontiguousarray(u, dtype=float).reshape(-1), np.empty((points.shape[0], 3)))
+    return _double_layer_apply_serial(np.ascontiguousarray(points, dtype=float), np.ascontiguousarray(nodes, dtype=float),
+                                      float(nu), np.ascontiguousarray(u, dtype=float).reshape(-1),
+                                      np.empty((points.shape[0], 3)))
 
 
 # ---- loads on parts of elements ----------------------------------------------------------
